@@ -1,0 +1,7 @@
+//! The message types, one file per ROS package.
+pub mod builtin_interfaces;
+pub mod geometry_msgs;
+pub mod livox_ros_driver2;
+pub mod nav_msgs;
+pub mod sensor_msgs;
+pub mod std_msgs;

@@ -1,0 +1,40 @@
+//! `phantom`: the command-line tool of the Phantom navigation stack.
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod bag_cmd;
+mod self_check;
+
+/// Phantom: under-canopy navigation for small agricultural rovers.
+#[derive(Debug, Parser)]
+#[command(name = "phantom", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Inspect MCAP bags.
+    #[command(subcommand)]
+    Bag(bag_cmd::BagCommand),
+    /// Checks the built-in message types against their vendored definitions and round-trips a
+    /// Livox cloud through CDR and the point view (no robot, no ROS install needed).
+    SelfCheck,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Bag(cmd) => bag_cmd::run(cmd),
+        Command::SelfCheck => self_check::run(),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("phantom: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
