@@ -54,7 +54,11 @@ mod tests {
 
     #[test]
     fn every_file_has_a_rihs01_hash() {
-        assert!(ALL.len() >= 27, "only {} interfaces vendored", ALL.len());
+        assert_eq!(
+            ALL.len(),
+            crate::any::supported_type_names().len(),
+            "one .msg per supported type"
+        );
         for f in ALL {
             assert!(
                 f.type_hash.starts_with("RIHS01_"),

@@ -16,6 +16,7 @@ pub mod interfaces;
 pub mod livox_cloud;
 pub mod message;
 pub mod point_cloud;
+pub mod samples;
 pub mod types;
 
 pub use cdr::CdrError;

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The whole test suite, from a fresh machine: installs what the tests need (Debian packages,
+# the Python 3.12 venv with the ROS 2 Jazzy wheels and the MCAP readers), then runs every test
+# of the workspace. CI runs exactly this (.ci/run).
+set -euo pipefail
+repo=$(cd "$(dirname "$0")/.." && pwd)
+cd "$repo"
+
+# Debian packages: only those the tests use and the machine lacks.
+need=()
+command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
+if [ ${#need[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}"
+  else
+    echo "tests/run.sh: missing Debian packages: ${need[*]} (run as root or install them)" >&2
+    exit 1
+  fi
+fi
+
+tests/setup_python.sh
+export PHANTOM_PYTHON="$repo/.venv/bin/python"
+
+# Each DDS test picks its own ROS_DOMAIN_ID; nothing here may talk on the default domain.
+unset ROS_DOMAIN_ID
+
+cargo test --workspace --locked "$@"
