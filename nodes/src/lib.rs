@@ -1,0 +1,7 @@
+//! The ROS 2 package `phantom`: the glue between DDS and the pure core.
+//!
+//! Nodes are thin: [`ros_args`] reads the ROS command line, [`params`] turns params files and
+//! `-p` overrides into the core's settings structs, and each executable wires subscriptions to
+//! core calls and core outputs to publishers.
+pub mod params;
+pub mod ros_args;

@@ -1,0 +1,260 @@
+//! ROS 2 parameter files (`node: ros__parameters: {...}`) into typed settings structs.
+//!
+//! Layering, lowest first: the struct's defaults, each `--params-file` in order (sections for
+//! `/**`, then the node's name with or without namespace), then each `-p name:=value`. Nested
+//! maps are parameters with dotted names (`grid.resolution_m`), as ROS 2 flattens them; `-p`
+//! values are YAML scalars or lists, as rcl parses them. The merged tree is deserialized into
+//! the settings struct, whose `#[serde(deny_unknown_fields)]` turns a typo into an error that
+//! names the parameter.
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+use serde_norway::{Mapping, Value};
+
+use crate::ros_args::RosArgs;
+
+/// Why the parameters could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    /// A file could not be read.
+    #[error("cannot read params file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A file is not YAML or not in the ROS 2 layout.
+    #[error("params file {path}: {detail}")]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A `-p` value is not a YAML value.
+    #[error("-p {name}:={value}: {detail}")]
+    Override {
+        /// Parameter name.
+        name: String,
+        /// Its text.
+        value: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// The merged parameters do not fit the node's settings.
+    #[error("parameters of node `{node}`: {detail}")]
+    Settings {
+        /// Node name.
+        node: String,
+        /// The deserializer's message (names the field).
+        detail: String,
+    },
+}
+
+/// Loads the settings of `node` from the ROS arguments.
+pub fn load<T: DeserializeOwned>(node: &str, args: &RosArgs) -> Result<T, ParamsError> {
+    let mut tree = Value::Mapping(Mapping::new());
+    for path in &args.params_files {
+        for section in node_sections(path, node, args.namespace.as_deref())? {
+            merge(&mut tree, section);
+        }
+    }
+    for (name, value) in &args.params {
+        let parsed: Value = serde_norway::from_str(value).map_err(|e| ParamsError::Override {
+            name: name.clone(),
+            value: value.clone(),
+            detail: e.to_string(),
+        })?;
+        set_dotted(&mut tree, name, parsed);
+    }
+    serde_norway::from_value(tree).map_err(|e| ParamsError::Settings {
+        node: node.to_owned(),
+        detail: e.to_string(),
+    })
+}
+
+/// The `ros__parameters` maps of `path` that apply to `node`, in the order they apply.
+fn node_sections(
+    path: &Path,
+    node: &str,
+    namespace: Option<&str>,
+) -> Result<Vec<Value>, ParamsError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ParamsError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let syntax = |detail: String| ParamsError::Syntax {
+        path: path.to_owned(),
+        detail,
+    };
+    let doc: Value = serde_norway::from_str(&text).map_err(|e| syntax(e.to_string()))?;
+    let Value::Mapping(top) = doc else {
+        return Err(syntax("top level is not a map of node names".into()));
+    };
+    let full = match namespace {
+        Some(ns) => format!("{}/{node}", ns.trim_end_matches('/')),
+        None => format!("/{node}"),
+    };
+    let mut out = Vec::new();
+    for key in ["/**", node, full.as_str()] {
+        if let Some(section) = top.get(key) {
+            let params = section
+                .get("ros__parameters")
+                .ok_or_else(|| syntax(format!("section `{key}` has no `ros__parameters`")))?;
+            if !params.is_mapping() {
+                return Err(syntax(format!("`{key}.ros__parameters` is not a map")));
+            }
+            out.push(params.clone());
+        }
+    }
+    Ok(out)
+}
+
+fn merge(into: &mut Value, from: Value) {
+    match (into, from) {
+        (Value::Mapping(a), Value::Mapping(b)) => {
+            for (k, v) in b {
+                match a.get_mut(&k) {
+                    Some(existing) if existing.is_mapping() && v.is_mapping() => merge(existing, v),
+                    _ => {
+                        a.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+fn set_dotted(tree: &mut Value, name: &str, value: Value) {
+    let mut node = tree;
+    let mut parts = name.split('.').peekable();
+    while let Some(part) = parts.next() {
+        if !node.is_mapping() {
+            *node = Value::Mapping(Mapping::new());
+        }
+        let Value::Mapping(map) = node else { return };
+        let key = Value::String(part.to_owned());
+        if parts.peek().is_none() {
+            map.insert(key, value);
+            return;
+        }
+        node = map
+            .entry(key)
+            .or_insert_with(|| Value::Mapping(Mapping::new()));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use serde::Deserialize;
+
+    use super::*;
+
+    #[derive(Debug, Deserialize, PartialEq)]
+    #[serde(default, deny_unknown_fields)]
+    struct Grid {
+        resolution_m: f64,
+        cells: u32,
+    }
+    impl Default for Grid {
+        fn default() -> Self {
+            Self {
+                resolution_m: 0.05,
+                cells: 64,
+            }
+        }
+    }
+    #[derive(Debug, Deserialize, PartialEq)]
+    #[serde(default, deny_unknown_fields)]
+    struct Settings {
+        rate_hz: f64,
+        stamped_cmd_vel: bool,
+        grid: Grid,
+    }
+    impl Default for Settings {
+        fn default() -> Self {
+            Self {
+                rate_hz: 10.0,
+                stamped_cmd_vel: false,
+                grid: Grid::default(),
+            }
+        }
+    }
+
+    fn file(text: &str) -> PathBuf {
+        let path = std::env::temp_dir().join(format!(
+            "phantom-params-{}-{}.yaml",
+            std::process::id(),
+            text.len()
+        ));
+        std::fs::write(&path, text).expect("write");
+        path
+    }
+
+    #[test]
+    fn defaults_files_and_overrides_layer_in_order() {
+        let f = file("/**:\n  ros__parameters:\n    rate_hz: 5.0\nuc:\n  ros__parameters:\n    grid:\n      cells: 32\nother:\n  ros__parameters:\n    rate_hz: 1.0\n");
+        let args = RosArgs {
+            params_files: vec![f],
+            params: vec![
+                ("grid.resolution_m".into(), "0.1".into()),
+                ("stamped_cmd_vel".into(), "true".into()),
+            ],
+            ..RosArgs::default()
+        };
+        let s: Settings = load("uc", &args).expect("loads");
+        assert_eq!(
+            s,
+            Settings {
+                rate_hz: 5.0,
+                stamped_cmd_vel: true,
+                grid: Grid {
+                    resolution_m: 0.1,
+                    cells: 32
+                }
+            }
+        );
+        assert_eq!(
+            load::<Settings>("nobody", &RosArgs::default()).expect("defaults"),
+            Settings::default()
+        );
+    }
+
+    #[test]
+    fn a_typo_or_wrong_type_names_the_parameter() {
+        let args = RosArgs {
+            params: vec![("grid.cellz".into(), "3".into())],
+            ..RosArgs::default()
+        };
+        let e = load::<Settings>("uc", &args)
+            .expect_err("unknown field")
+            .to_string();
+        assert!(e.contains("cellz"), "{e}");
+        let args = RosArgs {
+            params: vec![("rate_hz".into(), "fast".into())],
+            ..RosArgs::default()
+        };
+        let e = load::<Settings>("uc", &args)
+            .expect_err("wrong type")
+            .to_string();
+        assert!(e.contains("rate_hz") || e.contains("invalid type"), "{e}");
+        let missing = RosArgs {
+            params_files: vec!["/nonexistent.yaml".into()],
+            ..RosArgs::default()
+        };
+        assert!(matches!(
+            load::<Settings>("uc", &missing),
+            Err(ParamsError::Read { .. })
+        ));
+        let bad = RosArgs {
+            params_files: vec![file("uc:\n  rate_hz: 3\n")],
+            ..RosArgs::default()
+        };
+        assert!(load::<Settings>("uc", &bad)
+            .expect_err("layout")
+            .to_string()
+            .contains("ros__parameters"));
+    }
+}
