@@ -6,6 +6,7 @@
 //! the step counter in the simulator), as `u64` named `*_ns`; durations in settings are seconds,
 //! named `*_s`.
 pub mod grid;
+pub mod safety;
 pub mod settings_error;
 pub mod time;
 
