@@ -78,11 +78,22 @@ fn main() {
     let levelling = builder.levelling_from_imu(&imu).expect("unit quaternion");
     let mut obs = vec![0f32; builder.grid().observation_len()];
 
-    let (mut memcpy, mut build, mut build_obs) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut memcpy, mut xyz_pass, mut build, mut build_obs) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
         memcpy.push(time(|| {
             copy.copy_from_slice(black_box(&cloud.data));
             black_box(&mut copy);
+        }));
+        xyz_pass.push(time(|| {
+            let view = black_box(&cloud).view().expect("view");
+            let mut acc = [0f32; 3];
+            view.xyz().expect("xyz").for_each(|[x, y, z]| {
+                acc[0] += x;
+                acc[1] += y;
+                acc[2] += z;
+            });
+            black_box(acc);
         }));
         build.push(time(|| {
             let g = builder
@@ -99,7 +110,12 @@ fn main() {
         }));
     }
     let stats = *builder.grid().stats();
-    let (m, b, o) = (median(memcpy), median(build), median(build_obs));
+    let (m, x, b, o) = (
+        median(memcpy),
+        median(xyz_pass),
+        median(build),
+        median(build_obs),
+    );
     println!(
         "grid bench: {POINTS} Livox points ({} KB payload), {} bands × {}×{} cells, {} inserted",
         cloud.data.len() / 1000,
@@ -109,6 +125,11 @@ fn main() {
         stats.inserted
     );
     println!("  memcpy of payload          {:9.1} µs  (1.00×)", m * 1e6);
+    println!(
+        "  x, y, z read pass (floor)  {:9.1} µs  ({:.2}× memcpy)",
+        x * 1e6,
+        x / m
+    );
     println!(
         "  grid build                 {:9.1} µs  ({:.2}× memcpy)",
         b * 1e6,
