@@ -1,61 +1,125 @@
-//! `phantom bag ...`: look inside MCAP bags.
+//! `phantom bag ...`: look inside MCAP bags, and cut them.
 use std::io::Write;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Subcommand;
-use phantom_msgs::any;
+use phantom_bag::{BagReader, BagSummary, BagWriter, Filter, RawTopic, ReadMode, WriterSettings};
 
 /// Bag subcommands.
 #[derive(Debug, Subcommand)]
 pub enum BagCommand {
+    /// Topics, types, counts and time span, like `ros2 bag info`. A bag without a summary (its
+    /// recorder was killed) is scanned, and what could be recovered is reported.
+    Info {
+        /// The MCAP file.
+        bag: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Scan every chunk (checking CRCs) even when the summary is intact.
+        #[arg(long)]
+        verify: bool,
+    },
     /// Print each message of the supported types, like `ros2 topic echo` for a bag.
     Echo {
         /// The MCAP file.
-        bag: std::path::PathBuf,
+        bag: PathBuf,
         /// Only this topic (repeatable).
         #[arg(long)]
         topic: Vec<String>,
         /// One JSON object per line: {"topic","log_time","type","msg"}.
         #[arg(long)]
         json: bool,
+        /// Read a damaged or unfinished bag as far as it goes instead of failing at the damage.
+        #[arg(long)]
+        tolerant: bool,
+    },
+    /// Copy the messages of some topics and a time range into a new bag (any type, raw CDR
+    /// with its schema, so nothing is lost).
+    Filter {
+        /// Input MCAP file.
+        input: PathBuf,
+        /// Output MCAP file.
+        output: PathBuf,
+        /// Keep only this topic (repeatable; default all).
+        #[arg(long)]
+        topic: Vec<String>,
+        /// Keep messages with log_time >= this, ns since the epoch.
+        #[arg(long)]
+        start: Option<u64>,
+        /// Keep messages with log_time <= this, ns since the epoch.
+        #[arg(long)]
+        end: Option<u64>,
+        /// Copy what can be recovered from a damaged input.
+        #[arg(long)]
+        tolerant: bool,
     },
 }
 
 /// Runs a bag subcommand.
 pub fn run(cmd: BagCommand) -> Result<()> {
     match cmd {
-        BagCommand::Echo { bag, topic, json } => echo(&bag, &topic, json),
+        BagCommand::Info { bag, json, verify } => info(&bag, json, verify),
+        BagCommand::Echo {
+            bag,
+            topic,
+            json,
+            tolerant,
+        } => echo(&bag, topic, json, tolerant),
+        BagCommand::Filter {
+            input,
+            output,
+            topic,
+            start,
+            end,
+            tolerant,
+        } => filter(
+            &input,
+            &output,
+            Filter {
+                topics: topic,
+                start_ns: start,
+                end_ns: end,
+            },
+            tolerant,
+        ),
     }
 }
 
-fn echo(path: &std::path::Path, topics: &[String], json: bool) -> Result<()> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+fn mode(tolerant: bool) -> ReadMode {
+    if tolerant {
+        ReadMode::Tolerant
+    } else {
+        ReadMode::Strict
+    }
+}
+
+fn info(path: &Path, json: bool, verify: bool) -> Result<()> {
+    let reader = BagReader::open(path)?;
+    let summary = BagSummary::of(&reader, verify)?;
+    if json {
+        println!("{}", summary.to_json());
+    } else {
+        print!("{summary}");
+    }
+    Ok(())
+}
+
+fn echo(path: &Path, topics: Vec<String>, json: bool, tolerant: bool) -> Result<()> {
+    let reader = BagReader::open(path)?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    let stream = mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("{} is not an MCAP file", path.display()))?;
-    for message in stream {
-        let message = message.with_context(|| format!("reading {}", path.display()))?;
-        let topic = &message.channel.topic;
-        if !topics.is_empty() && !topics.iter().any(|t| t == topic) {
-            continue;
-        }
-        let Some(schema) = message.channel.schema.as_ref() else {
-            continue;
-        };
-        if message.channel.message_encoding != "cdr" {
-            continue;
-        }
-        let type_name = schema.name.as_str();
-        let Some(msg) = any::decode_to_json(type_name, &message.data)
-            .with_context(|| format!("{topic} at log_time {}", message.log_time))?
-        else {
+    let mut messages = reader.messages_with(Filter::topics(topics), mode(tolerant))?;
+    for message in messages.by_ref() {
+        let message = message?;
+        let Some(msg) = message.to_json()? else {
             continue;
         };
         let line = serde_json::json!({
-            "topic": topic,
+            "topic": message.topic(),
             "log_time": message.log_time,
-            "type": type_name,
+            "type": message.type_name(),
             "msg": msg,
         });
         if json {
@@ -63,11 +127,67 @@ fn echo(path: &std::path::Path, topics: &[String], json: bool) -> Result<()> {
         } else {
             writeln!(
                 out,
-                "{topic} @ {} ({type_name}):\n{:#}\n---",
-                message.log_time, line["msg"]
+                "{} @ {} ({}):\n{:#}\n---",
+                message.topic(),
+                message.log_time,
+                message.type_name(),
+                line["msg"]
             )?;
         }
     }
     out.flush()?;
+    report_recovery(messages.report());
+    Ok(())
+}
+
+fn report_recovery(r: &phantom_bag::ReadReport) {
+    for d in &r.skipped_chunks {
+        eprintln!(
+            "phantom: skipped damaged chunk at byte {}: {}",
+            d.offset, d.reason
+        );
+    }
+    if let Some(d) = &r.stopped {
+        eprintln!(
+            "phantom: recovered {} messages ({} of {} bytes); stopped at byte {}: {}",
+            r.messages, r.good_bytes, r.file_bytes, d.offset, d.reason
+        );
+    }
+}
+
+fn filter(input: &Path, output: &Path, f: Filter, tolerant: bool) -> Result<()> {
+    if input == output {
+        bail!("input and output are the same file");
+    }
+    let reader = BagReader::open(input)?;
+    let mut writer = BagWriter::create(output, WriterSettings::default())?;
+    let mut messages = reader.messages_with(f, mode(tolerant))?;
+    for message in messages.by_ref() {
+        let m = message?;
+        let id = match writer.topic_id(m.topic()) {
+            Some(id) => id,
+            None => {
+                let c = &m.channel;
+                writer.add_raw_topic(RawTopic {
+                    name: c.topic.clone(),
+                    type_name: c.type_name.clone(),
+                    schema_encoding: c.schema_encoding.clone(),
+                    schema_data: c.schema_data.to_vec(),
+                    message_encoding: c.message_encoding.clone(),
+                    metadata: c.metadata.clone(),
+                })?
+            }
+        };
+        writer.write_raw(id, m.data(), m.log_time, m.publish_time)?;
+    }
+    report_recovery(messages.report());
+    let report = writer
+        .finish()
+        .with_context(|| format!("finishing {}", output.display()))?;
+    eprintln!(
+        "phantom: wrote {} messages to {}",
+        report.message_count,
+        output.display()
+    );
     Ok(())
 }
