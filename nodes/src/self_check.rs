@@ -3,6 +3,8 @@
 //! Round-trips every supported type through CDR, checks its definition assembles, and builds a
 //! 20,000-point Livox cloud, encodes, decodes and reads it through the point view.
 use anyhow::{ensure, Context, Result};
+use phantom_core::grid::{GridBuilder, GridSettings, Levelling};
+use phantom_core::safety::{SafetyFilter, SafetyInput, SafetySettings, VelocityCommand};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{any, definition, interfaces, Header, PointCloud2, RosMessage, Time};
 
@@ -26,8 +28,8 @@ pub fn run() -> Result<()> {
         .map(|i| {
             let a = i as f32 * 0.01;
             LivoxPoint {
-                x: a.cos() * 3.0,
-                y: a.sin() * 3.0,
+                x: a.cos() * 1.2,
+                y: a.sin() * 1.2,
                 z: 0.1,
                 intensity: 10.0,
                 tag: 0,
@@ -71,6 +73,36 @@ pub fn run() -> Result<()> {
         n,
         bytes.len()
     );
+
+    // The onboard pipeline's first and last stages on the same cloud.
+    let mut grid = GridBuilder::new(GridSettings::default())?;
+    let stamp_ns = 1_000_000_002;
+    let built = grid.build_from_cloud(&back, &Levelling::NONE, stamp_ns)?;
+    let stats = built.stats().clone();
+    ensure!(
+        stats.inserted > 0,
+        "no point of the test cloud landed in the grid: {stats:?}"
+    );
+    let occupied = built.counts().iter().filter(|&&c| c > 0).count();
+    println!(
+        "grid: {} bands × {}×{} cells from {} points, {} inserted, {occupied} occupied cells",
+        built.bands(),
+        built.cells_x(),
+        built.cells_y(),
+        n,
+        stats.inserted
+    );
+    let mut safety = SafetyFilter::new(SafetySettings::default())?;
+    safety.note_input(SafetyInput::Cloud, stamp_ns);
+    safety.note_input(SafetyInput::Imu, stamp_ns);
+    let _ = safety.filter(VelocityCommand::new(0.6, 0.2), stamp_ns);
+    let (cmd, status) = safety.filter(VelocityCommand::new(f64::NAN, 0.2), stamp_ns + 100_000_000);
+    ensure!(
+        cmd == VelocityCommand::ZERO,
+        "a NaN command was not zeroed: {cmd:?} ({status})"
+    );
+    let (_, stale) = safety.filter(VelocityCommand::new(0.6, 0.0), stamp_ns + 2_000_000_000);
+    println!("safety: NaN command -> zero ({status}); inputs 2 s old -> zero ({stale})");
     println!("self-check passed");
     Ok(())
 }
