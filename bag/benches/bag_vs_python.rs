@@ -183,11 +183,10 @@ fn main() {
     let write_raw_s = w0.elapsed().as_secs_f64();
     let r0 = Instant::now();
     let reader = BagReader::open(&ours_raw).unwrap();
-    let n_raw = reader
-        .messages(Filter::all())
-        .unwrap()
-        .map(|m| m.unwrap().data().len())
-        .count();
+    let mut n_raw = 0;
+    for m in reader.messages(Filter::all()).unwrap() {
+        n_raw += usize::from(!m.unwrap().data().is_empty());
+    }
     let read_raw_s = r0.elapsed().as_secs_f64();
     assert_eq!(n_raw, msgs.len());
 

@@ -52,8 +52,8 @@ pub enum BagError {
         log_time: u64,
         /// Its schema name.
         type_name: String,
-        /// The CDR error.
-        source: CdrError,
+        /// The CDR error (boxed: keeps `Result<_, BagError>` small on the hot path).
+        source: Box<CdrError>,
     },
     /// Typed access asked for a type other than the channel's schema.
     #[error("{topic}: holds {actual}, not {requested}")]
@@ -70,8 +70,8 @@ pub enum BagError {
     Mcap {
         /// The file.
         path: PathBuf,
-        /// The mcap crate's error.
-        source: mcap::McapError,
+        /// The mcap crate's error (boxed, as above).
+        source: Box<mcap::McapError>,
     },
     /// No rosbag2 definition for a type we were asked to write.
     #[error(transparent)]

@@ -92,7 +92,7 @@ impl BagMessage {
             topic: self.channel.topic.clone(),
             log_time: self.log_time,
             type_name: self.channel.type_name.clone(),
-            source,
+            source: Box::new(source),
         }
     }
 }

@@ -19,6 +19,9 @@ pub const MAX_RECORD_BYTES: u64 = 1 << 30;
 /// Opcode + u64 length.
 pub const RECORD_PREFIX: u64 = 9;
 
+/// A record: `(offset, opcode, body)`.
+pub type RawRecord = (u64, u8, Vec<u8>);
+
 /// A sequential reader of top-level records.
 #[derive(Debug)]
 pub struct Scanner {
@@ -92,7 +95,7 @@ impl Scanner {
 
     /// The next record as `(offset, opcode, body)`, or how the scan ended. The body is owned
     /// (give it back with [`Self::recycle`] to avoid reallocating).
-    pub fn next_record(&mut self) -> Result<Result<(u64, u8, Vec<u8>), ScanEnd>, BagError> {
+    pub fn next_record(&mut self) -> Result<Result<RawRecord, ScanEnd>, BagError> {
         if self.done {
             return Ok(Err(ScanEnd::Footer));
         }

@@ -250,7 +250,7 @@ impl BagWriter {
                 topic: topic.to_owned(),
                 log_time: log_time_ns,
                 type_name: T::TYPE_NAME.to_owned(),
-                source,
+                source: Box::new(source),
             })
             .and_then(|()| self.write_raw(id, &buf, log_time_ns, publish_time_ns));
         self.scratch = buf;
@@ -318,7 +318,7 @@ impl BagWriter {
         let path = f.path.clone();
         let mcap_err = |source| BagError::Mcap {
             path: path.clone(),
-            source,
+            source: Box::new(source),
         };
         let channel_id = match f.channels[id.0] {
             Some(c) => c,
@@ -375,7 +375,7 @@ impl BagWriter {
         if let Some(f) = self.open.as_mut() {
             f.writer.flush().map_err(|source| BagError::Mcap {
                 path: f.path.clone(),
-                source,
+                source: Box::new(source),
             })?;
             f.chunk_start = None;
             f.chunk_bytes = 0;
@@ -428,7 +428,7 @@ impl BagWriter {
             })
             .map_err(|source| BagError::Mcap {
                 path: path.clone(),
-                source,
+                source: Box::new(source),
             })?;
         self.paths.push(path.clone());
         self.open = Some(OpenFile {
@@ -494,7 +494,7 @@ impl BagWriter {
         let path = f.path.clone();
         let mcap_err = |source| BagError::Mcap {
             path: path.clone(),
-            source,
+            source: Box::new(source),
         };
         f.writer
             .write_metadata(&Metadata {

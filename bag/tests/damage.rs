@@ -1,7 +1,7 @@
 //! Damaged bags: truncation at many offsets, flipped bytes inside a chunk, a recorder killed
 //! with SIGKILL. Reading must never panic, must stop at the damage with an error that names
 //! the offset, and tolerant reading must recover every complete chunk before it.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::type_complexity)]
 mod common;
 
 use std::path::Path;
