@@ -51,7 +51,8 @@ fn wrong_task_is_refused_naming_the_field_and_both_values() {
 #[test]
 fn each_configured_field_is_checked() {
     let f = lpc();
-    let cases: Vec<(&str, Box<dyn Fn(&mut phantom_policy::PolicyConfig)>)> = vec![
+    type Edit = Box<dyn Fn(&mut phantom_policy::PolicyConfig)>;
+    let cases: Vec<(&str, Edit)> = vec![
         (keys::VARIANT, Box::new(|c| c.variant = Variant::VqLpc)),
         (keys::CONDITIONED, Box::new(|c| c.conditioned = true)),
         (keys::OBS_DIM, Box::new(|c| c.obs_dim += 2)),
