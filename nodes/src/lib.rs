@@ -3,5 +3,9 @@
 //! Nodes are thin: [`ros_args`] reads the ROS command line, [`params`] turns params files and
 //! `-p` overrides into the core's settings structs, and each executable wires subscriptions to
 //! core calls and core outputs to publishers.
+pub mod dds;
+pub mod grid_policy_node;
+pub mod install_layout;
 pub mod params;
+pub mod pipeline;
 pub mod ros_args;

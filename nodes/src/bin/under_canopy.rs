@@ -1,0 +1,16 @@
+//! `ros2 run phantom under_canopy`: the under-canopy navigation node.
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    match phantom::grid_policy_node::run(
+        phantom_policy::Task::UnderCanopy,
+        "under_canopy",
+        std::env::args().skip(1).collect(),
+    ) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("under_canopy: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,243 @@
+//! `under_canopy` against a real ROS 2 peer: rclpy on Fast DDS in another process, on its own
+//! `ROS_DOMAIN_ID`, with the node found through an ament prefix laid out by
+//! `deploy/install.sh` (as `ros2 run phantom under_canopy` finds it).
+//!
+//! Checks: ≥ 95% of the expected commands arrive; each tick's policy output equals what the same
+//! pipeline computes offline from the same cloud; the published command equals the pipeline's;
+//! stopping the cloud gives zero commands within the stale timeout; malformed clouds are
+//! logged by name and the node keeps running; SIGINT ends with a zero command and exit 0.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom_msgs::livox_cloud::livox_fields;
+use phantom_msgs::{Header, PointCloud2, Time};
+use phantom_policy::fixtures::{Fixture, FixtureSizes};
+use phantom_policy::{Policy, Task, Variant};
+use serde_json::Value;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn python() -> PathBuf {
+    let path = std::env::var_os("PHANTOM_PYTHON")
+        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
+    assert!(
+        path.exists(),
+        "{} missing: run tests/setup_python.sh",
+        path.display()
+    );
+    path
+}
+
+fn cloud_from(data: Vec<u8>, stamp_ns: u64) -> PointCloud2 {
+    let width = (data.len() / 26) as u32;
+    PointCloud2 {
+        header: Header {
+            stamp: Time::from_nanos(stamp_ns),
+            frame_id: "livox_frame".into(),
+        },
+        height: 1,
+        width,
+        fields: livox_fields(),
+        is_bigendian: false,
+        point_step: 26,
+        row_step: 26 * width,
+        data,
+        is_dense: true,
+    }
+}
+
+fn install(prefix: &Path) {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_under_canopy"));
+    let status = Command::new("bash")
+        .arg(repo().join("deploy/install.sh"))
+        .arg("--from-target")
+        .arg(exe.parent().expect("target dir"))
+        .arg(prefix)
+        .status()
+        .expect("run install.sh");
+    assert!(status.success(), "deploy/install.sh failed");
+}
+
+#[test]
+fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
+    let dir = std::env::temp_dir().join(format!("phantom-dds-uc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let prefix = dir.join("install");
+    install(&prefix);
+
+    // Known-weight models with the node's default contract (3 bands × 64 × 64, LPC).
+    let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 7);
+    let models = dir.join("models");
+    std::fs::create_dir_all(&models).expect("models dir");
+    std::fs::write(models.join("encoder.onnx"), fixture.encoder_bytes()).expect("encoder");
+    std::fs::write(models.join("decoder.onnx"), fixture.decoder_bytes()).expect("decoder");
+    let params = dir.join("params.yaml");
+    std::fs::write(
+        &params,
+        format!(
+            "under_canopy:\n  ros__parameters:\n    model_dir: {}\n",
+            models.display()
+        ),
+    )
+    .expect("params");
+
+    // Its own domain, so parallel runs and other processes on domain 0 cannot cross-talk.
+    let domain = 20 + std::process::id() % 200;
+    let out = dir.join("peer.json");
+    let status = Command::new(python())
+        .arg(repo().join("tests/python/dds_under_canopy_peer.py"))
+        .arg(&out)
+        .arg(&dir)
+        .arg("6")
+        .arg(&params)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .env("AMENT_PREFIX_PATH", &prefix)
+        .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        .status()
+        .expect("run the rclpy peer");
+    assert!(status.success(), "the rclpy peer failed");
+    let r: Value =
+        serde_json::from_slice(&std::fs::read(&out).expect("peer output")).expect("json");
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    assert!(
+        r["discovered"].as_bool() == Some(true),
+        "rclpy never saw /cmd_vel; node stderr:\n{stderr}"
+    );
+    assert!(r["exe"]
+        .as_str()
+        .unwrap_or_default()
+        .starts_with(prefix.to_str().expect("utf8")));
+
+    let cmds = r["cmds"].as_array().expect("cmds");
+    let phase_cmds = |p: &str| cmds.iter().filter(move |c| c[3] == p).collect::<Vec<_>>();
+
+    // 1. ≥ 95% of the commands of the live window (10 Hz, the model's rate) arrive.
+    let window = r["live_window"].as_array().expect("window");
+    let live_s = window[1].as_f64().unwrap_or(0.0) - window[0].as_f64().unwrap_or(0.0);
+    let live = phase_cmds("live");
+    let expected = live_s * 10.0;
+    assert!(
+        live.len() as f64 >= 0.95 * expected,
+        "{} commands in {live_s:.2} s, expected ≥ 95% of {expected:.0}; node stderr:\n{stderr}",
+        live.len()
+    );
+
+    // 2. Each live tick's policy output equals the offline pipeline on the same cloud.
+    let sent: std::collections::HashMap<u64, usize> = r["sent_clouds"]
+        .as_array()
+        .expect("sent")
+        .iter()
+        .map(|s| {
+            (
+                s[0].as_u64().expect("stamp"),
+                s[1].as_u64().expect("k") as usize,
+            )
+        })
+        .collect();
+    let blobs: Vec<Vec<u8>> = (0..4)
+        .map(|k| std::fs::read(dir.join(format!("cloud_{k}.bin"))).expect("cloud blob"))
+        .collect();
+    let settings = GridPolicySettings::default();
+    let config = settings.policy_config(Task::UnderCanopy).expect("config");
+    let policy = Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)
+        .expect("policy");
+    let mut offline = GridPolicyPipeline::new(&settings, policy).expect("pipeline");
+    let mut compared = 0;
+    let mut status_cmds = Vec::new();
+    for s in r["statuses"].as_array().expect("statuses") {
+        let st: Value =
+            serde_json::from_str(s[2].as_str().expect("status text")).expect("status json");
+        if s[1] == "live" {
+            status_cmds.push((
+                st["cmd"][0].as_f64().expect("v"),
+                st["cmd"][1].as_f64().expect("w"),
+            ));
+        }
+        let (Some(stamp), Some(policy)) = (st["grid_stamp_ns"].as_u64(), st["policy"].as_array())
+        else {
+            continue;
+        };
+        let Some(&k) = sent.get(&stamp) else { continue };
+        offline
+            .on_cloud(&cloud_from(blobs[k].clone(), stamp), stamp)
+            .expect("offline cloud");
+        let (cycle, err) = offline.tick(stamp);
+        assert!(err.is_none(), "offline policy failed: {err:?}");
+        let want = cycle.policy.expect("offline policy ran");
+        let got = [
+            policy[0].as_f64().expect("v") as f32,
+            policy[1].as_f64().expect("w") as f32,
+        ];
+        assert!(
+            (got[0] - want.v_m_s).abs() <= 1e-6 && (got[1] - want.omega_rad_s).abs() <= 1e-6,
+            "cloud {stamp}: live policy {got:?} vs offline ({}, {})",
+            want.v_m_s,
+            want.omega_rad_s
+        );
+        compared += 1;
+    }
+    assert!(
+        compared as f64 >= 0.9 * expected,
+        "only {compared} ticks compared with offline"
+    );
+    // The command on the wire is the pipeline's (after safety), in order.
+    let wire: Vec<(f64, f64)> = live
+        .iter()
+        .map(|c| (c[1].as_f64().expect("v"), c[2].as_f64().expect("w")))
+        .collect();
+    let matched = wire.iter().filter(|w| status_cmds.contains(w)).count();
+    assert!(
+        matched as f64 >= 0.95 * wire.len() as f64,
+        "{matched}/{} wire commands match the pipeline's",
+        wire.len()
+    );
+    assert!(
+        wire.iter().any(|&(v, w)| v != 0.0 || w != 0.0),
+        "the live phase never moved"
+    );
+
+    // 3. With no cloud, commands are zero once the stale timeout (0.3 s) has passed.
+    let stale = phase_cmds("stale");
+    let t_stop = stale.first().map_or(0.0, |c| c[0].as_f64().unwrap_or(0.0));
+    let late: Vec<_> = stale
+        .iter()
+        .filter(|c| c[0].as_f64().unwrap_or(0.0) > t_stop + 0.3 + 0.15)
+        .collect();
+    assert!(!late.is_empty(), "no commands while the cloud was stale");
+    assert!(
+        late.iter().all(|c| c[1] == 0.0 && c[2] == 0.0),
+        "non-zero command with a stale cloud: {late:?}"
+    );
+
+    // 4. Malformed clouds: logged by name, node keeps running, recovers on good clouds.
+    assert_eq!(
+        r["alive_after_malformed"], true,
+        "node died on a malformed cloud:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("overruns point_step"),
+        "no point_step error logged:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("no field `z`"),
+        "no missing-field error logged:\n{stderr}"
+    );
+    assert!(
+        phase_cmds("recovered")
+            .iter()
+            .any(|c| c[1] != 0.0 || c[2] != 0.0),
+        "the node did not drive again after good clouds returned"
+    );
+
+    // 5. SIGINT: zero command, clean exit.
+    assert_eq!(r["exit_code"], 0, "node exit code; stderr:\n{stderr}");
+    let last = cmds.last().expect("some command");
+    assert!(
+        last[1] == 0.0 && last[2] == 0.0,
+        "last command {last:?} is not zero"
+    );
+}

@@ -1,0 +1,17 @@
+# Parameters of `ros2 run phantom under_canopy` (ROS 2 params layout). Every key is optional;
+# the values below are the defaults. Nested maps are dotted parameter names (-p grid.cells_x:=64).
+under_canopy:
+  ros__parameters:
+    model_dir: under_canopy        # folder with encoder.onnx + decoder.onnx (under share/phantom/models if relative)
+    variant: lpc                   # lpc | vq-lpc | direct: must match the models' phantom.variant
+    conditioned: false             # decoder takes the last action (LLC)
+    stamped_cmd_vel: false         # geometry_msgs/TwistStamped instead of Twist on /cmd_vel
+    base_frame: base_link
+    publish_grid: true             # /phantom/grid after each cloud
+    grid:
+      resolution_m: 0.05
+      cells_x: 64
+      cells_y: 64
+    safety:
+      max_v_m_s: 1.2
+      max_omega_rad_s: 6.0
