@@ -39,6 +39,10 @@ pub struct GridPolicyNodeParams {
     pub base_frame: String,
     /// Publish the grid on `/phantom/grid` after each cloud.
     pub publish_grid: bool,
+    /// Run a control cycle as soon as each cloud's grid is built (event-driven, lowest latency)
+    /// instead of on the model-rate timer. The safety filter still zeroes stale inputs on the
+    /// timer.
+    pub tick_on_cloud: bool,
     /// Latent variant the models must be (`lpc`, `vq-lpc`, `direct`).
     pub variant: String,
     /// Whether the decoder takes the last action.
@@ -72,6 +76,7 @@ impl Default for GridPolicyNodeParams {
             stamped_cmd_vel: false,
             base_frame: "base_link".into(),
             publish_grid: true,
+            tick_on_cloud: false,
             variant: p.variant,
             conditioned: p.conditioned,
             grid: p.grid,
@@ -263,6 +268,7 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
         }
     };
     while !term.load(Ordering::Relaxed) {
+        let mut cloud_ready = false;
         let now_ns = ros.now_ns();
         let wait = Duration::from_nanos(next_tick_ns.saturating_sub(now_ns).min(50_000_000));
         if let Err(e) = poll.poll(&mut events, Some(wait)) {
@@ -275,13 +281,7 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
                 Ok(Some((cloud, _))) => {
                     let recv_ns = ros.now_ns();
                     match pipeline.on_cloud(&cloud, recv_ns) {
-                        Ok(()) if p.publish_grid => {
-                            if pipeline.write_grid_msg(&mut grid_msg).is_ok() {
-                                grid_msg.header.frame_id.clone_from(&p.base_frame);
-                                let _ = grid_pub.publish(grid_msg.clone());
-                            }
-                        }
-                        Ok(()) => {}
+                        Ok(()) => cloud_ready = true,
                         Err(e) => log_throttled(
                             &ros,
                             format!("{}: {e}", args.remap("/livox/lidar")),
@@ -327,7 +327,15 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
             }
         }
         let now_ns = ros.now_ns();
-        if now_ns < next_tick_ns {
+        let on_cloud = p.tick_on_cloud && cloud_ready;
+        let publish_grid = |pipeline: &GridPolicyPipeline, grid_msg: &mut OccupancyGrid| {
+            if cloud_ready && p.publish_grid && pipeline.write_grid_msg(grid_msg).is_ok() {
+                grid_msg.header.frame_id.clone_from(&p.base_frame);
+                let _ = grid_pub.publish(grid_msg.clone());
+            }
+        };
+        if now_ns < next_tick_ns && !on_cloud {
+            publish_grid(&pipeline, &mut grid_msg);
             continue;
         }
         let started = Instant::now();
@@ -372,6 +380,13 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
         let _ = status_pub.publish(StringMsg {
             data: status.to_string(),
         });
+        // The grid goes out after the command, off the latency path.
+        publish_grid(&pipeline, &mut grid_msg);
+        if on_cloud {
+            // Event-driven: the timer only guards staleness, one period after this cycle.
+            next_tick_ns = now_ns + period_ns;
+            continue;
+        }
         next_tick_ns += period_ns;
         if next_tick_ns <= now_ns {
             // Fell behind (suspended, overloaded): skip the missed ticks rather than burst.

@@ -9,3 +9,4 @@ pub mod install_layout;
 pub mod params;
 pub mod pipeline;
 pub mod ros_args;
+pub mod record_node;

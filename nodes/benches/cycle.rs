@@ -1,0 +1,148 @@
+//! Per-cycle compute of the under-canopy pipeline (grid from a 20,000-point Livox cloud, then
+//! encoder + decoder + safety) as a ratio to a memcpy of the cloud payload, and, over DDS, the
+//! end-to-end latency (rclpy publishes the cloud → rclpy receives the answer) of `under_canopy`
+//! against an rclpy relay that only republishes, with the node's peak resident memory.
+//!
+//! `cargo bench -p phantom --bench cycle` (add `-- --no-dds` for the in-process part only).
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Instant;
+
+use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
+use phantom_msgs::{Header, RosMessage, Time};
+use phantom_policy::fixtures::{Fixture, FixtureSizes};
+use phantom_policy::{Policy, Task, Variant};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn in_process(fixture: &Fixture) {
+    let points: Vec<LivoxPoint> = (0..20_000u32)
+        .map(|i| {
+            let f = i as f32;
+            LivoxPoint {
+                x: (f * 0.37).sin() * 1.5,
+                y: (f * 0.11).cos() * 1.5,
+                z: (f * 0.05).sin() * 0.6 + 0.2,
+                intensity: 9.0,
+                tag: 0,
+                line: (i % 4) as u8,
+                timestamp: 1.7e18 + f64::from(i),
+            }
+        })
+        .collect();
+    let cloud = livox_cloud(
+        Header {
+            stamp: Time {
+                sec: 10,
+                nanosec: 0,
+            },
+            frame_id: "livox_frame".into(),
+        },
+        &points,
+    );
+    let payload = cloud.to_cdr().expect("encode");
+    let mut copy = vec![0u8; payload.len()];
+    let settings = GridPolicySettings::default();
+    let config = settings.policy_config(Task::UnderCanopy).expect("config");
+    let policy = Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)
+        .expect("policy");
+    let mut pipeline = GridPolicyPipeline::new(&settings, policy).expect("pipeline");
+    let (mut memcpy, mut cycle) = (Vec::new(), Vec::new());
+    let mut t_ns = 10_000_000_000u64;
+    for _ in 0..200 {
+        let t = Instant::now();
+        for _ in 0..10 {
+            copy.copy_from_slice(black_box(&payload));
+            black_box(&mut copy);
+        }
+        memcpy.push(t.elapsed().as_secs_f64() / 10.0);
+        let t = Instant::now();
+        pipeline.on_cloud(black_box(&cloud), t_ns).expect("cloud");
+        black_box(pipeline.tick(t_ns));
+        cycle.push(t.elapsed().as_secs_f64());
+        t_ns += 100_000_000;
+    }
+    let (m, c) = (median(memcpy), median(cycle));
+    println!("per-cycle compute (grid 3x64x64 from 20k points + LPC encoder 12288-256-256-8 + decoder + safety)");
+    println!("  memcpy of the 520 KB cloud  {:8.1} µs   1.00×", m * 1e6);
+    println!(
+        "  grid + policy + safety      {:8.1} µs   {:.1}× memcpy (goal ≤ 1 ms)",
+        c * 1e6,
+        c / m
+    );
+}
+
+fn over_dds(fixture: &Fixture) {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let python = std::env::var_os("PHANTOM_PYTHON")
+        .map_or_else(|| repo.join(".venv/bin/python"), PathBuf::from);
+    let dir = std::env::temp_dir().join(format!("phantom-latency-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    std::fs::write(dir.join("encoder.onnx"), fixture.encoder_bytes()).expect("encoder");
+    std::fs::write(dir.join("decoder.onnx"), fixture.decoder_bytes()).expect("decoder");
+    let params = dir.join("params.yaml");
+    std::fs::write(
+        &params,
+        format!("under_canopy:\n  ros__parameters:\n    model_dir: {}\n    tick_on_cloud: true\n    publish_grid: false\n", dir.display()),
+    )
+    .expect("params");
+    let mut results = Vec::new();
+    for (i, mode) in ["relay", "node"].into_iter().enumerate() {
+        let out = dir.join(format!("{mode}.json"));
+        let status = Command::new(&python)
+            .arg(repo.join("tests/python/latency_peer.py"))
+            .arg(mode)
+            .arg(&out)
+            .arg(env!("CARGO_BIN_EXE_under_canopy"))
+            .arg(&params)
+            .env(
+                "ROS_DOMAIN_ID",
+                (150 + i as u32 + std::process::id() % 40).to_string(),
+            )
+            .status()
+            .expect("latency peer");
+        assert!(status.success(), "latency peer ({mode}) failed");
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&out).expect("out")).expect("json");
+        results.push(r);
+    }
+    let f = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+    let (relay, node) = (&results[0], &results[1]);
+    println!("end-to-end latency, rclpy cloud publish → rclpy receives the answer (20k-point cloud, 10 Hz)");
+    println!(
+        "  rclpy relay      p50 {:6.2} ms  p99 {:6.2} ms  ({} of {} answered)",
+        f(relay, "p50_ms"),
+        f(relay, "p99_ms"),
+        relay["answered"],
+        relay["sent"]
+    );
+    println!(
+        "  under_canopy     p50 {:6.2} ms  p99 {:6.2} ms  ({} of {} answered)",
+        f(node, "p50_ms"),
+        f(node, "p99_ms"),
+        node["answered"],
+        node["sent"]
+    );
+    println!(
+        "  ratio            p50 {:.2}×  p99 {:.2}× the relay (goal p99 ≤ 1.5×)",
+        f(node, "p50_ms") / f(relay, "p50_ms"),
+        f(node, "p99_ms") / f(relay, "p99_ms")
+    );
+    println!(
+        "  under_canopy peak RSS {:.1} MB (VmHWM)",
+        f(node, "peak_rss_kib") / 1024.0
+    );
+}
+
+fn main() {
+    let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 7);
+    in_process(&fixture);
+    if !std::env::args().any(|a| a == "--no-dds") {
+        over_dds(&fixture);
+    }
+}

@@ -1,0 +1,212 @@
+//! The `record` node: writes chosen topics to an MCAP bag (rosbag2 conventions) while the robot
+//! drives. `log_time` is the receive time, `publish_time` the writer's source timestamp.
+//!
+//! Parameters: `output` (bag path; `{stamp}` is replaced by the start time, ns), `topics` (map of
+//! topic → ROS type name; the default records the sensor inputs, odometry, `/cmd_vel` and the
+//! Phantom debug topics), `split_size_bytes` and `split_duration_s` (0 = off). Every subscription
+//! is best effort, which matches reliable and best-effort publishers alike. SIGINT/SIGTERM finish
+//! the bag; a SIGKILL loses at most the open chunk (≤ 1 s of data).
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration as StdDuration;
+
+use anyhow::{anyhow, bail, Context as _, Result};
+use phantom_bag::{BagWriter, QosProfile as BagQos, SplitSettings, TopicId, WriterSettings};
+use phantom_msgs::types::{
+    builtin_interfaces::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*, sensor_msgs::*,
+    std_msgs::*,
+};
+use phantom_msgs::{for_each_message_type, RosMessage};
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::ros2::LogLevel;
+use ros2_client::Subscription;
+use serde::Deserialize;
+
+use crate::dds::RosNode;
+use crate::{params, ros_args::RosArgs};
+
+/// Parameters of `record`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordParams {
+    /// Output bag; `{stamp}` becomes the start time in ns.
+    pub output: String,
+    /// Topic → ROS type name to record.
+    pub topics: BTreeMap<String, String>,
+    /// Split into `<stem>_N.mcap` files of at most this many bytes (0: no split by size).
+    pub split_size_bytes: u64,
+    /// Split every this many seconds of log time (0: no split by duration).
+    pub split_duration_s: f64,
+    /// ROS 2's own parameter; accepted so launch files may set it.
+    pub use_sim_time: bool,
+}
+
+impl Default for RecordParams {
+    fn default() -> Self {
+        let topics = [
+            ("/livox/lidar", PointCloud2::TYPE_NAME),
+            ("/bno055/imu", Imu::TYPE_NAME),
+            ("/dlio/odom_node/odom", Odometry::TYPE_NAME),
+            ("/cmd_vel", Twist::TYPE_NAME),
+            ("/phantom/status", StringMsg::TYPE_NAME),
+            ("/phantom/waypoints", Path::TYPE_NAME),
+        ]
+        .into_iter()
+        .map(|(t, ty)| (t.to_owned(), ty.to_owned()))
+        .collect();
+        Self {
+            output: "phantom_{stamp}.mcap".into(),
+            topics,
+            split_size_bytes: 0,
+            split_duration_s: 0.0,
+            use_sim_time: false,
+        }
+    }
+}
+
+/// One recorded topic: a typed subscription whose messages are re-encoded to CDR (lossless for
+/// the supported types, which are the only ones the subscription can decode).
+trait Recorded {
+    fn source(&mut self) -> &mut dyn ros2_client::dds::rustdds::mio1::event::Source;
+    fn drain(&mut self, writer: &mut BagWriter, now_ns: u64) -> Result<usize>;
+}
+
+struct Typed<T: RosMessage> {
+    sub: Subscription<T>,
+    topic: String,
+    id: TopicId,
+}
+
+impl<T: RosMessage> Recorded for Typed<T> {
+    fn source(&mut self) -> &mut dyn ros2_client::dds::rustdds::mio1::event::Source {
+        &mut self.sub
+    }
+
+    fn drain(&mut self, writer: &mut BagWriter, now_ns: u64) -> Result<usize> {
+        let mut n = 0;
+        loop {
+            match self.sub.take() {
+                Ok(Some((msg, info))) => {
+                    let publish_ns = info
+                        .source_timestamp()
+                        .and_then(|t| u64::try_from(t.to_nanos()).ok())
+                        .unwrap_or(now_ns);
+                    let cdr = msg.to_cdr()?;
+                    writer
+                        .write_raw(self.id, &cdr, now_ns, publish_ns)
+                        .with_context(|| format!("writing {}", self.topic))?;
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
+                Err(e) => {
+                    eprintln!(
+                        "record: {}: dropped an undecodable message: {e:?}",
+                        self.topic
+                    );
+                    return Ok(n);
+                }
+            }
+        }
+    }
+}
+
+fn subscribe(
+    ros: &mut RosNode,
+    writer: &mut BagWriter,
+    topic: &str,
+    type_name: &str,
+) -> Result<Box<dyn Recorded>> {
+    let qos = crate::dds::sensor_qos().history(ros2_client::qos::History::KeepLast { depth: 50 });
+    macro_rules! try_type {
+        ($t:ty) => {
+            if type_name == <$t as RosMessage>::TYPE_NAME {
+                let t = ros.topic::<$t>(topic, &qos)?;
+                let sub = ros
+                    .node
+                    .create_subscription::<$t>(&t, None)
+                    .map_err(|e| anyhow!("{topic}: {e:?}"))?;
+                let id = writer.add_topic::<$t>(topic, &[BagQos::sensor_data()])?;
+                return Ok(Box::new(Typed {
+                    sub,
+                    topic: topic.to_owned(),
+                    id,
+                }));
+            }
+        };
+    }
+    for_each_message_type!(try_type);
+    bail!(
+        "{topic}: type {type_name} is not one Phantom can record (supported: {})",
+        phantom_msgs::any::supported_type_names().join(", ")
+    )
+}
+
+/// Runs `record` until SIGINT/SIGTERM.
+pub fn run(argv: Vec<String>) -> Result<()> {
+    let args = RosArgs::parse(argv)?;
+    let node_name = args
+        .node_name
+        .clone()
+        .unwrap_or_else(|| "record".to_owned());
+    let p: RecordParams = params::load(&node_name, &args)?;
+    let mut ros = RosNode::start(&node_name, &args)?;
+    let start_ns = ros.now_ns();
+    let path = PathBuf::from(p.output.replace("{stamp}", &start_ns.to_string()));
+    let settings = WriterSettings {
+        split: SplitSettings {
+            max_bytes: (p.split_size_bytes > 0).then_some(p.split_size_bytes),
+            max_duration_ns: (p.split_duration_s > 0.0)
+                .then_some((p.split_duration_s * 1e9) as u64),
+        },
+        ..WriterSettings::default()
+    };
+    let mut writer = BagWriter::create(&path, settings)
+        .with_context(|| format!("creating {}", path.display()))?;
+    let mut recorded = Vec::new();
+    for (topic, type_name) in &p.topics {
+        recorded.push(subscribe(
+            &mut ros,
+            &mut writer,
+            &args.remap(topic),
+            type_name,
+        )?);
+    }
+    let term = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&term))
+            .context("installing signal handlers")?;
+    }
+    let mut poll = Poll::new()?;
+    for (i, r) in recorded.iter_mut().enumerate() {
+        poll.registry()
+            .register(r.source(), Token(i), Interest::READABLE)?;
+    }
+    ros.log(
+        LogLevel::Info,
+        &format!("recording {} topics to {}", recorded.len(), path.display()),
+    );
+    let mut events = Events::with_capacity(64);
+    let mut total = 0usize;
+    while !term.load(Ordering::Relaxed) {
+        if let Err(e) = poll.poll(&mut events, Some(StdDuration::from_millis(50))) {
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e).context("polling subscriptions");
+            }
+        }
+        let now_ns = ros.now_ns();
+        for r in &mut recorded {
+            total += r.drain(&mut writer, now_ns)?;
+        }
+    }
+    let report = writer.finish()?;
+    ros.log(
+        LogLevel::Info,
+        &format!(
+            "recorded {total} messages to {}: {report:?}",
+            path.display()
+        ),
+    );
+    Ok(())
+}
