@@ -9,5 +9,7 @@ pub mod grid;
 pub mod safety;
 pub mod settings_error;
 pub mod time;
+pub mod twin;
+pub mod world;
 
 pub use settings_error::SettingsError;

@@ -1,0 +1,53 @@
+//! The twin's state, input and the intermediate quantities effects act on.
+use serde::{Deserialize, Serialize};
+
+/// Full planar state: world pose and the body's actual velocities.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TwinState {
+    /// World x of base_link, m.
+    pub x_m: f64,
+    /// World y of base_link, m.
+    pub y_m: f64,
+    /// Heading, rad (not wrapped: a continuous integral of the yaw rate).
+    pub theta_rad: f64,
+    /// Actual forward speed, m/s.
+    pub v_m_s: f64,
+    /// Actual yaw rate, rad/s.
+    pub omega_rad_s: f64,
+}
+
+/// A command (v, ω) as sent on `/cmd_vel`, or an actuator target after the command stage.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TwinInput {
+    /// Forward speed, m/s.
+    pub v_m_s: f64,
+    /// Yaw rate, rad/s.
+    pub omega_rad_s: f64,
+}
+
+impl TwinInput {
+    /// The command `(v_m_s, omega_rad_s)`.
+    pub const fn new(v_m_s: f64, omega_rad_s: f64) -> Self {
+        Self { v_m_s, omega_rad_s }
+    }
+}
+
+/// Time derivative of the velocity states.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Rate {
+    /// dv/dt, m/s².
+    pub dv_m_s2: f64,
+    /// dω/dt, rad/s².
+    pub domega_rad_s2: f64,
+}
+
+/// The body-frame velocity that moves the pose.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BodyVelocity {
+    /// Forward, m/s.
+    pub vx_m_s: f64,
+    /// Leftward (lateral slip), m/s.
+    pub vy_m_s: f64,
+    /// Yaw rate, rad/s.
+    pub omega_rad_s: f64,
+}
