@@ -1,0 +1,2 @@
+//! NMPC benchmark (being written).
+fn main() {}

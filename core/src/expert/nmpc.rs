@@ -1,0 +1,364 @@
+//! The NMPC waypoint follower: reference handling, warm start, braking, around [`Ocp`].
+use super::model::{Input, State};
+use super::ocp::{Ocp, OcpBuildError, Trajectory};
+use super::reference::{RefPoint, ReferenceError, ReferencePath};
+use super::settings::{NmpcSettings, SqpMode};
+use super::status::{BrakeReason, NmpcStatus};
+use crate::settings_error::SettingsError;
+
+/// The robot state the NMPC starts from (odometry: pose and body velocities).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RobotState {
+    /// Position x, m.
+    pub x_m: f64,
+    /// Position y, m.
+    pub y_m: f64,
+    /// Heading, rad (any branch).
+    pub theta_rad: f64,
+    /// Forward speed, m/s.
+    pub v_m_s: f64,
+    /// Yaw rate, rad/s.
+    pub omega_rad_s: f64,
+}
+
+impl RobotState {
+    /// As the model's state vector.
+    pub fn to_array(&self) -> State {
+        [
+            self.x_m,
+            self.y_m,
+            self.theta_rad,
+            self.v_m_s,
+            self.omega_rad_s,
+        ]
+    }
+
+    /// From the model's state vector.
+    pub fn from_array(x: &State) -> Self {
+        Self {
+            x_m: x[0],
+            y_m: x[1],
+            theta_rad: x[2],
+            v_m_s: x[3],
+            omega_rad_s: x[4],
+        }
+    }
+}
+
+/// One step's command and what produced it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NmpcOutput {
+    /// Commanded forward speed, m/s; always finite.
+    pub v_m_s: f64,
+    /// Commanded yaw rate, rad/s; always finite.
+    pub omega_rad_s: f64,
+    /// Solved, or braking and why.
+    pub status: NmpcStatus,
+}
+
+/// Why an [`NmpcExpert`] could not be created.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NmpcError {
+    /// A setting is out of range.
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    /// The QP could not be set up.
+    #[error(transparent)]
+    Build(#[from] OcpBuildError),
+}
+
+/// The NMPC waypoint-following expert. `step` once per control period.
+#[derive(Debug)]
+pub struct NmpcExpert {
+    ocp: Ocp,
+    path: Option<ReferencePath>,
+    cursor: usize,
+    window: Vec<RefPoint>,
+    guess: Option<Trajectory>,
+    last_u: Input,
+    last_t_ns: Option<u64>,
+}
+
+impl NmpcExpert {
+    /// An expert with `settings`, no waypoints yet (it brakes until it has some).
+    pub fn new(settings: &NmpcSettings) -> Result<Self, NmpcError> {
+        settings.validate()?;
+        Ok(Self {
+            ocp: Ocp::new(settings)?,
+            path: None,
+            cursor: 0,
+            window: Vec::with_capacity(settings.horizon + 1),
+            guess: None,
+            last_u: [0.0; 2],
+            last_t_ns: None,
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &NmpcSettings {
+        self.ocp.settings()
+    }
+
+    /// Replaces the path by the polyline through `waypoints` (`[x_m, y_m]`, at least two
+    /// distinct), sampled every `v_ref·dt`; the robot should be near its start (the node
+    /// prepends the robot's position to a goal list for that). Drops the warm start.
+    pub fn set_waypoints(&mut self, waypoints: &[[f64; 2]]) -> Result<(), ReferenceError> {
+        let s = self.ocp.settings();
+        let path = ReferencePath::from_waypoints(waypoints, s.reference_spacing_m(), s.v_ref_m_s)?;
+        self.path = Some(path);
+        self.cursor = 0;
+        self.guess = None;
+        Ok(())
+    }
+
+    /// The sampled path, if any.
+    pub fn path(&self) -> Option<&ReferencePath> {
+        self.path.as_ref()
+    }
+
+    /// The horizon's reference used by the last step (N + 1 samples; empty before one).
+    pub fn reference_window(&self) -> &[RefPoint] {
+        &self.window
+    }
+
+    /// The predicted trajectory of the last successful step.
+    pub fn prediction(&self) -> Option<&Trajectory> {
+        self.guess.as_ref()
+    }
+
+    /// The command for `state` at `t_ns`.
+    pub fn step(&mut self, state: &RobotState, t_ns: u64) -> NmpcOutput {
+        let s = self.ocp.settings().clone();
+        let stale_ns = (s.stale_after_s * 1e9) as u64;
+        if self
+            .last_t_ns
+            .is_some_and(|t| t_ns < t || t_ns - t > stale_ns)
+        {
+            self.guess = None;
+        }
+        self.last_t_ns = Some(t_ns);
+        let x0 = state.to_array();
+        if !x0.iter().all(|v| v.is_finite()) {
+            return self.brake(BrakeReason::NonFiniteState);
+        }
+        let Some(path) = &self.path else {
+            return self.brake(BrakeReason::NoReference);
+        };
+        self.cursor = path.project(x0[0], x0[1], self.cursor, s.projection_lookahead);
+        path.window(self.cursor, s.horizon + 1, x0[2], &mut self.window);
+        let last = path.points().len() - 1;
+        let end = path.points()[last];
+        if self.cursor == last && (x0[0] - end.x_m).hypot(x0[1] - end.y_m) < s.goal_tolerance_m {
+            return self.brake(BrakeReason::GoalReached);
+        }
+        let mut traj = match self.guess.take() {
+            Some(mut g) => {
+                g.shift(self.ocp.model(), s.dt_s, s.integrator_substeps);
+                // Odometry may have wrapped θ since the last step: move the guess with it.
+                let turns = ((x0[2] - g.x[0][2]) / std::f64::consts::TAU).round();
+                if turns != 0.0 {
+                    g.x.iter_mut()
+                        .for_each(|x| x[2] += turns * std::f64::consts::TAU);
+                }
+                g.x[0] = x0;
+                g
+            }
+            None => Trajectory::from_reference(&x0, &self.window),
+        };
+        let (iterations, tol) = match s.mode {
+            SqpMode::Rti => (1, 0.0),
+            SqpMode::Converge => (s.converge_max_iterations, s.converge_step_tolerance),
+        };
+        let outcome = self
+            .ocp
+            .solve(&x0, &self.last_u, &self.window, &mut traj, iterations, tol);
+        if let Some(f) = outcome.failure {
+            return self.brake(BrakeReason::Solver(f));
+        }
+        // The QP honours the bounds to its tolerance; clamp so the output does exactly.
+        let u = self.limit(traj.u[0]);
+        self.last_u = u;
+        self.guess = Some(traj);
+        NmpcOutput {
+            v_m_s: u[0],
+            omega_rad_s: u[1],
+            status: NmpcStatus::Solved(outcome),
+        }
+    }
+
+    /// `u` clamped to the bounds and to the rate limits from the last command.
+    fn limit(&self, u: Input) -> Input {
+        let s = self.ocp.settings();
+        let (dv, dw) = (s.dv_max_m_s(), s.domega_max_rad_s());
+        let v = u[0]
+            .clamp(self.last_u[0] - dv, self.last_u[0] + dv)
+            .clamp(s.v_min_m_s, s.v_max_m_s);
+        let w = u[1]
+            .clamp(self.last_u[1] - dw, self.last_u[1] + dw)
+            .clamp(-s.omega_max_rad_s, s.omega_max_rad_s);
+        [v, w]
+    }
+
+    /// Decelerates both axes toward zero by at most the rate limits; drops the warm start.
+    fn brake(&mut self, reason: BrakeReason) -> NmpcOutput {
+        let s = self.ocp.settings();
+        let toward_zero = |u: f64, du: f64| {
+            if !u.is_finite() {
+                0.0
+            } else {
+                u.signum() * (u.abs() - du).max(0.0)
+            }
+        };
+        let u = [
+            toward_zero(self.last_u[0], s.dv_max_m_s()),
+            toward_zero(self.last_u[1], s.domega_max_rad_s()),
+        ];
+        self.last_u = u;
+        self.guess = None;
+        NmpcOutput {
+            v_m_s: u[0],
+            omega_rad_s: u[1],
+            status: NmpcStatus::Braking(reason),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::expert::model::LagModel;
+    use crate::expert::ocp::ocp_cost;
+    use crate::expert::status::QpFailure;
+
+    const DT_NS: u64 = 200_000_000;
+
+    fn follow(settings: &NmpcSettings, start: State, steps: usize) -> (NmpcExpert, State, f64) {
+        let mut e = NmpcExpert::new(settings).expect("valid");
+        e.set_waypoints(&[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0]])
+            .expect("path");
+        let model = LagModel::new(settings.model.clone());
+        let mut x = start;
+        let mut max_lateral_late: f64 = 0.0;
+        for i in 0..steps {
+            let o = e.step(&RobotState::from_array(&x), i as u64 * DT_NS);
+            assert!(!o.status.is_braking(), "step {i}: {}", o.status);
+            assert!(o.v_m_s.is_finite() && o.omega_rad_s.is_finite());
+            x = model.step(&x, &[o.v_m_s, o.omega_rad_s], settings.dt_s, 4);
+            if (15..25).contains(&i) {
+                max_lateral_late = max_lateral_late.max(x[1].abs());
+            }
+        }
+        (e, x, max_lateral_late)
+    }
+
+    #[test]
+    fn rti_converges_onto_the_path_and_turns_the_corner() {
+        let s = NmpcSettings::default();
+        let (_, x, lateral) = follow(&s, [0.0, 0.4, 0.5, 0.0, 0.0], 40);
+        assert!(lateral < 0.05, "still {lateral} m off the first leg");
+        // 40 steps × 0.2 s × 0.6 m/s = 4.8 m: past the corner, on the second leg.
+        assert!((x[0] - 4.0).abs() < 0.1 && x[1] > 0.3, "at {x:?}");
+    }
+
+    #[test]
+    fn converge_mode_reaches_a_fixed_point() {
+        let s = NmpcSettings {
+            mode: SqpMode::Converge,
+            ..NmpcSettings::default()
+        };
+        let mut e = NmpcExpert::new(&s).expect("valid");
+        e.set_waypoints(&[[0.0, 0.0], [5.0, 1.0]]).expect("path");
+        let o = e.step(
+            &RobotState {
+                x_m: 0.2,
+                y_m: -0.5,
+                theta_rad: 1.0,
+                ..RobotState::default()
+            },
+            0,
+        );
+        let NmpcStatus::Solved(out) = o.status else {
+            panic!("{}", o.status)
+        };
+        assert!(out.converged && out.sqp_iterations > 1, "{out:?}");
+        // One more iteration from the converged point does not lower the cost.
+        let traj = e.prediction().expect("solution").clone();
+        let j = ocp_cost(&s, &[0.0, 0.0], e.reference_window(), &traj);
+        let mut ocp = Ocp::new(&s).expect("qp");
+        let mut again = traj.clone();
+        let window = e.reference_window().to_vec();
+        let r = ocp.solve(&traj.x[0], &[0.0, 0.0], &window, &mut again, 1, 0.0);
+        assert!(r.failure.is_none());
+        let j2 = ocp_cost(&s, &[0.0, 0.0], &window, &again);
+        assert!((j - j2).abs() <= 1e-6 * j, "{j} vs {j2}");
+    }
+
+    #[test]
+    fn brakes_within_rate_limits_without_nan() {
+        let s = NmpcSettings::default();
+        let (mut e, x, _) = follow(&s, [0.0, 0.0, 0.0, 0.0, 0.0], 10);
+        let o = e.step(
+            &RobotState {
+                x_m: f64::NAN,
+                ..RobotState::from_array(&x)
+            },
+            10 * DT_NS,
+        );
+        assert_eq!(o.status, NmpcStatus::Braking(BrakeReason::NonFiniteState));
+        assert!(o.v_m_s >= 0.0 && o.v_m_s.is_finite());
+        let mut v = o.v_m_s;
+        for i in 0..5 {
+            let o = e.step(
+                &RobotState {
+                    theta_rad: f64::INFINITY,
+                    ..RobotState::default()
+                },
+                (11 + i) * DT_NS,
+            );
+            assert!(v - o.v_m_s <= s.dv_max_m_s() + 1e-12);
+            v = o.v_m_s;
+        }
+        assert_eq!(v, 0.0);
+        let mut fresh = NmpcExpert::new(&s).expect("valid");
+        let o = fresh.step(&RobotState::default(), 0);
+        assert_eq!(o.status, NmpcStatus::Braking(BrakeReason::NoReference));
+        assert_eq!((o.v_m_s, o.omega_rad_s), (0.0, 0.0));
+    }
+
+    #[test]
+    fn solver_time_limit_is_a_braking_status() {
+        let s = NmpcSettings {
+            qp_time_limit_s: 1e-9,
+            ..NmpcSettings::default()
+        };
+        let mut e = NmpcExpert::new(&s).expect("valid");
+        e.set_waypoints(&[[0.0, 0.0], [5.0, 0.0]]).expect("path");
+        let o = e.step(&RobotState::default(), 0);
+        assert_eq!(
+            o.status,
+            NmpcStatus::Braking(BrakeReason::Solver(QpFailure::MaxTime))
+        );
+        assert_eq!((o.v_m_s, o.omega_rad_s), (0.0, 0.0));
+    }
+
+    #[test]
+    fn stops_at_the_goal() {
+        let s = NmpcSettings::default();
+        let mut e = NmpcExpert::new(&s).expect("valid");
+        e.set_waypoints(&[[0.0, 0.0], [1.0, 0.0]]).expect("path");
+        let model = LagModel::new(s.model.clone());
+        let mut x = [0.0; 5];
+        let mut last = None;
+        for i in 0..60u64 {
+            let o = e.step(&RobotState::from_array(&x), i * DT_NS);
+            x = model.step(&x, &[o.v_m_s, o.omega_rad_s], s.dt_s, 4);
+            last = Some(o);
+        }
+        let o = last.expect("stepped");
+        assert_eq!(o.status, NmpcStatus::Braking(BrakeReason::GoalReached));
+        assert!(
+            (x[0] - 1.0).abs() < s.goal_tolerance_m && x[3].abs() < 0.01,
+            "{x:?}"
+        );
+    }
+}
