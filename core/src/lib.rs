@@ -7,6 +7,7 @@
 //! named `*_s`.
 pub mod expert;
 pub mod grid;
+pub mod route;
 pub mod safety;
 pub mod settings_error;
 pub mod time;
