@@ -11,7 +11,7 @@ repo=$(cd "$(dirname "$0")/.." && pwd)
 from=""
 if [ "${1:-}" = "--from-target" ]; then from=$2; shift 2; fi
 prefix=${1:?usage: deploy/install.sh [--from-target DIR] PREFIX}
-executables=(phantom under_canopy row_change record)
+executables=(phantom under_canopy row_change waypoint record)
 
 if [ -z "$from" ]; then
   (cd "$repo" && cargo build --release --locked -p phantom --bins)

@@ -102,3 +102,29 @@ impl Drop for RosNode {
         }
     }
 }
+
+impl RosNode {
+    /// A subscription to `name` (already remapped) with `qos`.
+    pub fn subscribe<T: RosMessage>(
+        &mut self,
+        name: &str,
+        qos: &QosProfile,
+    ) -> Result<ros2_client::Subscription<T>> {
+        let topic = self.topic::<T>(name, qos)?;
+        self.node
+            .create_subscription::<T>(&topic, None)
+            .map_err(|e| anyhow!("subscribing to {name}: {e:?}"))
+    }
+
+    /// A publisher on `name` (already remapped) with `qos`.
+    pub fn publisher<T: RosMessage>(
+        &mut self,
+        name: &str,
+        qos: &QosProfile,
+    ) -> Result<ros2_client::Publisher<T>> {
+        let topic = self.topic::<T>(name, qos)?;
+        self.node
+            .create_publisher::<T>(&topic, None)
+            .map_err(|e| anyhow!("publishing on {name}: {e:?}"))
+    }
+}

@@ -6,16 +6,15 @@
 //! (Twist, or TwistStamped with `stamped_cmd_vel`), `/phantom/grid` (OccupancyGrid, max over
 //! height bands), `/phantom/diagnostics` (Float32MultiArray, labelled) and `/phantom/status`
 //! (String, one JSON object per cycle). SIGINT/SIGTERM publish a zero command before exit.
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context as _, Result};
 use phantom_core::grid::GridSettings;
-use phantom_core::safety::{SafetyInput, SafetySettings, VelocityCommand};
+use phantom_core::safety::{SafetyInput, SafetySettings};
 use phantom_msgs::{
-    Float32MultiArray, Header, Imu, MultiArrayDimension, MultiArrayLayout, OccupancyGrid, Odometry,
-    PointCloud2, StringMsg, Time, Twist, TwistStamped, Vector3,
+    Float32MultiArray, Imu, MultiArrayDimension, MultiArrayLayout, OccupancyGrid, Odometry,
+    PointCloud2, StringMsg,
 };
 use phantom_policy::{Policy, Task};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
@@ -23,6 +22,7 @@ use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use crate::{install_layout, params, ros_args::RosArgs};
 
@@ -151,64 +151,20 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
 
     let mut ros = RosNode::start(&node_name, &args)?;
     let sensor = sensor_qos();
-    let cloud_topic = ros.topic::<PointCloud2>(&args.remap("/livox/lidar"), &sensor)?;
-    let imu_topic = ros.topic::<Imu>(&args.remap("/bno055/imu"), &sensor)?;
-    let odom_topic = ros.topic::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor)?;
     let reliable = reliable_qos(10);
+    let (cloud_name, imu_name) = (args.remap("/livox/lidar"), args.remap("/bno055/imu"));
+    let mut cloud_sub = ros.subscribe::<PointCloud2>(&cloud_name, &sensor)?;
+    let mut imu_sub = ros.subscribe::<Imu>(&imu_name, &sensor)?;
+    let mut odom_sub = ros.subscribe::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor)?;
     let cmd_name = args.remap("/cmd_vel");
-    let mut cloud_sub = ros
-        .node
-        .create_subscription::<PointCloud2>(&cloud_topic, None)
-        .map_err(|e| anyhow!("{e:?}"))?;
-    let mut imu_sub = ros
-        .node
-        .create_subscription::<Imu>(&imu_topic, None)
-        .map_err(|e| anyhow!("{e:?}"))?;
-    let mut odom_sub = ros
-        .node
-        .create_subscription::<Odometry>(&odom_topic, None)
-        .map_err(|e| anyhow!("{e:?}"))?;
-    let twist_pub = if p.stamped_cmd_vel {
-        None
-    } else {
-        let t = ros.topic::<Twist>(&cmd_name, &reliable)?;
-        Some(
-            ros.node
-                .create_publisher::<Twist>(&t, None)
-                .map_err(|e| anyhow!("{e:?}"))?,
-        )
-    };
-    let stamped_pub = if p.stamped_cmd_vel {
-        let t = ros.topic::<TwistStamped>(&cmd_name, &reliable)?;
-        Some(
-            ros.node
-                .create_publisher::<TwistStamped>(&t, None)
-                .map_err(|e| anyhow!("{e:?}"))?,
-        )
-    } else {
-        None
-    };
-    let grid_t = ros.topic::<OccupancyGrid>(&args.remap("/phantom/grid"), &reliable_qos(1))?;
-    let grid_pub = ros
-        .node
-        .create_publisher::<OccupancyGrid>(&grid_t, None)
-        .map_err(|e| anyhow!("{e:?}"))?;
-    let diag_t = ros.topic::<Float32MultiArray>(&args.remap("/phantom/diagnostics"), &reliable)?;
-    let diag_pub = ros
-        .node
-        .create_publisher::<Float32MultiArray>(&diag_t, None)
-        .map_err(|e| anyhow!("{e:?}"))?;
-    let status_t = ros.topic::<StringMsg>(&args.remap("/phantom/status"), &reliable)?;
-    let status_pub = ros
-        .node
-        .create_publisher::<StringMsg>(&status_t, None)
-        .map_err(|e| anyhow!("{e:?}"))?;
+    let cmd_pub = CmdVelPublisher::new(&mut ros, &cmd_name, p.stamped_cmd_vel, &p.base_frame)?;
+    let grid_pub =
+        ros.publisher::<OccupancyGrid>(&args.remap("/phantom/grid"), &reliable_qos(1))?;
+    let diag_pub =
+        ros.publisher::<Float32MultiArray>(&args.remap("/phantom/diagnostics"), &reliable)?;
+    let status_pub = ros.publisher::<StringMsg>(&args.remap("/phantom/status"), &reliable)?;
 
-    let term = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&term))
-            .context("installing signal handlers")?;
-    }
+    let term = shutdown_flag()?;
     let mut poll = Poll::new().context("creating the poller")?;
     poll.registry()
         .register(&mut cloud_sub, Token(0), Interest::READABLE)?;
@@ -220,53 +176,13 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
 
     ros.log(LogLevel::Info, &format!(
         "{node_name}: models {} ({:?}, conditioned {}), {rate_hz} Hz, domain {}, cmd_vel on {cmd_name} ({})",
-        dir.display(), config.variant, config.conditioned, ros.domain_id,
-        if p.stamped_cmd_vel { "TwistStamped" } else { "Twist" }
+        dir.display(), config.variant, config.conditioned, ros.domain_id, cmd_pub.kind()
     ));
-    let publish_cmd = |cmd: VelocityCommand, now_ns: u64| -> Result<()> {
-        let twist = Twist {
-            linear: Vector3 {
-                x: cmd.v_m_s,
-                y: 0.0,
-                z: 0.0,
-            },
-            angular: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: cmd.omega_rad_s,
-            },
-        };
-        if let Some(publisher) = &twist_pub {
-            publisher
-                .publish(twist)
-                .map_err(|e| anyhow!("publishing cmd_vel: {e:?}"))?;
-        }
-        if let Some(publisher) = &stamped_pub {
-            let header = Header {
-                stamp: Time::from_nanos(now_ns),
-                frame_id: p.base_frame.clone(),
-            };
-            publisher
-                .publish(TwistStamped { header, twist })
-                .map_err(|e| anyhow!("publishing cmd_vel: {e:?}"))?;
-        }
-        Ok(())
-    };
-
     let period_ns = (1e9 / rate_hz) as u64;
     let mut next_tick_ns = ros.now_ns() + period_ns;
     let mut grid_msg = OccupancyGrid::default();
-    let mut last_error_log: Option<(String, u64)> = None;
+    let mut errors = ThrottledLog::default();
     let layout = diag_layout(pipeline.latent().len().max(1));
-    let mut log_throttled = |ros: &RosNode, msg: String, now_ns: u64| {
-        // The same error at 10 Hz would flood /rosout: say it once a second.
-        let repeat =
-            matches!(&last_error_log, Some((m, t)) if *m == msg && now_ns < t + 1_000_000_000);
-        if !repeat {
-            ros.log(LogLevel::Error, &msg);
-            last_error_log = Some((msg, now_ns));
-        }
-    };
     while !term.load(Ordering::Relaxed) {
         let mut cloud_ready = false;
         let now_ns = ros.now_ns();
@@ -282,18 +198,14 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
                     let recv_ns = ros.now_ns();
                     match pipeline.on_cloud(&cloud, recv_ns) {
                         Ok(()) => cloud_ready = true,
-                        Err(e) => log_throttled(
-                            &ros,
-                            format!("{}: {e}", args.remap("/livox/lidar")),
-                            recv_ns,
-                        ),
+                        Err(e) => errors.error(&ros, format!("{}: {e}", cloud_name), recv_ns),
                     }
                 }
                 Ok(None) => break,
                 Err(e) => {
-                    log_throttled(
+                    errors.error(
                         &ros,
-                        format!("{}: undecodable message: {e:?}", args.remap("/livox/lidar")),
+                        format!("{}: undecodable message: {e:?}", cloud_name),
                         ros.now_ns(),
                     );
                     break;
@@ -305,14 +217,14 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
                 Ok(Some((imu, _))) => {
                     let recv_ns = ros.now_ns();
                     if let Err(e) = pipeline.on_imu(&imu, recv_ns) {
-                        log_throttled(&ros, format!("{}: {e}", args.remap("/bno055/imu")), recv_ns);
+                        errors.error(&ros, format!("{}: {e}", imu_name), recv_ns);
                     }
                 }
                 Ok(None) => break,
                 Err(e) => {
-                    log_throttled(
+                    errors.error(
                         &ros,
-                        format!("{}: undecodable message: {e:?}", args.remap("/bno055/imu")),
+                        format!("{}: undecodable message: {e:?}", imu_name),
                         ros.now_ns(),
                     );
                     break;
@@ -342,9 +254,9 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
         let (cycle, error) = pipeline.tick(now_ns);
         let compute_ms = started.elapsed().as_secs_f64() * 1e3;
         if let Some(e) = error {
-            log_throttled(&ros, e.to_string(), now_ns);
+            errors.error(&ros, e.to_string(), now_ns);
         }
-        publish_cmd(cycle.cmd, now_ns)?;
+        cmd_pub.publish(cycle.cmd, now_ns)?;
         let age = |i| {
             pipeline
                 .safety()
@@ -393,11 +305,8 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
             next_tick_ns = now_ns + period_ns;
         }
     }
-    let zero = pipeline.stop();
-    for _ in 0..3 {
-        publish_cmd(zero, ros.now_ns())?;
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    pipeline.stop();
+    cmd_pub.publish_zero(&ros)?;
     ros.log(
         LogLevel::Info,
         &format!("{node_name}: stopped, zero command sent"),

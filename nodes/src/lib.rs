@@ -10,3 +10,5 @@ pub mod params;
 pub mod pipeline;
 pub mod ros_args;
 pub mod record_node;
+pub mod node_common;
+pub mod waypoint_node;

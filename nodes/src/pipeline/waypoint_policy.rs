@@ -1,0 +1,263 @@
+//! Odometry + waypoints → encoder → frozen decoder → safety: the waypoint-following pipeline.
+//!
+//! The observation is the current waypoint in the robot frame (x forward, y left, m), from
+//! [`phantom_core::route::Route`] — the same builder the simulator's waypoint task uses — plus
+//! the last command for a conditioned decoder. Waypoints arrive as a `nav_msgs/Path` (followed
+//! in order) or a single `geometry_msgs/PoseStamped` goal; either replaces the route. Waypoints
+//! in the odometry frame (or with an empty frame) are used as they are; waypoints in the robot
+//! frame are fixed in the odometry frame at the pose the robot has when they arrive.
+use phantom_core::route::{Pose2, Route, RouteState};
+use phantom_core::safety::{
+    SafetyFilter, SafetyInput, SafetySettings, SafetyStatus, VelocityCommand,
+};
+use phantom_core::SettingsError;
+use phantom_msgs::{Odometry, Path, PoseStamped};
+use phantom_policy::{Policy, PolicyConfig, PolicyError, PolicyOutput, Task, Variant};
+
+/// Settings of the waypoint pipeline.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WaypointPolicySettings {
+    /// Safety filter (requires odometry by default).
+    pub safety: SafetySettings,
+    /// Latent variant the models must be (`lpc`, `vq-lpc`, `direct`).
+    pub variant: String,
+    /// Whether the decoder takes the last action.
+    pub conditioned: bool,
+    /// A waypoint counts as reached within this distance, m.
+    pub tolerance_m: f64,
+    /// The odometry frame (the waypoints' frame).
+    pub odom_frame: String,
+    /// The robot frame.
+    pub base_frame: String,
+}
+
+impl Default for WaypointPolicySettings {
+    fn default() -> Self {
+        Self {
+            safety: SafetySettings {
+                required_inputs: vec![SafetyInput::Odom],
+                ..SafetySettings::default()
+            },
+            variant: "lpc".into(),
+            conditioned: false,
+            tolerance_m: 0.3,
+            odom_frame: "odom".into(),
+            base_frame: "base_link".into(),
+        }
+    }
+}
+
+impl WaypointPolicySettings {
+    /// The model contract this configuration implies.
+    pub fn policy_config(&self) -> Result<PolicyConfig, SettingsError> {
+        let variant = match self.variant.as_str() {
+            "lpc" => Variant::Lpc,
+            "vq-lpc" => Variant::VqLpc,
+            "direct" => Variant::Direct,
+            other => {
+                return Err(SettingsError::new(
+                    "variant",
+                    format!("`{other}` is not lpc, vq-lpc or direct"),
+                ))
+            }
+        };
+        let (obs_dim, obs_layout, obs_units) = if self.conditioned {
+            (
+                4,
+                "waypoint[2],last_action[2]".to_string(),
+                "waypoint:m,last_action:m_s|rad_s".to_string(),
+            )
+        } else {
+            (2, "waypoint[2]".to_string(), "waypoint:m".to_string())
+        };
+        Ok(PolicyConfig {
+            task: Task::Waypoint,
+            variant,
+            conditioned: self.conditioned,
+            obs_dim,
+            obs_layout,
+            obs_units,
+            grid: None,
+            control_rate_hz: None,
+            action_scale: None,
+        })
+    }
+}
+
+/// A waypoint message the pipeline cannot use.
+#[derive(Debug, thiserror::Error)]
+pub enum WaypointError {
+    /// The waypoints are in a frame the pipeline cannot relate to odometry (no tf here).
+    #[error("waypoints in frame `{frame}`: only `{odom}` (or empty) and `{base}` are supported")]
+    Frame {
+        /// Their frame.
+        frame: String,
+        /// The odometry frame.
+        odom: String,
+        /// The robot frame.
+        base: String,
+    },
+    /// Robot-frame waypoints before any odometry.
+    #[error("waypoints in `{0}` arrived before any odometry: cannot place them")]
+    NoPose(String),
+    /// The policy failed.
+    #[error("policy step failed: {0}")]
+    Policy(#[from] PolicyError),
+}
+
+/// One control tick's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WaypointCycle {
+    /// The command to publish.
+    pub cmd: VelocityCommand,
+    /// Why the safety filter changed it, if it did.
+    pub status: SafetyStatus,
+    /// The policy's output before safety, when it ran.
+    pub policy: Option<PolicyOutput>,
+    /// Progress along the route.
+    pub route: RouteState,
+}
+
+/// The pipeline state.
+#[derive(Debug)]
+pub struct WaypointPolicyPipeline {
+    settings: WaypointPolicySettings,
+    policy: Policy,
+    safety: SafetyFilter,
+    route: Route,
+    pose: Option<Pose2>,
+    obs: Vec<f32>,
+    last_cmd: VelocityCommand,
+}
+
+fn pose2(p: &phantom_msgs::Pose) -> Pose2 {
+    Pose2 {
+        x_m: p.position.x,
+        y_m: p.position.y,
+        yaw_rad: p.orientation.yaw(),
+    }
+}
+
+impl WaypointPolicyPipeline {
+    /// Builds the pipeline around a loaded, contract-checked policy.
+    pub fn new(settings: &WaypointPolicySettings, policy: Policy) -> Result<Self, SettingsError> {
+        Ok(Self {
+            safety: SafetyFilter::new(settings.safety.clone())?,
+            obs: vec![0.0; if settings.conditioned { 4 } else { 2 }],
+            settings: settings.clone(),
+            policy,
+            route: Route::default(),
+            pose: None,
+            last_cmd: VelocityCommand::ZERO,
+        })
+    }
+
+    /// The control rate the model states, Hz.
+    pub fn control_rate_hz(&self) -> f32 {
+        self.policy.control_rate_hz()
+    }
+
+    /// The route being followed.
+    pub fn route(&self) -> &Route {
+        &self.route
+    }
+
+    /// Odometry arrived.
+    pub fn on_odom(&mut self, odom: &Odometry, recv_ns: u64) {
+        let p = pose2(&odom.pose.pose);
+        if p.x_m.is_finite() && p.y_m.is_finite() && p.yaw_rad.is_finite() {
+            self.pose = Some(p);
+            self.safety.note_input(SafetyInput::Odom, recv_ns);
+        }
+    }
+
+    fn to_odom(&self, frame: &str, points: Vec<[f64; 2]>) -> Result<Vec<[f64; 2]>, WaypointError> {
+        let s = &self.settings;
+        if frame.is_empty() || frame == s.odom_frame {
+            Ok(points)
+        } else if frame == s.base_frame {
+            let pose = self
+                .pose
+                .ok_or_else(|| WaypointError::NoPose(frame.to_owned()))?;
+            Ok(points.into_iter().map(|p| pose.to_world(p)).collect())
+        } else {
+            Err(WaypointError::Frame {
+                frame: frame.to_owned(),
+                odom: s.odom_frame.clone(),
+                base: s.base_frame.clone(),
+            })
+        }
+    }
+
+    /// A new route (replaces the current one).
+    pub fn set_path(&mut self, path: &Path) -> Result<(), WaypointError> {
+        let points = path
+            .poses
+            .iter()
+            .map(|p| [p.pose.position.x, p.pose.position.y])
+            .collect();
+        self.route = Route::new(
+            self.to_odom(&path.header.frame_id, points)?,
+            self.settings.tolerance_m,
+        );
+        Ok(())
+    }
+
+    /// A single goal (replaces the current route).
+    pub fn set_goal(&mut self, goal: &PoseStamped) -> Result<(), WaypointError> {
+        let points = vec![[goal.pose.position.x, goal.pose.position.y]];
+        self.route = Route::new(
+            self.to_odom(&goal.header.frame_id, points)?,
+            self.settings.tolerance_m,
+        );
+        Ok(())
+    }
+
+    /// One control tick at `now_ns`.
+    pub fn tick(&mut self, now_ns: u64) -> (WaypointCycle, Option<WaypointError>) {
+        let mut error = None;
+        let mut policy = None;
+        let route = self
+            .pose
+            .map_or(RouteState::Idle, |p| self.route.update(&p));
+        let target = self.pose.and_then(|p| self.route.observation(&p));
+        let proposed = match target {
+            Some(w) => {
+                let last = [self.last_cmd.v_m_s as f32, self.last_cmd.omega_rad_s as f32];
+                self.obs[..2].copy_from_slice(&w);
+                if self.settings.conditioned {
+                    self.obs[2..4].copy_from_slice(&last);
+                }
+                match self.policy.step(&self.obs, last) {
+                    Ok(out) => {
+                        policy = Some(out);
+                        VelocityCommand::new(f64::from(out.v_m_s), f64::from(out.omega_rad_s))
+                    }
+                    Err(e) => {
+                        error = Some(WaypointError::Policy(e));
+                        VelocityCommand::ZERO
+                    }
+                }
+            }
+            None => VelocityCommand::ZERO,
+        };
+        let (cmd, status) = self.safety.filter(proposed, now_ns);
+        self.last_cmd = cmd;
+        (
+            WaypointCycle {
+                cmd,
+                status,
+                policy,
+                route,
+            },
+            error,
+        )
+    }
+
+    /// The zero command for shutdown (latches the safety filter).
+    pub fn stop(&mut self) -> VelocityCommand {
+        self.last_cmd = self.safety.stop();
+        self.last_cmd
+    }
+}

@@ -1,0 +1,215 @@
+//! The `waypoint` node: odometry + waypoints → encoder → frozen decoder → safety → `/cmd_vel`.
+//!
+//! Subscribes `/dlio/odom_node/odom` (Odometry, sensor QoS), `/phantom/waypoints`
+//! (nav_msgs/Path, followed in order) and `/goal_pose` (PoseStamped, what RViz and Foxglove
+//! send); publishes `/cmd_vel` and `/phantom/status` (String: one JSON object per cycle with the
+//! route state). SIGINT/SIGTERM publish a zero command before exit.
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context as _, Result};
+use phantom_core::route::RouteState;
+use phantom_msgs::{Odometry, Path, PoseStamped, StringMsg};
+use phantom_policy::Policy;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::ros2::LogLevel;
+use serde::Deserialize;
+
+use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
+use crate::pipeline::waypoint_policy::{WaypointPolicyPipeline, WaypointPolicySettings};
+use crate::{install_layout, params, ros_args::RosArgs};
+
+/// Parameters of `waypoint`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WaypointNodeParams {
+    /// Folder with `encoder.onnx` and `decoder.onnx` (relative: under share/phantom/models).
+    pub model_dir: String,
+    /// Publish TwistStamped instead of Twist.
+    pub stamped_cmd_vel: bool,
+    /// Safety filter (requires odometry by default).
+    pub safety: phantom_core::safety::SafetySettings,
+    /// Latent variant the models must be (`lpc`, `vq-lpc`, `direct`).
+    pub variant: String,
+    /// Whether the decoder takes the last action.
+    pub conditioned: bool,
+    /// A waypoint counts as reached within this distance, m.
+    pub tolerance_m: f64,
+    /// The odometry frame (the waypoints' frame).
+    pub odom_frame: String,
+    /// The robot frame.
+    pub base_frame: String,
+    /// ROS 2's own parameter; accepted so launch files may set it.
+    pub use_sim_time: bool,
+}
+
+impl Default for WaypointNodeParams {
+    fn default() -> Self {
+        let w = WaypointPolicySettings::default();
+        Self {
+            model_dir: "waypoint".into(),
+            stamped_cmd_vel: false,
+            safety: w.safety,
+            variant: w.variant,
+            conditioned: w.conditioned,
+            tolerance_m: w.tolerance_m,
+            odom_frame: w.odom_frame,
+            base_frame: w.base_frame,
+            use_sim_time: false,
+        }
+    }
+}
+
+impl WaypointNodeParams {
+    /// The pipeline's part of the parameters.
+    pub fn pipeline(&self) -> WaypointPolicySettings {
+        WaypointPolicySettings {
+            safety: self.safety.clone(),
+            variant: self.variant.clone(),
+            conditioned: self.conditioned,
+            tolerance_m: self.tolerance_m,
+            odom_frame: self.odom_frame.clone(),
+            base_frame: self.base_frame.clone(),
+        }
+    }
+}
+
+fn state_json(route: &RouteState) -> serde_json::Value {
+    match route {
+        RouteState::Idle => serde_json::json!({"state": "idle"}),
+        RouteState::Following { index, distance_m } => {
+            serde_json::json!({"state": "following", "index": index, "distance_m": distance_m})
+        }
+        RouteState::Done => serde_json::json!({"state": "done"}),
+    }
+}
+
+/// Runs `waypoint` until SIGINT/SIGTERM.
+pub fn run(argv: Vec<String>) -> Result<()> {
+    let args = RosArgs::parse(argv)?;
+    let node_name = args
+        .node_name
+        .clone()
+        .unwrap_or_else(|| "waypoint".to_owned());
+    let p: WaypointNodeParams = params::load(&node_name, &args)?;
+    let settings = p.pipeline();
+    let config = settings.policy_config()?;
+    let dir = install_layout::resolve(&p.model_dir, "models").ok_or_else(|| {
+        anyhow!(
+            "model_dir {:?} not found (searched {:?})",
+            p.model_dir,
+            install_layout::share_dirs()
+        )
+    })?;
+    let policy = Policy::load(
+        &dir.join("encoder.onnx"),
+        &dir.join("decoder.onnx"),
+        &config,
+    )
+    .with_context(|| format!("loading the models in {}", dir.display()))?;
+    let mut pipeline = WaypointPolicyPipeline::new(&settings, policy)?;
+    let rate_hz = f64::from(pipeline.control_rate_hz());
+    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
+        return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
+    }
+    let mut ros = RosNode::start(&node_name, &args)?;
+    let mut odom_sub =
+        ros.subscribe::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?;
+    let mut path_sub =
+        ros.subscribe::<Path>(&args.remap("/phantom/waypoints"), &reliable_qos(5))?;
+    let mut goal_sub = ros.subscribe::<PoseStamped>(&args.remap("/goal_pose"), &reliable_qos(5))?;
+    let cmd_name = args.remap("/cmd_vel");
+    let cmd_pub = CmdVelPublisher::new(&mut ros, &cmd_name, p.stamped_cmd_vel, &p.base_frame)?;
+    let status_pub =
+        ros.publisher::<StringMsg>(&args.remap("/phantom/status"), &reliable_qos(10))?;
+    let term = shutdown_flag()?;
+    let mut poll = Poll::new().context("creating the poller")?;
+    poll.registry()
+        .register(&mut odom_sub, Token(0), Interest::READABLE)?;
+    poll.registry()
+        .register(&mut path_sub, Token(1), Interest::READABLE)?;
+    poll.registry()
+        .register(&mut goal_sub, Token(2), Interest::READABLE)?;
+    let mut events = Events::with_capacity(16);
+    ros.log(
+        LogLevel::Info,
+        &format!(
+            "{node_name}: models {} ({:?}), {rate_hz} Hz, domain {}, cmd_vel on {cmd_name} ({})",
+            dir.display(),
+            config.variant,
+            ros.domain_id,
+            cmd_pub.kind()
+        ),
+    );
+    let period_ns = (1e9 / rate_hz) as u64;
+    let mut next_tick_ns = ros.now_ns() + period_ns;
+    let mut errors = ThrottledLog::default();
+    let mut last_state = RouteState::Idle;
+    while !term.load(Ordering::Relaxed) {
+        let wait = Duration::from_nanos(next_tick_ns.saturating_sub(ros.now_ns()).min(50_000_000));
+        if let Err(e) = poll.poll(&mut events, Some(wait)) {
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e).context("polling subscriptions");
+            }
+        }
+        while let Ok(Some((odom, _))) = odom_sub.take() {
+            pipeline.on_odom(&odom, ros.now_ns());
+        }
+        while let Ok(Some((path, _))) = path_sub.take() {
+            match pipeline.set_path(&path) {
+                Ok(()) => ros.log(
+                    LogLevel::Info,
+                    &format!(
+                        "new route: {} waypoints",
+                        pipeline.route().waypoints().len()
+                    ),
+                ),
+                Err(e) => errors.error(&ros, e.to_string(), ros.now_ns()),
+            }
+        }
+        while let Ok(Some((goal, _))) = goal_sub.take() {
+            match pipeline.set_goal(&goal) {
+                Ok(()) => ros.log(LogLevel::Info, "new goal"),
+                Err(e) => errors.error(&ros, e.to_string(), ros.now_ns()),
+            }
+        }
+        let now_ns = ros.now_ns();
+        if now_ns < next_tick_ns {
+            continue;
+        }
+        let started = Instant::now();
+        let (cycle, error) = pipeline.tick(now_ns);
+        let compute_ms = started.elapsed().as_secs_f64() * 1e3;
+        if let Some(e) = error {
+            errors.error(&ros, e.to_string(), now_ns);
+        }
+        cmd_pub.publish(cycle.cmd, now_ns)?;
+        if cycle.route == RouteState::Done && last_state != RouteState::Done {
+            ros.log(LogLevel::Info, "route done");
+        }
+        last_state = cycle.route;
+        let status = serde_json::json!({
+            "t_ns": now_ns,
+            "route": state_json(&cycle.route),
+            "policy": cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]),
+            "cmd": [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
+            "safety": cycle.status.to_string(),
+            "compute_ms": compute_ms,
+        });
+        let _ = status_pub.publish(StringMsg {
+            data: status.to_string(),
+        });
+        next_tick_ns += period_ns;
+        if next_tick_ns <= now_ns {
+            next_tick_ns = now_ns + period_ns;
+        }
+    }
+    pipeline.stop();
+    cmd_pub.publish_zero(&ros)?;
+    ros.log(
+        LogLevel::Info,
+        &format!("{node_name}: stopped, zero command sent"),
+    );
+    Ok(())
+}
