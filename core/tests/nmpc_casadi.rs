@@ -90,7 +90,7 @@ fn traj_json(t: &Trajectory) -> (Value, Value) {
 /// A random polyline: three segments of 1..3 m, each turning up to ±100° from the last.
 fn random_waypoints(rng: &mut Rng) -> Vec<[f64; 2]> {
     let mut wp = vec![[0.0, 0.0]];
-    let mut heading = rng.uniform(-3.14, 3.14);
+    let mut heading = rng.uniform(-std::f64::consts::PI, std::f64::consts::PI);
     for _ in 0..3 {
         let len = rng.uniform(1.0, 3.0);
         let last = wp[wp.len() - 1];

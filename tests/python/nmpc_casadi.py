@@ -84,14 +84,17 @@ def build(s, solver):
     lb = [s["v_min_m_s"], -s["omega_max_rad_s"]]
     ub = [s["v_max_m_s"], s["omega_max_rad_s"]]
     du = [s["max_accel_m_s2"] * s["dt_s"], s["max_angular_accel_rad_s2"] * s["dt_s"]]
-    opti.subject_to(Z[0] == (ca.vertcat(x0p, upp) if aug else x0p))
+    # Per stage: the gap-closing constraint first, then the stage's path constraints (the
+    # order fatrop's structure detection needs; the other solvers do not care).
     for k in range(n):
+        nxt = ca.vertcat(*model_step(s, Z[k][:5], U[k]))
+        opti.subject_to(Z[k + 1] == (ca.vertcat(nxt, U[k]) if aug else nxt))
+        if k == 0:
+            opti.subject_to(Z[0] == (ca.vertcat(x0p, upp) if aug else x0p))
         prev = Z[k][5:7] if aug else (upp if k == 0 else U[k - 1])
         for j in range(2):
             opti.subject_to(opti.bounded(lb[j], U[k][j], ub[j]))
             opti.subject_to(opti.bounded(-du[j], U[k][j] - prev[j], du[j]))
-        nxt = ca.vertcat(*model_step(s, Z[k][:5], U[k]))
-        opti.subject_to(Z[k + 1] == (ca.vertcat(nxt, U[k]) if aug else nxt))
     ref = [R[:, k] for k in range(n + 1)]
     opti.minimize(cost(s, upp, ref, X, U))
     quiet = {"print_time": False, "expand": True, "error_on_fail": False}
@@ -99,7 +102,7 @@ def build(s, solver):
         opts = {"print_level": 0, "sb": "yes", "tol": 1e-10, "acceptable_tol": 1e-9}
         opti.solver("ipopt", quiet, opts)
     elif solver == "fatrop":
-        opti.solver("fatrop", {**quiet, "structure_detection": "auto", "fatrop.print_level": 0, "fatrop.tol": 1e-8})
+        opti.solver("fatrop", {**quiet, "structure_detection": "auto"}, {"print_level": 0, "tol": 1e-8})
     elif solver == "rti":
         opti.solver(
             "sqpmethod",
