@@ -8,6 +8,7 @@ pub mod grid_policy_node;
 pub mod install_layout;
 pub mod params;
 pub mod pipeline;
+pub mod replay;
 pub mod ros_args;
 pub mod record_node;
 pub mod node_common;

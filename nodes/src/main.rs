@@ -4,6 +4,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bag_cmd;
+mod replay_cmd;
 mod self_check;
 
 /// Phantom: under-canopy navigation for small agricultural rovers.
@@ -19,6 +20,8 @@ enum Command {
     /// Inspect MCAP bags.
     #[command(subcommand)]
     Bag(bag_cmd::BagCommand),
+    /// Replays a bag through a node's pipeline on bag time; writes its outputs and a report.
+    Replay(replay_cmd::ReplayArgs),
     /// Checks the built-in message types against their vendored definitions and round-trips a
     /// Livox cloud through CDR and the point view (no robot, no ROS install needed).
     SelfCheck,
@@ -28,6 +31,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bag(cmd) => bag_cmd::run(cmd),
+        Command::Replay(args) => replay_cmd::run(args),
         Command::SelfCheck => self_check::run(),
     };
     match result {

@@ -1,0 +1,15 @@
+//! Offline evaluation by bag replay: a recorded run goes through the same
+//! [`GridPolicyPipeline`](crate::pipeline::grid_policy::GridPolicyPipeline) the live node runs,
+//! with bag time as the clock, and what it would have done is written to a bag and a report.
+//!
+//! - [`schedule`]: when the pipeline ticks (the recorded node's own tick times when the bag has
+//!   them, else a fixed grid at the model's control rate).
+//! - [`engine`]: reads the bag in log-time order, feeds the pipeline, writes the output bag.
+//! - [`report`]: agreement with the recorded commands, histograms, gaps, staleness, OOD.
+//! - [`ood`]: the out-of-distribution rate of the replayed commands.
+//! - [`plots`]: the report's PNGs and `report.html`.
+pub mod engine;
+pub mod ood;
+pub mod plots;
+pub mod report;
+pub mod schedule;

@@ -1,0 +1,185 @@
+//! `phantom replay BAG --node under_canopy --out OUT.mcap [--report DIR]`: a recorded run
+//! through the live node's pipeline, on bag time, as fast as the CPU allows.
+use std::path::PathBuf;
+
+use anyhow::{anyhow, Context, Result};
+use clap::{Args, ValueEnum};
+use phantom::grid_policy_node::GridPolicyNodeParams;
+use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom::replay::engine::{self, ReplaySettings, ReplayTopics};
+use phantom::replay::plots;
+use phantom::replay::report::{Report, ReportSettings, Timing};
+use phantom::ros_args::RosArgs;
+use phantom::{install_layout, params};
+use phantom_bag::WriterSettings;
+use phantom_policy::{Policy, Task};
+
+/// Nodes whose pipeline can be replayed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[value(rename_all = "snake_case")]
+pub enum ReplayNode {
+    /// Under-canopy row following (grid → encoder → decoder → safety).
+    UnderCanopy,
+    /// Row change (same pipeline, its own model).
+    RowChange,
+}
+
+impl ReplayNode {
+    fn name(self) -> &'static str {
+        match self {
+            Self::UnderCanopy => "under_canopy",
+            Self::RowChange => "row_change",
+        }
+    }
+    fn task(self) -> Task {
+        match self {
+            Self::UnderCanopy => Task::UnderCanopy,
+            Self::RowChange => Task::RowChange,
+        }
+    }
+}
+
+/// Replays a bag through a node's pipeline with the bag's time as the clock, and writes a bag
+/// with the inputs plus the replayed outputs (/phantom/replay/{cmd_vel,grid,diagnostics,status}).
+///
+/// Ticks: at the recorded node's own tick times (`t_ns` of /phantom/status) when the bag has
+/// them, else at the recorded /cmd_vel times, else every control period from the first input.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The MCAP bag to replay.
+    pub bag: PathBuf,
+    /// Node whose pipeline runs (`waypoint` and `nmpc_expert` do not exist yet).
+    #[arg(long, value_enum)]
+    pub node: ReplayNode,
+    /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Model folder (encoder.onnx + decoder.onnx); overrides the params' `model_dir`.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Output bag.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write report.json, timing.json, PNGs and report.html into this folder.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Tick every control period from the first input even when recorded tick times exist.
+    #[arg(long)]
+    pub fixed_rate: bool,
+    /// Length of the report's agreement segments, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub segment_s: f64,
+    /// Recorded command topic to compare with.
+    #[arg(long, default_value = "/cmd_vel")]
+    pub recorded_cmd: String,
+}
+
+/// Runs `phantom replay`.
+pub fn run(a: ReplayArgs) -> Result<()> {
+    if a.out == a.bag {
+        return Err(anyhow!("--out is the input bag"));
+    }
+    let node = a.node.name();
+    let ros_args = RosArgs {
+        params_files: a.params.iter().cloned().collect(),
+        ..RosArgs::default()
+    };
+    let mut p: GridPolicyNodeParams = params::load(node, &ros_args)?;
+    if let Some(m) = &a.model {
+        p.model_dir = m.display().to_string();
+    }
+    if p.model_dir.is_empty() {
+        p.model_dir = node.to_owned();
+    }
+    let settings = GridPolicySettings {
+        grid: p.grid.clone(),
+        safety: p.safety.clone(),
+        variant: p.variant.clone(),
+        conditioned: p.conditioned,
+    };
+    let config = settings.policy_config(a.node.task())?;
+    let dir = install_layout::resolve(&p.model_dir, "models").ok_or_else(|| {
+        anyhow!(
+            "model_dir {:?} not found (searched {:?})",
+            p.model_dir,
+            install_layout::share_dirs()
+        )
+    })?;
+    let policy = Policy::load(
+        &dir.join("encoder.onnx"),
+        &dir.join("decoder.onnx"),
+        &config,
+    )
+    .with_context(|| format!("loading the models in {}", dir.display()))?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
+    let replay_settings = ReplaySettings {
+        node: node.to_owned(),
+        topics: ReplayTopics {
+            recorded_cmd: a.recorded_cmd.clone(),
+            ..ReplayTopics::default()
+        },
+        safety: p.safety.clone(),
+        stamped_cmd_vel: p.stamped_cmd_vel,
+        base_frame: p.base_frame.clone(),
+        write_grid: p.publish_grid,
+        force_fixed_rate: a.fixed_rate,
+        writer: WriterSettings::default(),
+    };
+    let outcome = engine::replay(&mut pipeline, &a.bag, &a.out, &replay_settings)
+        .with_context(|| format!("replaying {}", a.bag.display()))?;
+    for d in &outcome.damage {
+        eprintln!("phantom: warning: {d}");
+    }
+    let timing = Timing::of(&outcome);
+    eprintln!(
+        "phantom: replayed {:.2} s of bag ({} messages, {} ticks) in {:.3} s: {:.1}× real time; \
+         compute per cycle p50 {:.3} ms, p99 {:.3} ms",
+        timing.bag_s,
+        outcome.messages_in,
+        outcome.ticks.len(),
+        timing.wall_s,
+        timing.realtime_factor,
+        timing.p50_ms,
+        timing.p99_ms
+    );
+    eprintln!("phantom: wrote {}", a.out.display());
+    if let Some(dir) = &a.report {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let report_settings = ReportSettings {
+            segment_s: a.segment_s,
+            limits: [p.safety.max_v_m_s, p.safety.max_omega_rad_s],
+            ..ReportSettings::default()
+        };
+        let report = Report::build(
+            &outcome,
+            &a.bag.display().to_string(),
+            node,
+            &report_settings,
+        );
+        let write = |name: &str, text: String| {
+            let path = dir.join(name);
+            std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+        };
+        write("report.json", serde_json::to_string_pretty(&report)? + "\n")?;
+        write("timing.json", serde_json::to_string_pretty(&timing)? + "\n")?;
+        let (images, note) = match plots::draw(dir, &outcome, &report) {
+            Ok(images) => (images, None),
+            Err(e) => {
+                eprintln!("phantom: warning: {e}");
+                (Vec::new(), Some(e.to_string()))
+            }
+        };
+        write(
+            "report.html",
+            plots::html(&report, &timing, &images, note.as_deref()),
+        )?;
+        if let Some(ag) = &report.agreement {
+            eprintln!(
+                "phantom: vs {}: {} pairs, RMSE v {:.4} m/s, ω {:.4} rad/s, {} bit-identical",
+                a.recorded_cmd, ag.pairs, ag.rmse_v_m_s, ag.rmse_omega_rad_s, ag.identical
+            );
+        }
+        eprintln!("phantom: report in {}", dir.join("report.html").display());
+    }
+    Ok(())
+}
