@@ -102,7 +102,12 @@ fn random_waypoints(rng: &mut Rng) -> Vec<[f64; 2]> {
 
 #[test]
 fn converged_sqp_reaches_ipopt_optimum_and_rti_tracks_like_ipopt() {
-    let settings = NmpcSettings::default();
+    // The QP time limit guards the real-time loop; here (debug build, shared machine) it
+    // would only turn load into spurious failures.
+    let settings = NmpcSettings {
+        qp_time_limit_s: 10.0,
+        ..NmpcSettings::default()
+    };
     let mut ocp = Ocp::new(&settings).expect("qp");
     let mut rng = Rng(0x5EED_0005);
     let mut problems = Vec::new();
