@@ -13,3 +13,5 @@ pub mod ros_args;
 pub mod record_node;
 pub mod node_common;
 pub mod waypoint_node;
+pub mod sim;
+pub mod sim_cmd;

@@ -25,6 +25,8 @@ enum Command {
     /// Checks the built-in message types against their vendored definitions and round-trips a
     /// Livox cloud through CDR and the point view (no robot, no ROS install needed).
     SelfCheck,
+    /// Runs the experts (NMPC, row change) in the twin and writes demonstration bags.
+    Sim(phantom::sim_cmd::SimArgs),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +35,7 @@ fn main() -> ExitCode {
         Command::Bag(cmd) => bag_cmd::run(cmd),
         Command::Replay(args) => replay_cmd::run(args),
         Command::SelfCheck => self_check::run(),
+        Command::Sim(args) => phantom::sim_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,156 @@
+//! Writes episodes to a bag in the demonstration format (see the module docs of `sim`).
+use phantom_bag::{BagError, BagWriter, QosProfile};
+use phantom_msgs::{
+    Header, Imu, Odometry, Path, Point, Pose, PoseStamped, PoseWithCovariance, Quaternion,
+    StringMsg, Time, Twist, TwistWithCovariance, Vector3,
+};
+
+use super::episode::{Episode, EpisodeEnd, ExpertSpec};
+
+/// Topic names of a demonstration bag.
+pub mod topics {
+    /// The reference the expert follows.
+    pub const REFERENCE: &str = "/phantom/reference";
+    /// Odometry (odom → base_link).
+    pub const ODOM: &str = "/dlio/odom_node/odom";
+    /// IMU (orientation and gyro from the twin).
+    pub const IMU: &str = "/bno055/imu";
+    /// The expert's command.
+    pub const CMD_VEL: &str = "/cmd_vel";
+    /// One JSON object per episode: expert, config, seed, episode, end.
+    pub const EPISODE: &str = "/phantom/episode";
+}
+
+fn header(t_ns: u64, frame: &str) -> Header {
+    Header {
+        stamp: Time::from_nanos(t_ns),
+        frame_id: frame.to_owned(),
+    }
+}
+
+/// Adds the demonstration topics with the QoS the field recorder offers.
+pub fn add_topics(w: &mut BagWriter) -> Result<(), BagError> {
+    w.add_topic::<Path>(topics::REFERENCE, &[QosProfile::reliable()])?;
+    w.add_topic::<Odometry>(topics::ODOM, &[QosProfile::sensor_data()])?;
+    w.add_topic::<Imu>(topics::IMU, &[QosProfile::sensor_data()])?;
+    w.add_topic::<Twist>(topics::CMD_VEL, &[QosProfile::reliable()])?;
+    w.add_topic::<StringMsg>(topics::EPISODE, &[QosProfile::reliable()])?;
+    Ok(())
+}
+
+/// Writes episode `index` starting at bag time `t0_ns`; returns the time after its last sample.
+pub fn write_episode(
+    w: &mut BagWriter,
+    spec: &ExpertSpec,
+    seed: u64,
+    index: usize,
+    ep: &Episode,
+    t0_ns: u64,
+) -> Result<u64, BagError> {
+    let info = serde_json::json!({
+        "expert": spec.kind(),
+        "config": spec.config(),
+        "seed": seed,
+        "episode": index,
+        "end": match ep.end { EpisodeEnd::Done => "done", EpisodeEnd::TimedOut => "timed_out" },
+        "samples": ep.samples.len(),
+    });
+    w.write(
+        topics::EPISODE,
+        &StringMsg {
+            data: info.to_string(),
+        },
+        t0_ns,
+        t0_ns,
+    )?;
+    let path = Path {
+        header: header(t0_ns, "odom"),
+        poses: ep
+            .reference
+            .iter()
+            .map(|p| PoseStamped {
+                header: header(t0_ns, "odom"),
+                pose: Pose {
+                    position: Point {
+                        x: p[0],
+                        y: p[1],
+                        z: 0.0,
+                    },
+                    orientation: Quaternion::default(),
+                },
+            })
+            .collect(),
+    };
+    w.write(topics::REFERENCE, &path, t0_ns, t0_ns)?;
+    let mut end = t0_ns;
+    for s in &ep.samples {
+        let t = t0_ns + s.t_ns;
+        let q = Quaternion::from_yaw(s.state.theta_rad);
+        let odom = Odometry {
+            header: header(t, "odom"),
+            child_frame_id: "base_link".into(),
+            pose: PoseWithCovariance {
+                pose: Pose {
+                    position: Point {
+                        x: s.state.x_m,
+                        y: s.state.y_m,
+                        z: 0.0,
+                    },
+                    orientation: q,
+                },
+                covariance: [0.0; 36],
+            },
+            twist: TwistWithCovariance {
+                twist: Twist {
+                    linear: Vector3 {
+                        x: s.state.v_m_s,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: Vector3 {
+                        x: 0.0,
+                        y: 0.0,
+                        z: s.state.omega_rad_s,
+                    },
+                },
+                covariance: [0.0; 36],
+            },
+        };
+        w.write(topics::ODOM, &odom, t, t)?;
+        let imu = Imu {
+            header: header(t, "imu_link"),
+            orientation: q,
+            angular_velocity: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: s.state.omega_rad_s,
+            },
+            linear_acceleration: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 9.80665,
+            },
+            ..Imu::default()
+        };
+        w.write(topics::IMU, &imu, t, t)?;
+        if s.new_cmd {
+            // The command was issued at the start of this step.
+            let t_cmd = t.saturating_sub(20_000_000);
+            let twist = Twist {
+                linear: Vector3 {
+                    x: s.cmd.v_m_s,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                angular: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: s.cmd.omega_rad_s,
+                },
+            };
+            w.write(topics::CMD_VEL, &twist, t_cmd, t_cmd)?;
+        }
+        end = t;
+    }
+    Ok(end)
+}
