@@ -15,3 +15,5 @@ pub mod node_common;
 pub mod waypoint_node;
 pub mod sim;
 pub mod sim_cmd;
+pub mod nmpc_expert_node;
+pub mod twin_node;

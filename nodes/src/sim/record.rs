@@ -28,6 +28,27 @@ fn header(t_ns: u64, frame: &str) -> Header {
     }
 }
 
+/// The reference as a nav_msgs/Path in `odom`.
+pub fn reference_msg(points: &[[f64; 2]], t_ns: u64) -> Path {
+    Path {
+        header: header(t_ns, "odom"),
+        poses: points
+            .iter()
+            .map(|p| PoseStamped {
+                header: header(t_ns, "odom"),
+                pose: Pose {
+                    position: Point {
+                        x: p[0],
+                        y: p[1],
+                        z: 0.0,
+                    },
+                    orientation: Quaternion::default(),
+                },
+            })
+            .collect(),
+    }
+}
+
 /// Adds the demonstration topics with the QoS the field recorder offers.
 pub fn add_topics(w: &mut BagWriter) -> Result<(), BagError> {
     w.add_topic::<Path>(topics::REFERENCE, &[QosProfile::reliable()])?;
@@ -63,24 +84,7 @@ pub fn write_episode(
         t0_ns,
         t0_ns,
     )?;
-    let path = Path {
-        header: header(t0_ns, "odom"),
-        poses: ep
-            .reference
-            .iter()
-            .map(|p| PoseStamped {
-                header: header(t0_ns, "odom"),
-                pose: Pose {
-                    position: Point {
-                        x: p[0],
-                        y: p[1],
-                        z: 0.0,
-                    },
-                    orientation: Quaternion::default(),
-                },
-            })
-            .collect(),
-    };
+    let path = reference_msg(&ep.reference, t0_ns);
     w.write(topics::REFERENCE, &path, t0_ns, t0_ns)?;
     let mut end = t0_ns;
     for s in &ep.samples {

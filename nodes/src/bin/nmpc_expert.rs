@@ -1,0 +1,12 @@
+//! `ros2 run phantom nmpc_expert`.
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    match phantom::nmpc_expert_node::run(std::env::args().skip(1).collect()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("nmpc_expert: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,254 @@
+//! The `nmpc_expert` node: drives the robot with the NMPC along waypoints and records the
+//! demonstration. Waypoints come from the `waypoints` parameter (list of [x, y] in `odom`) or a
+//! nav_msgs/Path on `/phantom/waypoints` (which replaces them), as the `waypoint` node takes
+//! them. It publishes `/cmd_vel` at the configuration's `dt_s` and `/phantom/reference` (Path)
+//! when the route changes, and, with `output` set, records `/dlio/odom_node/odom`,
+//! `/bno055/imu`, `/cmd_vel`, `/phantom/reference` and `/phantom/episode` (expert and
+//! configuration id) in exactly the format `phantom sim` writes.
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use anyhow::{anyhow, Context as _, Result};
+use phantom_bag::{BagWriter, WriterSettings};
+use phantom_core::expert::{NmpcExpert, NmpcExpertParams, NmpcSettings, RobotState};
+use phantom_core::safety::{SafetyFilter, SafetyInput, SafetySettings, VelocityCommand};
+use phantom_msgs::{Imu, Odometry, Path, StringMsg, Twist, Vector3};
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::ros2::LogLevel;
+use serde::Deserialize;
+
+use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
+use crate::sim::record::{self, topics};
+use crate::{params, ros_args::RosArgs};
+
+/// Parameters of `nmpc_expert` (`params/nmpc_expert.yaml`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NmpcNodeParams {
+    /// Which configuration drives.
+    pub config: String,
+    /// Named configurations.
+    pub configs: BTreeMap<String, NmpcSettings>,
+    /// Waypoints in `odom`, followed in order (a Path on /phantom/waypoints replaces them).
+    pub waypoints: Vec<[f64; 2]>,
+    /// Demonstration bag to record (`{stamp}` becomes the start time); empty: do not record.
+    pub output: String,
+    /// Publish TwistStamped instead of Twist.
+    pub stamped_cmd_vel: bool,
+    /// The robot frame.
+    pub base_frame: String,
+    /// Safety filter (requires odometry by default).
+    pub safety: SafetySettings,
+    /// ROS 2's own parameter; accepted so launch files may set it.
+    pub use_sim_time: bool,
+}
+
+impl Default for NmpcNodeParams {
+    fn default() -> Self {
+        let e = NmpcExpertParams::default();
+        Self {
+            config: e.config,
+            configs: e.configs,
+            waypoints: Vec::new(),
+            output: String::new(),
+            stamped_cmd_vel: false,
+            base_frame: "base_link".into(),
+            safety: SafetySettings {
+                required_inputs: vec![SafetyInput::Odom],
+                ..SafetySettings::default()
+            },
+            use_sim_time: false,
+        }
+    }
+}
+
+fn robot_state(o: &Odometry) -> RobotState {
+    RobotState {
+        x_m: o.pose.pose.position.x,
+        y_m: o.pose.pose.position.y,
+        theta_rad: o.pose.pose.orientation.yaw(),
+        v_m_s: o.twist.twist.linear.x,
+        omega_rad_s: o.twist.twist.angular.z,
+    }
+}
+
+/// Runs `nmpc_expert` until SIGINT/SIGTERM.
+pub fn run(argv: Vec<String>) -> Result<()> {
+    let args = RosArgs::parse(argv)?;
+    let node_name = args
+        .node_name
+        .clone()
+        .unwrap_or_else(|| "nmpc_expert".to_owned());
+    let p: NmpcNodeParams = params::load(&node_name, &args)?;
+    let expert_params = NmpcExpertParams {
+        config: p.config.clone(),
+        configs: p.configs.clone(),
+    };
+    expert_params
+        .validate()
+        .map_err(|e| anyhow!("parameters of {node_name}: {e}"))?;
+    let settings = expert_params
+        .selected()
+        .cloned()
+        .ok_or_else(|| anyhow!("no configuration {}", p.config))?;
+    let mut expert = NmpcExpert::new(&settings).map_err(|e| anyhow!("{e}"))?;
+    let mut safety = SafetyFilter::new(p.safety.clone())?;
+    let mut ros = RosNode::start(&node_name, &args)?;
+    let mut odom_sub = ros.subscribe::<Odometry>(&args.remap(topics::ODOM), &sensor_qos())?;
+    let mut imu_sub = ros.subscribe::<Imu>(&args.remap(topics::IMU), &sensor_qos())?;
+    let mut path_sub =
+        ros.subscribe::<Path>(&args.remap("/phantom/waypoints"), &reliable_qos(5))?;
+    let cmd_pub = CmdVelPublisher::new(
+        &mut ros,
+        &args.remap(topics::CMD_VEL),
+        p.stamped_cmd_vel,
+        &p.base_frame,
+    )?;
+    let ref_pub = ros.publisher::<Path>(&args.remap(topics::REFERENCE), &reliable_qos(1))?;
+    let mut writer = if p.output.is_empty() {
+        None
+    } else {
+        let path = PathBuf::from(p.output.replace("{stamp}", &ros.now_ns().to_string()));
+        let mut w = BagWriter::create(&path, WriterSettings::default())
+            .with_context(|| format!("creating {}", path.display()))?;
+        record::add_topics(&mut w)?;
+        Some(w)
+    };
+    let term = shutdown_flag()?;
+    let mut poll = Poll::new()?;
+    poll.registry()
+        .register(&mut odom_sub, Token(0), Interest::READABLE)?;
+    poll.registry()
+        .register(&mut imu_sub, Token(1), Interest::READABLE)?;
+    poll.registry()
+        .register(&mut path_sub, Token(2), Interest::READABLE)?;
+    let mut events = Events::with_capacity(16);
+    let mut errors = ThrottledLog::default();
+    let mut episode = 0usize;
+    let mut set_route = |expert: &mut NmpcExpert,
+                         points: &[[f64; 2]],
+                         ros: &RosNode,
+                         writer: &mut Option<BagWriter>|
+     -> Result<()> {
+        expert
+            .set_waypoints(points)
+            .map_err(|e| anyhow!("waypoints: {e}"))?;
+        let now = ros.now_ns();
+        let path = record::reference_msg(points, now);
+        let _ = ref_pub.publish(path.clone());
+        if let Some(w) = writer.as_mut() {
+            let info = serde_json::json!({"expert": "nmpc", "config": p.config, "episode": episode, "source": "nmpc_expert"});
+            w.write(
+                topics::EPISODE,
+                &StringMsg {
+                    data: info.to_string(),
+                },
+                now,
+                now,
+            )?;
+            w.write(topics::REFERENCE, &path, now, now)?;
+        }
+        episode += 1;
+        ros.log(
+            LogLevel::Info,
+            &format!("route of {} waypoints ({})", points.len(), p.config),
+        );
+        Ok(())
+    };
+    if !p.waypoints.is_empty() {
+        set_route(&mut expert, &p.waypoints, &ros, &mut writer)?;
+    }
+    ros.log(
+        LogLevel::Info,
+        &format!(
+            "nmpc_expert: config {} (dt {} s, N {}), domain {}",
+            p.config, settings.dt_s, settings.horizon, ros.domain_id
+        ),
+    );
+    let period_ns = (settings.dt_s * 1e9) as u64;
+    let mut next_tick_ns = ros.now_ns() + period_ns;
+    let mut state: Option<RobotState> = None;
+    while !term.load(Ordering::Relaxed) {
+        let wait = Duration::from_nanos(next_tick_ns.saturating_sub(ros.now_ns()).min(50_000_000));
+        if let Err(e) = poll.poll(&mut events, Some(wait)) {
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e).context("polling subscriptions");
+            }
+        }
+        while let Ok(Some((odom, info))) = odom_sub.take() {
+            let now = ros.now_ns();
+            state = Some(robot_state(&odom));
+            safety.note_input(SafetyInput::Odom, now);
+            if let Some(w) = writer.as_mut() {
+                let src = info
+                    .source_timestamp()
+                    .and_then(|t| u64::try_from(t.to_nanos()).ok())
+                    .unwrap_or(now);
+                w.write(topics::ODOM, &odom, now, src)?;
+            }
+        }
+        while let Ok(Some((imu, info))) = imu_sub.take() {
+            let now = ros.now_ns();
+            safety.note_input(SafetyInput::Imu, now);
+            if let Some(w) = writer.as_mut() {
+                let src = info
+                    .source_timestamp()
+                    .and_then(|t| u64::try_from(t.to_nanos()).ok())
+                    .unwrap_or(now);
+                w.write(topics::IMU, &imu, now, src)?;
+            }
+        }
+        while let Ok(Some((path, _))) = path_sub.take() {
+            let points: Vec<[f64; 2]> = path
+                .poses
+                .iter()
+                .map(|q| [q.pose.position.x, q.pose.position.y])
+                .collect();
+            if let Err(e) = set_route(&mut expert, &points, &ros, &mut writer) {
+                errors.error(&ros, e.to_string(), ros.now_ns());
+            }
+        }
+        let now = ros.now_ns();
+        if now < next_tick_ns {
+            continue;
+        }
+        next_tick_ns = (next_tick_ns + period_ns).max(now + 1);
+        let proposed = match state {
+            Some(s) => {
+                let out = expert.step(&s, now);
+                VelocityCommand::new(out.v_m_s, out.omega_rad_s)
+            }
+            None => VelocityCommand::ZERO,
+        };
+        let (cmd, _status) = safety.filter(proposed, now);
+        cmd_pub.publish(cmd, now)?;
+        if let Some(w) = writer.as_mut() {
+            let twist = Twist {
+                linear: Vector3 {
+                    x: cmd.v_m_s,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                angular: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: cmd.omega_rad_s,
+                },
+            };
+            w.write(topics::CMD_VEL, &twist, now, now)?;
+        }
+    }
+    safety.stop();
+    cmd_pub.publish_zero(&ros)?;
+    if let Some(w) = writer {
+        let report = w.finish()?;
+        ros.log(
+            LogLevel::Info,
+            &format!("demonstration written: {report:?}"),
+        );
+    }
+    Ok(())
+}

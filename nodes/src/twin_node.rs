@@ -1,0 +1,125 @@
+//! The `twin` node: the digital twin as a stand-in robot for software-in-the-loop runs. It
+//! integrates `/cmd_vel` (Twist) through the twin (`params/twin.yaml`, section `twin:`) at
+//! 50 Hz on the node's clock and publishes `/dlio/odom_node/odom` (Odometry, odom → base_link)
+//! and `/bno055/imu` (Imu: orientation, gyro). A command older than 0.5 s counts as zero, as a
+//! real base's watchdog would.
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use anyhow::{anyhow, Result};
+use phantom_core::twin::{Twin, TwinInput, TwinParams};
+use phantom_msgs::{
+    Header, Imu, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+    TwistWithCovariance, Vector3,
+};
+use ros2_client::ros2::LogLevel;
+
+use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::node_common::shutdown_flag;
+use crate::{params, ros_args::RosArgs};
+
+const STEP_S: f64 = 0.02;
+const CMD_TIMEOUT_NS: u64 = 500_000_000;
+
+/// Runs `twin` until SIGINT/SIGTERM.
+pub fn run(argv: Vec<String>) -> Result<()> {
+    let args = RosArgs::parse(argv)?;
+    let node_name = args.node_name.clone().unwrap_or_else(|| "twin".to_owned());
+    let p: TwinParams = params::load(&node_name, &args)?;
+    let mut twin = Twin::new(&p).map_err(|e| anyhow!("twin params: {e}"))?;
+    let mut ros = RosNode::start(&node_name, &args)?;
+    let cmd_sub = ros.subscribe::<Twist>(&args.remap("/cmd_vel"), &reliable_qos(10))?;
+    let odom_pub = ros.publisher::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?;
+    let imu_pub = ros.publisher::<Imu>(&args.remap("/bno055/imu"), &sensor_qos())?;
+    let term = shutdown_flag()?;
+    ros.log(
+        LogLevel::Info,
+        &format!(
+            "twin: {} effects, {} Hz, domain {}",
+            twin.effects().len(),
+            1.0 / STEP_S,
+            ros.domain_id
+        ),
+    );
+    let mut cmd = TwinInput::default();
+    let mut cmd_ns = 0u64;
+    let mut next_ns = ros.now_ns();
+    while !term.load(Ordering::Relaxed) {
+        while let Ok(Some((t, _))) = cmd_sub.take() {
+            if t.linear.x.is_finite() && t.angular.z.is_finite() {
+                cmd = TwinInput::new(t.linear.x, t.angular.z);
+                cmd_ns = ros.now_ns();
+            }
+        }
+        let now = ros.now_ns();
+        if now < next_ns {
+            std::thread::sleep(Duration::from_nanos((next_ns - now).min(5_000_000)));
+            continue;
+        }
+        next_ns += (STEP_S * 1e9) as u64;
+        let input = if now.saturating_sub(cmd_ns) > CMD_TIMEOUT_NS {
+            TwinInput::default()
+        } else {
+            cmd
+        };
+        let s = twin.step(input, STEP_S);
+        let header = |frame: &str| Header {
+            stamp: Time::from_nanos(now),
+            frame_id: frame.to_owned(),
+        };
+        let q = Quaternion::from_yaw(s.theta_rad);
+        let odom = Odometry {
+            header: header("odom"),
+            child_frame_id: "base_link".into(),
+            pose: PoseWithCovariance {
+                pose: Pose {
+                    position: Point {
+                        x: s.x_m,
+                        y: s.y_m,
+                        z: 0.0,
+                    },
+                    orientation: q,
+                },
+                covariance: [0.0; 36],
+            },
+            twist: TwistWithCovariance {
+                twist: Twist {
+                    linear: Vector3 {
+                        x: s.v_m_s,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: Vector3 {
+                        x: 0.0,
+                        y: 0.0,
+                        z: s.omega_rad_s,
+                    },
+                },
+                covariance: [0.0; 36],
+            },
+        };
+        odom_pub
+            .publish(odom)
+            .map_err(|e| anyhow!("publishing odometry: {e:?}"))?;
+        let imu = Imu {
+            header: header("imu_link"),
+            orientation: q,
+            angular_velocity: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: s.omega_rad_s,
+            },
+            linear_acceleration: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 9.80665,
+            },
+            ..Imu::default()
+        };
+        imu_pub
+            .publish(imu)
+            .map_err(|e| anyhow!("publishing imu: {e:?}"))?;
+    }
+    ros.log(LogLevel::Info, "twin: stopped");
+    Ok(())
+}
