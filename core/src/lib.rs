@@ -10,6 +10,7 @@ pub mod grid;
 pub mod route;
 pub mod safety;
 pub mod settings_error;
+pub mod sysid;
 pub mod time;
 pub mod twin;
 pub mod world;

@@ -118,4 +118,9 @@ registry! {
     acceleration_limit => AccelerationLimit,
     wheel_slip => WheelSlip,
     external_force => ExternalForce,
+    transport_delay => TransportDelay,
+    deadband => Deadband,
+    lr_asymmetry => LrAsymmetry,
+    speed_slip => SpeedSlip,
+    lateral_slip => LateralSlip,
 }

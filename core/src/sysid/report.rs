@@ -1,0 +1,92 @@
+//! The report, serialised exactly as `phantom sysid --json` writes it:
+//! `{"effects":[{"name","params","evidence"}],"error_before":{"v_rmse","w_rmse","pose_err"},
+//! "error_after":{..},"residual_white":bool,"unexplained":[..]}`.
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+/// Validation errors of one model.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct ErrorSummary {
+    /// RMSE of the forward speed over the open-loop validation windows, m/s.
+    pub v_rmse: f64,
+    /// RMSE of the yaw rate over the open-loop validation windows, rad/s.
+    pub w_rmse: f64,
+    /// Mean position error after the horizon (default 2 s) from each validation start, m.
+    pub pose_err: f64,
+}
+
+/// Why an effect was added.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Evidence {
+    /// The ranking criterion (`aic` or `bic`).
+    pub criterion: &'static str,
+    /// Change of that criterion on validation data when added (negative = better).
+    pub delta_ic: f64,
+    /// Change of AIC.
+    pub delta_aic: f64,
+    /// Change of BIC.
+    pub delta_bic: f64,
+    /// Validation errors before adding it.
+    pub error_before: ErrorSummary,
+    /// Validation errors after adding it and refitting everything.
+    pub error_after: ErrorSummary,
+    /// The criterion change every candidate screened in this round would have given.
+    pub ranking: BTreeMap<String, f64>,
+}
+
+/// One effect found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Effect {
+    /// Vocabulary name (`delay`, `yaw_gain`, ...).
+    pub name: String,
+    /// Fitted parameters, by the twin effect's field names (final values after all refits).
+    pub params: BTreeMap<String, f64>,
+    /// The evidence.
+    pub evidence: Evidence,
+}
+
+/// Structure left in the validation residual.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Unexplained {
+    /// Residual channel: `v`, `w` or `vy`.
+    pub channel: &'static str,
+    /// `mean` (an offset; `rho` = mean/RMS), `autocorrelation` (not white) or
+    /// `cross_correlation` (with `signal`).
+    pub kind: &'static str,
+    /// Lags (samples) where |ρ| exceeds the 95 % bound (autocorrelation), or the lag of the
+    /// largest |ρ| (cross-correlation; > 0: the signal leads).
+    pub lags: Vec<i64>,
+    /// The same lags in seconds.
+    pub lags_s: Vec<f64>,
+    /// The largest |ρ| (signed).
+    pub rho: f64,
+    /// The 95 % bound `1.96/√N`.
+    pub bound: f64,
+    /// Ljung–Box Q over the tested lags (autocorrelation).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ljung_box_q: Option<f64>,
+    /// Its p-value.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p_value: Option<f64>,
+    /// The correlated signal (cross-correlation).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub signal: Option<&'static str>,
+    /// One line for people.
+    pub text: String,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    /// Effects added, in order.
+    pub effects: Vec<Effect>,
+    /// Validation errors of the model given (before any fit).
+    pub error_before: ErrorSummary,
+    /// Validation errors of the final model.
+    pub error_after: ErrorSummary,
+    /// Whether the final validation residual passed the whiteness and correlation tests.
+    pub residual_white: bool,
+    /// What the final model does not explain.
+    pub unexplained: Vec<Unexplained>,
+}

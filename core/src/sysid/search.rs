@@ -1,0 +1,160 @@
+//! The loop: fit the declared effects, then add the best candidate by validation criterion,
+//! refit, and repeat until the residual is white or nothing improves.
+use std::collections::BTreeMap;
+
+use crate::twin::TwinParams;
+
+use super::candidates::{self, Candidate};
+use super::data::{Dataset, Recording};
+use super::diagnose::diagnose;
+use super::error::SysidError;
+use super::fit::{channel_sigma, fit, Evaluation};
+use super::report::{Effect, Evidence, Report};
+use super::settings::{Criterion, SysidSettings};
+use super::simulate::Windows;
+
+/// Everything a run produced.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The report.
+    pub report: Report,
+    /// The calibrated twin parameters.
+    pub params: TwinParams,
+    /// The parameters given.
+    pub initial: TwinParams,
+    /// The aligned data.
+    pub dataset: Dataset,
+    /// Its fit and validation windows.
+    pub windows: Windows,
+}
+
+fn free_of(p: &TwinParams) -> Vec<&'static dyn Candidate> {
+    p.effects
+        .iter()
+        .filter_map(|e| candidates::for_effect(*e))
+        .collect()
+}
+
+fn n_params(p: &TwinParams) -> usize {
+    free_of(p).iter().map(|c| c.params(p.dt_s).len()).sum()
+}
+
+fn ic(e: &Evaluation, k: usize, criterion: Criterion, floor: f64) -> f64 {
+    let pen = match criterion {
+        Criterion::Aic => 2.0 * k as f64,
+        Criterion::Bic => k as f64 * (e.samples().max(2) as f64).ln(),
+    };
+    e.neg2_log_lik(floor) + pen
+}
+
+/// Identifies the twin from `recordings`, starting from `initial` (its effects are the declared
+/// ones whose parameters are fitted; an empty chain is the ideal unicycle).
+pub fn identify(
+    recordings: &[Recording],
+    initial: &TwinParams,
+    s: &SysidSettings,
+) -> Result<Outcome, SysidError> {
+    initial.validate()?;
+    let ds = Dataset::build(recordings, initial.dt_s, s)?;
+    let windows = Windows::new(&ds, s);
+    if windows.fit.is_empty() {
+        return Err(SysidError::NoWindows("fit"));
+    }
+    if windows.validation.is_empty() || windows.horizon.is_empty() {
+        return Err(SysidError::NoWindows("validation"));
+    }
+    let floor = s.sigma_floor;
+    let sigma = |p: &TwinParams| channel_sigma(&ds, p, &windows.fit, windows.warmup, floor);
+    let before = Evaluation::new(&ds, &windows, initial);
+    let mut params = initial.clone();
+    if !free_of(&params).is_empty() {
+        params = fit(
+            &ds,
+            &windows,
+            &params,
+            &free_of(&params),
+            sigma(&params),
+            s.max_iterations,
+        )
+        .0;
+    }
+    let mut current = Evaluation::new(&ds, &windows, &params);
+    let mut found: Vec<Effect> = vec![];
+    while found.len() < s.max_effects
+        && !diagnose(&ds, &windows.validation, &current.residuals, s).is_empty()
+    {
+        let sig = sigma(&params);
+        let k0 = n_params(&params);
+        let ic0 = ic(&current, k0, s.criterion, floor);
+        let mut ranking = BTreeMap::new();
+        let mut best: Option<(f64, &'static dyn Candidate, TwinParams)> = None;
+        for cand in candidates::library() {
+            if params.effects.contains(&cand.effect()) {
+                continue;
+            }
+            let mut p = params.clone();
+            candidates::insert(&mut p.effects, cand.effect());
+            let x0 = cand.initial(&p, &ds, &windows);
+            cand.set(&mut p, &x0);
+            let (p, _) = fit(&ds, &windows, &p, &[cand], sig, s.screen_iterations);
+            let e = Evaluation::new(&ds, &windows, &p);
+            let d = ic(&e, n_params(&p), s.criterion, floor) - ic0;
+            ranking.insert(cand.name().to_string(), d);
+            if best.as_ref().is_none_or(|b| d < b.0) {
+                best = Some((d, cand, p));
+            }
+        }
+        let Some((d, cand, p)) = best else { break };
+        if d >= -s.min_delta_ic {
+            break;
+        }
+        let (p, _) = fit(&ds, &windows, &p, &free_of(&p), sigma(&p), s.max_iterations);
+        let e = Evaluation::new(&ds, &windows, &p);
+        let k = n_params(&p);
+        let evidence = Evidence {
+            criterion: match s.criterion {
+                Criterion::Aic => "aic",
+                Criterion::Bic => "bic",
+            },
+            delta_ic: d,
+            delta_aic: ic(&e, k, Criterion::Aic, floor) - ic(&current, k0, Criterion::Aic, floor),
+            delta_bic: ic(&e, k, Criterion::Bic, floor) - ic(&current, k0, Criterion::Bic, floor),
+            error_before: current.summary,
+            error_after: e.summary,
+            ranking,
+        };
+        found.push(Effect {
+            name: cand.name().to_string(),
+            params: BTreeMap::new(),
+            evidence,
+        });
+        params = p;
+        current = e;
+    }
+    // Report the final values of every effect found.
+    for f in &mut found {
+        if let Some(c) = candidates::by_name(&f.name) {
+            let names = c.params(params.dt_s);
+            f.params = names
+                .iter()
+                .map(|q| q.name.to_string())
+                .zip(c.get(&params))
+                .collect();
+        }
+    }
+    let unexplained = diagnose(&ds, &windows.validation, &current.residuals, s);
+    let report = Report {
+        effects: found,
+        error_before: before.summary,
+        error_after: current.summary,
+        residual_white: unexplained.is_empty(),
+        unexplained,
+    };
+    Ok(Outcome {
+        report,
+        params,
+        initial: initial.clone(),
+        dataset: ds,
+        windows,
+    })
+}
