@@ -1,22 +1,54 @@
 #!/usr/bin/env bash
 # Lays out an ament prefix for the ROS 2 package `phantom`, so that `ros2 run phantom <node>`
 # finds the executables (PREFIX/lib/phantom/), and the nodes find their params and models
-# (PREFIX/share/phantom/{params,models}).
+# (PREFIX/share/phantom/{params,models}); the launch file goes to PREFIX/share/phantom/launch.
 #
 #   deploy/install.sh PREFIX                 build release binaries, then install
 #   deploy/install.sh --from-target DIR PREFIX   install binaries already built in DIR
 #                                            (e.g. target/debug; what the tests use)
+#   deploy/install.sh --target aarch64-unknown-linux-gnu PREFIX
+#                                            cross build for the robot (Raspberry Pi, Ubuntu
+#                                            24.04 arm64), install, strip, and pack the prefix
+#                                            into PREFIX/../phantom-<version>-aarch64.tar.zst
+#
+# Cross building needs `rustup target add aarch64-unknown-linux-gnu` and the Debian packages
+# gcc-aarch64-linux-gnu (linker, and the C compiler zstd-sys builds with) and zstd (archive).
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 from=""
-if [ "${1:-}" = "--from-target" ]; then from=$2; shift 2; fi
-prefix=${1:?usage: deploy/install.sh [--from-target DIR] PREFIX}
+target=""
+while [ $# -gt 1 ]; do
+  case "$1" in
+    --from-target) from=$2; shift 2 ;;
+    --target) target=$2; shift 2 ;;
+    *) break ;;
+  esac
+done
+prefix=${1:?usage: deploy/install.sh [--from-target DIR | --target TRIPLE] PREFIX}
 executables=(phantom under_canopy row_change waypoint record)
+target_dir=${CARGO_TARGET_DIR:-$repo/target}
 
-if [ -z "$from" ]; then
+if [ -n "$target" ]; then
+  case "$target" in
+    aarch64-unknown-linux-gnu) cross=aarch64-linux-gnu ;;
+    *) echo "install.sh: unsupported --target $target (aarch64-unknown-linux-gnu only)" >&2; exit 2 ;;
+  esac
+  command -v "$cross-gcc" >/dev/null || {
+    echo "install.sh: $cross-gcc missing: apt-get install gcc-$cross" >&2; exit 1; }
+  # The Debian cross toolchain links the Rust binaries and compiles zstd-sys's C sources;
+  # an environment that already names other tools wins.
+  export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=${CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER:-$cross-gcc}
+  export CC_aarch64_unknown_linux_gnu=${CC_aarch64_unknown_linux_gnu:-$cross-gcc}
+  export AR_aarch64_unknown_linux_gnu=${AR_aarch64_unknown_linux_gnu:-$cross-ar}
+  if [ -z "$from" ]; then
+    (cd "$repo" && cargo build --release --locked -p phantom --bins --target "$target")
+    from="$target_dir/$target/release"
+  fi
+elif [ -z "$from" ]; then
   (cd "$repo" && cargo build --release --locked -p phantom --bins)
-  from="$repo/target/release"
+  from="$target_dir/release"
 fi
+
 mkdir -p "$prefix/lib/phantom" "$prefix/share/phantom" "$prefix/share/ament_index/resource_index/packages" "$prefix/bin"
 for exe in "${executables[@]}"; do
   [ -x "$from/$exe" ] || { echo "install.sh: $from/$exe is missing (build it first)" >&2; exit 1; }
@@ -26,7 +58,21 @@ ln -sf ../lib/phantom/phantom "$prefix/bin/phantom"
 # The ament index marker: an empty file named after the package.
 : > "$prefix/share/ament_index/resource_index/packages/phantom"
 install -m 0644 "$repo/deploy/package.xml" "$prefix/share/phantom/package.xml"
-rm -rf "$prefix/share/phantom/params" "$prefix/share/phantom/models"
+rm -rf "$prefix/share/phantom/params" "$prefix/share/phantom/models" "$prefix/share/phantom/launch"
 cp -r "$repo/params" "$prefix/share/phantom/params"
 cp -r "$repo/models" "$prefix/share/phantom/models"
-echo "installed phantom into $prefix (source $prefix/... or add it to AMENT_PREFIX_PATH)"
+cp -r "$repo/deploy/launch" "$prefix/share/phantom/launch"
+# What colcon's local_setup.bash does for this one package, so a prefix laid out here (not by
+# colcon) is sourced the same way, e.g. by the systemd unit.
+install -m 0644 "$repo/deploy/local_setup.bash" "$prefix/local_setup.bash"
+
+if [ -n "$target" ]; then
+  # The robot's SD card and the copy over Wi-Fi: ship stripped binaries (panics still name
+  # the function; line numbers are lost).
+  for exe in "${executables[@]}"; do "$cross-strip" "$prefix/lib/phantom/$exe"; done
+  version=$(sed -n 's/^version = "\(.*\)"/\1/p' "$repo/Cargo.toml" | head -1)
+  archive="$(cd "$(dirname "$prefix")" && pwd)/phantom-$version-aarch64.tar.zst"
+  tar -C "$prefix" --owner=0 --group=0 -cf - . | zstd -q -19 -T0 -f -o "$archive"
+  echo "packed $archive ($(du -h "$archive" | cut -f1)); on the robot: sudo mkdir -p /opt/phantom && sudo tar -C /opt/phantom --zstd -xf $(basename "$archive")"
+fi
+echo "installed phantom into $prefix (source $prefix/local_setup.bash or add it to AMENT_PREFIX_PATH)"

@@ -21,6 +21,8 @@ pub struct RosNode {
     pub node: Node,
     /// Its DDS domain.
     pub domain_id: u16,
+    /// The participant (discovery: `phantom doctor` reads the graph's topics from it).
+    context: Context,
     spinner: Option<JoinHandle<()>>,
 }
 
@@ -64,6 +66,7 @@ impl RosNode {
         Ok(Self {
             node,
             domain_id,
+            context,
             spinner: Some(handle),
         })
     }
@@ -80,6 +83,11 @@ impl RosNode {
         self.node
             .create_topic(&topic_name, MessageTypeName::new(package, type_name), qos)
             .map_err(|e| anyhow!("topic {name}: {e:?}"))
+    }
+
+    /// The DDS participant the node runs in.
+    pub fn context(&self) -> &Context {
+        &self.context
     }
 
     /// ROS time now, ns (the node's clock: wall time, or `/clock` with `use_sim_time`).

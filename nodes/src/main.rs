@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 mod bag_cmd;
 mod replay_cmd;
+mod doctor_cmd;
 mod self_check;
 
 /// Phantom: under-canopy navigation for small agricultural rovers.
@@ -25,6 +26,9 @@ enum Command {
     /// Checks the built-in message types against their vendored definitions and round-trips a
     /// Livox cloud through CDR and the point view (no robot, no ROS install needed).
     SelfCheck,
+    /// On the robot: checks topics (types, rates, stamps), clock, socket buffers, params and
+    /// models; prints OK/WARN/FAIL per check and exits non-zero on any FAIL.
+    Doctor(doctor_cmd::DoctorArgs),
     /// Runs the experts (NMPC, row change) in the twin and writes demonstration bags.
     Sim(phantom::sim_cmd::SimArgs),
 }
@@ -35,6 +39,7 @@ fn main() -> ExitCode {
         Command::Bag(cmd) => bag_cmd::run(cmd),
         Command::Replay(args) => replay_cmd::run(args),
         Command::SelfCheck => self_check::run(),
+        Command::Doctor(args) => doctor_cmd::run(args),
         Command::Sim(args) => phantom::sim_cmd::run(args),
     };
     match result {
