@@ -7,6 +7,7 @@ mod bag_cmd;
 mod replay_cmd;
 mod doctor_cmd;
 mod self_check;
+mod sysid_cmd;
 
 /// Phantom: under-canopy navigation for small agricultural rovers.
 #[derive(Debug, Parser)]
@@ -31,6 +32,8 @@ enum Command {
     Doctor(doctor_cmd::DoctorArgs),
     /// Runs the experts (NMPC, row change) in the twin and writes demonstration bags.
     Sim(phantom::sim_cmd::SimArgs),
+    /// Fits the twin to bags of cmd_vel + odometry, finds missing effects, reports before/after.
+    Sysid(sysid_cmd::SysidArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +42,7 @@ fn main() -> ExitCode {
         Command::Bag(cmd) => bag_cmd::run(cmd),
         Command::Replay(args) => replay_cmd::run(args),
         Command::SelfCheck => self_check::run(),
+        Command::Sysid(args) => sysid_cmd::run(args),
         Command::Doctor(args) => doctor_cmd::run(args),
         Command::Sim(args) => phantom::sim_cmd::run(args),
     };
