@@ -57,10 +57,10 @@ done
 ln -sf ../lib/phantom/phantom "$prefix/bin/phantom"
 # The ament index marker: an empty file named after the package.
 : > "$prefix/share/ament_index/resource_index/packages/phantom"
-install -m 0644 "$repo/deploy/package.xml" "$prefix/share/phantom/package.xml"
+install -m 0644 "$repo/nodes/package.xml" "$prefix/share/phantom/package.xml"
 rm -rf "$prefix/share/phantom/params" "$prefix/share/phantom/models" "$prefix/share/phantom/launch"
 cp -r "$repo/params" "$prefix/share/phantom/params"
-cp -r "$repo/models" "$prefix/share/phantom/models"
+mkdir -p "$prefix/share/phantom/models" && cp -r "$repo/models/." "$prefix/share/phantom/models/"
 cp -r "$repo/deploy/launch" "$prefix/share/phantom/launch"
 # What colcon's local_setup.bash does for this one package, so a prefix laid out here (not by
 # colcon) is sourced the same way, e.g. by the systemd unit.
