@@ -11,7 +11,7 @@ use phantom::replay::plots;
 use phantom::replay::report::{Report, ReportSettings, Timing};
 use phantom::ros_args::RosArgs;
 use phantom::{install_layout, params};
-use phantom_bag::WriterSettings;
+use phantom_bag::{ChunkCompression, WriterSettings};
 use phantom_policy::{Policy, Task};
 
 /// Nodes whose pipeline can be replayed.
@@ -69,6 +69,10 @@ pub struct ReplayArgs {
     /// Length of the report's agreement segments, s.
     #[arg(long, default_value_t = 10.0)]
     pub segment_s: f64,
+    /// zstd-compress the output bag's chunks (smaller file; about 5× slower on cloud data,
+    /// whose float noise barely compresses).
+    #[arg(long)]
+    pub compress: bool,
     /// Recorded command topic to compare with.
     #[arg(long, default_value = "/cmd_vel")]
     pub recorded_cmd: String,
@@ -123,7 +127,14 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         base_frame: p.base_frame.clone(),
         write_grid: p.publish_grid,
         force_fixed_rate: a.fixed_rate,
-        writer: WriterSettings::default(),
+        writer: WriterSettings {
+            compression: if a.compress {
+                ChunkCompression::Zstd
+            } else {
+                ChunkCompression::None
+            },
+            ..WriterSettings::default()
+        },
     };
     let outcome = engine::replay(&mut pipeline, &a.bag, &a.out, &replay_settings)
         .with_context(|| format!("replaying {}", a.bag.display()))?;
