@@ -37,7 +37,7 @@ fn measure(s: &mut VecSim, floor: bool, budget: Duration) -> f64 {
     let cmds: Vec<TwinInput> = (0..ENVS)
         .map(|i| TwinInput::new(0.6, 0.2 * ((i % 7) as f64 - 3.0)))
         .collect();
-    let mut one = |s: &mut VecSim| {
+    let one = |s: &mut VecSim| {
         let r = if floor {
             s.step_unicycle_floor(&cmds)
         } else {

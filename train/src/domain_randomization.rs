@@ -233,8 +233,10 @@ mod tests {
     #[test]
     fn defaults_are_valid_and_bad_fields_are_named() {
         assert_eq!(DomainRandomization::default().validate(), Ok(()));
-        let mut d = DomainRandomization::default();
-        d.wheel_friction = [1.0, 0.5];
+        let d = DomainRandomization {
+            wheel_friction: [1.0, 0.5],
+            ..DomainRandomization::default()
+        };
         assert_eq!(
             d.validate().map_err(|e| e.field),
             Err("wheel_friction".into())

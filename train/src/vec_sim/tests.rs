@@ -41,8 +41,11 @@ fn cmds(n: usize, k: usize) -> Vec<TwinInput> {
         .collect()
 }
 
+/// Everything observable: states, collision flags, scans, grid counts.
+type Record = (Vec<TwinState>, Vec<bool>, Vec<Vec<[f32; 3]>>, Vec<Vec<u16>>);
+
 /// Everything observable, bit for bit.
-fn record(s: &VecSim) -> (Vec<TwinState>, Vec<bool>, Vec<Vec<[f32; 3]>>, Vec<Vec<u16>>) {
+fn record(s: &VecSim) -> Record {
     let n = s.envs();
     (
         (0..n).filter_map(|i| s.state(i)).collect(),
