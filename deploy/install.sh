@@ -62,6 +62,10 @@ rm -rf "$prefix/share/phantom/params" "$prefix/share/phantom/models" "$prefix/sh
 cp -r "$repo/params" "$prefix/share/phantom/params"
 mkdir -p "$prefix/share/phantom/models" && cp -r "$repo/models/." "$prefix/share/phantom/models/"
 cp -r "$repo/deploy/launch" "$prefix/share/phantom/launch"
+# The robot's system files travel with the prefix (deploy/README.md says where they go).
+rm -rf "$prefix/share/phantom/systemd" "$prefix/share/phantom/sysctl"
+cp -r "$repo/deploy/systemd" "$repo/deploy/sysctl" "$prefix/share/phantom/"
+install -m 0644 "$repo/deploy/README.md" "$prefix/share/phantom/README.md"
 # What colcon's local_setup.bash does for this one package, so a prefix laid out here (not by
 # colcon) is sourced the same way, e.g. by the systemd unit.
 install -m 0644 "$repo/deploy/local_setup.bash" "$prefix/local_setup.bash"

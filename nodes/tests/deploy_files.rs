@@ -61,6 +61,17 @@ fn launch_file_starts_installed_nodes_with_installed_params() {
     install(&prefix);
     let launch = prefix.join("share/phantom/launch/phantom.launch.xml");
     assert!(launch.is_file(), "launch file not installed");
+    for f in [
+        "systemd/phantom.service",
+        "sysctl/60-phantom-dds.conf",
+        "README.md",
+        "package.xml",
+    ] {
+        assert!(
+            prefix.join("share/phantom").join(f).is_file(),
+            "share/phantom/{f} not installed"
+        );
+    }
 
     let out = Command::new(python())
         .arg(repo().join("tests/python/launch_check.py"))
