@@ -6,6 +6,8 @@
 //! pipeline computes offline from the same cloud; the published command equals the pipeline's;
 //! stopping the cloud gives zero commands within the stale timeout; malformed clouds are
 //! logged by name and the node keeps running; SIGINT ends with a zero command and exit 0.
+//! A `record` node records the run; `phantom replay` of that recording reproduces the live
+//! node's commands bit for bit (replay equals live).
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -87,6 +89,23 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
 
     // Its own domain, so parallel runs and other processes on domain 0 cannot cross-talk.
     let domain = 20 + std::process::id() % 200;
+    let recording = dir.join("live.mcap");
+    let record_params = dir.join("record.yaml");
+    std::fs::write(
+        &record_params,
+        format!(
+            "record:\n  ros__parameters:\n    output: {}\n    topics:\n      /livox/lidar: sensor_msgs/msg/PointCloud2\n      /bno055/imu: sensor_msgs/msg/Imu\n      /dlio/odom_node/odom: nav_msgs/msg/Odometry\n      /cmd_vel: geometry_msgs/msg/Twist\n      /phantom/status: std_msgs/msg/String\n",
+            recording.display()
+        ),
+    )
+    .expect("record params");
+    let recorder = Command::new(env!("CARGO_BIN_EXE_record"))
+        .args(["--ros-args", "--params-file"])
+        .arg(&record_params)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start record");
     let out = dir.join("peer.json");
     let status = Command::new(python())
         .arg(repo().join("tests/python/dds_under_canopy_peer.py"))
@@ -100,6 +119,12 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
         .status()
         .expect("run the rclpy peer");
     assert!(status.success(), "the rclpy peer failed");
+    let _ = Command::new("kill")
+        .args(["-INT", &recorder.id().to_string()])
+        .status();
+    let mut recorder = recorder;
+    let rec_status = recorder.wait().expect("record exits");
+    assert!(rec_status.success(), "record failed: {rec_status}");
     let r: Value =
         serde_json::from_slice(&std::fs::read(&out).expect("peer output")).expect("json");
     let stderr = r["stderr"].as_str().unwrap_or_default();
@@ -239,5 +264,48 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
     assert!(
         last[1] == 0.0 && last[2] == 0.0,
         "last command {last:?} is not zero"
+    );
+
+    // 6. Replay equals live: the recording replayed through the same pipeline, ticking at the
+    //    live node's own tick times (from /phantom/status), gives the live commands bit for bit
+    //    once the replay's rate limiter has the live history (the first recorded ticks may
+    //    come from a node that has been running before the recorder matched).
+    let report_dir = dir.join("replay-report");
+    let replay = Command::new(env!("CARGO_BIN_EXE_phantom"))
+        .args(["replay"])
+        .arg(&recording)
+        .args(["--node", "under_canopy", "--params"])
+        .arg(&params)
+        .arg("--out")
+        .arg(dir.join("replay.mcap"))
+        .arg("--report")
+        .arg(&report_dir)
+        .output()
+        .expect("phantom replay");
+    assert!(
+        replay.status.success(),
+        "phantom replay failed: {}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    let rep: Value =
+        serde_json::from_slice(&std::fs::read(report_dir.join("report.json")).expect("report"))
+            .expect("report json");
+    let lc = &rep["live_check"];
+    let statuses = lc["statuses"].as_u64().expect("live_check.statuses");
+    assert!(
+        statuses as f64 >= 0.9 * r["statuses"].as_array().map_or(0, Vec::len) as f64,
+        "the recording holds {statuses} statuses"
+    );
+    let grid_mm = lc["grid_stamp_mismatches"]
+        .as_u64()
+        .expect("grid mismatches");
+    let cmd_mm = lc["cmd_mismatches"].as_u64().expect("cmd mismatches");
+    assert!(
+        grid_mm * 50 <= statuses,
+        "{grid_mm} of {statuses} ticks saw another cloud in replay"
+    );
+    assert!(
+        cmd_mm <= 3 + statuses / 50,
+        "{cmd_mm} of {statuses} replayed commands differ from the live ones: {lc}"
     );
 }

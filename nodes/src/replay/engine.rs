@@ -399,6 +399,21 @@ pub fn replay(
     let fixed = matches!(outcome.schedule, ScheduleSource::FixedRate { .. });
     let mut next_tick = 0usize;
     let mut next_fixed: Option<u64> = None;
+    // With the live node's statuses, each tick knows which cloud the live policy saw. A
+    // recorder receives a 520 KB cloud a few ms later (or earlier) than the node did, so log
+    // time alone puts some clouds on the wrong side of a tick; order ticks against clouds by
+    // the recorded grid stamp instead: a tick runs after the cloud it saw and before the next.
+    let tick_grid: std::collections::HashMap<u64, Option<u64>> =
+        if matches!(outcome.schedule, ScheduleSource::RecordedStatus { .. }) {
+            outcome
+                .recorded_status
+                .iter()
+                .map(|s| (s.t_ns, s.grid_stamp_ns))
+                .collect()
+        } else {
+            std::collections::HashMap::new()
+        };
+    let mut fed_cloud_ns: Option<u64> = None;
 
     let layout = diag_layout(pipeline.latent().len().max(1));
     let mut grid_msg = OccupancyGrid::default();
@@ -518,11 +533,33 @@ pub fn replay(
             }
         } else {
             while next_tick < ticks.len() && ticks[next_tick] < t {
+                let saw = tick_grid.get(&ticks[next_tick]).copied().flatten();
+                if saw.is_some() && saw > fed_cloud_ns {
+                    // The live node already had a newer cloud: wait for it in the bag.
+                    break;
+                }
                 tick_at(ticks[next_tick], pipeline, &mut writer, &mut outcome)?;
                 next_tick += 1;
             }
         }
         let topic = m.topic();
+        let cloud = if topic == topics.cloud {
+            Some(m.decode::<PointCloud2>())
+        } else {
+            None
+        };
+        if let Some(Ok(c)) = &cloud {
+            // Ticks that saw an older cloud than this one run before it, even if the recorder
+            // logged this cloud before their tick time.
+            let stamp = phantom_core::time::ns_from_time(&c.header.stamp).unwrap_or(t);
+            while next_tick < ticks.len()
+                && tick_grid.contains_key(&ticks[next_tick])
+                && tick_grid.get(&ticks[next_tick]).copied().flatten() < Some(stamp)
+            {
+                tick_at(ticks[next_tick], pipeline, &mut writer, &mut outcome)?;
+                next_tick += 1;
+            }
+        }
         if topic.starts_with(OUTPUT_PREFIX) {
             // The outputs of an earlier replay: ours replace them.
             continue;
@@ -556,9 +593,16 @@ pub fn replay(
         if fixed && next_fixed.is_none() {
             next_fixed = Some(t + period_ns);
         }
-        let result = if topic == topics.cloud {
-            match m.decode::<PointCloud2>() {
-                Ok(cloud) => pipeline.on_cloud(&cloud, t).map_err(|e| e.to_string()),
+        let result = if let Some(cloud) = cloud {
+            match cloud {
+                Ok(cloud) => pipeline
+                    .on_cloud(&cloud, t)
+                    .map(|()| {
+                        fed_cloud_ns = Some(
+                            phantom_core::time::ns_from_time(&cloud.header.stamp).unwrap_or(t),
+                        );
+                    })
+                    .map_err(|e| e.to_string()),
                 Err(e) => Err(e.to_string()),
             }
             .map(|()| {
