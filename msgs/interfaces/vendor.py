@@ -24,6 +24,7 @@ WANTED = {
                       'PoseWithCovariance', 'Twist', 'TwistStamped', 'TwistWithCovariance'],
     'sensor_msgs': ['PointField', 'PointCloud2', 'Imu'],
     'nav_msgs': ['Odometry', 'OccupancyGrid', 'MapMetaData', 'Path'],
+    'rosgraph_msgs': ['Clock'],
 }
 LIVOX = ('livox_ros_driver2', ['CustomPoint', 'CustomMsg'])
 

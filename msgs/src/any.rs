@@ -4,8 +4,8 @@ use serde_json::Value;
 use crate::cdr::CdrError;
 use crate::message::RosMessage;
 use crate::types::{
-    builtin_interfaces::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*, sensor_msgs::*,
-    std_msgs::*,
+    builtin_interfaces::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*,
+    sensor_msgs::*, std_msgs::*,
 };
 
 /// Calls `$m!(Type)` for every message type Phantom implements.
@@ -38,6 +38,7 @@ macro_rules! for_each_message_type {
         $m!(Path);
         $m!(CustomPoint);
         $m!(CustomMsg);
+        $m!(Clock);
     };
 }
 

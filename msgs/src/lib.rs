@@ -29,6 +29,7 @@ pub use types::geometry_msgs::{
 };
 pub use types::livox_ros_driver2::{CustomMsg, CustomPoint};
 pub use types::nav_msgs::{MapMetaData, OccupancyGrid, Odometry, Path};
+pub use types::rosgraph_msgs::Clock;
 pub use types::sensor_msgs::{Imu, PointCloud2, PointField};
 pub use types::std_msgs::{
     Bool, Float32MultiArray, Header, MultiArrayDimension, MultiArrayLayout, StringMsg,

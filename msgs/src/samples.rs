@@ -8,8 +8,8 @@ use serde_json::Value;
 use crate::livox_cloud::{livox_cloud, LivoxPoint};
 use crate::message::RosMessage;
 use crate::types::{
-    builtin_interfaces::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*, sensor_msgs::*,
-    std_msgs::*,
+    builtin_interfaces::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*,
+    sensor_msgs::*, std_msgs::*,
 };
 use crate::CdrError;
 
@@ -100,6 +100,12 @@ pub fn all() -> Result<Vec<Sample>, CdrError> {
         out.push(sample(&Time {
             sec: [0, -1, i32::MAX][i as usize],
             nanosec: [0, 1, 999_999_999][i as usize],
+        })?);
+        out.push(sample(&Clock {
+            clock: Time {
+                sec: 1_700_000_000 + i as i32,
+                nanosec: 123 * i,
+            },
         })?);
         out.push(sample(&Duration {
             sec: [i32::MIN, 0, 7][i as usize],
