@@ -48,9 +48,9 @@ impl ReplayNode {
 pub struct ReplayArgs {
     /// The MCAP bag to replay.
     pub bag: PathBuf,
-    /// Node whose pipeline runs (`waypoint` and `nmpc_expert` do not exist yet).
-    #[arg(long, value_enum)]
-    pub node: ReplayNode,
+    /// Node whose pipeline runs (`waypoint` and `nmpc_expert` replay are not built yet).
+    #[arg(long, value_enum, required_unless_present = "publish")]
+    pub node: Option<ReplayNode>,
     /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -58,8 +58,20 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Output bag.
+    #[arg(long, required_unless_present = "publish")]
+    pub out: Option<PathBuf>,
+    /// Republish the bag on ROS 2 instead (like `ros2 bag play`), with `/clock`.
     #[arg(long)]
-    pub out: PathBuf,
+    pub publish: bool,
+    /// With --publish: playback rate (1 = real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// With --publish: start over at the end until interrupted.
+    #[arg(long = "loop")]
+    pub looped: bool,
+    /// With --publish: ROS arguments (`-r`, `__node:=`), as a node takes them.
+    #[arg(last = true)]
+    pub ros_args: Vec<String>,
     /// Write report.json, timing.json, PNGs and report.html into this folder.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -78,12 +90,24 @@ pub struct ReplayArgs {
     pub recorded_cmd: String,
 }
 
+use phantom::replay::publish as crate_publish;
+
 /// Runs `phantom replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
-    if a.out == a.bag {
+    if a.publish {
+        let settings = crate_publish::PublishSettings {
+            rate: a.rate,
+            looped: a.looped,
+        };
+        return crate_publish::run(&a.bag, &settings, a.ros_args.clone());
+    }
+    let (Some(node_kind), Some(out)) = (a.node, a.out.clone()) else {
+        return Err(anyhow!("--node and --out are needed (or --publish)"));
+    };
+    if out == a.bag {
         return Err(anyhow!("--out is the input bag"));
     }
-    let node = a.node.name();
+    let node = node_kind.name();
     let ros_args = RosArgs {
         params_files: a.params.iter().cloned().collect(),
         ..RosArgs::default()
@@ -101,7 +125,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         variant: p.variant.clone(),
         conditioned: p.conditioned,
     };
-    let config = settings.policy_config(a.node.task())?;
+    let config = settings.policy_config(node_kind.task())?;
     let dir = install_layout::resolve(&p.model_dir, "models").ok_or_else(|| {
         anyhow!(
             "model_dir {:?} not found (searched {:?})",
@@ -136,7 +160,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             ..WriterSettings::default()
         },
     };
-    let outcome = engine::replay(&mut pipeline, &a.bag, &a.out, &replay_settings)
+    let outcome = engine::replay(&mut pipeline, &a.bag, &out, &replay_settings)
         .with_context(|| format!("replaying {}", a.bag.display()))?;
     for d in &outcome.damage {
         eprintln!("phantom: warning: {d}");
@@ -153,7 +177,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         timing.p50_ms,
         timing.p99_ms
     );
-    eprintln!("phantom: wrote {}", a.out.display());
+    eprintln!("phantom: wrote {}", out.display());
     if let Some(dir) = &a.report {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let report_settings = ReportSettings {

@@ -8,8 +8,10 @@
 //! - [`report`]: agreement with the recorded commands, histograms, gaps, staleness, OOD.
 //! - [`ood`]: the out-of-distribution rate of the replayed commands.
 //! - [`plots`]: the report's PNGs and `report.html`.
+//! - [`publish`]: `--publish`, the bag back on ROS 2 with `/clock`, like `ros2 bag play`.
 pub mod engine;
 pub mod ood;
 pub mod plots;
+pub mod publish;
 pub mod report;
 pub mod schedule;
