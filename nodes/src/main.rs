@@ -7,6 +7,7 @@ mod bag_cmd;
 mod replay_cmd;
 mod doctor_cmd;
 mod self_check;
+mod train_cmd;
 mod sysid_cmd;
 
 /// Phantom: under-canopy navigation for small agricultural rovers.
@@ -32,6 +33,11 @@ enum Command {
     Doctor(doctor_cmd::DoctorArgs),
     /// Runs the experts (NMPC, row change) in the twin and writes demonstration bags.
     Sim(phantom::sim_cmd::SimArgs),
+    /// Trains the method: Stage I controllers from demonstrations, Stage II PPO on a task.
+    #[command(subcommand)]
+    Train(train_cmd::TrainCommand),
+    /// Success and OOD-action rate of a model folder on held-out episodes in the twin.
+    Eval(phantom_train::eval::EvalArgs),
     /// Fits the twin to bags of cmd_vel + odometry, finds missing effects, reports before/after.
     Sysid(sysid_cmd::SysidArgs),
 }
@@ -45,6 +51,8 @@ fn main() -> ExitCode {
         Command::Sysid(args) => sysid_cmd::run(args),
         Command::Doctor(args) => doctor_cmd::run(args),
         Command::Sim(args) => phantom::sim_cmd::run(args),
+        Command::Train(cmd) => train_cmd::run(cmd),
+        Command::Eval(args) => train_cmd::eval(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,6 +1,19 @@
 //! Phantom's learning pipeline. So far: the vectorized twin simulator with the thesis' domain
 //! randomization ([`VecSim`], [`DomainRandomization`]); Stage I imitation and Stage II PPO
 //! build on it (see the open training issue).
+//!
+//! Training (issue 6), one file per algorithm: [`dataset`] (demonstration bags), [`stage1`]
+//! (LPC / VQ-LPC, losses (1) and (2)), [`ppo`] (Stage II and the direct baseline), [`tasks`]
+//! (the three tasks in the twin with their sparse rewards), [`eval`] (success and OOD rate
+//! through the deployed runtime), [`export`] (ONNX + contract), on the hand-written [`nn`].
+pub mod controller;
+pub mod dataset;
+pub mod eval;
+pub mod export;
+pub mod nn;
+pub mod ppo;
+pub mod stage1;
+pub mod tasks;
 mod domain_randomization;
 mod error;
 mod vec_sim;

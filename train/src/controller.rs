@@ -1,0 +1,130 @@
+//! The Stage I product that Stage II freezes: the decoder (+ codebook), the action scale, and
+//! the expert actions' support for the OOD metric. Saved as `controller.json` beside
+//! `decoder.onnx`.
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::nn::Net;
+
+/// Latent action space of a controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// Gaussian latent (control-oriented VAE).
+    Lpc,
+    /// Vector-quantized latent (VQ-VAE).
+    VqLpc,
+}
+
+impl Variant {
+    /// The contract's variant.
+    pub fn contract(self) -> phantom_policy::Variant {
+        match self {
+            Variant::Lpc => phantom_policy::Variant::Lpc,
+            Variant::VqLpc => phantom_policy::Variant::VqLpc,
+        }
+    }
+}
+
+/// A frozen Stage I controller p(a | z) or p(a | z, a_prev).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Controller {
+    /// LPC or VQ-LPC.
+    pub variant: Variant,
+    /// Decoder takes the previous raw action.
+    pub conditioned: bool,
+    /// Latent size M (LPC) or codeword size D (VQ-LPC).
+    pub latent_dim: usize,
+    /// Codebook `[K, D]` row-major (VQ-LPC).
+    pub codebook: Vec<f32>,
+    /// Decoder: latent (+ last raw action) → raw action.
+    pub decoder: Net,
+    /// (s_v, s_ω): physical = raw ⊙ scale.
+    pub action_scale: [f32; 2],
+    /// Expert actions (v, ω), physical units, subsampled: the OOD metric's support.
+    pub expert_actions: Vec<[f32; 2]>,
+    /// OOD threshold: the 99th percentile of the experts' own k-NN distance (scaled axes).
+    pub ood_threshold: f32,
+}
+
+/// Neighbours used by the OOD metric.
+pub const OOD_K: usize = 5;
+
+impl Controller {
+    /// Number of codewords K (0 for LPC).
+    pub fn codebook_size(&self) -> usize {
+        if self.latent_dim == 0 {
+            0
+        } else {
+            self.codebook.len() / self.latent_dim
+        }
+    }
+
+    /// Raw action for latent `z` (LPC) and previous raw action `a_prev` (conditioned only).
+    pub fn decode(&self, z: &[f32], a_prev: [f32; 2]) -> [f32; 2] {
+        let mut x = z.to_vec();
+        if self.conditioned {
+            x.extend(a_prev);
+        }
+        let y = self.decoder.predict(&x, 1);
+        [y[0], y[1]]
+    }
+
+    /// Raw action for codeword `k` (VQ-LPC).
+    pub fn decode_code(&self, k: usize, a_prev: [f32; 2]) -> [f32; 2] {
+        let d = self.latent_dim;
+        let z = self.codebook[k * d..(k + 1) * d].to_vec();
+        self.decode(&z, a_prev)
+    }
+
+    /// k-th nearest expert action's distance from `a` (physical units, axes divided by the
+    /// action scale). `skip_self` leaves out one exact match (for the experts' own distances).
+    pub fn knn_distance(&self, a: [f32; 2], skip_self: bool) -> f32 {
+        knn_distance(&self.expert_actions, self.action_scale, a, skip_self)
+    }
+
+    /// True when a commanded action is outside the experts' support.
+    pub fn is_ood(&self, a: [f32; 2]) -> bool {
+        self.knn_distance(a, false) > self.ood_threshold
+    }
+
+    /// Writes `controller.json`.
+    pub fn save(&self, path: &Path) -> std::io::Result<()> {
+        std::fs::write(path, serde_json::to_string(self).map_err(std::io::Error::other)?)
+    }
+
+    /// Reads `controller.json`.
+    pub fn load(path: &Path) -> std::io::Result<Self> {
+        serde_json::from_str(&std::fs::read_to_string(path)?).map_err(std::io::Error::other)
+    }
+}
+
+/// k-NN distance on axes normalised by `scale`.
+pub fn knn_distance(support: &[[f32; 2]], scale: [f32; 2], a: [f32; 2], skip_self: bool) -> f32 {
+    let mut best = [f32::INFINITY; OOD_K + 1];
+    let mut skipped = !skip_self;
+    for e in support {
+        let d = ((e[0] - a[0]) / scale[0]).hypot((e[1] - a[1]) / scale[1]);
+        if !skipped && d == 0.0 {
+            skipped = true;
+            continue;
+        }
+        if d < best[OOD_K - 1] {
+            let mut j = OOD_K - 1;
+            while j > 0 && best[j - 1] > d {
+                best[j] = best[j - 1];
+                j -= 1;
+            }
+            best[j] = d;
+        }
+    }
+    best[OOD_K - 1]
+}
+
+/// The OOD threshold of a support: the 99th percentile of its points' own k-NN distances.
+pub fn ood_threshold(support: &[[f32; 2]], scale: [f32; 2]) -> f32 {
+    let mut d: Vec<f32> = support.iter().map(|a| knn_distance(support, scale, *a, true)).collect();
+    d.sort_by(f32::total_cmp);
+    d.get(((d.len() as f64) * 0.99) as usize).copied().unwrap_or(0.0)
+}

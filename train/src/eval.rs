@@ -1,0 +1,208 @@
+//! `phantom eval`: a bundled model run through `phantom_policy::Policy` (the tract runtime the
+//! nodes use, from the ONNX files, not the training nets) on held-out episodes of its task.
+//!
+//! Metrics:
+//! - success rate: episodes ending in success (waypoint: 20 s without missing a waypoint;
+//!   grid tasks: goal reached) over episodes run;
+//! - OOD action rate: the share of commanded (v, ω) outside the expert data's support. With
+//!   both axes divided by the action scale, a command is OOD when its distance to its
+//!   [`OOD_K`](crate::controller::OOD_K)-th nearest expert action exceeds the 99th percentile
+//!   of the same distance among the expert actions themselves (`ood_support.json`). Why: a
+//!   k-NN radius adapts to the data's density (the experts' many cruise commands, few sharp
+//!   turns), needs no assumed shape, and the 99th percentile makes ~1 % of the experts' own
+//!   actions the reference level — so "≤ 1 %" reads as "as in-support as the experts".
+//! - action histograms of the policy and of the experts (v and ω, 20 bins each).
+use std::path::{Path, PathBuf};
+
+use clap::Parser;
+use phantom_policy::{Policy, PolicyConfig, Task, Variant};
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{knn_distance, Controller};
+use crate::ppo::TaskArg;
+use crate::tasks::{grid_geometry, training_grid, VecEnv};
+
+/// `phantom eval`: success and OOD rate of a model folder.
+#[derive(Debug, Clone, Parser)]
+pub struct EvalArgs {
+    /// Task.
+    #[arg(long, value_enum)]
+    pub task: TaskArg,
+    /// Model folder (encoder.onnx + decoder.onnx, or policy.onnx).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Held-out episodes.
+    #[arg(long, default_value_t = 200)]
+    pub episodes: usize,
+    /// Seed of the held-out episodes (training uses small seeds).
+    #[arg(long, default_value_t = 1_000_003)]
+    pub seed: u64,
+    /// Parallel environments.
+    #[arg(long, default_value_t = 8)]
+    pub num_envs: usize,
+    /// Obstacles per under-canopy field.
+    #[arg(long, default_value_t = 0)]
+    pub obstacles: u32,
+    /// Row length of the grid tasks, m.
+    #[arg(long, default_value_t = 6.0)]
+    pub row_length_m: f64,
+    /// Print only the JSON summary.
+    #[arg(long, default_value_t = false)]
+    pub json: bool,
+    /// Write action histograms (policy vs experts) to this JSON file.
+    #[arg(long)]
+    pub histograms: Option<PathBuf>,
+}
+
+/// The OOD support shipped in a model folder.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Support {
+    /// Axis scale (s_v, s_ω).
+    pub action_scale: [f32; 2],
+    /// Expert actions, physical units.
+    pub expert_actions: Vec<[f32; 2]>,
+    /// k-NN distance threshold.
+    pub threshold: f32,
+}
+
+/// Writes `ood_support.json` from a controller.
+pub fn write_support(c: &Controller, dir: &Path) -> std::io::Result<()> {
+    let s = Support { action_scale: c.action_scale, expert_actions: c.expert_actions.clone(), threshold: c.ood_threshold };
+    std::fs::write(dir.join("ood_support.json"), serde_json::to_string(&s).map_err(std::io::Error::other)?)
+}
+
+/// Evaluation result.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    /// Successful episodes / episodes.
+    pub success_rate: f64,
+    /// OOD commands / commands (NaN without a support file).
+    pub ood_rate: f64,
+    /// Episodes run.
+    pub episodes: usize,
+}
+
+fn histogram(xs: impl Iterator<Item = f32>, lo: f32, hi: f32) -> Vec<f64> {
+    let mut h = vec![0.0f64; 20];
+    let mut n = 0.0;
+    for x in xs {
+        let b = (((x - lo) / (hi - lo)) * 20.0).floor().clamp(0.0, 19.0) as usize;
+        h[b] += 1.0;
+        n += 1.0;
+    }
+    h.iter().map(|v| v / f64::max(n, 1.0)).collect()
+}
+
+/// Runs the evaluation.
+pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
+    if !args.json {
+        println!("eval args: {args:?}");
+    }
+    let task = args.task.task();
+    let direct = args.model.join("policy.onnx").exists();
+    let support: Option<Support> = std::fs::read_to_string(args.model.join("ood_support.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    // The contract the node would ask for, read from the encoder file's own claims.
+    let (variant, conditioned) = if direct {
+        (Variant::Direct, false)
+    } else {
+        let d = phantom_policy::Policy::load(&args.model.join("encoder.onnx"), &args.model.join("decoder.onnx"), &probe_config(task, Variant::Lpc, false));
+        match d {
+            Ok(p) => (p.variant(), p.conditioned()),
+            Err(_) => {
+                // Try the other combinations: the error names the differing field.
+                let mut found = None;
+                for (v, c) in [(Variant::VqLpc, false), (Variant::Lpc, true), (Variant::VqLpc, true)] {
+                    if Policy::load(&args.model.join("encoder.onnx"), &args.model.join("decoder.onnx"), &probe_config(task, v, c)).is_ok() {
+                        found = Some((v, c));
+                        break;
+                    }
+                }
+                found.ok_or_else(|| anyhow::anyhow!("{} does not hold a {task:?} model", args.model.display()))?
+            }
+        }
+    };
+    let cfg = probe_config(task, variant, conditioned);
+    let mut policy = if direct {
+        Policy::load_single(&args.model.join("policy.onnx"), &cfg)?
+    } else {
+        Policy::load(&args.model.join("encoder.onnx"), &args.model.join("decoder.onnx"), &cfg)?
+    };
+    let mut envs = VecEnv::new(task, args.num_envs, args.seed, |e| {
+        e.obstacles = args.obstacles;
+        e.row_length_m = args.row_length_m;
+    });
+    let d = envs.obs_dim;
+    let mut last = vec![[0.0f32; 2]; args.num_envs];
+    let (mut eps, mut succ, mut ood, mut cmds) = (0usize, 0usize, 0usize, 0usize);
+    let mut commanded: Vec<[f32; 2]> = Vec::new();
+    // Count only the first `episodes` episodes started (each env's episodes in order).
+    let per_env = args.episodes.div_ceil(args.num_envs);
+    let mut done_per_env = vec![0usize; args.num_envs];
+    while done_per_env.iter().any(|n| *n < per_env) {
+        let mut actions = vec![[0.0f32; 2]; args.num_envs];
+        for i in 0..args.num_envs {
+            let mut obs = envs.obs[i * d..(i + 1) * d].to_vec();
+            if conditioned {
+                obs.extend(last[i]);
+            }
+            let out = policy.step(&obs, last[i])?;
+            let mut a = [out.v_m_s, out.omega_rad_s];
+            if direct {
+                // The node's safety limits clamp a direct policy to its action range.
+                let s = policy.action_scale();
+                a = [a[0].clamp(-s[0], s[0]), a[1].clamp(-s[1], s[1])];
+            }
+            actions[i] = a;
+            if done_per_env[i] < per_env {
+                cmds += 1;
+                commanded.push(a);
+                if let Some(s) = &support {
+                    if knn_distance(&s.expert_actions, s.action_scale, a, false) > s.threshold {
+                        ood += 1;
+                    }
+                }
+            }
+        }
+        let outs = envs.step(&actions);
+        for i in 0..args.num_envs {
+            last[i] = if outs[i].done { [0.0; 2] } else { actions[i] };
+            if outs[i].done && done_per_env[i] < per_env {
+                done_per_env[i] += 1;
+                eps += 1;
+                succ += usize::from(outs[i].success);
+            }
+        }
+    }
+    let report = EvalReport {
+        success_rate: succ as f64 / eps.max(1) as f64,
+        ood_rate: if support.is_some() { ood as f64 / cmds.max(1) as f64 } else { f64::NAN },
+        episodes: eps,
+    };
+    if let Some(path) = &args.histograms {
+        let (vmax, wmax) = support.as_ref().map_or((1.2, 3.0), |s| (s.action_scale[0], s.action_scale[1]));
+        let ex = support.as_ref().map(|s| s.expert_actions.clone()).unwrap_or_default();
+        let h = serde_json::json!({
+            "v_range_m_s": [-vmax, vmax], "omega_range_rad_s": [-wmax, wmax], "bins": 20,
+            "policy_v": histogram(commanded.iter().map(|a| a[0]), -vmax, vmax),
+            "expert_v": histogram(ex.iter().map(|a| a[0]), -vmax, vmax),
+            "policy_omega": histogram(commanded.iter().map(|a| a[1]), -wmax, wmax),
+            "expert_omega": histogram(ex.iter().map(|a| a[1]), -wmax, wmax),
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&h)?)?;
+    }
+    if args.json {
+        println!("{}", serde_json::json!({"success_rate": report.success_rate, "ood_rate": report.ood_rate, "episodes": report.episodes}));
+    } else {
+        println!("eval: {report:?}");
+    }
+    Ok(report)
+}
+
+/// The PolicyConfig a node with these settings would build for `task`.
+pub fn probe_config(task: Task, variant: Variant, conditioned: bool) -> PolicyConfig {
+    let grid = (task != Task::Waypoint).then(|| grid_geometry(&training_grid()));
+    let (obs_dim, obs_layout, obs_units, grid) = crate::export::obs_contract(task, conditioned, grid);
+    PolicyConfig { task, variant, conditioned, obs_dim, obs_layout, obs_units, grid, control_rate_hz: None, action_scale: None }
+}

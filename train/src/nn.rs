@@ -1,0 +1,302 @@
+//! A small hand-written MLP with a forward pass, backpropagation and Adam — the training
+//! framework of Stage I and Stage II.
+//!
+//! Why not candle: the networks here are 2–4 dense layers of ≤ 128 units on batches of a few
+//! hundred rows, on 2 shared CPU cores. At that size the per-op overhead of a tensor library
+//! dominates, and `benches/nn_vs_candle.rs` measures the same training step (forward, MSE
+//! backward, Adam) in both in one run and prints the ratio. Everything is f32, single-threaded
+//! and in a fixed order, so a seed gives bit-identical training.
+//!
+//! Layout: all parameters of one network live in one flat `Vec<f32>` (layer by layer: weight
+//! `[out, in]` row-major as `torch.nn.Linear`, then bias), so Adam and gradient clipping are
+//! loops over one slice, and export to [`phantom_policy::Mlp`] is a copy.
+use phantom_policy::{Activation, Dense, Mlp};
+use rand::RngExt;
+use rand_pcg::Pcg64;
+
+/// Nonlinearity between layers (none after the last).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Act {
+    /// tanh.
+    Tanh,
+    /// max(x, 0).
+    Relu,
+}
+
+/// A multilayer perceptron with flat parameters.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Net {
+    /// Widths `[in, hidden.., out]`.
+    pub sizes: Vec<usize>,
+    /// Activation between layers.
+    pub act: Act,
+    /// All parameters, layer by layer (weight then bias).
+    pub params: Vec<f32>,
+}
+
+/// What the forward pass keeps for the backward pass: each layer's input and the last output.
+#[derive(Debug, Clone, Default)]
+pub struct Tape {
+    inputs: Vec<Vec<f32>>,
+    batch: usize,
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    // Eight independent accumulators so the compiler vectorizes; fixed order, deterministic.
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
+    for (y, x) in y.iter_mut().zip(x) {
+        *y += alpha * x;
+    }
+}
+
+impl Net {
+    /// PyTorch-default initialisation (uniform ±1/√fan_in) from `rng`; the last layer's weights
+    /// are scaled by `last_gain` (CleanRL's small policy-head init).
+    pub fn new(sizes: &[usize], act: Act, last_gain: f32, rng: &mut Pcg64) -> Self {
+        let mut params = Vec::new();
+        let n = sizes.len() - 1;
+        for (l, w) in sizes.windows(2).enumerate() {
+            let bound = 1.0 / (w[0] as f32).sqrt();
+            let gain = if l + 1 == n { last_gain } else { 1.0 };
+            params.extend((0..w[0] * w[1]).map(|_| gain * rng.random_range(-bound..bound)));
+            params.extend((0..w[1]).map(|_| rng.random_range(-bound..bound) * gain));
+        }
+        Self { sizes: sizes.to_vec(), act, params }
+    }
+
+    /// Input width.
+    pub fn in_dim(&self) -> usize {
+        self.sizes[0]
+    }
+
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.sizes[self.sizes.len() - 1]
+    }
+
+    fn offsets(&self) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
+        let mut off = 0;
+        self.sizes.windows(2).map(move |w| {
+            let o = off;
+            off += w[0] * w[1] + w[1];
+            (o, w[0], w[1])
+        })
+    }
+
+    /// Forward pass of `batch` rows of `x` (`[batch, in]` row-major) → `[batch, out]`, recording
+    /// what backward needs in `tape`.
+    pub fn forward(&self, x: &[f32], batch: usize, tape: &mut Tape) -> Vec<f32> {
+        tape.inputs.clear();
+        tape.batch = batch;
+        let layers = self.sizes.len() - 1;
+        let mut cur = x.to_vec();
+        for (l, (off, i, o)) in self.offsets().enumerate() {
+            let w = &self.params[off..off + i * o];
+            let b = &self.params[off + i * o..off + i * o + o];
+            let mut y = vec![0.0f32; batch * o];
+            for r in 0..batch {
+                let xr = &cur[r * i..(r + 1) * i];
+                let yr = &mut y[r * o..(r + 1) * o];
+                for (k, yk) in yr.iter_mut().enumerate() {
+                    *yk = dot(&w[k * i..(k + 1) * i], xr) + b[k];
+                }
+                if l + 1 < layers {
+                    match self.act {
+                        Act::Tanh => yr.iter_mut().for_each(|v| *v = v.tanh()),
+                        Act::Relu => yr.iter_mut().for_each(|v| *v = v.max(0.0)),
+                    }
+                }
+            }
+            tape.inputs.push(std::mem::replace(&mut cur, y));
+        }
+        cur
+    }
+
+    /// Forward without a tape (inference).
+    pub fn predict(&self, x: &[f32], batch: usize) -> Vec<f32> {
+        self.forward(x, batch, &mut Tape::default())
+    }
+
+    /// Backward pass: given dL/dy (`[batch, out]`), accumulates dL/dθ into `grad` (same layout
+    /// as `params`) and returns dL/dx (`[batch, in]`).
+    pub fn backward(&self, tape: &Tape, dy: &[f32], grad: &mut [f32]) -> Vec<f32> {
+        let batch = tape.batch;
+        let offs: Vec<_> = self.offsets().collect();
+        let mut d = dy.to_vec();
+        for l in (0..offs.len()).rev() {
+            let (off, i, o) = offs[l];
+            let x = &tape.inputs[l];
+            let w = &self.params[off..off + i * o];
+            let mut dx = vec![0.0f32; batch * i];
+            {
+                let (gw, gb) = grad[off..off + i * o + o].split_at_mut(i * o);
+                for r in 0..batch {
+                    let dr = &d[r * o..(r + 1) * o];
+                    let xr = &x[r * i..(r + 1) * i];
+                    let dxr = &mut dx[r * i..(r + 1) * i];
+                    for (k, &g) in dr.iter().enumerate() {
+                        if g != 0.0 {
+                            axpy(g, xr, &mut gw[k * i..(k + 1) * i]);
+                            axpy(g, &w[k * i..(k + 1) * i], dxr);
+                            gb[k] += g;
+                        }
+                    }
+                }
+            }
+            if l > 0 {
+                // x of this layer is the activation of the previous one: chain through it.
+                match self.act {
+                    Act::Tanh => dx.iter_mut().zip(x).for_each(|(g, y)| *g *= 1.0 - y * y),
+                    Act::Relu => dx.iter_mut().zip(x).for_each(|(g, y)| {
+                        if *y <= 0.0 {
+                            *g = 0.0
+                        }
+                    }),
+                }
+            }
+            d = dx;
+        }
+        d
+    }
+
+    /// The network as a [`phantom_policy::Mlp`] for export.
+    pub fn to_mlp(&self) -> Mlp {
+        let layers = self
+            .offsets()
+            .map(|(off, i, o)| Dense {
+                in_dim: i,
+                out_dim: o,
+                weight: self.params[off..off + i * o].to_vec(),
+                bias: self.params[off + i * o..off + i * o + o].to_vec(),
+            })
+            .collect();
+        Mlp {
+            layers,
+            activation: match self.act {
+                Act::Tanh => Activation::Tanh,
+                Act::Relu => Activation::Relu,
+            },
+        }
+    }
+
+    /// Bakes an input normalisation x̂ = (x − mean) / std into the first layer:
+    /// W' = W / std (per input column), b' = b − W' · mean. Exact up to rounding.
+    pub fn with_input_normalization(&self, mean: &[f32], std: &[f32]) -> Net {
+        let mut n = self.clone();
+        let (i, o) = (self.sizes[0], self.sizes[1]);
+        for k in 0..o {
+            let mut shift = 0.0f64;
+            for j in 0..i {
+                let w = self.params[k * i + j] / std[j];
+                n.params[k * i + j] = w;
+                shift += f64::from(w) * f64::from(mean[j]);
+            }
+            n.params[i * o + k] = (f64::from(self.params[i * o + k]) - shift) as f32;
+        }
+        n
+    }
+}
+
+/// Adam (Kingma & Ba) over one flat parameter slice.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Adam {
+    m: Vec<f32>,
+    v: Vec<f32>,
+    t: i32,
+    /// Learning rate (may be annealed between steps).
+    pub lr: f32,
+}
+
+impl Adam {
+    /// Zeroed moments for `n` parameters.
+    pub fn new(n: usize, lr: f32) -> Self {
+        Self { m: vec![0.0; n], v: vec![0.0; n], t: 0, lr }
+    }
+
+    /// θ ← θ − lr · m̂ / (√v̂ + ε), β = (0.9, 0.999), ε = 1e-8 (PyTorch's; CleanRL uses 1e-5).
+    pub fn step(&mut self, params: &mut [f32], grad: &[f32], eps: f32) {
+        self.t += 1;
+        let (b1, b2) = (0.9f32, 0.999f32);
+        let c1 = 1.0 - b1.powi(self.t);
+        let c2 = 1.0 - b2.powi(self.t);
+        for k in 0..params.len() {
+            let g = grad[k];
+            self.m[k] = b1 * self.m[k] + (1.0 - b1) * g;
+            self.v[k] = b2 * self.v[k] + (1.0 - b2) * g * g;
+            params[k] -= self.lr * (self.m[k] / c1) / ((self.v[k] / c2).sqrt() + eps);
+        }
+    }
+}
+
+/// Scales every gradient so their joint L2 norm is at most `max_norm`; returns the norm before.
+pub fn clip_grad_norm(grads: &mut [&mut Vec<f32>], max_norm: f32) -> f32 {
+    let sq: f64 = grads
+        .iter()
+        .flat_map(|g| g.iter())
+        .map(|g| f64::from(*g) * f64::from(*g))
+        .sum();
+    let norm = sq.sqrt() as f32;
+    if norm > max_norm {
+        let s = max_norm / (norm + 1e-6);
+        grads.iter_mut().for_each(|g| g.iter_mut().for_each(|v| *v *= s));
+    }
+    norm
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn backward_matches_finite_differences() {
+        let mut rng = Pcg64::seed_from_u64(3);
+        for act in [Act::Tanh, Act::Relu] {
+            let net = Net::new(&[5, 7, 3], act, 1.0, &mut rng);
+            let x: Vec<f32> = (0..10).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let mut tape = Tape::default();
+            let y = net.forward(&x, 2, &mut tape);
+            // L = Σ y²/2 → dL/dy = y.
+            let mut grad = vec![0.0; net.params.len()];
+            net.backward(&tape, &y, &mut grad);
+            let loss = |n: &Net| n.predict(&x, 2).iter().map(|v| f64::from(*v).powi(2) / 2.0).sum::<f64>();
+            for k in [0, 4, 20, 38, 40, net.params.len() - 1] {
+                let mut p = net.clone();
+                p.params[k] += 1e-3;
+                let mut m = net.clone();
+                m.params[k] -= 1e-3;
+                let fd = (loss(&p) - loss(&m)) / 2e-3;
+                assert!((fd - f64::from(grad[k])).abs() < 2e-3, "{act:?} param {k}: fd {fd} vs {}", grad[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn baked_normalization_equals_normalizing_the_input() {
+        let mut rng = Pcg64::seed_from_u64(4);
+        let net = Net::new(&[3, 8, 2], Act::Tanh, 1.0, &mut rng);
+        let (mean, std) = ([0.5f32, -1.0, 2.0], [2.0f32, 0.5, 1.5]);
+        let x = [1.0f32, 0.3, -0.7];
+        let xn: Vec<f32> = (0..3).map(|j| (x[j] - mean[j]) / std[j]).collect();
+        let a = net.predict(&xn, 1);
+        let b = net.with_input_normalization(&mean, &std).predict(&x, 1);
+        for (a, b) in a.iter().zip(&b) {
+            assert!((a - b).abs() < 1e-5);
+        }
+    }
+}

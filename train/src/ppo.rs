@@ -1,0 +1,520 @@
+//! Stage II: PPO (thesis §2.3, eq. (3)) with the frozen Stage I decoder as the action space,
+//! and the direct baseline without it. CleanRL's `ppo_continuous_action.py` / `ppo.py`, read
+//! top to bottom:
+//!
+//! - action space: LPC → diagonal Gaussian over the latent z (state-independent log-std), the
+//!   action is decoder(z [, a_prev]) ⊙ scale; VQ-LPC → categorical over the K frozen codewords;
+//!   direct → diagonal Gaussian over the raw action, clipped to [−1, 1] ⊙ scale;
+//! - the encoder (actor) sees the task observation, + the last action (m/s, rad/s) for
+//!   conditioned decoders; observations normalised by running mean/variance (frozen within an
+//!   iteration), baked into the exported encoder's first layer;
+//! - GAE(γ, λ), advantage normalisation per minibatch, clipped surrogate, clipped value loss,
+//!   entropy bonus, global gradient clipping, Adam (ε = 1e-5) with linear LR annealing.
+//!
+//! Not done: the obs clip to ±10 and reward normalisation of CleanRL's wrappers (the rewards
+//! here are sparse ±1 already).
+use std::io::Write;
+use std::path::PathBuf;
+
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use phantom_policy::Task;
+use rand::{RngExt, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{Controller, Variant};
+use crate::nn::{clip_grad_norm, Act, Adam, Net, Tape};
+use crate::tasks::{grid_geometry, training_grid, VecEnv};
+
+/// Task name on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskArg {
+    /// Waypoint following.
+    Waypoint,
+    /// Under-canopy row following.
+    UnderCanopy,
+    /// Row change.
+    RowChange,
+}
+
+impl TaskArg {
+    /// The contract's task.
+    pub fn task(self) -> Task {
+        match self {
+            TaskArg::Waypoint => Task::Waypoint,
+            TaskArg::UnderCanopy => Task::UnderCanopy,
+            TaskArg::RowChange => Task::RowChange,
+        }
+    }
+}
+
+/// `phantom train stage2`: PPO on a task with a frozen Stage I controller (or direct).
+#[derive(Debug, Clone, Parser)]
+pub struct Stage2Args {
+    /// Task.
+    #[arg(long, value_enum)]
+    pub task: TaskArg,
+    /// Stage I output folder (controller.json + decoder.onnx); omit with --direct.
+    #[arg(long)]
+    pub controller: Option<PathBuf>,
+    /// Direct PPO baseline: no decoder, the policy outputs (v, ω).
+    #[arg(long, default_value_t = false)]
+    pub direct: bool,
+    /// Action scale (s_v, s_ω) of the direct baseline.
+    #[arg(long, num_args = 2, default_values_t = [1.2f32, 3.0])]
+    pub direct_scale: Vec<f32>,
+    /// Output model folder (encoder.onnx + decoder.onnx, or policy.onnx).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Total environment steps.
+    #[arg(long, default_value_t = 200_000)]
+    pub total_timesteps: usize,
+    /// Parallel environments.
+    #[arg(long, default_value_t = 16)]
+    pub num_envs: usize,
+    /// Steps per environment per rollout.
+    #[arg(long, default_value_t = 128)]
+    pub num_steps: usize,
+    /// Adam learning rate (annealed linearly to 0).
+    #[arg(long, default_value_t = 3e-4)]
+    pub learning_rate: f32,
+    /// Discount γ.
+    #[arg(long, default_value_t = 0.99)]
+    pub gamma: f32,
+    /// GAE λ.
+    #[arg(long, default_value_t = 0.95)]
+    pub gae_lambda: f32,
+    /// Minibatches per epoch.
+    #[arg(long, default_value_t = 4)]
+    pub num_minibatches: usize,
+    /// Epochs per rollout.
+    #[arg(long, default_value_t = 10)]
+    pub update_epochs: usize,
+    /// Surrogate clip ε.
+    #[arg(long, default_value_t = 0.2)]
+    pub clip_coef: f32,
+    /// Entropy coefficient c₂.
+    #[arg(long, default_value_t = 0.0)]
+    pub ent_coef: f32,
+    /// Value coefficient c₁.
+    #[arg(long, default_value_t = 0.5)]
+    pub vf_coef: f32,
+    /// Global gradient-norm clip.
+    #[arg(long, default_value_t = 0.5)]
+    pub max_grad_norm: f32,
+    /// Hidden width of actor and critic (two layers).
+    #[arg(long, default_value_t = 64)]
+    pub hidden: usize,
+    /// Initial log-std of the Gaussian heads.
+    #[arg(long, default_value_t = 0.0)]
+    pub init_log_std: f32,
+    /// Dense reversing penalty w_a of the row-change reward (6).
+    #[arg(long, default_value_t = 0.0)]
+    pub w_a: f32,
+    /// Obstacles per under-canopy field.
+    #[arg(long, default_value_t = 0)]
+    pub obstacles: u32,
+    /// Row length of the grid tasks, m.
+    #[arg(long, default_value_t = 6.0)]
+    pub row_length_m: f64,
+}
+
+/// What PPO trains and checkpoints.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Agent {
+    /// Actor (the Stage II encoder): obs → latent mean / logits / raw-action mean.
+    pub actor: Net,
+    /// Critic: obs → value.
+    pub critic: Net,
+    /// Log-std of the Gaussian head (empty for categorical).
+    pub log_std: Vec<f32>,
+    /// Running observation mean.
+    pub obs_mean: Vec<f64>,
+    /// Running observation variance.
+    pub obs_var: Vec<f64>,
+    /// Observations counted.
+    pub obs_count: f64,
+}
+
+/// Variance floor of the observation normalisation (a grid cell that never fills would
+/// otherwise get a huge weight in the baked first layer).
+pub const OBS_VAR_FLOOR: f64 = 1e-2;
+
+impl Agent {
+    /// Normalisation (mean, std) as f32.
+    pub fn norm(&self) -> (Vec<f32>, Vec<f32>) {
+        (
+            self.obs_mean.iter().map(|m| *m as f32).collect(),
+            self.obs_var.iter().map(|v| (v + OBS_VAR_FLOOR).sqrt() as f32).collect(),
+        )
+    }
+
+    fn update_norm(&mut self, obs: &[f32]) {
+        // Chan et al.'s parallel variance update (gym's RunningMeanStd).
+        let d = self.obs_mean.len();
+        let n = (obs.len() / d) as f64;
+        let mut mean = vec![0.0f64; d];
+        let mut var = vec![0.0f64; d];
+        for x in obs.chunks_exact(d) {
+            x.iter().enumerate().for_each(|(j, v)| mean[j] += f64::from(*v) / n);
+        }
+        for x in obs.chunks_exact(d) {
+            x.iter().enumerate().for_each(|(j, v)| var[j] += (f64::from(*v) - mean[j]).powi(2) / n);
+        }
+        let tot = self.obs_count + n;
+        for j in 0..d {
+            let delta = mean[j] - self.obs_mean[j];
+            let m2 = self.obs_var[j] * self.obs_count + var[j] * n + delta * delta * self.obs_count * n / tot;
+            self.obs_mean[j] += delta * n / tot;
+            self.obs_var[j] = m2 / tot;
+        }
+        self.obs_count = tot;
+    }
+}
+
+/// Final metrics of a Stage II run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Stage2Report {
+    /// Success rate of the episodes finished in the last 10% of training.
+    pub train_success_rate: f64,
+    /// Episodes finished.
+    pub episodes: usize,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+enum Space<'a> {
+    Gaussian { dim: usize, controller: Option<&'a Controller> },
+    Categorical { controller: &'a Controller },
+}
+
+/// Runs Stage II.
+pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
+    let t0 = std::time::Instant::now();
+    println!("stage2 args: {args:?}");
+    std::fs::create_dir_all(&args.out)?;
+    let controller = match (&args.controller, args.direct) {
+        (_, true) => None,
+        (Some(dir), false) => Some(Controller::load(&dir.join("controller.json"))?),
+        (None, false) => anyhow::bail!("--controller DIR (Stage I output) or --direct"),
+    };
+    let space = match &controller {
+        None => Space::Gaussian { dim: 2, controller: None },
+        Some(c) if c.variant == Variant::Lpc => Space::Gaussian { dim: c.latent_dim, controller: Some(c) },
+        Some(c) => Space::Categorical { controller: c },
+    };
+    let conditioned = controller.as_ref().is_some_and(|c| c.conditioned);
+    let scale = match &controller {
+        Some(c) => c.action_scale,
+        None => [args.direct_scale[0], args.direct_scale[1]],
+    };
+    let task = args.task.task();
+    let (n_env, n_steps) = (args.num_envs, args.num_steps);
+    let batch = n_env * n_steps;
+    let mb = batch / args.num_minibatches;
+    let iterations = args.total_timesteps / batch;
+    let mut envs = VecEnv::new(task, n_env, args.seed, |e| {
+        e.w_a = args.w_a;
+        e.obstacles = args.obstacles;
+        e.row_length_m = args.row_length_m;
+    });
+    let obs_dim = envs.obs_dim + if conditioned { 2 } else { 0 };
+    let out_dim = match &space {
+        Space::Gaussian { dim, .. } => *dim,
+        Space::Categorical { controller } => controller.codebook_size(),
+    };
+    let mut rng = Pcg64::seed_from_u64(args.seed);
+    let h = args.hidden;
+    let mut agent = Agent {
+        actor: Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, &mut rng),
+        critic: Net::new(&[obs_dim, h, h, 1], Act::Tanh, 1.0, &mut rng),
+        log_std: match &space {
+            Space::Gaussian { dim, .. } => vec![args.init_log_std; *dim],
+            Space::Categorical { .. } => Vec::new(),
+        },
+        obs_mean: vec![0.0; obs_dim],
+        obs_var: vec![1.0; obs_dim],
+        obs_count: 1e-4,
+    };
+    let mut opt_a = Adam::new(agent.actor.params.len(), args.learning_rate);
+    let mut opt_c = Adam::new(agent.critic.params.len(), args.learning_rate);
+    let mut opt_s = Adam::new(agent.log_std.len(), args.learning_rate);
+    let mut metrics = std::fs::File::create(args.out.join("metrics.jsonl"))?;
+
+    // Rollout storage.
+    let mut b_obs = vec![0.0f32; batch * obs_dim];
+    let mut b_act = vec![0.0f32; batch * out_dim.max(1)]; // Gaussian sample, or [index]
+    let mut b_logp = vec![0.0f32; batch];
+    let mut b_rew = vec![0.0f32; batch];
+    let mut b_done = vec![0.0f32; batch];
+    let mut b_val = vec![0.0f32; batch];
+    let mut last_action = vec![[0.0f32; 2]; n_env]; // physical
+    let mut next_done = vec![0.0f32; n_env];
+    let (mut episodes, mut successes_recent, mut episodes_recent) = (0usize, 0usize, 0usize);
+    let pb = ProgressBar::new(iterations as u64);
+    pb.set_style(ProgressStyle::with_template("stage2 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]")?);
+    for it in 0..iterations {
+        let frac = 1.0 - it as f32 / iterations as f32;
+        for o in [&mut opt_a, &mut opt_c, &mut opt_s] {
+            o.lr = frac * args.learning_rate;
+        }
+        let (mean, std) = agent.norm();
+        let normalize = |x: &mut [f32]| x.iter_mut().enumerate().for_each(|(j, v)| *v = (*v - mean[j % obs_dim]) / std[j % obs_dim]);
+        let (mut it_succ, mut it_eps, mut ret_sum) = (0usize, 0usize, 0.0f64);
+        for step in 0..n_steps {
+            let row0 = step * n_env;
+            // Raw observation of every env (+ last action).
+            for i in 0..n_env {
+                let dst = &mut b_obs[(row0 + i) * obs_dim..(row0 + i + 1) * obs_dim];
+                dst[..envs.obs_dim].copy_from_slice(&envs.obs[i * envs.obs_dim..(i + 1) * envs.obs_dim]);
+                if conditioned {
+                    dst[envs.obs_dim..].copy_from_slice(&last_action[i]);
+                }
+                b_done[row0 + i] = next_done[i];
+            }
+            let mut x = b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].to_vec();
+            normalize(&mut x);
+            let head = agent.actor.predict(&x, n_env);
+            let values = agent.critic.predict(&x, n_env);
+            let mut actions = vec![[0.0f32; 2]; n_env];
+            for i in 0..n_env {
+                let hd = &head[i * out_dim..(i + 1) * out_dim];
+                b_val[row0 + i] = values[i];
+                let a_prev_raw = [last_action[i][0] / scale[0], last_action[i][1] / scale[1]];
+                let raw = match &space {
+                    Space::Gaussian { dim, controller } => {
+                        let mut z = vec![0.0f32; *dim];
+                        let mut lp = 0.0f32;
+                        for j in 0..*dim {
+                            let e: f32 = rng.sample(StandardNormal);
+                            let s = agent.log_std[j].exp();
+                            z[j] = hd[j] + s * e;
+                            lp += -0.5 * e * e - agent.log_std[j] - 0.918_938_5;
+                        }
+                        b_logp[row0 + i] = lp;
+                        b_act[(row0 + i) * out_dim..(row0 + i + 1) * out_dim].copy_from_slice(&z);
+                        match controller {
+                            Some(c) => c.decode(&z, a_prev_raw),
+                            None => [z[0].clamp(-1.0, 1.0), z[1].clamp(-1.0, 1.0)],
+                        }
+                    }
+                    Space::Categorical { controller } => {
+                        let p = softmax(hd);
+                        let u: f32 = rng.random_range(0.0..1.0);
+                        let mut k = 0;
+                        let mut acc = p[0];
+                        while acc < u && k + 1 < p.len() {
+                            k += 1;
+                            acc += p[k];
+                        }
+                        b_logp[row0 + i] = p[k].max(1e-30).ln();
+                        b_act[(row0 + i) * out_dim] = k as f32;
+                        controller.decode_code(k, a_prev_raw)
+                    }
+                };
+                actions[i] = [raw[0] * scale[0], raw[1] * scale[1]];
+            }
+            let outs = envs.step(&actions);
+            for i in 0..n_env {
+                b_rew[row0 + i] = outs[i].reward;
+                next_done[i] = if outs[i].done { 1.0 } else { 0.0 };
+                last_action[i] = if outs[i].done { [0.0; 2] } else { actions[i] };
+                ret_sum += f64::from(outs[i].reward);
+                if outs[i].done {
+                    episodes += 1;
+                    it_eps += 1;
+                    it_succ += usize::from(outs[i].success);
+                    if it * 10 >= iterations * 9 {
+                        episodes_recent += 1;
+                        successes_recent += usize::from(outs[i].success);
+                    }
+                }
+            }
+        }
+        // Bootstrap value and GAE.
+        let mut x = vec![0.0f32; n_env * obs_dim];
+        for i in 0..n_env {
+            let dst = &mut x[i * obs_dim..(i + 1) * obs_dim];
+            dst[..envs.obs_dim].copy_from_slice(&envs.obs[i * envs.obs_dim..(i + 1) * envs.obs_dim]);
+            if conditioned {
+                dst[envs.obs_dim..].copy_from_slice(&last_action[i]);
+            }
+        }
+        normalize(&mut x);
+        let next_value = agent.critic.predict(&x, n_env);
+        let mut adv = vec![0.0f32; batch];
+        let mut lastgae = vec![0.0f32; n_env];
+        for t in (0..n_steps).rev() {
+            for i in 0..n_env {
+                let (nonterminal, nextv) = if t == n_steps - 1 {
+                    (1.0 - next_done[i], next_value[i])
+                } else {
+                    (1.0 - b_done[(t + 1) * n_env + i], b_val[(t + 1) * n_env + i])
+                };
+                let k = t * n_env + i;
+                let delta = b_rew[k] + args.gamma * nextv * nonterminal - b_val[k];
+                lastgae[i] = delta + args.gamma * args.gae_lambda * nonterminal * lastgae[i];
+                adv[k] = lastgae[i];
+            }
+        }
+        let returns: Vec<f32> = adv.iter().zip(&b_val).map(|(a, v)| a + v).collect();
+        let mut xn = b_obs.clone();
+        normalize(&mut xn);
+
+        // Optimise.
+        let mut idx: Vec<usize> = (0..batch).collect();
+        let (mut pg_sum, mut v_sum, mut ent_sum, mut kl_sum, mut cf_sum, mut nmb) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
+        for _epoch in 0..args.update_epochs {
+            crate::stage1::shuffle(&mut idx, &mut rng);
+            for rows in idx.chunks(mb) {
+                let b = rows.len();
+                let bf = b as f32;
+                let x: Vec<f32> = rows.iter().flat_map(|&r| xn[r * obs_dim..(r + 1) * obs_dim].iter().copied()).collect();
+                let (mut ta, mut tc) = (Tape::default(), Tape::default());
+                let head = agent.actor.forward(&x, b, &mut ta);
+                let v = agent.critic.forward(&x, b, &mut tc);
+                let mut a_mb: Vec<f32> = rows.iter().map(|&r| adv[r]).collect();
+                let am = a_mb.iter().sum::<f32>() / bf;
+                let asd = (a_mb.iter().map(|a| (a - am) * (a - am)).sum::<f32>() / (bf - 1.0).max(1.0)).sqrt();
+                a_mb.iter_mut().for_each(|a| *a = (*a - am) / (asd + 1e-8));
+                let mut d_head = vec![0.0f32; b * out_dim];
+                let mut d_logstd = vec![0.0f32; agent.log_std.len()];
+                let mut dv = vec![0.0f32; b];
+                for (q, &r) in rows.iter().enumerate() {
+                    let hd = &head[q * out_dim..(q + 1) * out_dim];
+                    // New log-prob, its gradient w.r.t. the head (and log-std), entropy.
+                    let (newlogp, ent);
+                    let mut dlogp_head = vec![0.0f32; out_dim];
+                    let mut dlogp_std = vec![0.0f32; agent.log_std.len()];
+                    let mut dent_head = vec![0.0f32; out_dim];
+                    match &space {
+                        Space::Gaussian { dim, .. } => {
+                            let mut lp = 0.0f32;
+                            let mut e = 0.0f32;
+                            for j in 0..*dim {
+                                let s = agent.log_std[j];
+                                let var = (2.0 * s).exp();
+                                let diff = b_act[r * out_dim + j] - hd[j];
+                                lp += -diff * diff / (2.0 * var) - s - 0.918_938_5;
+                                dlogp_head[j] = diff / var;
+                                dlogp_std[j] = diff * diff / var - 1.0;
+                                e += s + 1.418_938_5;
+                            }
+                            newlogp = lp;
+                            ent = e;
+                        }
+                        Space::Categorical { .. } => {
+                            let p = softmax(hd);
+                            let k = b_act[r * out_dim] as usize;
+                            newlogp = p[k].max(1e-30).ln();
+                            let h: f32 = -p.iter().map(|p| p * p.max(1e-30).ln()).sum::<f32>();
+                            for j in 0..out_dim {
+                                dlogp_head[j] = f32::from(u8::from(j == k)) - p[j];
+                                dent_head[j] = -p[j] * (p[j].max(1e-30).ln() + h);
+                            }
+                            ent = h;
+                        }
+                    }
+                    let logratio = newlogp - b_logp[r];
+                    let ratio = logratio.exp();
+                    kl_sum += f64::from((ratio - 1.0) - logratio) / bf as f64;
+                    cf_sum += f64::from(u8::from((ratio - 1.0).abs() > args.clip_coef)) / bf as f64;
+                    let a = a_mb[q];
+                    let l1 = -a * ratio;
+                    let l2 = -a * ratio.clamp(1.0 - args.clip_coef, 1.0 + args.clip_coef);
+                    pg_sum += f64::from(l1.max(l2)) / bf as f64;
+                    ent_sum += f64::from(ent) / bf as f64;
+                    // dL/dlogp of the surrogate (zero where the clipped branch is taken).
+                    let g = if l1 >= l2 { -a * ratio / bf } else { 0.0 };
+                    for j in 0..out_dim {
+                        d_head[q * out_dim + j] = g * dlogp_head[j] - args.ent_coef * dent_head[j] / bf;
+                    }
+                    for j in 0..d_logstd.len() {
+                        d_logstd[j] += g * dlogp_std[j] - args.ent_coef / bf;
+                    }
+                    // Clipped value loss.
+                    let (vo, ret) = (b_val[r], returns[r]);
+                    let vc = vo + (v[q] - vo).clamp(-args.clip_coef, args.clip_coef);
+                    let (lu, lc) = ((v[q] - ret).powi(2), (vc - ret).powi(2));
+                    v_sum += f64::from(0.5 * lu.max(lc)) / bf as f64;
+                    let inside = ((v[q] - vo).abs() < args.clip_coef) as u8 as f32;
+                    dv[q] = args.vf_coef / bf * if lu >= lc { v[q] - ret } else { (vc - ret) * inside };
+                }
+                let mut ga = vec![0.0f32; agent.actor.params.len()];
+                let mut gc = vec![0.0f32; agent.critic.params.len()];
+                agent.actor.backward(&ta, &d_head, &mut ga);
+                agent.critic.backward(&tc, &dv, &mut gc);
+                clip_grad_norm(&mut [&mut ga, &mut gc, &mut d_logstd], args.max_grad_norm);
+                opt_a.step(&mut agent.actor.params, &ga, 1e-5);
+                opt_c.step(&mut agent.critic.params, &gc, 1e-5);
+                opt_s.step(&mut agent.log_std, &d_logstd, 1e-5);
+                nmb += 1;
+            }
+        }
+        agent.update_norm(&b_obs);
+        let nm = nmb.max(1) as f64;
+        let sr = if it_eps > 0 { it_succ as f64 / it_eps as f64 } else { f64::NAN };
+        let line = serde_json::json!({
+            "iteration": it, "global_step": (it + 1) * batch,
+            "charts/success_rate": sr, "charts/episodes": it_eps,
+            "charts/reward_per_step": ret_sum / batch as f64,
+            "charts/learning_rate": opt_a.lr,
+            "losses/policy_loss": pg_sum / nm, "losses/value_loss": v_sum / nm,
+            "losses/entropy": ent_sum / nm, "losses/approx_kl": kl_sum / nm, "losses/clipfrac": cf_sum / nm,
+        });
+        writeln!(metrics, "{line}")?;
+        pb.set_message(format!("success {sr:.2} eps {it_eps}"));
+        pb.inc(1);
+        if (it + 1) % 20 == 0 || it + 1 == iterations {
+            std::fs::write(args.out.join("checkpoint.json"), serde_json::to_string(&agent)?)?;
+        }
+    }
+    pb.finish();
+    export_agent(&agent, controller.as_ref(), args, scale)?;
+    let report = Stage2Report {
+        train_success_rate: if episodes_recent > 0 { successes_recent as f64 / episodes_recent as f64 } else { 0.0 },
+        episodes,
+        wall_s: t0.elapsed().as_secs_f64(),
+    };
+    std::fs::write(args.out.join("stage2_report.json"), serde_json::to_string_pretty(&report)?)?;
+    println!("stage2 done: {}", serde_json::to_string(&report)?);
+    Ok(report)
+}
+
+/// Writes the model folder: `encoder.onnx` + `decoder.onnx` (or `policy.onnx` for direct),
+/// with the normalisation baked in, and `ood_support.json` for `phantom eval`.
+fn export_agent(agent: &Agent, controller: Option<&Controller>, args: &Stage2Args, scale: [f32; 2]) -> anyhow::Result<()> {
+    let (mean, std) = agent.norm();
+    let actor = agent.actor.with_input_normalization(&mean, &std);
+    let task = args.task.task();
+    let grid = (task != Task::Waypoint).then(|| grid_geometry(&training_grid()));
+    match controller {
+        Some(c) => {
+            crate::export::write_encoder(&actor, &crate::export::encoder_contract(c, task, grid), &args.out.join("encoder.onnx"))?;
+            crate::export::write_decoder(c, &args.out.join("decoder.onnx"))?;
+            crate::eval::write_support(c, &args.out)?;
+        }
+        None => {
+            crate::export::write_direct(&actor, &crate::export::direct_contract(task, grid, scale), &args.out.join("policy.onnx"))?;
+            if let Some(dir) = &args.controller {
+                crate::eval::write_support(&Controller::load(&dir.join("controller.json"))?, &args.out)?;
+            }
+        }
+    }
+    std::fs::write(args.out.join("actor.json"), serde_json::to_string(&actor)?)?;
+    Ok(())
+}
+
+/// Softmax with the max subtracted.
+pub fn softmax(x: &[f32]) -> Vec<f32> {
+    let m = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let e: Vec<f32> = x.iter().map(|v| (v - m).exp()).collect();
+    let s: f32 = e.iter().sum();
+    e.iter().map(|v| v / s).collect()
+}
