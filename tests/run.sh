@@ -9,6 +9,9 @@ cd "$repo"
 # Debian packages: only those the tests use and the machine lacks.
 need=()
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
+# nodes/tests/aarch64_qemu.rs: cross builds `phantom` for the robot and runs it under qemu.
+command -v qemu-aarch64 >/dev/null 2>&1 || need+=(qemu-user)
+command -v aarch64-linux-gnu-gcc >/dev/null 2>&1 || need+=(gcc-aarch64-linux-gnu libc6-dev-arm64-cross)
 if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}"
@@ -16,6 +19,11 @@ if [ ${#need[@]} -gt 0 ]; then
     echo "tests/run.sh: missing Debian packages: ${need[*]} (run as root or install them)" >&2
     exit 1
   fi
+fi
+
+# The robot's Rust target (a no-op when present).
+if command -v rustup >/dev/null 2>&1 && ! rustup target list --installed | grep -qx aarch64-unknown-linux-gnu; then
+  rustup target add aarch64-unknown-linux-gnu
 fi
 
 tests/setup_python.sh

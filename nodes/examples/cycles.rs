@@ -1,0 +1,66 @@
+//! Runs N control cycles of the under-canopy pipeline in process, for instruction counting:
+//! decode a 20,000-point Livox cloud from CDR (what the subscription does), build the grid,
+//! run encoder + decoder (deployment size, known weights) and the safety filter.
+//!
+//!   cargo build --release -p phantom --example cycles
+//!   valgrind --tool=callgrind --callgrind-out-file=/dev/null target/release/examples/cycles 0
+//!   valgrind --tool=callgrind --callgrind-out-file=/dev/null target/release/examples/cycles 100
+//!
+//! The difference of the two totals over 100 is the cost of one cycle without the setup
+//! (model building and loading, cloud generation). Prints a checksum so nothing is optimized out.
+use std::hint::black_box;
+
+use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
+use phantom_msgs::{Header, PointCloud2, RosMessage, Time};
+use phantom_policy::fixtures::{Fixture, FixtureSizes};
+use phantom_policy::{Policy, Task, Variant};
+
+fn main() -> anyhow::Result<()> {
+    let n: u64 = match std::env::args().nth(1) {
+        Some(s) => s.parse().map_err(|e| anyhow::anyhow!("cycle count {s:?}: {e}"))?,
+        None => 100,
+    };
+    // The same cloud and models as nodes/benches/cycle.rs.
+    let points: Vec<LivoxPoint> = (0..20_000u32)
+        .map(|i| {
+            let f = i as f32;
+            LivoxPoint {
+                x: (f * 0.37).sin() * 1.5,
+                y: (f * 0.11).cos() * 1.5,
+                z: (f * 0.05).sin() * 0.6 + 0.2,
+                intensity: 9.0,
+                tag: 0,
+                line: (i % 4) as u8,
+                timestamp: 1.7e18 + f64::from(i),
+            }
+        })
+        .collect();
+    let cloud = livox_cloud(
+        Header {
+            stamp: Time { sec: 10, nanosec: 0 },
+            frame_id: "livox_frame".into(),
+        },
+        &points,
+    );
+    let payload = cloud.to_cdr()?;
+    let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 7);
+    let settings = GridPolicySettings::default();
+    let config = settings.policy_config(Task::UnderCanopy)?;
+    let policy = Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
+    let mut t_ns = 10_000_000_000u64;
+    let mut sum = 0.0f64;
+    for _ in 0..n {
+        let msg = PointCloud2::from_cdr(black_box(&payload))?;
+        pipeline.on_cloud(&msg, t_ns)?;
+        let (cycle, err) = pipeline.tick(t_ns);
+        if let Some(e) = err {
+            return Err(e.into());
+        }
+        sum += cycle.cmd.v_m_s + cycle.cmd.omega_rad_s;
+        t_ns += 100_000_000;
+    }
+    println!("{n} cycles, checksum {sum:.6}");
+    Ok(())
+}
