@@ -32,4 +32,4 @@ export PHANTOM_PYTHON="$repo/.venv/bin/python"
 # Each DDS test picks its own ROS_DOMAIN_ID; nothing here may talk on the default domain.
 unset ROS_DOMAIN_ID
 
-cargo test --workspace --locked "$@"
+cargo test --workspace --locked --no-fail-fast "$@"
