@@ -4,11 +4,12 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bag_cmd;
-mod replay_cmd;
+mod demo_cmd;
 mod doctor_cmd;
+mod replay_cmd;
 mod self_check;
-mod train_cmd;
 mod sysid_cmd;
+mod train_cmd;
 
 /// Phantom: under-canopy navigation for small agricultural rovers.
 #[derive(Debug, Parser)]
@@ -33,6 +34,9 @@ enum Command {
     Doctor(doctor_cmd::DoctorArgs),
     /// Runs the experts (NMPC, row change) in the twin and writes demonstration bags.
     Sim(phantom::sim_cmd::SimArgs),
+    /// The main job on embedded defaults: drives the bundled under-canopy model in the twin down
+    /// a few rows, records the run, replays it and writes the report.
+    Demo(demo_cmd::DemoArgs),
     /// Trains the method: Stage I controllers from demonstrations, Stage II PPO on a task.
     #[command(subcommand)]
     Train(train_cmd::TrainCommand),
@@ -51,6 +55,7 @@ fn main() -> ExitCode {
         Command::Sysid(args) => sysid_cmd::run(args),
         Command::Doctor(args) => doctor_cmd::run(args),
         Command::Sim(args) => phantom::sim_cmd::run(args),
+        Command::Demo(args) => demo_cmd::run(args),
         Command::Train(cmd) => train_cmd::run(cmd),
         Command::Eval(args) => train_cmd::eval(args),
     };

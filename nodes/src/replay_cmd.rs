@@ -92,6 +92,35 @@ pub struct ReplayArgs {
 
 use phantom::replay::publish as crate_publish;
 
+impl ReplayArgs {
+    /// The replay `phantom demo` runs on its own recording.
+    pub fn for_demo(
+        bag: PathBuf,
+        params: PathBuf,
+        model: Option<PathBuf>,
+        out: PathBuf,
+        report: PathBuf,
+        node: ReplayNode,
+    ) -> Self {
+        Self {
+            bag,
+            node: Some(node),
+            params: Some(params),
+            model,
+            out: Some(out),
+            report: Some(report),
+            fixed_rate: false,
+            segment_s: 10.0,
+            compress: false,
+            recorded_cmd: "/cmd_vel".into(),
+            publish: false,
+            rate: 1.0,
+            looped: false,
+            ros_args: Vec::new(),
+        }
+    }
+}
+
 /// Runs `phantom replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
     if a.publish {

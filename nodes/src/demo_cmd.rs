@@ -1,0 +1,300 @@
+//! `phantom demo`: the README's main job on embedded defaults — no robot, no ROS install.
+//!
+//! Drives the bundled under-canopy model closed loop in the twin down a few crop rows (the
+//! field world's stems seen by the 2D multi-channel LiDAR emulation, turned into Livox-layout
+//! clouds so they take the real cloud path), records the run to a bag exactly as the robot's
+//! recorder would (clouds, IMU, odometry, `/cmd_vel`, `/phantom/status`), then replays that bag
+//! through `phantom replay` and writes the report. The pipeline is the live node's
+//! (`GridPolicyPipeline`), so the replay must reproduce every command bit for bit.
+use std::path::PathBuf;
+
+use anyhow::{anyhow, Context as _, Result};
+use clap::Args;
+use phantom::grid_policy_node::GridPolicyNodeParams;
+use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom::ros_args::RosArgs;
+use phantom::{install_layout, params};
+use phantom_bag::{BagWriter, QosProfile, WriterSettings};
+use phantom_core::twin::{Twin, TwinInput, TwinParams, TwinState};
+use phantom_core::world::{Field, FieldSettings, Footprint, LidarEmulator, LidarSettings, Pose2};
+use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
+use phantom_msgs::{
+    Header, Imu, Odometry, Point, Pose, PoseWithCovariance, Quaternion, StringMsg, Time, Twist,
+    TwistWithCovariance, Vector3,
+};
+use phantom_policy::{Policy, Task};
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+
+use crate::replay_cmd::{ReplayArgs, ReplayNode};
+
+/// Arguments of `phantom demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Where the bag, the replay and the report go.
+    #[arg(long, default_value = "phantom-demo")]
+    pub out_dir: PathBuf,
+    /// Model folder (default: the bundled `under_canopy`).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// The node's params file (default: the bundled `params/under_canopy.yaml`).
+    #[arg(long, default_value = "under_canopy.yaml")]
+    pub params: String,
+    /// Rows (corridors) to drive.
+    #[arg(long, default_value_t = 3)]
+    pub rows: u32,
+    /// Time limit per row, s.
+    #[arg(long, default_value_t = 60.0)]
+    pub max_row_s: f64,
+    /// Seed of the field.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+const STEP_S: f64 = 0.02;
+const T0_NS: u64 = 1_700_000_000_000_000_000;
+
+fn header(t_ns: u64, frame: &str) -> Header {
+    Header {
+        stamp: Time::from_nanos(t_ns),
+        frame_id: frame.to_owned(),
+    }
+}
+
+/// Runs `phantom demo`.
+pub fn run(a: DemoArgs) -> Result<()> {
+    let params_path = install_layout::resolve(&a.params, "params")
+        .ok_or_else(|| anyhow!("params file {} not found", a.params))?;
+    let ros_args = RosArgs {
+        params_files: vec![params_path.clone()],
+        ..RosArgs::default()
+    };
+    let mut p: GridPolicyNodeParams = params::load("under_canopy", &ros_args)?;
+    if let Some(m) = &a.model {
+        p.model_dir = m.display().to_string();
+    }
+    let settings = GridPolicySettings {
+        grid: p.grid.clone(),
+        safety: p.safety.clone(),
+        variant: p.variant.clone(),
+        conditioned: p.conditioned,
+    };
+    let config = settings.policy_config(Task::UnderCanopy)?;
+    let model_dir = install_layout::resolve(&p.model_dir, "models").ok_or_else(|| {
+        anyhow!(
+            "model_dir {:?} not found (searched {:?})",
+            p.model_dir,
+            install_layout::share_dirs()
+        )
+    })?;
+    let policy = Policy::load(
+        &model_dir.join("encoder.onnx"),
+        &model_dir.join("decoder.onnx"),
+        &config,
+    )
+    .with_context(|| format!("loading {}", model_dir.display()))?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
+    let twin_file = install_layout::resolve("twin.yaml", "params")
+        .ok_or_else(|| anyhow!("params/twin.yaml not found"))?;
+    let twin_params: TwinParams = params::load(
+        "twin",
+        &RosArgs {
+            params_files: vec![twin_file],
+            ..RosArgs::default()
+        },
+    )?;
+    let mut twin = Twin::new(&twin_params).map_err(|e| anyhow!("twin: {e}"))?;
+    let mut rng = Pcg64Mcg::seed_from_u64(a.seed);
+    let field =
+        Field::generate(&FieldSettings::default(), &mut rng).map_err(|e| anyhow!("field: {e}"))?;
+    let lidar = LidarEmulator::new(LidarSettings::default()).map_err(|e| anyhow!("lidar: {e}"))?;
+    let footprint = Footprint::default();
+
+    std::fs::create_dir_all(&a.out_dir)
+        .with_context(|| format!("creating {}", a.out_dir.display()))?;
+    let bag = a.out_dir.join("demo.mcap");
+    let mut w = BagWriter::create(&bag, WriterSettings::default())?;
+    w.add_topic::<phantom_msgs::PointCloud2>("/livox/lidar", &[QosProfile::sensor_data()])?;
+    w.add_topic::<Imu>("/bno055/imu", &[QosProfile::sensor_data()])?;
+    w.add_topic::<Odometry>("/dlio/odom_node/odom", &[QosProfile::sensor_data()])?;
+    w.add_topic::<Twist>("/cmd_vel", &[QosProfile::reliable()])?;
+    w.add_topic::<StringMsg>("/phantom/status", &[QosProfile::reliable()])?;
+
+    let period = ((1.0 / f64::from(pipeline.control_rate_hz())) / STEP_S)
+        .round()
+        .max(1.0) as u64;
+    let (mut ranges, mut points) = (Vec::new(), Vec::new());
+    let mut t_ns = T0_NS;
+    let mut outcomes = Vec::new();
+    for row in 0..a.rows.min(field.corridors()) {
+        let start = field.corridor_entry(row, 0.5);
+        let goal = field.end_of_row_goal(row, 0.3, 0.4);
+        twin.set_state(TwinState {
+            x_m: start.x_m,
+            y_m: start.y_m,
+            theta_rad: start.theta_rad,
+            v_m_s: 0.0,
+            omega_rad_s: 0.0,
+        });
+        let mut cmd = TwinInput::default();
+        let steps = (a.max_row_s / STEP_S) as u64;
+        let mut outcome = "timeout";
+        let mut driven_m = 0.0;
+        for k in 0..steps {
+            let s = *twin.state();
+            let pose = Pose2 {
+                x_m: s.x_m,
+                y_m: s.y_m,
+                theta_rad: s.theta_rad,
+            };
+            let q = Quaternion::from_yaw(s.theta_rad);
+            let imu = Imu {
+                header: header(t_ns, "imu_link"),
+                orientation: q,
+                angular_velocity: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: s.omega_rad_s,
+                },
+                ..Imu::default()
+            };
+            w.write("/bno055/imu", &imu, t_ns, t_ns)?;
+            pipeline
+                .on_imu(&imu, t_ns)
+                .map_err(|e| anyhow!("imu: {e}"))?;
+            let odom = Odometry {
+                header: header(t_ns, "odom"),
+                child_frame_id: "base_link".into(),
+                pose: PoseWithCovariance {
+                    pose: Pose {
+                        position: Point {
+                            x: s.x_m,
+                            y: s.y_m,
+                            z: 0.0,
+                        },
+                        orientation: q,
+                    },
+                    covariance: [0.0; 36],
+                },
+                twist: TwistWithCovariance {
+                    twist: Twist {
+                        linear: Vector3 {
+                            x: s.v_m_s,
+                            y: 0.0,
+                            z: 0.0,
+                        },
+                        angular: Vector3 {
+                            x: 0.0,
+                            y: 0.0,
+                            z: s.omega_rad_s,
+                        },
+                    },
+                    covariance: [0.0; 36],
+                },
+            };
+            w.write("/dlio/odom_node/odom", &odom, t_ns, t_ns)?;
+            pipeline.on_odom(t_ns);
+            if k % period == 0 {
+                lidar.scan(field.index(), &pose, &mut rng, &mut ranges, &mut points);
+                let cloud_points: Vec<LivoxPoint> = points
+                    .iter()
+                    .map(|p| LivoxPoint {
+                        x: p[0],
+                        y: p[1],
+                        z: p[2],
+                        intensity: 100.0,
+                        tag: 0,
+                        line: 0,
+                        timestamp: t_ns as f64,
+                    })
+                    .collect();
+                let cloud = livox_cloud(header(t_ns, "livox_frame"), &cloud_points);
+                w.write("/livox/lidar", &cloud, t_ns, t_ns)?;
+                pipeline
+                    .on_cloud(&cloud, t_ns)
+                    .map_err(|e| anyhow!("cloud: {e}"))?;
+                // The node's tick comes after its inputs; 1 ms later, as a live node would.
+                let tick_ns = t_ns + 1_000_000;
+                let (cycle, err) = pipeline.tick(tick_ns);
+                if let Some(e) = err {
+                    return Err(anyhow!("policy: {e}"));
+                }
+                cmd = TwinInput::new(cycle.cmd.v_m_s, cycle.cmd.omega_rad_s);
+                let twist = Twist {
+                    linear: Vector3 {
+                        x: cmd.v_m_s,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: Vector3 {
+                        x: 0.0,
+                        y: 0.0,
+                        z: cmd.omega_rad_s,
+                    },
+                };
+                w.write("/cmd_vel", &twist, tick_ns, tick_ns)?;
+                let status = serde_json::json!({
+                    "t_ns": tick_ns,
+                    "grid_stamp_ns": cycle.grid_stamp_ns,
+                    "policy": cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]),
+                    "cmd": [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
+                    "safety": cycle.status.to_string(),
+                });
+                w.write(
+                    "/phantom/status",
+                    &StringMsg {
+                        data: status.to_string(),
+                    },
+                    tick_ns,
+                    tick_ns,
+                )?;
+            }
+            let before = *twin.state();
+            let next = twin.step(cmd, STEP_S);
+            driven_m += (next.x_m - before.x_m).hypot(next.y_m - before.y_m);
+            t_ns += (STEP_S * 1e9) as u64;
+            if footprint.collides(
+                field.index(),
+                &Pose2 {
+                    x_m: next.x_m,
+                    y_m: next.y_m,
+                    theta_rad: next.theta_rad,
+                },
+            ) {
+                outcome = "collision";
+                break;
+            }
+            if goal.contains(next.x_m, next.y_m) {
+                outcome = "goal";
+                break;
+            }
+        }
+        println!("row {row}: {outcome} after {driven_m:.1} m");
+        outcomes.push(outcome);
+        t_ns += 1_000_000_000;
+    }
+    w.finish()?;
+    let goals = outcomes.iter().filter(|o| **o == "goal").count();
+    println!(
+        "drove {} rows in the twin: {goals} reached the end of the row; recorded {}",
+        outcomes.len(),
+        bag.display()
+    );
+
+    let report = a.out_dir.join("report");
+    crate::replay_cmd::run(ReplayArgs::for_demo(
+        bag,
+        params_path,
+        a.model.clone(),
+        a.out_dir.join("replay.mcap"),
+        report.clone(),
+        ReplayNode::UnderCanopy,
+    ))?;
+    println!(
+        "look at: {} (open it in a browser), {} and {} (open them in Foxglove)",
+        report.join("report.html").display(),
+        a.out_dir.join("demo.mcap").display(),
+        a.out_dir.join("replay.mcap").display()
+    );
+    Ok(())
+}
