@@ -160,11 +160,12 @@ fn doctor_reports_a_model_contract_mismatch_by_field() {
     assert!(!out.status.success(), "{table}");
     let (st, detail) = status_of(&table, "models");
     assert_eq!(st, "FAIL", "{table}");
-    // 32 × 64 cells × 3 bands = 6144 inputs, the models take 64 × 64 × 3 = 12288.
+    // The installed params/under_canopy.yaml (24 × 24 cells, the bundled model's grid) with
+    // cells_x overridden to 32: 32 × 24 × 3 bands = 2304 inputs; the models take 64 × 64 × 3.
     assert!(
         detail.contains("contract mismatch on `phantom.obs.dim`")
             && detail.contains("12288")
-            && detail.contains("6144"),
+            && detail.contains("2304"),
         "{detail}"
     );
     // Nobody publishes on this domain: every required input is a FAIL, not a hang or a panic.
