@@ -25,7 +25,7 @@ while [ $# -gt 1 ]; do
   esac
 done
 prefix=${1:?usage: deploy/install.sh [--from-target DIR | --target TRIPLE] PREFIX}
-executables=(phantom under_canopy row_change waypoint record)
+executables=(phantom under_canopy row_change waypoint record nmpc_expert twin)
 target_dir=${CARGO_TARGET_DIR:-$repo/target}
 
 if [ -n "$target" ]; then
@@ -63,8 +63,8 @@ cp -r "$repo/params" "$prefix/share/phantom/params"
 mkdir -p "$prefix/share/phantom/models" && cp -r "$repo/models/." "$prefix/share/phantom/models/"
 cp -r "$repo/deploy/launch" "$prefix/share/phantom/launch"
 # The robot's system files travel with the prefix (deploy/README.md says where they go).
-rm -rf "$prefix/share/phantom/systemd" "$prefix/share/phantom/sysctl"
-cp -r "$repo/deploy/systemd" "$repo/deploy/sysctl" "$prefix/share/phantom/"
+rm -rf "$prefix/share/phantom/systemd" "$prefix/share/phantom/sysctl" "$prefix/share/phantom/fastdds"
+cp -r "$repo/deploy/systemd" "$repo/deploy/sysctl" "$repo/deploy/fastdds" "$prefix/share/phantom/"
 install -m 0644 "$repo/deploy/README.md" "$prefix/share/phantom/README.md"
 # What colcon's local_setup.bash does for this one package, so a prefix laid out here (not by
 # colcon) is sourced the same way, e.g. by the systemd unit.
