@@ -27,7 +27,10 @@ impl Pose2 {
     /// `p` (in this pose's frame) expressed in the world frame.
     pub fn to_world(&self, p: [f64; 2]) -> [f64; 2] {
         let (s, c) = self.yaw_rad.sin_cos();
-        [self.x_m + c * p[0] - s * p[1], self.y_m + s * p[0] + c * p[1]]
+        [
+            self.x_m + c * p[0] - s * p[1],
+            self.y_m + s * p[0] + c * p[1],
+        ]
     }
 }
 
@@ -58,8 +61,15 @@ pub struct Route {
 impl Route {
     /// A route through `waypoints` (world frame, m), each reached within `tolerance_m`.
     pub fn new(waypoints: Vec<[f64; 2]>, tolerance_m: f64) -> Self {
-        let waypoints = waypoints.into_iter().filter(|p| p[0].is_finite() && p[1].is_finite()).collect();
-        Self { waypoints, next: 0, tolerance_m: tolerance_m.max(0.0) }
+        let waypoints = waypoints
+            .into_iter()
+            .filter(|p| p[0].is_finite() && p[1].is_finite())
+            .collect();
+        Self {
+            waypoints,
+            next: 0,
+            tolerance_m: tolerance_m.max(0.0),
+        }
     }
 
     /// The waypoints.
@@ -80,7 +90,10 @@ impl Route {
         while let Some(w) = self.waypoints.get(self.next) {
             let d = (w[0] - pose.x_m).hypot(w[1] - pose.y_m);
             if d > self.tolerance_m {
-                return RouteState::Following { index: self.next, distance_m: d };
+                return RouteState::Following {
+                    index: self.next,
+                    distance_m: d,
+                };
             }
             self.next += 1;
         }
@@ -101,23 +114,43 @@ mod tests {
 
     #[test]
     fn local_and_world_are_inverse_and_match_closed_form() {
-        let pose = Pose2 { x_m: 1.0, y_m: 2.0, yaw_rad: std::f64::consts::FRAC_PI_2 };
+        let pose = Pose2 {
+            x_m: 1.0,
+            y_m: 2.0,
+            yaw_rad: std::f64::consts::FRAC_PI_2,
+        };
         // A point 1 m ahead of a robot facing +y is at (1, 3).
         let w = pose.to_world([1.0, 0.0]);
         assert!((w[0] - 1.0).abs() < 1e-12 && (w[1] - 3.0).abs() < 1e-12);
         let l = pose.to_local([0.0, 2.0]);
-        assert!((l[0] - 0.0).abs() < 1e-12 && (l[1] - 1.0).abs() < 1e-12, "{l:?}");
+        assert!(
+            (l[0] - 0.0).abs() < 1e-12 && (l[1] - 1.0).abs() < 1e-12,
+            "{l:?}"
+        );
     }
 
     #[test]
     fn waypoints_are_reached_in_order_within_tolerance() {
         let mut r = Route::new(vec![[1.0, 0.0], [2.0, 0.0], [f64::NAN, 0.0]], 0.2);
         assert_eq!(r.waypoints().len(), 2, "non-finite waypoints are dropped");
-        let at = |x| Pose2 { x_m: x, y_m: 0.0, yaw_rad: 0.0 };
-        assert_eq!(r.update(&at(0.0)), RouteState::Following { index: 0, distance_m: 1.0 });
+        let at = |x| Pose2 {
+            x_m: x,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+        };
+        assert_eq!(
+            r.update(&at(0.0)),
+            RouteState::Following {
+                index: 0,
+                distance_m: 1.0
+            }
+        );
         assert_eq!(r.observation(&at(0.0)), Some([1.0, 0.0]));
         // Exactly at the tolerance counts as reached; one hop skips both if both are within it.
-        assert!(matches!(r.update(&at(0.8)), RouteState::Following { index: 1, .. }));
+        assert!(matches!(
+            r.update(&at(0.8)),
+            RouteState::Following { index: 1, .. }
+        ));
         assert_eq!(r.update(&at(1.9)), RouteState::Done);
         assert_eq!(r.observation(&at(1.9)), None);
         assert_eq!(Route::default().update(&at(0.0)), RouteState::Idle);

@@ -18,7 +18,9 @@ use phantom_policy::{Policy, Task, Variant};
 
 fn main() -> anyhow::Result<()> {
     let n: u64 = match std::env::args().nth(1) {
-        Some(s) => s.parse().map_err(|e| anyhow::anyhow!("cycle count {s:?}: {e}"))?,
+        Some(s) => s
+            .parse()
+            .map_err(|e| anyhow::anyhow!("cycle count {s:?}: {e}"))?,
         None => 100,
     };
     // The same cloud and models as nodes/benches/cycle.rs.
@@ -38,7 +40,10 @@ fn main() -> anyhow::Result<()> {
         .collect();
     let cloud = livox_cloud(
         Header {
-            stamp: Time { sec: 10, nanosec: 0 },
+            stamp: Time {
+                sec: 10,
+                nanosec: 0,
+            },
             frame_id: "livox_frame".into(),
         },
         &points,

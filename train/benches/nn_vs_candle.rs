@@ -22,7 +22,11 @@ fn ours(x: &[f32], y: &[f32]) -> f64 {
     for _ in 0..STEPS {
         let mut tape = Tape::default();
         let out = net.forward(x, BATCH, &mut tape);
-        let d: Vec<f32> = out.iter().zip(y).map(|(a, b)| 2.0 * (a - b) / (BATCH * 2) as f32).collect();
+        let d: Vec<f32> = out
+            .iter()
+            .zip(y)
+            .map(|(a, b)| 2.0 * (a - b) / (BATCH * 2) as f32)
+            .collect();
         let mut g = vec![0.0; net.params.len()];
         net.backward(&tape, &d, &mut g);
         opt.step(&mut net.params, &g, 1e-8);
@@ -40,20 +44,31 @@ fn candle(x: &[f32], y: &[f32]) -> candle_core::Result<f64> {
         vars.push(Var::rand(-b, b, (w[0], w[1]), &dev)?);
         vars.push(Var::rand(-b, b, (1, w[1]), &dev)?);
     }
-    let mut m: Vec<Tensor> = vars.iter().map(|v| v.zeros_like()).collect::<Result<_, _>>()?;
-    let mut s: Vec<Tensor> = vars.iter().map(|v| v.zeros_like()).collect::<Result<_, _>>()?;
+    let mut m: Vec<Tensor> = vars
+        .iter()
+        .map(|v| v.zeros_like())
+        .collect::<Result<_, _>>()?;
+    let mut s: Vec<Tensor> = vars
+        .iter()
+        .map(|v| v.zeros_like())
+        .collect::<Result<_, _>>()?;
     let t = Instant::now();
     for step in 1..=STEPS {
         let mut h = x.clone();
         for l in 0..3 {
-            h = h.matmul(vars[2 * l].as_tensor())?.broadcast_add(vars[2 * l + 1].as_tensor())?;
+            h = h
+                .matmul(vars[2 * l].as_tensor())?
+                .broadcast_add(vars[2 * l + 1].as_tensor())?;
             if l < 2 {
                 h = h.tanh()?;
             }
         }
         let loss = (h - &y)?.sqr()?.mean_all()?;
         let grads = loss.backward()?;
-        let (c1, c2) = (1.0 - 0.9f64.powi(step as i32), 1.0 - 0.999f64.powi(step as i32));
+        let (c1, c2) = (
+            1.0 - 0.9f64.powi(step as i32),
+            1.0 - 0.999f64.powi(step as i32),
+        );
         for (k, v) in vars.iter().enumerate() {
             let g = grads.get(v).expect("grad");
             m[k] = ((&m[k] * 0.9)? + (g * 0.1)?)?;
@@ -68,8 +83,12 @@ fn candle(x: &[f32], y: &[f32]) -> candle_core::Result<f64> {
 
 fn main() {
     let mut rng = Pcg64::seed_from_u64(2);
-    let x: Vec<f32> = (0..BATCH * SIZES[0]).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let y: Vec<f32> = (0..BATCH * 2).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let x: Vec<f32> = (0..BATCH * SIZES[0])
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let y: Vec<f32> = (0..BATCH * 2)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
     // Warm up both, then measure.
     let _ = (ours(&x, &y), candle(&x, &y));
     let a = ours(&x, &y);

@@ -91,7 +91,10 @@ impl Controller {
 
     /// Writes `controller.json`.
     pub fn save(&self, path: &Path) -> std::io::Result<()> {
-        std::fs::write(path, serde_json::to_string(self).map_err(std::io::Error::other)?)
+        std::fs::write(
+            path,
+            serde_json::to_string(self).map_err(std::io::Error::other)?,
+        )
     }
 
     /// Reads `controller.json`.
@@ -124,7 +127,12 @@ pub fn knn_distance(support: &[[f32; 2]], scale: [f32; 2], a: [f32; 2], skip_sel
 
 /// The OOD threshold of a support: the 99th percentile of its points' own k-NN distances.
 pub fn ood_threshold(support: &[[f32; 2]], scale: [f32; 2]) -> f32 {
-    let mut d: Vec<f32> = support.iter().map(|a| knn_distance(support, scale, *a, true)).collect();
+    let mut d: Vec<f32> = support
+        .iter()
+        .map(|a| knn_distance(support, scale, *a, true))
+        .collect();
     d.sort_by(f32::total_cmp);
-    d.get(((d.len() as f64) * 0.99) as usize).copied().unwrap_or(0.0)
+    d.get(((d.len() as f64) * 0.99) as usize)
+        .copied()
+        .unwrap_or(0.0)
 }

@@ -72,7 +72,10 @@ fn yaw(q: &phantom_msgs::Quaternion) -> f64 {
 
 fn episode_name(json: &str) -> String {
     let v: serde_json::Value = serde_json::from_str(json).unwrap_or_default();
-    let expert = v.get("expert").and_then(|e| e.as_str()).unwrap_or("unknown");
+    let expert = v
+        .get("expert")
+        .and_then(|e| e.as_str())
+        .unwrap_or("unknown");
     match v.get("config").and_then(|c| c.as_str()) {
         Some(c) if !c.is_empty() && expert == "nmpc" => format!("nmpc/{c}"),
         _ => expert.to_string(),
@@ -85,7 +88,10 @@ pub fn load(paths: &[impl AsRef<Path>]) -> Result<Dataset, phantom_bag::BagError
     for p in paths {
         let reader = BagReader::open(p)?;
         let filter = Filter::topics([EPISODE_TOPIC, ODOM_TOPIC, CMD_TOPIC]);
-        let mut ep = Episode { name: "field".into(), ..Default::default() };
+        let mut ep = Episode {
+            name: "field".into(),
+            ..Default::default()
+        };
         for m in reader.messages(filter)? {
             let m = m?;
             match m.topic() {
@@ -100,7 +106,13 @@ pub fn load(paths: &[impl AsRef<Path>]) -> Result<Dataset, phantom_bag::BagError
                     let t = &o.twist.twist;
                     ep.odom.push((
                         m.log_time,
-                        [p.position.x, p.position.y, yaw(&p.orientation), t.linear.x, t.angular.z],
+                        [
+                            p.position.x,
+                            p.position.y,
+                            yaw(&p.orientation),
+                            t.linear.x,
+                            t.angular.z,
+                        ],
                     ));
                 }
                 _ => {
@@ -138,7 +150,8 @@ fn add_episode(ds: &mut Dataset, ep: Episode) {
         for h in FUTURE_HORIZONS_S {
             let f = state_at(t + (h * 1e9) as u64);
             let (dx, dy) = (f[0] - s[0], f[1] - s[1]);
-            ds.inputs.extend([(cos * dx + sin * dy) as f32, (-sin * dx + cos * dy) as f32]);
+            ds.inputs
+                .extend([(cos * dx + sin * dy) as f32, (-sin * dx + cos * dy) as f32]);
         }
         ds.actions.extend(a.map(|v| v as f32));
         let prev = if j > 0 { ep.cmds[j - 1].1 } else { [0.0; 2] };

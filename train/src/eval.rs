@@ -67,8 +67,15 @@ pub struct Support {
 
 /// Writes `ood_support.json` from a controller.
 pub fn write_support(c: &Controller, dir: &Path) -> std::io::Result<()> {
-    let s = Support { action_scale: c.action_scale, expert_actions: c.expert_actions.clone(), threshold: c.ood_threshold };
-    std::fs::write(dir.join("ood_support.json"), serde_json::to_string(&s).map_err(std::io::Error::other)?)
+    let s = Support {
+        action_scale: c.action_scale,
+        expert_actions: c.expert_actions.clone(),
+        threshold: c.ood_threshold,
+    };
+    std::fs::write(
+        dir.join("ood_support.json"),
+        serde_json::to_string(&s).map_err(std::io::Error::other)?,
+    )
 }
 
 /// Evaluation result.
@@ -107,19 +114,35 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     let (variant, conditioned) = if direct {
         (Variant::Direct, false)
     } else {
-        let d = phantom_policy::Policy::load(&args.model.join("encoder.onnx"), &args.model.join("decoder.onnx"), &probe_config(task, Variant::Lpc, false));
+        let d = phantom_policy::Policy::load(
+            &args.model.join("encoder.onnx"),
+            &args.model.join("decoder.onnx"),
+            &probe_config(task, Variant::Lpc, false),
+        );
         match d {
             Ok(p) => (p.variant(), p.conditioned()),
             Err(_) => {
                 // Try the other combinations: the error names the differing field.
                 let mut found = None;
-                for (v, c) in [(Variant::VqLpc, false), (Variant::Lpc, true), (Variant::VqLpc, true)] {
-                    if Policy::load(&args.model.join("encoder.onnx"), &args.model.join("decoder.onnx"), &probe_config(task, v, c)).is_ok() {
+                for (v, c) in [
+                    (Variant::VqLpc, false),
+                    (Variant::Lpc, true),
+                    (Variant::VqLpc, true),
+                ] {
+                    if Policy::load(
+                        &args.model.join("encoder.onnx"),
+                        &args.model.join("decoder.onnx"),
+                        &probe_config(task, v, c),
+                    )
+                    .is_ok()
+                    {
                         found = Some((v, c));
                         break;
                     }
                 }
-                found.ok_or_else(|| anyhow::anyhow!("{} does not hold a {task:?} model", args.model.display()))?
+                found.ok_or_else(|| {
+                    anyhow::anyhow!("{} does not hold a {task:?} model", args.model.display())
+                })?
             }
         }
     };
@@ -127,7 +150,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     let mut policy = if direct {
         Policy::load_single(&args.model.join("policy.onnx"), &cfg)?
     } else {
-        Policy::load(&args.model.join("encoder.onnx"), &args.model.join("decoder.onnx"), &cfg)?
+        Policy::load(
+            &args.model.join("encoder.onnx"),
+            &args.model.join("decoder.onnx"),
+            &cfg,
+        )?
     };
     let mut envs = VecEnv::new(task, args.num_envs, args.seed, |e| {
         e.obstacles = args.obstacles;
@@ -177,12 +204,21 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     }
     let report = EvalReport {
         success_rate: succ as f64 / eps.max(1) as f64,
-        ood_rate: if support.is_some() { ood as f64 / cmds.max(1) as f64 } else { f64::NAN },
+        ood_rate: if support.is_some() {
+            ood as f64 / cmds.max(1) as f64
+        } else {
+            f64::NAN
+        },
         episodes: eps,
     };
     if let Some(path) = &args.histograms {
-        let (vmax, wmax) = support.as_ref().map_or((1.2, 3.0), |s| (s.action_scale[0], s.action_scale[1]));
-        let ex = support.as_ref().map(|s| s.expert_actions.clone()).unwrap_or_default();
+        let (vmax, wmax) = support
+            .as_ref()
+            .map_or((1.2, 3.0), |s| (s.action_scale[0], s.action_scale[1]));
+        let ex = support
+            .as_ref()
+            .map(|s| s.expert_actions.clone())
+            .unwrap_or_default();
         let h = serde_json::json!({
             "v_range_m_s": [-vmax, vmax], "omega_range_rad_s": [-wmax, wmax], "bins": 20,
             "policy_v": histogram(commanded.iter().map(|a| a[0]), -vmax, vmax),
@@ -193,7 +229,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         std::fs::write(path, serde_json::to_string_pretty(&h)?)?;
     }
     if args.json {
-        println!("{}", serde_json::json!({"success_rate": report.success_rate, "ood_rate": report.ood_rate, "episodes": report.episodes}));
+        println!(
+            "{}",
+            serde_json::json!({"success_rate": report.success_rate, "ood_rate": report.ood_rate, "episodes": report.episodes})
+        );
     } else {
         println!("eval: {report:?}");
     }
@@ -203,6 +242,17 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
 /// The PolicyConfig a node with these settings would build for `task`.
 pub fn probe_config(task: Task, variant: Variant, conditioned: bool) -> PolicyConfig {
     let grid = (task != Task::Waypoint).then(|| grid_geometry(&training_grid()));
-    let (obs_dim, obs_layout, obs_units, grid) = crate::export::obs_contract(task, conditioned, grid);
-    PolicyConfig { task, variant, conditioned, obs_dim, obs_layout, obs_units, grid, control_rate_hz: None, action_scale: None }
+    let (obs_dim, obs_layout, obs_units, grid) =
+        crate::export::obs_contract(task, conditioned, grid);
+    PolicyConfig {
+        task,
+        variant,
+        conditioned,
+        obs_dim,
+        obs_layout,
+        obs_units,
+        grid,
+        control_rate_hz: None,
+        action_scale: None,
+    }
 }

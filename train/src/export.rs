@@ -12,17 +12,31 @@ use crate::nn::Net;
 pub const CONTROL_RATE_HZ: f32 = 10.0;
 
 /// The observation part of a task's contract: (obs_dim, layout, units, grid).
-pub fn obs_contract(task: Task, conditioned: bool, grid: Option<GridGeometry>) -> (usize, String, String, Option<GridGeometry>) {
+pub fn obs_contract(
+    task: Task,
+    conditioned: bool,
+    grid: Option<GridGeometry>,
+) -> (usize, String, String, Option<GridGeometry>) {
     match (task, grid) {
         (Task::Waypoint, _) => {
             if conditioned {
-                (4, "waypoint[2],last_action[2]".into(), "waypoint:m,last_action:m_s|rad_s".into(), None)
+                (
+                    4,
+                    "waypoint[2],last_action[2]".into(),
+                    "waypoint:m,last_action:m_s|rad_s".into(),
+                    None,
+                )
             } else {
                 (2, "waypoint[2]".into(), "waypoint:m".into(), None)
             }
         }
         (_, g) => {
-            let g = g.unwrap_or(GridGeometry { resolution_m: 0.125, cells_x: 24, cells_y: 24, channels: 3 });
+            let g = g.unwrap_or(GridGeometry {
+                resolution_m: 0.125,
+                cells_x: 24,
+                cells_y: 24,
+                channels: 3,
+            });
             let (c, x, y) = (g.channels, g.cells_x, g.cells_y);
             if conditioned {
                 (
@@ -32,7 +46,12 @@ pub fn obs_contract(task: Task, conditioned: bool, grid: Option<GridGeometry>) -
                     Some(g),
                 )
             } else {
-                (g.len(), format!("grid[{c}x{x}x{y}]"), "grid:occupancy_0_1".into(), Some(g))
+                (
+                    g.len(),
+                    format!("grid[{c}x{x}x{y}]"),
+                    "grid:occupancy_0_1".into(),
+                    Some(g),
+                )
             }
         }
     }
@@ -59,7 +78,10 @@ pub fn decoder_contract(c: &Controller) -> ModelContract {
 /// Writes `decoder.onnx` (codebook included for VQ-LPC).
 pub fn write_decoder(c: &Controller, path: &Path) -> std::io::Result<()> {
     let cb = (c.variant.contract() == Variant::VqLpc).then_some(c.codebook.as_slice());
-    export::write(&export::decoder(&c.decoder.to_mlp(), cb, &decoder_contract(c)), path)
+    export::write(
+        &export::decoder(&c.decoder.to_mlp(), cb, &decoder_contract(c)),
+        path,
+    )
 }
 
 /// The Stage II encoder's contract.
@@ -88,7 +110,11 @@ pub fn write_encoder(actor: &Net, contract: &ModelContract, path: &Path) -> std:
 }
 
 /// The direct baseline's single-file contract.
-pub fn direct_contract(task: Task, grid: Option<GridGeometry>, action_scale: [f32; 2]) -> ModelContract {
+pub fn direct_contract(
+    task: Task,
+    grid: Option<GridGeometry>,
+    action_scale: [f32; 2],
+) -> ModelContract {
     let (obs_dim, layout, units, grid) = obs_contract(task, false, grid);
     ModelContract {
         role: Role::Policy,

@@ -8,14 +8,14 @@
 //! through the deployed runtime), [`export`] (ONNX + contract), on the hand-written [`nn`].
 pub mod controller;
 pub mod dataset;
+mod domain_randomization;
+mod error;
 pub mod eval;
 pub mod export;
 pub mod nn;
 pub mod ppo;
 pub mod stage1;
 pub mod tasks;
-mod domain_randomization;
-mod error;
 mod vec_sim;
 
 pub use domain_randomization::{DomainRandomization, EnvDraw};

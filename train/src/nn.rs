@@ -76,7 +76,11 @@ impl Net {
             params.extend((0..w[0] * w[1]).map(|_| gain * rng.random_range(-bound..bound)));
             params.extend((0..w[1]).map(|_| rng.random_range(-bound..bound) * gain));
         }
-        Self { sizes: sizes.to_vec(), act, params }
+        Self {
+            sizes: sizes.to_vec(),
+            act,
+            params,
+        }
     }
 
     /// Input width.
@@ -225,7 +229,12 @@ pub struct Adam {
 impl Adam {
     /// Zeroed moments for `n` parameters.
     pub fn new(n: usize, lr: f32) -> Self {
-        Self { m: vec![0.0; n], v: vec![0.0; n], t: 0, lr }
+        Self {
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+            t: 0,
+            lr,
+        }
     }
 
     /// θ ← θ − lr · m̂ / (√v̂ + ε), β = (0.9, 0.999), ε = 1e-8 (PyTorch's; CleanRL uses 1e-5).
@@ -253,7 +262,9 @@ pub fn clip_grad_norm(grads: &mut [&mut Vec<f32>], max_norm: f32) -> f32 {
     let norm = sq.sqrt() as f32;
     if norm > max_norm {
         let s = max_norm / (norm + 1e-6);
-        grads.iter_mut().for_each(|g| g.iter_mut().for_each(|v| *v *= s));
+        grads
+            .iter_mut()
+            .for_each(|g| g.iter_mut().for_each(|v| *v *= s));
     }
     norm
 }
@@ -274,14 +285,23 @@ mod tests {
             // L = Σ y²/2 → dL/dy = y.
             let mut grad = vec![0.0; net.params.len()];
             net.backward(&tape, &y, &mut grad);
-            let loss = |n: &Net| n.predict(&x, 2).iter().map(|v| f64::from(*v).powi(2) / 2.0).sum::<f64>();
+            let loss = |n: &Net| {
+                n.predict(&x, 2)
+                    .iter()
+                    .map(|v| f64::from(*v).powi(2) / 2.0)
+                    .sum::<f64>()
+            };
             for k in [0, 4, 20, 38, 40, net.params.len() - 1] {
                 let mut p = net.clone();
                 p.params[k] += 1e-3;
                 let mut m = net.clone();
                 m.params[k] -= 1e-3;
                 let fd = (loss(&p) - loss(&m)) / 2e-3;
-                assert!((fd - f64::from(grad[k])).abs() < 2e-3, "{act:?} param {k}: fd {fd} vs {}", grad[k]);
+                assert!(
+                    (fd - f64::from(grad[k])).abs() < 2e-3,
+                    "{act:?} param {k}: fd {fd} vs {}",
+                    grad[k]
+                );
             }
         }
     }

@@ -151,7 +151,10 @@ impl Agent {
     pub fn norm(&self) -> (Vec<f32>, Vec<f32>) {
         (
             self.obs_mean.iter().map(|m| *m as f32).collect(),
-            self.obs_var.iter().map(|v| (v + OBS_VAR_FLOOR).sqrt() as f32).collect(),
+            self.obs_var
+                .iter()
+                .map(|v| (v + OBS_VAR_FLOOR).sqrt() as f32)
+                .collect(),
         )
     }
 
@@ -162,15 +165,21 @@ impl Agent {
         let mut mean = vec![0.0f64; d];
         let mut var = vec![0.0f64; d];
         for x in obs.chunks_exact(d) {
-            x.iter().enumerate().for_each(|(j, v)| mean[j] += f64::from(*v) / n);
+            x.iter()
+                .enumerate()
+                .for_each(|(j, v)| mean[j] += f64::from(*v) / n);
         }
         for x in obs.chunks_exact(d) {
-            x.iter().enumerate().for_each(|(j, v)| var[j] += (f64::from(*v) - mean[j]).powi(2) / n);
+            x.iter()
+                .enumerate()
+                .for_each(|(j, v)| var[j] += (f64::from(*v) - mean[j]).powi(2) / n);
         }
         let tot = self.obs_count + n;
         for j in 0..d {
             let delta = mean[j] - self.obs_mean[j];
-            let m2 = self.obs_var[j] * self.obs_count + var[j] * n + delta * delta * self.obs_count * n / tot;
+            let m2 = self.obs_var[j] * self.obs_count
+                + var[j] * n
+                + delta * delta * self.obs_count * n / tot;
             self.obs_mean[j] += delta * n / tot;
             self.obs_var[j] = m2 / tot;
         }
@@ -190,8 +199,13 @@ pub struct Stage2Report {
 }
 
 enum Space<'a> {
-    Gaussian { dim: usize, controller: Option<&'a Controller> },
-    Categorical { controller: &'a Controller },
+    Gaussian {
+        dim: usize,
+        controller: Option<&'a Controller>,
+    },
+    Categorical {
+        controller: &'a Controller,
+    },
 }
 
 /// Runs Stage II.
@@ -205,8 +219,14 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         (None, false) => anyhow::bail!("--controller DIR (Stage I output) or --direct"),
     };
     let space = match &controller {
-        None => Space::Gaussian { dim: 2, controller: None },
-        Some(c) if c.variant == Variant::Lpc => Space::Gaussian { dim: c.latent_dim, controller: Some(c) },
+        None => Space::Gaussian {
+            dim: 2,
+            controller: None,
+        },
+        Some(c) if c.variant == Variant::Lpc => Space::Gaussian {
+            dim: c.latent_dim,
+            controller: Some(c),
+        },
         Some(c) => Space::Categorical { controller: c },
     };
     let conditioned = controller.as_ref().is_some_and(|c| c.conditioned);
@@ -258,21 +278,28 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     let mut next_done = vec![0.0f32; n_env];
     let (mut episodes, mut successes_recent, mut episodes_recent) = (0usize, 0usize, 0usize);
     let pb = ProgressBar::new(iterations as u64);
-    pb.set_style(ProgressStyle::with_template("stage2 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]")?);
+    pb.set_style(ProgressStyle::with_template(
+        "stage2 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
+    )?);
     for it in 0..iterations {
         let frac = 1.0 - it as f32 / iterations as f32;
         for o in [&mut opt_a, &mut opt_c, &mut opt_s] {
             o.lr = frac * args.learning_rate;
         }
         let (mean, std) = agent.norm();
-        let normalize = |x: &mut [f32]| x.iter_mut().enumerate().for_each(|(j, v)| *v = (*v - mean[j % obs_dim]) / std[j % obs_dim]);
+        let normalize = |x: &mut [f32]| {
+            x.iter_mut()
+                .enumerate()
+                .for_each(|(j, v)| *v = (*v - mean[j % obs_dim]) / std[j % obs_dim])
+        };
         let (mut it_succ, mut it_eps, mut ret_sum) = (0usize, 0usize, 0.0f64);
         for step in 0..n_steps {
             let row0 = step * n_env;
             // Raw observation of every env (+ last action).
             for i in 0..n_env {
                 let dst = &mut b_obs[(row0 + i) * obs_dim..(row0 + i + 1) * obs_dim];
-                dst[..envs.obs_dim].copy_from_slice(&envs.obs[i * envs.obs_dim..(i + 1) * envs.obs_dim]);
+                dst[..envs.obs_dim]
+                    .copy_from_slice(&envs.obs[i * envs.obs_dim..(i + 1) * envs.obs_dim]);
                 if conditioned {
                     dst[envs.obs_dim..].copy_from_slice(&last_action[i]);
                 }
@@ -341,7 +368,8 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         let mut x = vec![0.0f32; n_env * obs_dim];
         for i in 0..n_env {
             let dst = &mut x[i * obs_dim..(i + 1) * obs_dim];
-            dst[..envs.obs_dim].copy_from_slice(&envs.obs[i * envs.obs_dim..(i + 1) * envs.obs_dim]);
+            dst[..envs.obs_dim]
+                .copy_from_slice(&envs.obs[i * envs.obs_dim..(i + 1) * envs.obs_dim]);
             if conditioned {
                 dst[envs.obs_dim..].copy_from_slice(&last_action[i]);
             }
@@ -355,7 +383,10 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
                 let (nonterminal, nextv) = if t == n_steps - 1 {
                     (1.0 - next_done[i], next_value[i])
                 } else {
-                    (1.0 - b_done[(t + 1) * n_env + i], b_val[(t + 1) * n_env + i])
+                    (
+                        1.0 - b_done[(t + 1) * n_env + i],
+                        b_val[(t + 1) * n_env + i],
+                    )
                 };
                 let k = t * n_env + i;
                 let delta = b_rew[k] + args.gamma * nextv * nonterminal - b_val[k];
@@ -369,19 +400,25 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
 
         // Optimise.
         let mut idx: Vec<usize> = (0..batch).collect();
-        let (mut pg_sum, mut v_sum, mut ent_sum, mut kl_sum, mut cf_sum, mut nmb) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
+        let (mut pg_sum, mut v_sum, mut ent_sum, mut kl_sum, mut cf_sum, mut nmb) =
+            (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
         for _epoch in 0..args.update_epochs {
             crate::stage1::shuffle(&mut idx, &mut rng);
             for rows in idx.chunks(mb) {
                 let b = rows.len();
                 let bf = b as f32;
-                let x: Vec<f32> = rows.iter().flat_map(|&r| xn[r * obs_dim..(r + 1) * obs_dim].iter().copied()).collect();
+                let x: Vec<f32> = rows
+                    .iter()
+                    .flat_map(|&r| xn[r * obs_dim..(r + 1) * obs_dim].iter().copied())
+                    .collect();
                 let (mut ta, mut tc) = (Tape::default(), Tape::default());
                 let head = agent.actor.forward(&x, b, &mut ta);
                 let v = agent.critic.forward(&x, b, &mut tc);
                 let mut a_mb: Vec<f32> = rows.iter().map(|&r| adv[r]).collect();
                 let am = a_mb.iter().sum::<f32>() / bf;
-                let asd = (a_mb.iter().map(|a| (a - am) * (a - am)).sum::<f32>() / (bf - 1.0).max(1.0)).sqrt();
+                let asd = (a_mb.iter().map(|a| (a - am) * (a - am)).sum::<f32>()
+                    / (bf - 1.0).max(1.0))
+                .sqrt();
                 a_mb.iter_mut().for_each(|a| *a = (*a - am) / (asd + 1e-8));
                 let mut d_head = vec![0.0f32; b * out_dim];
                 let mut d_logstd = vec![0.0f32; agent.log_std.len()];
@@ -433,7 +470,8 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
                     // dL/dlogp of the surrogate (zero where the clipped branch is taken).
                     let g = if l1 >= l2 { -a * ratio / bf } else { 0.0 };
                     for j in 0..out_dim {
-                        d_head[q * out_dim + j] = g * dlogp_head[j] - args.ent_coef * dent_head[j] / bf;
+                        d_head[q * out_dim + j] =
+                            g * dlogp_head[j] - args.ent_coef * dent_head[j] / bf;
                     }
                     for j in 0..d_logstd.len() {
                         d_logstd[j] += g * dlogp_std[j] - args.ent_coef / bf;
@@ -444,7 +482,12 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
                     let (lu, lc) = ((v[q] - ret).powi(2), (vc - ret).powi(2));
                     v_sum += f64::from(0.5 * lu.max(lc)) / bf as f64;
                     let inside = ((v[q] - vo).abs() < args.clip_coef) as u8 as f32;
-                    dv[q] = args.vf_coef / bf * if lu >= lc { v[q] - ret } else { (vc - ret) * inside };
+                    dv[q] = args.vf_coef / bf
+                        * if lu >= lc {
+                            v[q] - ret
+                        } else {
+                            (vc - ret) * inside
+                        };
                 }
                 let mut ga = vec![0.0f32; agent.actor.params.len()];
                 let mut gc = vec![0.0f32; agent.critic.params.len()];
@@ -459,7 +502,11 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         }
         agent.update_norm(&b_obs);
         let nm = nmb.max(1) as f64;
-        let sr = if it_eps > 0 { it_succ as f64 / it_eps as f64 } else { f64::NAN };
+        let sr = if it_eps > 0 {
+            it_succ as f64 / it_eps as f64
+        } else {
+            f64::NAN
+        };
         let line = serde_json::json!({
             "iteration": it, "global_step": (it + 1) * batch,
             "charts/success_rate": sr, "charts/episodes": it_eps,
@@ -472,38 +519,64 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         pb.set_message(format!("success {sr:.2} eps {it_eps}"));
         pb.inc(1);
         if (it + 1) % 20 == 0 || it + 1 == iterations {
-            std::fs::write(args.out.join("checkpoint.json"), serde_json::to_string(&agent)?)?;
+            std::fs::write(
+                args.out.join("checkpoint.json"),
+                serde_json::to_string(&agent)?,
+            )?;
         }
     }
     pb.finish();
     export_agent(&agent, controller.as_ref(), args, scale)?;
     let report = Stage2Report {
-        train_success_rate: if episodes_recent > 0 { successes_recent as f64 / episodes_recent as f64 } else { 0.0 },
+        train_success_rate: if episodes_recent > 0 {
+            successes_recent as f64 / episodes_recent as f64
+        } else {
+            0.0
+        },
         episodes,
         wall_s: t0.elapsed().as_secs_f64(),
     };
-    std::fs::write(args.out.join("stage2_report.json"), serde_json::to_string_pretty(&report)?)?;
+    std::fs::write(
+        args.out.join("stage2_report.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
     println!("stage2 done: {}", serde_json::to_string(&report)?);
     Ok(report)
 }
 
 /// Writes the model folder: `encoder.onnx` + `decoder.onnx` (or `policy.onnx` for direct),
 /// with the normalisation baked in, and `ood_support.json` for `phantom eval`.
-fn export_agent(agent: &Agent, controller: Option<&Controller>, args: &Stage2Args, scale: [f32; 2]) -> anyhow::Result<()> {
+fn export_agent(
+    agent: &Agent,
+    controller: Option<&Controller>,
+    args: &Stage2Args,
+    scale: [f32; 2],
+) -> anyhow::Result<()> {
     let (mean, std) = agent.norm();
     let actor = agent.actor.with_input_normalization(&mean, &std);
     let task = args.task.task();
     let grid = (task != Task::Waypoint).then(|| grid_geometry(&training_grid()));
     match controller {
         Some(c) => {
-            crate::export::write_encoder(&actor, &crate::export::encoder_contract(c, task, grid), &args.out.join("encoder.onnx"))?;
+            crate::export::write_encoder(
+                &actor,
+                &crate::export::encoder_contract(c, task, grid),
+                &args.out.join("encoder.onnx"),
+            )?;
             crate::export::write_decoder(c, &args.out.join("decoder.onnx"))?;
             crate::eval::write_support(c, &args.out)?;
         }
         None => {
-            crate::export::write_direct(&actor, &crate::export::direct_contract(task, grid, scale), &args.out.join("policy.onnx"))?;
+            crate::export::write_direct(
+                &actor,
+                &crate::export::direct_contract(task, grid, scale),
+                &args.out.join("policy.onnx"),
+            )?;
             if let Some(dir) = &args.controller {
-                crate::eval::write_support(&Controller::load(&dir.join("controller.json"))?, &args.out)?;
+                crate::eval::write_support(
+                    &Controller::load(&dir.join("controller.json"))?,
+                    &args.out,
+                )?;
             }
         }
     }

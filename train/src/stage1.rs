@@ -124,19 +124,32 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
     // Input normalisation (training only: this encoder is discarded after Stage I).
     let (mut mean, mut std) = (vec![0.0f64; INPUT_DIM], vec![0.0f64; INPUT_DIM]);
     for x in ds.inputs.chunks_exact(INPUT_DIM) {
-        x.iter().enumerate().for_each(|(j, v)| mean[j] += f64::from(*v) / n as f64);
+        x.iter()
+            .enumerate()
+            .for_each(|(j, v)| mean[j] += f64::from(*v) / n as f64);
     }
     for x in ds.inputs.chunks_exact(INPUT_DIM) {
-        x.iter().enumerate().for_each(|(j, v)| std[j] += (f64::from(*v) - mean[j]).powi(2) / n as f64);
+        x.iter()
+            .enumerate()
+            .for_each(|(j, v)| std[j] += (f64::from(*v) - mean[j]).powi(2) / n as f64);
     }
     let std: Vec<f32> = std.iter().map(|v| (v.sqrt() as f32).max(1e-3)).collect();
     let mean: Vec<f32> = mean.iter().map(|v| *v as f32).collect();
     let inputs: Vec<f32> = ds
         .inputs
         .chunks_exact(INPUT_DIM)
-        .flat_map(|x| x.iter().enumerate().map(|(j, v)| (v - mean[j]) / std[j]).collect::<Vec<_>>())
+        .flat_map(|x| {
+            x.iter()
+                .enumerate()
+                .map(|(j, v)| (v - mean[j]) / std[j])
+                .collect::<Vec<_>>()
+        })
         .collect();
-    let raw = |v: &[f32]| -> Vec<f32> { v.chunks_exact(2).flat_map(|a| [a[0] / scale[0], a[1] / scale[1]]).collect() };
+    let raw = |v: &[f32]| -> Vec<f32> {
+        v.chunks_exact(2)
+            .flat_map(|a| [a[0] / scale[0], a[1] / scale[1]])
+            .collect()
+    };
     let targets = raw(&ds.actions);
     let prevs = raw(&ds.prev_actions);
 
@@ -158,7 +171,9 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
     };
     if vq {
         // Seed the codebook at encoder outputs of random samples.
-        let rows: Vec<usize> = (0..args.codebook_size).map(|_| train[rng.random_range(0..train.len())]).collect();
+        let rows: Vec<usize> = (0..args.codebook_size)
+            .map(|_| train[rng.random_range(0..train.len())])
+            .collect();
         let x = gather(&inputs, INPUT_DIM, &rows);
         m.codebook = m.enc.predict(&x, rows.len());
     }
@@ -174,11 +189,14 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
     let mut metrics = std::fs::File::create(args.out.join("metrics.jsonl"))?;
     let steps_per_epoch = train.len().div_ceil(args.batch_size);
     let pb = ProgressBar::new((args.epochs * steps_per_epoch) as u64);
-    pb.set_style(ProgressStyle::with_template("stage1 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]")?);
+    pb.set_style(ProgressStyle::with_template(
+        "stage1 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
+    )?);
     let mut last_val = (0.0, [0.0; 2], 0);
     for epoch in 0..args.epochs {
         shuffle(&mut train, &mut rng);
-        let (mut sum_recon, mut sum_latent, mut used) = (0.0f64, 0.0f64, vec![false; args.codebook_size]);
+        let (mut sum_recon, mut sum_latent, mut used) =
+            (0.0f64, 0.0f64, vec![false; args.codebook_size]);
         for rows in train.chunks(args.batch_size) {
             let b = rows.len();
             let mut x = gather(&inputs, INPUT_DIM, rows);
@@ -246,7 +264,8 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
                     } else {
                         let lv = e_out[r * enc_out + d + j].clamp(-10.0, 4.0);
                         d_enc[r * enc_out + j] += g;
-                        d_enc[r * enc_out + d + j] += g * eps_store[r * d + j] * 0.5 * (0.5 * lv).exp();
+                        d_enc[r * enc_out + d + j] +=
+                            g * eps_store[r * d + j] * 0.5 * (0.5 * lv).exp();
                     }
                 }
             }
@@ -264,7 +283,9 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
             for (k, u) in used.iter().enumerate() {
                 if !u {
                     let r = train[rng.random_range(0..train.len())];
-                    let o = m.enc.predict(&inputs[r * INPUT_DIM..(r + 1) * INPUT_DIM], 1);
+                    let o = m
+                        .enc
+                        .predict(&inputs[r * INPUT_DIM..(r + 1) * INPUT_DIM], 1);
                     m.codebook[k * d..(k + 1) * d].copy_from_slice(&o);
                 }
             }
@@ -281,7 +302,11 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
         });
         use std::io::Write;
         writeln!(metrics, "{line}")?;
-        pb.set_message(format!("recon {:.4} val {:.4}", sum_recon / steps_per_epoch as f64, last_val.0));
+        pb.set_message(format!(
+            "recon {:.4} val {:.4}",
+            sum_recon / steps_per_epoch as f64,
+            last_val.0
+        ));
     }
     pb.finish();
 
@@ -306,7 +331,9 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
     controller.save(&args.out.join("controller.json"))?;
     std::fs::write(
         args.out.join("checkpoint.json"),
-        serde_json::to_string(&serde_json::json!({"encoder": m.enc, "decoder": m.dec, "codebook": m.codebook, "input_mean": mean, "input_std": std}))?,
+        serde_json::to_string(
+            &serde_json::json!({"encoder": m.enc, "decoder": m.dec, "codebook": m.codebook, "input_mean": mean, "input_std": std}),
+        )?,
     )?;
     crate::export::write_decoder(&controller, &args.out.join("decoder.onnx"))?;
     let report = Stage1Report {
@@ -317,7 +344,10 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
         codes_used: last_val.2,
         wall_s: t0.elapsed().as_secs_f64(),
     };
-    std::fs::write(args.out.join("stage1_report.json"), serde_json::to_string_pretty(&report)?)?;
+    std::fs::write(
+        args.out.join("stage1_report.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
     println!("stage1 done: {}", serde_json::to_string(&report)?);
     Ok(report)
 }
@@ -351,7 +381,10 @@ fn validate(
             z[r * d..(r + 1) * d].copy_from_slice(&or[..d]);
         }
     }
-    let a = m.dec.predict(&decoder_input(&z, &gather(prevs, 2, val), b, d, args.conditioned), b);
+    let a = m.dec.predict(
+        &decoder_input(&z, &gather(prevs, 2, val), b, d, args.conditioned),
+        b,
+    );
     let y = gather(targets, 2, val);
     let (mut mse, mut se) = (0.0f64, [0.0f64; 2]);
     for k in 0..b * 2 {
@@ -367,7 +400,13 @@ fn decoder_input(z: &[f32], a_prev: &[f32], b: usize, d: usize, conditioned: boo
         return z.to_vec();
     }
     (0..b)
-        .flat_map(|r| z[r * d..(r + 1) * d].iter().chain(&a_prev[r * 2..r * 2 + 2]).copied().collect::<Vec<_>>())
+        .flat_map(|r| {
+            z[r * d..(r + 1) * d]
+                .iter()
+                .chain(&a_prev[r * 2..r * 2 + 2])
+                .copied()
+                .collect::<Vec<_>>()
+        })
         .collect()
 }
 
@@ -384,7 +423,9 @@ pub fn nearest(codebook: &[f32], d: usize, x: &[f32]) -> usize {
 }
 
 fn gather(data: &[f32], width: usize, rows: &[usize]) -> Vec<f32> {
-    rows.iter().flat_map(|&r| data[r * width..(r + 1) * width].iter().copied()).collect()
+    rows.iter()
+        .flat_map(|&r| data[r * width..(r + 1) * width].iter().copied())
+        .collect()
 }
 
 /// Fisher–Yates with the run's RNG (seeded, so reproducible).

@@ -21,7 +21,9 @@
 use phantom_core::grid::{GridBuilder, GridSettings, Levelling};
 use phantom_core::route::{Pose2 as RoutePose, Route};
 use phantom_core::twin::{EffectName, Twin, TwinInput, TwinParams, TwinState};
-use phantom_core::world::{Field, FieldSettings, Footprint, GoalRegion, LidarEmulator, LidarSettings, Pose2};
+use phantom_core::world::{
+    Field, FieldSettings, Footprint, GoalRegion, LidarEmulator, LidarSettings, Pose2,
+};
 use phantom_policy::{GridGeometry, Task};
 use rand::RngExt;
 use rand_pcg::Pcg64;
@@ -104,7 +106,9 @@ fn randomized_twin(rng: &mut Pcg64) -> Twin {
     p.wheel_slip.omega_efficiency = rng.random_range(0.8..1.0);
     p.external_force.force_x_n = rng.random_range(-3.0..3.0);
     p.external_force.force_y_n = rng.random_range(-3.0..3.0);
-    Twin::new(&p).unwrap_or_else(|_| Twin::new(&TwinParams::default()).expect("default twin params are valid"))
+    Twin::new(&p).unwrap_or_else(|_| {
+        Twin::new(&TwinParams::default()).expect("default twin params are valid")
+    })
 }
 
 impl Env {
@@ -123,7 +127,11 @@ impl Env {
             route: Route::default(),
             since_waypoint_s: 0.0,
             field: None,
-            goal: GoalRegion { x_m: 0.0, y_m: 0.0, radius_m: 0.0 },
+            goal: GoalRegion {
+                x_m: 0.0,
+                y_m: 0.0,
+                radius_m: 0.0,
+            },
             time_limit_s: 0.0,
             lidar,
             grid: GridBuilder::new(grid.clone()).expect("training grid settings are valid"),
@@ -146,7 +154,11 @@ impl Env {
 
     fn pose(&self) -> Pose2 {
         let s = self.twin.state();
-        Pose2 { x_m: s.x_m, y_m: s.y_m, theta_rad: s.theta_rad }
+        Pose2 {
+            x_m: s.x_m,
+            y_m: s.y_m,
+            theta_rad: s.theta_rad,
+        }
     }
 
     /// Starts a new randomized episode and writes the first observation.
@@ -157,7 +169,13 @@ impl Env {
         match self.task {
             Task::Waypoint => {
                 let th = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-                let start = TwinState { x_m: rng.random_range(-0.5..0.5), y_m: rng.random_range(-0.5..0.5), theta_rad: th, v_m_s: 0.0, omega_rad_s: 0.0 };
+                let start = TwinState {
+                    x_m: rng.random_range(-0.5..0.5),
+                    y_m: rng.random_range(-0.5..0.5),
+                    theta_rad: th,
+                    v_m_s: 0.0,
+                    omega_rad_s: 0.0,
+                };
                 self.twin.set_state(start);
                 let mut heading = th + rng.random_range(-0.3..0.3);
                 let mut p = [start.x_m, start.y_m];
@@ -174,7 +192,11 @@ impl Env {
             }
             _ => {
                 let mut fs = FieldSettings {
-                    pose: Pose2 { x_m: rng.random_range(-2.0..2.0), y_m: rng.random_range(-2.0..2.0), theta_rad: rng.random_range(-3.14..3.14) },
+                    pose: Pose2 {
+                        x_m: rng.random_range(-2.0..2.0),
+                        y_m: rng.random_range(-2.0..2.0),
+                        theta_rad: rng.random_range(-3.14..3.14),
+                    },
                     rows: 4,
                     row_spacing_m: rng.random_range(0.70..0.82),
                     row_length_m: self.row_length_m,
@@ -188,11 +210,21 @@ impl Env {
                 let k = rng.random_range(0..field.corridors() - 1);
                 let (spawn, goal, limit) = if self.task == Task::UnderCanopy {
                     let e = field.corridor_entry(k, 0.5);
-                    (e, field.end_of_row_goal(k, 0.5, 0.4), (self.row_length_m + 1.0) / 0.3)
+                    (
+                        e,
+                        field.end_of_row_goal(k, 0.5, 0.4),
+                        (self.row_length_m + 1.0) / 0.3,
+                    )
                 } else {
                     let (x, y) = field.corridor_point(k, self.row_length_m - 1.0);
-                    let e = Pose2 { x_m: x, y_m: y, theta_rad: fs.pose.theta_rad };
-                    let g = field.next_row_goal(k, true, 1.0, 0.4).expect("k + 1 is a corridor");
+                    let e = Pose2 {
+                        x_m: x,
+                        y_m: y,
+                        theta_rad: fs.pose.theta_rad,
+                    };
+                    let g = field
+                        .next_row_goal(k, true, 1.0, 0.4)
+                        .expect("k + 1 is a corridor");
                     (e, g, 25.0)
                 };
                 let (sin, cos) = spawn.theta_rad.sin_cos();
@@ -216,14 +248,28 @@ impl Env {
         let pose = self.pose();
         match self.task {
             Task::Waypoint => {
-                let p = RoutePose { x_m: pose.x_m, y_m: pose.y_m, yaw_rad: pose.theta_rad };
+                let p = RoutePose {
+                    x_m: pose.x_m,
+                    y_m: pose.y_m,
+                    yaw_rad: pose.theta_rad,
+                };
                 let o = self.route.observation(&p).unwrap_or([0.0; 2]);
                 obs[..2].copy_from_slice(&o);
             }
             _ => {
                 let field = self.field.as_ref().expect("reset first");
-                self.lidar.scan(field.index(), &pose, rng, &mut self.ranges, &mut self.points);
-                let g = self.grid.build_from_points(self.points.iter().copied(), &Levelling::NONE, (self.t_s * 1e9) as u64);
+                self.lidar.scan(
+                    field.index(),
+                    &pose,
+                    rng,
+                    &mut self.ranges,
+                    &mut self.points,
+                );
+                let g = self.grid.build_from_points(
+                    self.points.iter().copied(),
+                    &Levelling::NONE,
+                    (self.t_s * 1e9) as u64,
+                );
                 g.write_observation(obs).expect("obs has the grid's length");
             }
         }
@@ -232,7 +278,10 @@ impl Env {
     /// Applies (v [m/s], ω [rad/s]) for one control period and writes the next observation
     /// (of the new episode when this one ended).
     pub fn step(&mut self, action: [f32; 2], rng: &mut Pcg64, obs: &mut [f32]) -> StepOut {
-        let cmd = TwinInput { v_m_s: f64::from(action[0]), omega_rad_s: f64::from(action[1]) };
+        let cmd = TwinInput {
+            v_m_s: f64::from(action[0]),
+            omega_rad_s: f64::from(action[1]),
+        };
         let substeps = (CONTROL_DT_S / TWIN_DT_S).round() as usize;
         let mut collided = false;
         for _ in 0..substeps {
@@ -257,7 +306,11 @@ impl Env {
         match self.task {
             Task::Waypoint => {
                 let before = self.route.next_index();
-                self.route.update(&RoutePose { x_m: pose.x_m, y_m: pose.y_m, yaw_rad: pose.theta_rad });
+                self.route.update(&RoutePose {
+                    x_m: pose.x_m,
+                    y_m: pose.y_m,
+                    yaw_rad: pose.theta_rad,
+                });
                 let reached = self.route.next_index() - before;
                 if reached > 0 {
                     out.reward += reached as f32;
@@ -314,7 +367,9 @@ impl VecEnv {
     pub fn new(task: Task, n: usize, seed: u64, configure: impl Fn(&mut Env)) -> Self {
         use rand::SeedableRng;
         let grid = training_grid();
-        let mut rngs: Vec<Pcg64> = (0..n).map(|i| Pcg64::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(i as u64))).collect();
+        let mut rngs: Vec<Pcg64> = (0..n)
+            .map(|i| Pcg64::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(i as u64)))
+            .collect();
         let mut envs: Vec<Env> = rngs.iter_mut().map(|r| Env::new(task, &grid, r)).collect();
         envs.iter_mut().for_each(&configure);
         let obs_dim = envs[0].obs_dim();
@@ -322,14 +377,25 @@ impl VecEnv {
         for (i, e) in envs.iter_mut().enumerate() {
             e.reset(&mut rngs[i], &mut obs[i * obs_dim..(i + 1) * obs_dim]);
         }
-        Self { envs, rngs, obs, obs_dim }
+        Self {
+            envs,
+            rngs,
+            obs,
+            obs_dim,
+        }
     }
 
     /// Steps every environment with its action (physical units).
     pub fn step(&mut self, actions: &[[f32; 2]]) -> Vec<StepOut> {
         let d = self.obs_dim;
         (0..self.envs.len())
-            .map(|i| self.envs[i].step(actions[i], &mut self.rngs[i], &mut self.obs[i * d..(i + 1) * d]))
+            .map(|i| {
+                self.envs[i].step(
+                    actions[i],
+                    &mut self.rngs[i],
+                    &mut self.obs[i * d..(i + 1) * d],
+                )
+            })
             .collect()
     }
 }

@@ -17,8 +17,17 @@ fn controller(variant: V, conditioned: bool, rng: &mut Pcg64) -> Controller {
         variant,
         conditioned,
         latent_dim: d,
-        codebook: if variant == V::VqLpc { (0..k * d).map(|_| rng.random_range(-1.0..1.0)).collect() } else { Vec::new() },
-        decoder: Net::new(&[d + if conditioned { 2 } else { 0 }, 32, 32, 2], Act::Tanh, 1.0, rng),
+        codebook: if variant == V::VqLpc {
+            (0..k * d).map(|_| rng.random_range(-1.0..1.0)).collect()
+        } else {
+            Vec::new()
+        },
+        decoder: Net::new(
+            &[d + if conditioned { 2 } else { 0 }, 32, 32, 2],
+            Act::Tanh,
+            1.0,
+            rng,
+        ),
         action_scale: [1.2, 3.0],
         expert_actions: vec![[0.5, 0.0]],
         ood_threshold: 0.1,
@@ -37,30 +46,51 @@ fn tract_matches_training_forward_on_1000_inputs() {
     ] {
         let c = controller(variant, conditioned, &mut rng);
         let cfg = probe_config(task, variant.contract(), conditioned);
-        let out = if variant == V::Lpc { c.latent_dim } else { c.codebook_size() };
+        let out = if variant == V::Lpc {
+            c.latent_dim
+        } else {
+            c.codebook_size()
+        };
         let actor = Net::new(&[cfg.obs_dim, 64, 64, out], Act::Tanh, 1.0, &mut rng);
-        let mean: Vec<f32> = (0..cfg.obs_dim).map(|_| rng.random_range(-0.5..0.5)).collect();
-        let std: Vec<f32> = (0..cfg.obs_dim).map(|_| rng.random_range(0.2..2.0)).collect();
+        let mean: Vec<f32> = (0..cfg.obs_dim)
+            .map(|_| rng.random_range(-0.5..0.5))
+            .collect();
+        let std: Vec<f32> = (0..cfg.obs_dim)
+            .map(|_| rng.random_range(0.2..2.0))
+            .collect();
         let baked = actor.with_input_normalization(&mean, &std);
         let grid = cfg.grid;
-        let (enc, dec) = (dir.path().join("encoder.onnx"), dir.path().join("decoder.onnx"));
-        export::write_encoder(&baked, &export::encoder_contract(&c, task, grid), &enc).expect("write encoder");
+        let (enc, dec) = (
+            dir.path().join("encoder.onnx"),
+            dir.path().join("decoder.onnx"),
+        );
+        export::write_encoder(&baked, &export::encoder_contract(&c, task, grid), &enc)
+            .expect("write encoder");
         export::write_decoder(&c, &dec).expect("write decoder");
         let mut policy = Policy::load(&enc, &dec, &cfg).expect("load");
         assert_eq!(policy.variant(), variant.contract());
         let mut worst = 0.0f32;
         for _ in 0..1000 {
-            let obs: Vec<f32> = (0..cfg.obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let obs: Vec<f32> = (0..cfg.obs_dim)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
             let last = [rng.random_range(-1.0..1.0), rng.random_range(-3.0..3.0)];
             let got = policy.step(&obs, last).expect("step");
             // Training side: normalise, actor, decode.
-            let xn: Vec<f32> = obs.iter().enumerate().map(|(j, v)| (v - mean[j]) / std[j]).collect();
+            let xn: Vec<f32> = obs
+                .iter()
+                .enumerate()
+                .map(|(j, v)| (v - mean[j]) / std[j])
+                .collect();
             let head = actor.predict(&xn, 1);
             let a_prev = [last[0] / c.action_scale[0], last[1] / c.action_scale[1]];
             let raw = if variant == V::Lpc {
                 c.decode(&head, a_prev)
             } else {
-                let k = head.iter().enumerate().fold(0, |b, (j, v)| if *v > head[b] { j } else { b });
+                let k = head
+                    .iter()
+                    .enumerate()
+                    .fold(0, |b, (j, v)| if *v > head[b] { j } else { b });
                 assert_eq!(got.code_index, Some(k));
                 let _ = nearest; // (Stage I picks codes by distance; Stage II by logits.)
                 c.decode_code(k, a_prev)
@@ -69,7 +99,10 @@ fn tract_matches_training_forward_on_1000_inputs() {
                 worst = worst.max((raw[j] - got.raw_action[j]).abs());
             }
         }
-        assert!(worst < 1e-5, "{variant:?} conditioned={conditioned}: max |Δ| {worst}");
+        assert!(
+            worst < 1e-5,
+            "{variant:?} conditioned={conditioned}: max |Δ| {worst}"
+        );
         assert_ne!(policy.variant(), Variant::Direct);
     }
 }
@@ -81,10 +114,17 @@ fn direct_policy_matches_training_forward() {
     let cfg = probe_config(Task::UnderCanopy, Variant::Direct, false);
     let actor = Net::new(&[cfg.obs_dim, 64, 64, 2], Act::Tanh, 1.0, &mut rng);
     let path = dir.path().join("policy.onnx");
-    export::write_direct(&actor, &export::direct_contract(Task::UnderCanopy, cfg.grid, [1.2, 3.0]), &path).expect("write");
+    export::write_direct(
+        &actor,
+        &export::direct_contract(Task::UnderCanopy, cfg.grid, [1.2, 3.0]),
+        &path,
+    )
+    .expect("write");
     let mut policy = Policy::load_single(&path, &cfg).expect("load");
     for _ in 0..1000 {
-        let obs: Vec<f32> = (0..cfg.obs_dim).map(|_| rng.random_range(0.0..1.0)).collect();
+        let obs: Vec<f32> = (0..cfg.obs_dim)
+            .map(|_| rng.random_range(0.0..1.0))
+            .collect();
         let got = policy.step(&obs, [0.0; 2]).expect("step");
         let want = actor.predict(&obs, 1);
         for j in 0..2 {

@@ -1,10 +1,10 @@
 //! Tiny-budget smoke runs: Stage II PPO and `phantom eval` with the same seed give the same
 //! metrics and the same model bytes (CleanRL-style budget test).
+use clap::Parser;
 use phantom_train::controller::{Controller, Variant};
 use phantom_train::eval::{self, EvalArgs};
 use phantom_train::nn::{Act, Net};
 use phantom_train::ppo::{self, Stage2Args, TaskArg};
-use clap::Parser;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
@@ -17,27 +17,65 @@ fn stage2_once(root: &std::path::Path, name: &str, variant: Variant) -> (String,
         variant,
         conditioned: false,
         latent_dim: d,
-        codebook: if variant == Variant::VqLpc { vec![0.5, 0.0, 0.5, 0.5, 0.5, -0.5, 0.0, 0.0] } else { Vec::new() },
+        codebook: if variant == Variant::VqLpc {
+            vec![0.5, 0.0, 0.5, 0.5, 0.5, -0.5, 0.0, 0.0]
+        } else {
+            Vec::new()
+        },
         decoder: Net::new(&[d, 16, 2], Act::Tanh, 1.0, &mut rng),
         action_scale: [1.0, 2.0],
-        expert_actions: vec![[0.5, 0.0], [0.4, 0.5], [0.6, -0.5], [0.5, 0.1], [0.3, 0.0], [0.2, 1.0]],
+        expert_actions: vec![
+            [0.5, 0.0],
+            [0.4, 0.5],
+            [0.6, -0.5],
+            [0.5, 0.1],
+            [0.3, 0.0],
+            [0.2, 1.0],
+        ],
         ood_threshold: 0.3,
     };
     c.save(&ctrl_dir.join("controller.json")).expect("save");
     let out = root.join(name);
     let args = Stage2Args::parse_from([
-        "stage2", "--task", "waypoint", "--controller", ctrl_dir.to_str().unwrap_or_default(),
-        "--out", out.to_str().unwrap_or_default(), "--total-timesteps", "256", "--num-envs", "4",
-        "--num-steps", "32", "--update-epochs", "2", "--seed", "3",
+        "stage2",
+        "--task",
+        "waypoint",
+        "--controller",
+        ctrl_dir.to_str().unwrap_or_default(),
+        "--out",
+        out.to_str().unwrap_or_default(),
+        "--total-timesteps",
+        "256",
+        "--num-envs",
+        "4",
+        "--num-steps",
+        "32",
+        "--update-epochs",
+        "2",
+        "--seed",
+        "3",
     ]);
     let r = ppo::run(&args).expect("stage2");
     let e = eval::run(&EvalArgs::parse_from([
-        "eval", "--task", "waypoint", "--model", out.to_str().unwrap_or_default(), "--episodes", "4", "--num-envs", "2", "--json",
+        "eval",
+        "--task",
+        "waypoint",
+        "--model",
+        out.to_str().unwrap_or_default(),
+        "--episodes",
+        "4",
+        "--num-envs",
+        "2",
+        "--json",
     ]))
     .expect("eval");
     let enc = std::fs::read(out.join("encoder.onnx")).expect("encoder");
     let metrics = std::fs::read_to_string(out.join("metrics.jsonl")).expect("metrics");
-    (format!("{} {} {:?}", r.train_success_rate, r.episodes, e), enc, metrics)
+    (
+        format!("{} {} {:?}", r.train_success_rate, r.episodes, e),
+        enc,
+        metrics,
+    )
 }
 
 #[test]

@@ -29,12 +29,12 @@
 //! `effects/mod.rs`; it is then selectable as `<name>` in `effects:` with a `<name>:` sub-map.
 mod effect;
 pub mod effects;
+mod model;
 mod params;
 mod state;
-mod model;
 
 pub use effect::TwinEffect;
 pub use effects::{Effect, EffectName};
+pub use model::{step_state, Twin, TwinSnapshot};
 pub use params::TwinParams;
 pub use state::{BodyVelocity, Rate, TwinInput, TwinState};
-pub use model::{step_state, Twin, TwinSnapshot};
