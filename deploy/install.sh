@@ -17,9 +17,10 @@ set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 from=""
 target=""
+linkable=""
 while [ $# -gt 1 ]; do
   case "$1" in
-    --from-target) from=$2; shift 2 ;;
+    --from-target) from=$2; linkable=1; shift 2 ;;
     --target) target=$2; shift 2 ;;
     *) break ;;
   esac
@@ -52,6 +53,13 @@ fi
 mkdir -p "$prefix/lib/phantom" "$prefix/share/phantom" "$prefix/share/ament_index/resource_index/packages" "$prefix/bin"
 for exe in "${executables[@]}"; do
   [ -x "$from/$exe" ] || { echo "install.sh: $from/$exe is missing (build it first)" >&2; exit 1; }
+  # Native binaries someone else built (the tests' target dir): hard-link when possible, so a
+  # test's prefix costs no disk (debug binaries are ~200 MB each). Never for a cross target,
+  # whose installed copies are stripped in place below.
+  rm -f "$prefix/lib/phantom/$exe"
+  if [ -n "$linkable" ] && [ -z "$target" ] && ln "$from/$exe" "$prefix/lib/phantom/$exe" 2>/dev/null; then
+    continue
+  fi
   install -m 0755 "$from/$exe" "$prefix/lib/phantom/$exe"
 done
 ln -sf ../lib/phantom/phantom "$prefix/bin/phantom"
