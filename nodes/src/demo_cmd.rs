@@ -18,10 +18,7 @@ use phantom_bag::{BagWriter, QosProfile, WriterSettings};
 use phantom_core::twin::{Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::{Field, FieldSettings, Footprint, LidarEmulator, LidarSettings, Pose2};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
-use phantom_msgs::{
-    Header, Imu, Odometry, Point, Pose, PoseWithCovariance, Quaternion, StringMsg, Time, Twist,
-    TwistWithCovariance, Vector3,
-};
+use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist, Vector3};
 use phantom_policy::{Policy, Task};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -147,51 +144,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
                 y_m: s.y_m,
                 theta_rad: s.theta_rad,
             };
-            let q = Quaternion::from_yaw(s.theta_rad);
-            let imu = Imu {
-                header: header(t_ns, "imu_link"),
-                orientation: q,
-                angular_velocity: Vector3 {
-                    x: 0.0,
-                    y: 0.0,
-                    z: s.omega_rad_s,
-                },
-                ..Imu::default()
-            };
+            let imu = phantom::sim::sensors::imu(&s, t_ns);
             w.write("/bno055/imu", &imu, t_ns, t_ns)?;
             pipeline
                 .on_imu(&imu, t_ns)
                 .map_err(|e| anyhow!("imu: {e}"))?;
-            let odom = Odometry {
-                header: header(t_ns, "odom"),
-                child_frame_id: "base_link".into(),
-                pose: PoseWithCovariance {
-                    pose: Pose {
-                        position: Point {
-                            x: s.x_m,
-                            y: s.y_m,
-                            z: 0.0,
-                        },
-                        orientation: q,
-                    },
-                    covariance: [0.0; 36],
-                },
-                twist: TwistWithCovariance {
-                    twist: Twist {
-                        linear: Vector3 {
-                            x: s.v_m_s,
-                            y: 0.0,
-                            z: 0.0,
-                        },
-                        angular: Vector3 {
-                            x: 0.0,
-                            y: 0.0,
-                            z: s.omega_rad_s,
-                        },
-                    },
-                    covariance: [0.0; 36],
-                },
-            };
+            let odom = phantom::sim::sensors::odometry(&s, t_ns);
             w.write("/dlio/odom_node/odom", &odom, t_ns, t_ns)?;
             pipeline.on_odom(t_ns);
             if k % period == 0 {

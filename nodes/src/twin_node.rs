@@ -8,10 +8,7 @@ use std::time::Duration;
 
 use anyhow::{anyhow, Result};
 use phantom_core::twin::{Twin, TwinInput, TwinParams};
-use phantom_msgs::{
-    Header, Imu, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
-    TwistWithCovariance, Vector3,
-};
+use phantom_msgs::{Imu, Odometry, Twist};
 use ros2_client::ros2::LogLevel;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
@@ -63,59 +60,11 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             cmd
         };
         let s = twin.step(input, STEP_S);
-        let header = |frame: &str| Header {
-            stamp: Time::from_nanos(now),
-            frame_id: frame.to_owned(),
-        };
-        let q = Quaternion::from_yaw(s.theta_rad);
-        let odom = Odometry {
-            header: header("odom"),
-            child_frame_id: "base_link".into(),
-            pose: PoseWithCovariance {
-                pose: Pose {
-                    position: Point {
-                        x: s.x_m,
-                        y: s.y_m,
-                        z: 0.0,
-                    },
-                    orientation: q,
-                },
-                covariance: [0.0; 36],
-            },
-            twist: TwistWithCovariance {
-                twist: Twist {
-                    linear: Vector3 {
-                        x: s.v_m_s,
-                        y: 0.0,
-                        z: 0.0,
-                    },
-                    angular: Vector3 {
-                        x: 0.0,
-                        y: 0.0,
-                        z: s.omega_rad_s,
-                    },
-                },
-                covariance: [0.0; 36],
-            },
-        };
+        let odom = crate::sim::sensors::odometry(&s, now);
         odom_pub
             .publish(odom)
             .map_err(|e| anyhow!("publishing odometry: {e:?}"))?;
-        let imu = Imu {
-            header: header("imu_link"),
-            orientation: q,
-            angular_velocity: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: s.omega_rad_s,
-            },
-            linear_acceleration: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: 9.80665,
-            },
-            ..Imu::default()
-        };
+        let imu = crate::sim::sensors::imu(&s, now);
         imu_pub
             .publish(imu)
             .map_err(|e| anyhow!("publishing imu: {e:?}"))?;

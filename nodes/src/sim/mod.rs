@@ -7,3 +7,4 @@
 pub mod episode;
 pub mod record;
 pub mod scenario;
+pub mod sensors;

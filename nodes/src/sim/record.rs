@@ -1,8 +1,8 @@
 //! Writes episodes to a bag in the demonstration format (see the module docs of `sim`).
 use phantom_bag::{BagError, BagWriter, QosProfile};
 use phantom_msgs::{
-    Header, Imu, Odometry, Path, Point, Pose, PoseStamped, PoseWithCovariance, Quaternion,
-    StringMsg, Time, Twist, TwistWithCovariance, Vector3,
+    Header, Imu, Odometry, Path, Point, Pose, PoseStamped, Quaternion, StringMsg, Time, Twist,
+    Vector3,
 };
 
 use super::episode::{Episode, EpisodeEnd, ExpertSpec};
@@ -89,53 +89,9 @@ pub fn write_episode(
     let mut end = t0_ns;
     for s in &ep.samples {
         let t = t0_ns + s.t_ns;
-        let q = Quaternion::from_yaw(s.state.theta_rad);
-        let odom = Odometry {
-            header: header(t, "odom"),
-            child_frame_id: "base_link".into(),
-            pose: PoseWithCovariance {
-                pose: Pose {
-                    position: Point {
-                        x: s.state.x_m,
-                        y: s.state.y_m,
-                        z: 0.0,
-                    },
-                    orientation: q,
-                },
-                covariance: [0.0; 36],
-            },
-            twist: TwistWithCovariance {
-                twist: Twist {
-                    linear: Vector3 {
-                        x: s.state.v_m_s,
-                        y: 0.0,
-                        z: 0.0,
-                    },
-                    angular: Vector3 {
-                        x: 0.0,
-                        y: 0.0,
-                        z: s.state.omega_rad_s,
-                    },
-                },
-                covariance: [0.0; 36],
-            },
-        };
+        let odom = super::sensors::odometry(&s.state, t);
         w.write(topics::ODOM, &odom, t, t)?;
-        let imu = Imu {
-            header: header(t, "imu_link"),
-            orientation: q,
-            angular_velocity: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: s.state.omega_rad_s,
-            },
-            linear_acceleration: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: 9.80665,
-            },
-            ..Imu::default()
-        };
+        let imu = super::sensors::imu(&s.state, t);
         w.write(topics::IMU, &imu, t, t)?;
         if s.new_cmd {
             // The command was issued at the start of this step.
