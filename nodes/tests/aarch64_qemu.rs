@@ -264,7 +264,6 @@ fn aarch64_binary_runs_under_qemu() {
 }
 
 #[test]
-#[ignore = "not yet run: the aarch64 build of this tree did not finish in the session that wrote it"]
 fn aarch64_replay_gives_the_x86_64_commands() {
     let Some(exe) = runnable_aarch64() else {
         return;
