@@ -215,17 +215,21 @@ fn write_bag(path: &Path, spec: &BagSpec) {
 /// The aarch64 binary to test, or `None` (with the reason printed) when this machine cannot
 /// run or build one.
 fn runnable_aarch64() -> Option<PathBuf> {
-    if !on_path("qemu-aarch64") {
-        eprintln!("SKIPPED: qemu-aarch64 not installed (apt-get install qemu-user)");
-        return None;
-    }
-    match aarch64_phantom() {
-        Ok(p) => Some(p),
-        Err(why) => {
-            eprintln!("SKIPPED: no aarch64 build: {why}");
-            None
+    // tests/run.sh installs qemu-user, the cross gcc and the rustup target, so a missing piece
+    // is a failure; skipping needs an explicit PHANTOM_SKIP_AARCH64=1 (a test that silently
+    // passes without running would prove nothing).
+    let skip = std::env::var_os("PHANTOM_SKIP_AARCH64").is_some();
+    let why = if !on_path("qemu-aarch64") {
+        "qemu-aarch64 not installed (apt-get install qemu-user)".to_owned()
+    } else {
+        match aarch64_phantom() {
+            Ok(p) => return Some(p),
+            Err(why) => format!("no aarch64 build: {why}"),
         }
-    }
+    };
+    assert!(skip, "{why} (set PHANTOM_SKIP_AARCH64=1 to skip)");
+    eprintln!("SKIPPED (PHANTOM_SKIP_AARCH64): {why}");
+    None
 }
 
 #[test]
