@@ -86,7 +86,8 @@ impl Default for GridPolicyNodeParams {
     }
 }
 
-fn diag_layout(latent_len: usize) -> MultiArrayLayout {
+/// The labelled layout of `/phantom/diagnostics` (and the replay's copy of it).
+pub fn diag_layout(latent_len: usize) -> MultiArrayLayout {
     let mut labels = vec![
         "compute_ms",
         "cloud_age_s",

@@ -17,11 +17,12 @@ use std::time::Instant;
 use phantom_bag::{BagError, BagReader, BagWriter, Filter, QosProfile, RawTopic, WriterSettings};
 use phantom_core::safety::{SafetyInput, SafetySettings};
 use phantom_msgs::{
-    Float32MultiArray, Header, Imu, MultiArrayDimension, MultiArrayLayout, OccupancyGrid, Odometry,
-    PointCloud2, RosMessage, StringMsg, Time, Twist, TwistStamped, Vector3,
+    Float32MultiArray, Header, Imu, OccupancyGrid, Odometry, PointCloud2, RosMessage, StringMsg,
+    Time, Twist, TwistStamped, Vector3,
 };
 
 use super::schedule::{ScheduleSource, TickSchedule};
+use crate::grid_policy_node::diag_layout;
 use crate::pipeline::grid_policy::GridPolicyPipeline;
 
 /// Prefix of the replay's own output topics, so they sit beside the recorded ones.
@@ -245,32 +246,6 @@ fn parse_status(m: &phantom_bag::BagMessage) -> Option<RecordedStatus> {
 }
 
 /// The labels of the diagnostics array, as the live node writes them.
-fn diag_layout(latent_len: usize) -> MultiArrayLayout {
-    let mut labels: Vec<String> = [
-        "compute_ms",
-        "cloud_age_s",
-        "imu_age_s",
-        "odom_age_s",
-        "policy_v_m_s",
-        "policy_omega_rad_s",
-        "cmd_v_m_s",
-        "cmd_omega_rad_s",
-    ]
-    .into_iter()
-    .map(String::from)
-    .collect();
-    labels.extend((0..latent_len).map(|i| format!("latent_{i}")));
-    let n = labels.len() as u32;
-    MultiArrayLayout {
-        dim: vec![MultiArrayDimension {
-            label: labels.join(","),
-            size: n,
-            stride: n,
-        }],
-        data_offset: 0,
-    }
-}
-
 /// Replays `bag` through `pipeline` into `out`.
 pub fn replay(
     pipeline: &mut GridPolicyPipeline,
