@@ -45,54 +45,82 @@ pub struct DecodedChunk {
     pub messages: Vec<ChunkMessage>,
 }
 
-/// Decodes a chunk record body; `Err` carries what is wrong (the caller adds path and offset).
-pub fn decode(body: &[u8], max_uncompressed: u64) -> Result<DecodedChunk, String> {
-    let record = mcap::parse_record(op::CHUNK, body).map_err(|e| format!("chunk header: {e}"))?;
-    let mcap::records::Record::Chunk { header, data } = record else {
-        return Err("not a chunk".into());
-    };
-    let buf = decompress(&header, &data, max_uncompressed)?;
-    if header.uncompressed_crc != 0 {
-        let computed = crc32fast::hash(&buf);
-        if computed != header.uncompressed_crc {
-            return Err(format!(
-                "chunk CRC mismatch (stored {:08x}, computed {computed:08x})",
-                header.uncompressed_crc
-            ));
-        }
-    }
-    split(Arc::new(buf))
+/// Decodes chunk records, keeping one zstd context for all of them (creating a context per
+/// chunk was a visible share of a read).
+#[derive(Default)]
+pub struct ChunkDecoder {
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
 }
 
-fn decompress(header: &ChunkHeader, data: &[u8], max: u64) -> Result<Vec<u8>, String> {
-    if header.uncompressed_size > max {
-        return Err(format!(
-            "chunk claims {} uncompressed bytes (limit {max})",
-            header.uncompressed_size
-        ));
+impl std::fmt::Debug for ChunkDecoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ChunkDecoder").finish_non_exhaustive()
     }
-    let size = header.uncompressed_size as usize;
-    match header.compression.as_str() {
-        "" => {
-            if data.len() != size {
+}
+
+impl ChunkDecoder {
+    /// Decodes a chunk record body; `Err` carries what is wrong (the caller adds path and
+    /// offset).
+    pub fn decode(&mut self, body: &[u8], max_uncompressed: u64) -> Result<DecodedChunk, String> {
+        let record =
+            mcap::parse_record(op::CHUNK, body).map_err(|e| format!("chunk header: {e}"))?;
+        let mcap::records::Record::Chunk { header, data } = record else {
+            return Err("not a chunk".into());
+        };
+        let buf = self.decompress(&header, &data, max_uncompressed)?;
+        if header.uncompressed_crc != 0 {
+            let computed = crc32fast::hash(&buf);
+            if computed != header.uncompressed_crc {
                 return Err(format!(
-                    "uncompressed chunk holds {} bytes, header says {size}",
-                    data.len()
+                    "chunk CRC mismatch (stored {:08x}, computed {computed:08x})",
+                    header.uncompressed_crc
                 ));
             }
-            Ok(data.to_vec())
         }
-        "zstd" => {
-            let mut out = Vec::with_capacity(size);
-            let n = zstd::bulk::Decompressor::new()
-                .and_then(|mut d| d.decompress_to_buffer(data, &mut out))
-                .map_err(|e| format!("zstd: {e}"))?;
-            if n != size {
-                return Err(format!("zstd chunk gave {n} bytes, header says {size}"));
+        split(Arc::new(buf))
+    }
+
+    fn decompress(
+        &mut self,
+        header: &ChunkHeader,
+        data: &[u8],
+        max: u64,
+    ) -> Result<Vec<u8>, String> {
+        if header.uncompressed_size > max {
+            return Err(format!(
+                "chunk claims {} uncompressed bytes (limit {max})",
+                header.uncompressed_size
+            ));
+        }
+        let size = header.uncompressed_size as usize;
+        match header.compression.as_str() {
+            "" => {
+                if data.len() != size {
+                    return Err(format!(
+                        "uncompressed chunk holds {} bytes, header says {size}",
+                        data.len()
+                    ));
+                }
+                Ok(data.to_vec())
             }
-            Ok(out)
+            "zstd" => {
+                let zstd = match &mut self.zstd {
+                    Some(z) => z,
+                    None => self
+                        .zstd
+                        .insert(zstd::bulk::Decompressor::new().map_err(|e| format!("zstd: {e}"))?),
+                };
+                let mut out = Vec::with_capacity(size);
+                let n = zstd
+                    .decompress_to_buffer(data, &mut out)
+                    .map_err(|e| format!("zstd: {e}"))?;
+                if n != size {
+                    return Err(format!("zstd chunk gave {n} bytes, header says {size}"));
+                }
+                Ok(out)
+            }
+            other => Err(format!("unsupported chunk compression `{other}`")),
         }
-        other => Err(format!("unsupported chunk compression `{other}`")),
     }
 }
 

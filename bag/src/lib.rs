@@ -21,6 +21,7 @@ pub mod chunk;
 pub mod error;
 pub mod message;
 pub mod metadata;
+pub mod prefetch;
 pub mod qos;
 pub mod reader;
 pub mod scan;

@@ -17,10 +17,14 @@ use std::sync::Arc;
 use mcap::records::{op, ChunkIndex, Record};
 use mcap::sans_io::{SummaryReadEvent, SummaryReader};
 
-use crate::chunk::{self, DecodedChunk};
+use crate::chunk::{self, ChunkDecoder, DecodedChunk};
 use crate::error::BagError;
 use crate::message::{BagMessage, ChannelInfo, Filter};
+use crate::prefetch::{load_chunk, Prefetcher};
 use crate::scan::{ScanEnd, Scanner, MAX_RECORD_BYTES};
+
+/// Chunks an indexed read decodes ahead on a worker thread by default (see [`crate::prefetch`]).
+pub const DEFAULT_PREFETCH_CHUNKS: usize = 2;
 
 /// What to do on damage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -77,6 +81,7 @@ pub struct BagReader {
     summary: Option<mcap::Summary>,
     channels: HashMap<u16, Arc<ChannelInfo>>,
     metadata: Vec<(String, BTreeMap<String, String>)>,
+    prefetch_chunks: usize,
 }
 
 impl BagReader {
@@ -101,6 +106,7 @@ impl BagReader {
             summary,
             channels: HashMap::new(),
             metadata: Vec::new(),
+            prefetch_chunks: DEFAULT_PREFETCH_CHUNKS,
         };
         if let Some(s) = &r.summary {
             for (id, c) in &s.channels {
@@ -114,6 +120,12 @@ impl BagReader {
             }
         }
         Ok(r)
+    }
+
+    /// How many chunks indexed reads decode ahead on a worker thread; 0 decodes on the
+    /// caller's thread. The messages are the same either way.
+    pub fn set_prefetch_chunks(&mut self, chunks: usize) {
+        self.prefetch_chunks = chunks;
     }
 
     /// The file.
@@ -189,6 +201,9 @@ impl BagReader {
             report,
             ended: false,
             metadata: Vec::new(),
+            decoder: ChunkDecoder::default(),
+            prefetch: None,
+            prefetch_depth: 0,
         })
     }
 
@@ -238,6 +253,9 @@ impl BagReader {
             },
             ended: false,
             metadata: self.metadata.clone(),
+            decoder: ChunkDecoder::default(),
+            prefetch: None,
+            prefetch_depth: self.prefetch_chunks,
         })
     }
 }
@@ -365,6 +383,10 @@ pub struct Messages {
     report: ReadReport,
     ended: bool,
     metadata: Vec<MetadataRecord>,
+    decoder: ChunkDecoder,
+    /// Started at the first chunk of an indexed read when `prefetch_depth` > 0.
+    prefetch: Option<Prefetcher>,
+    prefetch_depth: usize,
 }
 
 impl std::fmt::Debug for Messages {
@@ -539,7 +561,7 @@ impl Messages {
             let ord = *next;
             *next += 1;
             let index = chunks[ord].clone();
-            match self.load_chunk_at(index.chunk_start_offset) {
+            match self.load_indexed(ord, index.chunk_start_offset) {
                 Ok(chunk) => {
                     if let Err(e) = self.register_inline(&chunk) {
                         let err = self.scanner.corrupt(index.chunk_start_offset, e);
@@ -593,20 +615,24 @@ impl Messages {
         }
     }
 
-    fn load_chunk_at(&mut self, offset: u64) -> Result<DecodedChunk, BagError> {
-        self.scanner.seek(offset)?;
-        match self.scanner.next_record()? {
-            Ok((at, op::CHUNK, body)) => {
-                chunk::decode(&body, MAX_RECORD_BYTES).map_err(|e| self.scanner.corrupt(at, e))
+    /// Chunk number `ord` of the indexed read (at `offset`): from the prefetcher, which
+    /// delivers them in the same order, or loaded here when prefetching is off or has ended.
+    fn load_indexed(&mut self, ord: usize, offset: u64) -> Result<DecodedChunk, BagError> {
+        if self.prefetch.is_none() && self.prefetch_depth > 0 {
+            if let Source::Indexed { chunks, .. } = &self.source {
+                let offsets = chunks[ord..].iter().map(|c| c.chunk_start_offset).collect();
+                self.prefetch = Prefetcher::start(&self.path, offsets, self.prefetch_depth).ok();
             }
-            Ok((at, opcode, _)) => Err(self.scanner.corrupt(
-                at,
-                format!("chunk index points to a record {opcode:#04x}, not a chunk"),
-            )),
-            Err(_) => Err(self
-                .scanner
-                .truncated(offset, "chunk index points past the end of the file".into())),
+            // Started or not, never try again: a failed start loads inline from here on.
+            self.prefetch_depth = 0;
         }
+        if let Some(p) = &mut self.prefetch {
+            match p.next_chunk() {
+                Some(chunk) => return chunk,
+                None => self.prefetch = None,
+            }
+        }
+        load_chunk(&mut self.scanner, &mut self.decoder, offset)
     }
 
     fn next_linear(&mut self) -> Option<Result<BagMessage, BagError>> {
@@ -660,7 +686,7 @@ impl Messages {
                             .overlaps(header.message_start_time, header.message_end_time),
                         _ => true,
                     };
-                    let decoded = chunk::decode(&body, MAX_RECORD_BYTES);
+                    let decoded = self.decoder.decode(&body, MAX_RECORD_BYTES);
                     self.scanner.recycle(body);
                     let outcome = decoded.and_then(|c| {
                         self.register_inline(&c)?;

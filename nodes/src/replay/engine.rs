@@ -1,12 +1,20 @@
 //! The replay loop: bag in, pipeline ticks on bag time, bag out.
 //!
-//! Two passes over the bag. The first reads only the recorded status and command topics (to
-//! learn the live tick times, see [`super::schedule`]) and which topics the bag holds, so a
-//! missing input fails before any work. The second streams every message in log-time order:
-//! each is copied raw to the output, sensor messages go into the pipeline with `recv_ns` = their
-//! log time (the recorder's receive time, the closest thing to the live node's), and every tick
-//! time before the message's log time is run first. Damage stops both passes at the same place
-//! (tolerant read): what was before it is replayed and written, and the damage is reported.
+//! Every message is streamed in log-time order: each is copied raw to the output, sensor
+//! messages go into the pipeline with `recv_ns` = their log time (the recorder's receive time,
+//! the closest thing to the live node's), and every tick time before the message's log time is
+//! run first. The live tick times come from the recorded status and command topics (see
+//! [`super::schedule`]), which the replay must know a little before it reaches them:
+//!
+//! - A finished bag (with a summary) is read once. Its statistics say which of those topics
+//!   hold messages, so the schedule's source is known at the start, and the stream is read
+//!   [`LOOKAHEAD_NS`] ahead of the replay so each recorded tick is learned before its time is
+//!   reached (a status is logged a few ms after its tick). Reading once matters: decompressing
+//!   the 520 KB clouds is most of a replay's cost, and the recorded topics share their chunks.
+//! - A bag without a summary (a recorder that was killed) says nothing about its topics up
+//!   front: a first pass reads the recorded topics to the end (or the damage), the second
+//!   replays. Damage stops both passes at the same place (tolerant read): what was before it is
+//!   replayed and written, and the damage is reported.
 //!
 //! Nothing wall-clock goes into the output bag (compute times are returned separately), so
 //! replaying the same bag twice writes the same bytes.
@@ -21,12 +29,16 @@ use phantom_msgs::{
     Time, Twist, TwistStamped, Vector3,
 };
 
-use super::schedule::{ScheduleSource, TickSchedule};
+use super::schedule::ScheduleSource;
 use crate::grid_policy_node::diag_layout;
 use crate::pipeline::grid_policy::GridPolicyPipeline;
 
 /// Prefix of the replay's own output topics, so they sit beside the recorded ones.
 pub const OUTPUT_PREFIX: &str = "/phantom/replay";
+
+/// How far a single-pass replay reads ahead of the message it replays, ns: a recorded status
+/// logged up to this long after its tick still schedules that tick in time.
+pub const LOOKAHEAD_NS: u64 = 2_000_000_000;
 
 /// Topic names the replay reads.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -171,7 +183,7 @@ pub struct ReplayOutcome {
     pub span_ns: Option<(u64, u64)>,
     /// Damage met, as a sentence (replay stopped or skipped there).
     pub damage: Vec<String>,
-    /// Wall time of the second pass, s.
+    /// Wall time of the whole replay (all passes, writing the output bag), s.
     pub wall_s: f64,
 }
 
@@ -285,36 +297,75 @@ pub fn replay(
         }
         Ok(())
     };
+    let started = Instant::now();
     // With a summary the topics are known now: fail before reading anything.
     if reader.mcap_summary().is_some() {
         check(&types)?;
     }
-
-    // Pass 1: recorded commands and live tick times.
-    let mut recorded_cmds = Vec::new();
-    let mut recorded_status = Vec::new();
-    let pass1_topics = vec![topics.recorded_cmd.clone(), topics.recorded_status.clone()];
-    let mut pass1 = reader.messages_tolerant(Filter::topics(pass1_topics))?;
-    for m in pass1.by_ref() {
-        let m = m?;
-        if m.topic() == topics.recorded_cmd {
-            if let Some(c) = twist_of(&m) {
-                recorded_cmds.push((m.log_time, c));
-            }
-        } else if let Some(s) = parse_status(&m) {
-            recorded_status.push(s);
+    let period_ns = (1e9 / f64::from(pipeline.control_rate_hz())).round() as u64;
+    let mut recorded = Recorded::new(topics);
+    // A finished bag's statistics say which recorded topics hold messages: one pass.
+    let counts = reader
+        .mcap_summary()
+        .and_then(|s| s.stats.as_ref())
+        .map(|stats| {
+            let count = |topic: &str| -> u64 {
+                reader
+                    .channels()
+                    .filter(|c| c.topic == topic)
+                    .map(|c| {
+                        stats
+                            .channel_message_counts
+                            .get(&c.id)
+                            .copied()
+                            .unwrap_or(0)
+                    })
+                    .sum()
+            };
+            (count(&topics.recorded_status), count(&topics.recorded_cmd))
+        });
+    let mut damage_pass1 = None;
+    let (source, window_ns) = if let Some((statuses, cmds)) = counts {
+        let source = if settings.force_fixed_rate {
+            TickSource::Fixed
+        } else if statuses > 0 {
+            TickSource::Status
+        } else if cmds > 0 {
+            TickSource::CmdVel
+        } else {
+            TickSource::Fixed
+        };
+        (source, LOOKAHEAD_NS)
+    } else {
+        // No summary: read the recorded topics to the end first.
+        let pass1_topics = vec![topics.recorded_cmd.clone(), topics.recorded_status.clone()];
+        let mut pass1 = reader.messages_tolerant(Filter::topics(pass1_topics))?;
+        for m in pass1.by_ref() {
+            recorded.learn(&m?);
         }
-    }
-    for c in pass1.channels() {
-        types
-            .entry(c.topic.clone())
-            .or_insert_with(|| c.type_name.clone());
-    }
-    check(&types)?;
-    let damage_pass1 = !pass1.report().is_clean();
+        for c in pass1.channels() {
+            types
+                .entry(c.topic.clone())
+                .or_insert_with(|| c.type_name.clone());
+        }
+        check(&types)?;
+        if !pass1.report().is_clean() {
+            damage_pass1 = Some(pass1.report().clone());
+        }
+        let source = if settings.force_fixed_rate {
+            TickSource::Fixed
+        } else if !recorded.statuses.is_empty() {
+            TickSource::Status
+        } else if !recorded.cmds.is_empty() {
+            TickSource::CmdVel
+        } else {
+            TickSource::Fixed
+        };
+        recorded.collecting = false;
+        (source, 0)
+    };
+    recorded.schedule_from(source);
 
-    // Pass 2: everything, in log-time order.
-    let started = Instant::now();
     let mut writer = BagWriter::create(out, settings.writer.clone())?;
     let reliable = [QosProfile::reliable()];
     let cmd_topic = format!("{OUTPUT_PREFIX}/cmd_vel");
@@ -333,61 +384,29 @@ pub fn replay(
     let mut outcome = ReplayOutcome {
         ticks: Vec::new(),
         compute_ns: Vec::new(),
-        recorded_cmds,
-        recorded_status,
+        recorded_cmds: Vec::new(),
+        recorded_status: Vec::new(),
         input_times: BTreeMap::new(),
         trajectory: Vec::new(),
         input_errors: Vec::new(),
         tick_errors: Vec::new(),
-        schedule: ScheduleSource::FixedRate { period_ns: 0 },
+        schedule: match source {
+            TickSource::Status => ScheduleSource::RecordedStatus {
+                topic: topics.recorded_status.clone(),
+            },
+            TickSource::CmdVel => ScheduleSource::RecordedCmdVel {
+                topic: topics.recorded_cmd.clone(),
+            },
+            TickSource::Fixed => ScheduleSource::FixedRate { period_ns },
+        },
         messages_in: 0,
         messages_out: 0,
         span_ns: None,
         damage: Vec::new(),
         wall_s: 0.0,
     };
-    let period_ns = (1e9 / f64::from(pipeline.control_rate_hz())).round() as u64;
-    let schedule = if settings.force_fixed_rate {
-        None
-    } else if !outcome.recorded_status.is_empty() {
-        Some(TickSchedule::recorded(
-            outcome.recorded_status.iter().map(|s| s.t_ns).collect(),
-            ScheduleSource::RecordedStatus {
-                topic: topics.recorded_status.clone(),
-            },
-        ))
-    } else if !outcome.recorded_cmds.is_empty() {
-        Some(TickSchedule::recorded(
-            outcome.recorded_cmds.iter().map(|c| c.0).collect(),
-            ScheduleSource::RecordedCmdVel {
-                topic: topics.recorded_cmd.clone(),
-            },
-        ))
-    } else {
-        None
-    };
-    // A fixed grid needs the first input time: it is generated lazily from it below.
-    let mut ticks: Vec<u64> = schedule
-        .as_ref()
-        .map_or_else(Vec::new, |s| s.times_ns.clone());
-    outcome.schedule = schedule.map_or(ScheduleSource::FixedRate { period_ns }, |s| s.source);
-    let fixed = matches!(outcome.schedule, ScheduleSource::FixedRate { .. });
-    let mut next_tick = 0usize;
+    let fixed = source == TickSource::Fixed;
     let mut next_fixed: Option<u64> = None;
-    // With the live node's statuses, each tick knows which cloud the live policy saw. A
-    // recorder receives a 520 KB cloud a few ms later (or earlier) than the node did, so log
-    // time alone puts some clouds on the wrong side of a tick; order ticks against clouds by
-    // the recorded grid stamp instead: a tick runs after the cloud it saw and before the next.
-    let tick_grid: std::collections::HashMap<u64, Option<u64>> =
-        if matches!(outcome.schedule, ScheduleSource::RecordedStatus { .. }) {
-            outcome
-                .recorded_status
-                .iter()
-                .map(|s| (s.t_ns, s.grid_stamp_ns))
-                .collect()
-        } else {
-            std::collections::HashMap::new()
-        };
     let mut fed_cloud_ns: Option<u64> = None;
 
     let layout = diag_layout(pipeline.latent().len().max(1));
@@ -491,8 +510,8 @@ pub fn replay(
         Ok(())
     };
 
-    let mut pass2 = reader.messages_tolerant(Filter::all())?;
-    for m in pass2.by_ref() {
+    let mut stream = Lookahead::new(reader.messages_tolerant(Filter::all())?, window_ns);
+    while let Some(m) = stream.next(&mut recorded) {
         let m = m?;
         let t = m.log_time;
         outcome.messages_in += 1;
@@ -507,14 +526,14 @@ pub fn replay(
                 next_fixed = Some(tick + period_ns);
             }
         } else {
-            while next_tick < ticks.len() && ticks[next_tick] < t {
-                let saw = tick_grid.get(&ticks[next_tick]).copied().flatten();
+            while let Some(tick) = recorded.pending.first().copied().filter(|&k| k < t) {
+                let saw = recorded.saw_cloud.get(&tick).copied().flatten();
                 if saw.is_some() && saw > fed_cloud_ns {
                     // The live node already had a newer cloud: wait for it in the bag.
                     break;
                 }
-                tick_at(ticks[next_tick], pipeline, &mut writer, &mut outcome)?;
-                next_tick += 1;
+                tick_at(tick, pipeline, &mut writer, &mut outcome)?;
+                recorded.pending.pop_first();
             }
         }
         let topic = m.topic();
@@ -527,12 +546,14 @@ pub fn replay(
             // Ticks that saw an older cloud than this one run before it, even if the recorder
             // logged this cloud before their tick time.
             let stamp = phantom_core::time::ns_from_time(&c.header.stamp).unwrap_or(t);
-            while next_tick < ticks.len()
-                && tick_grid.contains_key(&ticks[next_tick])
-                && tick_grid.get(&ticks[next_tick]).copied().flatten() < Some(stamp)
-            {
-                tick_at(ticks[next_tick], pipeline, &mut writer, &mut outcome)?;
-                next_tick += 1;
+            while let Some(tick) = recorded.pending.first().copied().filter(|k| {
+                recorded
+                    .saw_cloud
+                    .get(k)
+                    .is_some_and(|saw| *saw < Some(stamp))
+            }) {
+                tick_at(tick, pipeline, &mut writer, &mut outcome)?;
+                recorded.pending.pop_first();
             }
         }
         if topic.starts_with(OUTPUT_PREFIX) {
@@ -622,17 +643,141 @@ pub fn replay(
             next_fixed = Some(tick + period_ns);
         }
     } else {
-        ticks.retain(|&k| k <= last);
-        while next_tick < ticks.len() {
-            tick_at(ticks[next_tick], pipeline, &mut writer, &mut outcome)?;
-            next_tick += 1;
+        while let Some(tick) = recorded.pending.pop_first().filter(|&k| k <= last) {
+            tick_at(tick, pipeline, &mut writer, &mut outcome)?;
         }
     }
-    outcome.damage = damage_text(pass2.report(), &bag.display().to_string());
-    if outcome.damage.is_empty() && damage_pass1 {
-        outcome.damage = damage_text(pass1.report(), &bag.display().to_string());
+    outcome.damage = damage_text(stream.messages.report(), &bag.display().to_string());
+    if let (true, Some(report)) = (outcome.damage.is_empty(), &damage_pass1) {
+        outcome.damage = damage_text(report, &bag.display().to_string());
     }
+    outcome.recorded_cmds = recorded.cmds;
+    outcome.recorded_status = recorded.statuses;
     writer.finish()?;
     outcome.wall_s = started.elapsed().as_secs_f64();
     Ok(outcome)
+}
+
+/// Which recorded messages give the tick times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TickSource {
+    Status,
+    CmdVel,
+    Fixed,
+}
+
+/// What the bag recorded of the live node: its commands and statuses (for the report) and,
+/// from them, the tick times not yet replayed.
+struct Recorded<'a> {
+    topics: &'a ReplayTopics,
+    /// Learn from messages as they are read (off once a first pass has learned them all).
+    collecting: bool,
+    source: Option<TickSource>,
+    cmds: Vec<(u64, [f64; 2])>,
+    statuses: Vec<RecordedStatus>,
+    /// Tick times not replayed yet, ascending, no duplicates (a recorder may log one twice).
+    pending: BTreeSet<u64>,
+    /// For a status schedule: the cloud stamp each live tick saw.
+    saw_cloud: std::collections::HashMap<u64, Option<u64>>,
+}
+
+impl<'a> Recorded<'a> {
+    fn new(topics: &'a ReplayTopics) -> Self {
+        Self {
+            topics,
+            collecting: true,
+            source: None,
+            cmds: Vec::new(),
+            statuses: Vec::new(),
+            pending: BTreeSet::new(),
+            saw_cloud: std::collections::HashMap::new(),
+        }
+    }
+
+    fn learn(&mut self, m: &phantom_bag::BagMessage) {
+        if !self.collecting {
+            return;
+        }
+        if m.topic() == self.topics.recorded_cmd {
+            if let Some(c) = twist_of(m) {
+                self.cmds.push((m.log_time, c));
+                if self.source == Some(TickSource::CmdVel) {
+                    self.pending.insert(m.log_time);
+                }
+            }
+        } else if m.topic() == self.topics.recorded_status {
+            if let Some(s) = parse_status(m) {
+                if self.source == Some(TickSource::Status) {
+                    self.pending.insert(s.t_ns);
+                    self.saw_cloud.insert(s.t_ns, s.grid_stamp_ns);
+                }
+                self.statuses.push(s);
+            }
+        }
+    }
+
+    /// Ticks from now on come from `source`, starting with what was learned so far.
+    fn schedule_from(&mut self, source: TickSource) {
+        self.source = Some(source);
+        match source {
+            TickSource::Status => {
+                for s in &self.statuses {
+                    self.pending.insert(s.t_ns);
+                    self.saw_cloud.insert(s.t_ns, s.grid_stamp_ns);
+                }
+            }
+            TickSource::CmdVel => self.pending.extend(self.cmds.iter().map(|c| c.0)),
+            TickSource::Fixed => {}
+        }
+    }
+}
+
+/// The bag's messages, read `window_ns` ahead of the one handed out, so recorded ticks are
+/// learned before the replay reaches their time.
+struct Lookahead {
+    messages: phantom_bag::Messages,
+    buffer: std::collections::VecDeque<phantom_bag::BagMessage>,
+    window_ns: u64,
+    error: Option<BagError>,
+    done: bool,
+}
+
+impl Lookahead {
+    fn new(messages: phantom_bag::Messages, window_ns: u64) -> Self {
+        Self {
+            messages,
+            buffer: std::collections::VecDeque::new(),
+            window_ns,
+            error: None,
+            done: false,
+        }
+    }
+
+    fn next(
+        &mut self,
+        recorded: &mut Recorded<'_>,
+    ) -> Option<Result<phantom_bag::BagMessage, BagError>> {
+        while !self.done {
+            if let (Some(first), Some(last)) = (self.buffer.front(), self.buffer.back()) {
+                if last.log_time.saturating_sub(first.log_time) >= self.window_ns {
+                    break;
+                }
+            }
+            match self.messages.next() {
+                None => self.done = true,
+                Some(Ok(m)) => {
+                    recorded.learn(&m);
+                    self.buffer.push_back(m);
+                }
+                Some(Err(e)) => {
+                    self.error = Some(e);
+                    self.done = true;
+                }
+            }
+        }
+        match self.buffer.pop_front() {
+            Some(m) => Some(Ok(m)),
+            None => self.error.take().map(Err),
+        }
+    }
 }

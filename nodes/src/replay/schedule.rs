@@ -14,7 +14,8 @@
 //!    with the recording would tick.
 //!
 //! At equal times, inputs come before the tick: the live node drains its subscriptions before
-//! it ticks.
+//! it ticks. Recorded times are replayed ascending and once each (a recorder may log a message
+//! twice); the replay engine keeps them as they are learned from the bag.
 
 /// Where the tick times came from.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -35,59 +36,4 @@ pub enum ScheduleSource {
         /// Control period, ns.
         period_ns: u64,
     },
-}
-
-/// The tick times, ascending, and their origin.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct TickSchedule {
-    /// Tick times, ns, ascending, no duplicates.
-    pub times_ns: Vec<u64>,
-    /// Where they came from.
-    pub source: ScheduleSource,
-}
-
-impl TickSchedule {
-    /// Recorded tick times (any order, duplicates allowed: a recorder may see a message twice).
-    pub fn recorded(mut times_ns: Vec<u64>, source: ScheduleSource) -> Self {
-        times_ns.sort_unstable();
-        times_ns.dedup();
-        Self { times_ns, source }
-    }
-
-    /// Every `period_ns` from `first_input_ns + period_ns` up to `last_input_ns`.
-    pub fn fixed(first_input_ns: u64, last_input_ns: u64, period_ns: u64) -> Self {
-        let period_ns = period_ns.max(1);
-        let mut times_ns = Vec::new();
-        let mut t = first_input_ns.saturating_add(period_ns);
-        while t <= last_input_ns {
-            times_ns.push(t);
-            t = t.saturating_add(period_ns);
-        }
-        Self {
-            times_ns,
-            source: ScheduleSource::FixedRate { period_ns },
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn fixed_grid_starts_one_period_after_the_first_input_and_stays_inside_the_bag() {
-        let s = TickSchedule::fixed(1_000, 1_350, 100);
-        assert_eq!(s.times_ns, vec![1_100, 1_200, 1_300]);
-    }
-
-    #[test]
-    fn recorded_times_are_sorted_and_deduplicated() {
-        let s = TickSchedule::recorded(
-            vec![30, 10, 20, 20],
-            ScheduleSource::RecordedCmdVel {
-                topic: "/cmd_vel".into(),
-            },
-        );
-        assert_eq!(s.times_ns, vec![10, 20, 30]);
-    }
 }
