@@ -11,7 +11,8 @@ use std::path::PathBuf;
 use anyhow::{anyhow, Context as _, Result};
 use clap::Args;
 use phantom::grid_policy_node::GridPolicyNodeParams;
-use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom::node_common::load_policy;
+use phantom::pipeline::grid_policy::GridPolicyPipeline;
 use phantom::ros_args::RosArgs;
 use phantom::{install_layout, params};
 use phantom_bag::{BagWriter, QosProfile, WriterSettings};
@@ -19,7 +20,7 @@ use phantom_core::twin::{Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::{Field, FieldSettings, Footprint, LidarEmulator, LidarSettings, Pose2};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist, Vector3};
-use phantom_policy::{Policy, Task};
+use phantom_policy::Task;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
@@ -70,26 +71,8 @@ pub fn run(a: DemoArgs) -> Result<()> {
     if let Some(m) = &a.model {
         p.model_dir = m.display().to_string();
     }
-    let settings = GridPolicySettings {
-        grid: p.grid.clone(),
-        safety: p.safety.clone(),
-        variant: p.variant.clone(),
-        conditioned: p.conditioned,
-    };
-    let config = settings.policy_config(Task::UnderCanopy)?;
-    let model_dir = install_layout::resolve(&p.model_dir, "models").ok_or_else(|| {
-        anyhow!(
-            "model_dir {:?} not found (searched {:?})",
-            p.model_dir,
-            install_layout::share_dirs()
-        )
-    })?;
-    let policy = Policy::load(
-        &model_dir.join("encoder.onnx"),
-        &model_dir.join("decoder.onnx"),
-        &config,
-    )
-    .with_context(|| format!("loading {}", model_dir.display()))?;
+    let settings = p.pipeline_settings();
+    let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(Task::UnderCanopy)?)?;
     let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
     let twin_file = install_layout::resolve("twin.yaml", "params")
         .ok_or_else(|| anyhow!("params/twin.yaml not found"))?;

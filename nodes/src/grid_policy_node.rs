@@ -16,7 +16,7 @@ use phantom_msgs::{
     Float32MultiArray, Imu, MultiArrayDimension, MultiArrayLayout, OccupancyGrid, Odometry,
     PointCloud2, StringMsg,
 };
-use phantom_policy::{Policy, Task};
+use phantom_policy::Task;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
@@ -24,7 +24,7 @@ use serde::Deserialize;
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
-use crate::{install_layout, params, ros_args::RosArgs};
+use crate::{node_common, params, ros_args::RosArgs};
 
 /// Parameters of the grid-policy nodes (`under_canopy:` / `row_change:` in the params file).
 #[derive(Debug, Clone, Deserialize)]
@@ -56,6 +56,16 @@ pub struct GridPolicyNodeParams {
 }
 
 impl GridPolicyNodeParams {
+    /// The pipeline's share of the parameters.
+    pub fn pipeline_settings(&self) -> GridPolicySettings {
+        GridPolicySettings {
+            grid: self.grid.clone(),
+            safety: self.safety.clone(),
+            variant: self.variant.clone(),
+            conditioned: self.conditioned,
+        }
+    }
+
     fn defaults_for(task: Task) -> Self {
         let model_dir = match task {
             Task::RowChange => "row_change",
@@ -124,26 +134,9 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
     if p.model_dir.is_empty() {
         p.model_dir = GridPolicyNodeParams::defaults_for(task).model_dir;
     }
-    let settings = GridPolicySettings {
-        grid: p.grid.clone(),
-        safety: p.safety.clone(),
-        variant: p.variant.clone(),
-        conditioned: p.conditioned,
-    };
+    let settings = p.pipeline_settings();
     let config = settings.policy_config(task)?;
-    let dir = install_layout::resolve(&p.model_dir, "models").ok_or_else(|| {
-        anyhow!(
-            "model_dir {:?} not found (searched {:?})",
-            p.model_dir,
-            install_layout::share_dirs()
-        )
-    })?;
-    let policy = Policy::load(
-        &dir.join("encoder.onnx"),
-        &dir.join("decoder.onnx"),
-        &config,
-    )
-    .with_context(|| format!("loading the models in {}", dir.display()))?;
+    let (policy, dir) = node_common::load_policy(&p.model_dir, &config)?;
     let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
     let rate_hz = f64::from(pipeline.control_rate_hz());
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {

@@ -78,6 +78,25 @@ impl CmdVelPublisher {
     }
 }
 
+/// Finds `model_dir` (a path, or a folder under `share/phantom/models`) and loads its
+/// `encoder.onnx` + `decoder.onnx` against what the node expects of them; returns the policy
+/// and the folder it came from.
+pub fn load_policy(
+    model_dir: &str,
+    config: &phantom_policy::PolicyConfig,
+) -> Result<(phantom_policy::Policy, std::path::PathBuf)> {
+    let dir = crate::install_layout::resolve(model_dir, "models").ok_or_else(|| {
+        anyhow!(
+            "model_dir {model_dir:?} not found (searched {:?})",
+            crate::install_layout::share_dirs()
+        )
+    })?;
+    let policy =
+        phantom_policy::Policy::load(&dir.join("encoder.onnx"), &dir.join("decoder.onnx"), config)
+            .with_context(|| format!("loading the models in {}", dir.display()))?;
+    Ok((policy, dir))
+}
+
 /// A flag set by SIGINT or SIGTERM.
 pub fn shutdown_flag() -> Result<Arc<AtomicBool>> {
     let term = Arc::new(AtomicBool::new(false));

@@ -5,14 +5,15 @@ use std::path::PathBuf;
 use anyhow::{anyhow, Context, Result};
 use clap::{Args, ValueEnum};
 use phantom::grid_policy_node::GridPolicyNodeParams;
-use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom::node_common::load_policy;
+use phantom::params;
+use phantom::pipeline::grid_policy::GridPolicyPipeline;
 use phantom::replay::engine::{self, ReplaySettings, ReplayTopics};
 use phantom::replay::plots;
 use phantom::replay::report::{Report, ReportSettings, Timing};
 use phantom::ros_args::RosArgs;
-use phantom::{install_layout, params};
 use phantom_bag::{ChunkCompression, WriterSettings};
-use phantom_policy::{Policy, Task};
+use phantom_policy::Task;
 
 /// Nodes whose pipeline can be replayed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -148,26 +149,8 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     if p.model_dir.is_empty() {
         p.model_dir = node.to_owned();
     }
-    let settings = GridPolicySettings {
-        grid: p.grid.clone(),
-        safety: p.safety.clone(),
-        variant: p.variant.clone(),
-        conditioned: p.conditioned,
-    };
-    let config = settings.policy_config(node_kind.task())?;
-    let dir = install_layout::resolve(&p.model_dir, "models").ok_or_else(|| {
-        anyhow!(
-            "model_dir {:?} not found (searched {:?})",
-            p.model_dir,
-            install_layout::share_dirs()
-        )
-    })?;
-    let policy = Policy::load(
-        &dir.join("encoder.onnx"),
-        &dir.join("decoder.onnx"),
-        &config,
-    )
-    .with_context(|| format!("loading the models in {}", dir.display()))?;
+    let settings = p.pipeline_settings();
+    let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node_kind.task())?)?;
     let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
     let replay_settings = ReplaySettings {
         node: node.to_owned(),

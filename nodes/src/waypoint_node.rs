@@ -10,7 +10,6 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context as _, Result};
 use phantom_core::route::RouteState;
 use phantom_msgs::{Odometry, Path, PoseStamped, StringMsg};
-use phantom_policy::Policy;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
@@ -18,7 +17,7 @@ use serde::Deserialize;
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::pipeline::waypoint_policy::{WaypointPolicyPipeline, WaypointPolicySettings};
-use crate::{install_layout, params, ros_args::RosArgs};
+use crate::{node_common, params, ros_args::RosArgs};
 
 /// Parameters of `waypoint`.
 #[derive(Debug, Clone, Deserialize)]
@@ -95,19 +94,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let p: WaypointNodeParams = params::load(&node_name, &args)?;
     let settings = p.pipeline();
     let config = settings.policy_config()?;
-    let dir = install_layout::resolve(&p.model_dir, "models").ok_or_else(|| {
-        anyhow!(
-            "model_dir {:?} not found (searched {:?})",
-            p.model_dir,
-            install_layout::share_dirs()
-        )
-    })?;
-    let policy = Policy::load(
-        &dir.join("encoder.onnx"),
-        &dir.join("decoder.onnx"),
-        &config,
-    )
-    .with_context(|| format!("loading the models in {}", dir.display()))?;
+    let (policy, dir) = node_common::load_policy(&p.model_dir, &config)?;
     let mut pipeline = WaypointPolicyPipeline::new(&settings, policy)?;
     let rate_hz = f64::from(pipeline.control_rate_hz());
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
