@@ -23,8 +23,13 @@ use crate::message::{BagMessage, ChannelInfo, Filter};
 use crate::prefetch::{load_chunk, Prefetcher};
 use crate::scan::{ScanEnd, Scanner, MAX_RECORD_BYTES};
 
-/// Chunks an indexed read decodes ahead on a worker thread by default (see [`crate::prefetch`]).
+/// Chunks each prefetch worker of an indexed read decodes ahead, by default (see
+/// [`crate::prefetch`]).
 pub const DEFAULT_PREFETCH_CHUNKS: usize = 2;
+
+/// Prefetch workers of an indexed read, by default: two, so a plain read decodes on both
+/// cores of a small machine and a replay decodes beside its pipeline.
+pub const DEFAULT_PREFETCH_WORKERS: usize = 2;
 
 /// What to do on damage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -122,8 +127,8 @@ impl BagReader {
         Ok(r)
     }
 
-    /// How many chunks indexed reads decode ahead on a worker thread; 0 decodes on the
-    /// caller's thread. The messages are the same either way.
+    /// How many chunks each prefetch worker of an indexed read decodes ahead; 0 decodes on
+    /// the caller's thread. The messages are the same either way.
     pub fn set_prefetch_chunks(&mut self, chunks: usize) {
         self.prefetch_chunks = chunks;
     }
@@ -620,8 +625,15 @@ impl Messages {
     fn load_indexed(&mut self, ord: usize, offset: u64) -> Result<DecodedChunk, BagError> {
         if self.prefetch.is_none() && self.prefetch_depth > 0 {
             if let Source::Indexed { chunks, .. } = &self.source {
-                let offsets = chunks[ord..].iter().map(|c| c.chunk_start_offset).collect();
-                self.prefetch = Prefetcher::start(&self.path, offsets, self.prefetch_depth).ok();
+                let offsets: Vec<u64> =
+                    chunks[ord..].iter().map(|c| c.chunk_start_offset).collect();
+                self.prefetch = Prefetcher::start(
+                    &self.path,
+                    &offsets,
+                    DEFAULT_PREFETCH_WORKERS,
+                    self.prefetch_depth,
+                )
+                .ok();
             }
             // Started or not, never try again: a failed start loads inline from here on.
             self.prefetch_depth = 0;
