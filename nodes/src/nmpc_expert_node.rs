@@ -14,6 +14,7 @@ use anyhow::{anyhow, Context as _, Result};
 use phantom_bag::{BagWriter, WriterSettings};
 use phantom_core::expert::{NmpcExpert, NmpcExpertParams, NmpcSettings, RobotState};
 use phantom_core::safety::{SafetyFilter, SafetyInput, SafetySettings, VelocityCommand};
+use phantom_core::twin::TwinParams;
 use phantom_msgs::{Imu, Odometry, Path, StringMsg, Twist, Vector3};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
@@ -32,6 +33,12 @@ pub struct NmpcNodeParams {
     pub config: String,
     /// Named configurations.
     pub configs: BTreeMap<String, NmpcSettings>,
+    /// Predict with the twin's lag and yaw-rate gain (from `twin_params`) instead of the
+    /// configurations' own `model` (see `NmpcExpertParams::model_from_twin`).
+    pub model_from_twin: bool,
+    /// Twin parameters file for `model_from_twin` (a path, or a file under
+    /// `share/phantom/params`). Default `twin.yaml`.
+    pub twin_params: String,
     /// Waypoints in `odom`, followed in order (a Path on /phantom/waypoints replaces them).
     pub waypoints: Vec<[f64; 2]>,
     /// Demonstration bag to record (`{stamp}` becomes the start time); empty: do not record.
@@ -52,6 +59,8 @@ impl Default for NmpcNodeParams {
         Self {
             config: e.config,
             configs: e.configs,
+            model_from_twin: e.model_from_twin,
+            twin_params: "twin.yaml".into(),
             waypoints: Vec::new(),
             output: String::new(),
             stamped_cmd_vel: false,
@@ -83,10 +92,24 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         .clone()
         .unwrap_or_else(|| "nmpc_expert".to_owned());
     let p: NmpcNodeParams = params::load(&node_name, &args)?;
-    let expert_params = NmpcExpertParams {
+    let mut expert_params = NmpcExpertParams {
         config: p.config.clone(),
         configs: p.configs.clone(),
+        model_from_twin: p.model_from_twin,
     };
+    if p.model_from_twin {
+        let file = crate::install_layout::resolve(&p.twin_params, "params")
+            .ok_or_else(|| anyhow!("{node_name}: twin_params {:?} not found", p.twin_params))?;
+        let twin: TwinParams = params::load(
+            "twin",
+            &RosArgs {
+                params_files: vec![file.clone()],
+                ..RosArgs::default()
+            },
+        )
+        .with_context(|| format!("twin parameters in {}", file.display()))?;
+        expert_params.apply_twin(&twin);
+    }
     expert_params
         .validate()
         .map_err(|e| anyhow!("parameters of {node_name}: {e}"))?;

@@ -61,7 +61,8 @@ pub fn run(a: SimArgs) -> Result<()> {
     let specs: Vec<Box<dyn Fn(&mut Pcg64Mcg, &phantom_core::twin::TwinState) -> ExpertSpec>> =
         match a.expert.as_str() {
             "nmpc" => {
-                let p: NmpcExpertParams = load("nmpc_expert", &a.nmpc_params)?;
+                let mut p: NmpcExpertParams = load("nmpc_expert", &a.nmpc_params)?;
+                p.apply_twin(&twin_params);
                 p.validate().map_err(|e| anyhow!("nmpc params: {e}"))?;
                 let names: Vec<String> = match &a.config {
                     Some(c) if p.configs.contains_key(c) => vec![c.clone()],

@@ -11,8 +11,9 @@
 //! of the discrete map is propagated through the RK4 stages (forward sensitivities), so it is
 //! the exact derivative of the map the OCP uses, not a finite difference.
 //!
-//! These are the twin's kinematics and actuator lag; the parameters are the NMPC's own until
-//! the twin's (`params/twin.yaml`) can be handed over.
+//! These are the twin's kinematics and actuator lag. The parameters are the NMPC's own, or
+//! the twin's ([`LagModelParams::from_twin`], `model_from_twin` in `params/nmpc_expert.yaml`)
+//! so that a robot calibrated with `phantom sysid` is also predicted with what was measured.
 use serde::{Deserialize, Serialize};
 
 use crate::settings_error::{positive_finite, SettingsError};
@@ -52,7 +53,35 @@ impl Default for LagModelParams {
     }
 }
 
+/// A lag the twin does not model (its τ is 0, or `first_order_lag` is not in its chain) is
+/// predicted with this τ: an answer within one twin step, still a well-posed ODE.
+pub const IDEAL_AXIS_TAU_S: f64 = 0.01;
+
 impl LagModelParams {
+    /// The twin's actuator lag and yaw-rate gain, where its effect chain has them (an effect
+    /// left out of the chain is ideal: τ → [`IDEAL_AXIS_TAU_S`], gain 1). Effects the lag model
+    /// cannot express (slip, delay, limits) stay the NMPC's to absorb through feedback.
+    pub fn from_twin(twin: &crate::twin::TwinParams) -> Self {
+        use crate::twin::EffectName;
+        let has = |e: EffectName| twin.effects.contains(&e);
+        let tau = |t: f64| {
+            if has(EffectName::FirstOrderLag) && t > 0.0 {
+                t
+            } else {
+                IDEAL_AXIS_TAU_S
+            }
+        };
+        Self {
+            tau_v_s: tau(twin.first_order_lag.tau_v_s),
+            tau_omega_s: tau(twin.first_order_lag.tau_omega_s),
+            omega_gain: if has(EffectName::OmegaGain) {
+                twin.omega_gain.gain
+            } else {
+                1.0
+            },
+        }
+    }
+
     /// Checks every field; the error names the first bad one (relative to this struct).
     pub fn validate(&self) -> Result<(), SettingsError> {
         positive_finite("tau_v_s", self.tau_v_s)?;

@@ -244,6 +244,10 @@ pub struct NmpcExpertParams {
     pub config: String,
     /// Named configurations; a missing field takes its [`NmpcSettings`] default.
     pub configs: BTreeMap<String, NmpcSettings>,
+    /// Predict with the twin's lag and yaw-rate gain (`params/twin.yaml`, what `phantom sysid`
+    /// calibrates) instead of each configuration's own `model`. Default false: the bundled
+    /// models were trained on demonstrations with the configurations' own models.
+    pub model_from_twin: bool,
 }
 
 impl Default for NmpcExpertParams {
@@ -251,6 +255,7 @@ impl Default for NmpcExpertParams {
         Self {
             config: "baseline".into(),
             configs: BTreeMap::from([("baseline".to_string(), NmpcSettings::default())]),
+            model_from_twin: false,
         }
     }
 }
@@ -276,6 +281,16 @@ impl NmpcExpertParams {
             })?;
         }
         Ok(())
+    }
+
+    /// With `model_from_twin`, gives every configuration the twin's prediction model.
+    pub fn apply_twin(&mut self, twin: &crate::twin::TwinParams) {
+        if self.model_from_twin {
+            let model = super::model::LagModelParams::from_twin(twin);
+            for s in self.configs.values_mut() {
+                s.model = model.clone();
+            }
+        }
     }
 
     /// The selected configuration.
@@ -334,5 +349,32 @@ mod tests {
             p.validate().map_err(|e| e.field),
             Err("configs.x.dt_s".into())
         );
+    }
+
+    #[test]
+    fn model_from_twin_takes_the_twins_lag_and_gain_for_every_configuration() {
+        let mut twin = crate::twin::TwinParams::default();
+        twin.first_order_lag.tau_v_s = 0.31;
+        twin.first_order_lag.tau_omega_s = 0.0;
+        twin.omega_gain.gain = 0.62;
+        let mut p = NmpcExpertParams::default();
+        p.configs.insert("fast".into(), NmpcSettings::default());
+        let own = p.clone();
+        p.apply_twin(&twin);
+        assert_eq!(p, own, "off by default");
+        p.model_from_twin = true;
+        p.apply_twin(&twin);
+        for s in p.configs.values() {
+            assert_eq!(s.model.tau_v_s, 0.31);
+            // τ = 0 is an ideal axis in the twin; the NMPC needs a positive τ.
+            assert_eq!(s.model.tau_omega_s, super::super::model::IDEAL_AXIS_TAU_S);
+            assert_eq!(s.model.omega_gain, 0.62);
+        }
+        assert!(p.validate().is_ok());
+        // Effects not in the chain are ideal.
+        twin.effects.clear();
+        let m = super::super::model::LagModelParams::from_twin(&twin);
+        assert_eq!(m.omega_gain, 1.0);
+        assert_eq!(m.tau_v_s, super::super::model::IDEAL_AXIS_TAU_S);
     }
 }
