@@ -96,6 +96,21 @@ pub struct Stage1Report {
     pub val_rmse: [f64; 2],
     /// Codewords in use on validation (VQ-LPC).
     pub codes_used: usize,
+    /// OOD share (the `phantom eval` metric) of the decoded posterior on validation: the LPC
+    /// mean μ(x), the VQ-LPC nearest codeword.
+    pub posterior_ood_rate: f64,
+    /// OOD share of the decoder driven from the prior instead: z ~ N(0, I) (LPC) or a
+    /// uniformly drawn codeword (VQ-LPC), 4 per validation sample (its a_prev when
+    /// conditioned). What Stage II can reach; high when the posterior does not fill the prior
+    /// and the decoder extrapolates there.
+    pub prior_ood_rate: f64,
+    /// LPC: 99th percentile of |μ_j| on validation, per latent dimension (where the posterior
+    /// lives).
+    pub posterior_mean_abs_p99: Vec<f64>,
+    /// LPC: mean posterior σ_j on validation, per latent dimension (≈ 1 where the KL term
+    /// collapsed a dimension onto the prior, so the decoder ignores it; the scale Stage II's
+    /// initial log-std is chosen against).
+    pub posterior_sigma_mean: Vec<f64>,
     /// Wall time, s.
     pub wall_s: f64,
 }
@@ -328,6 +343,7 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
         ood_threshold: ood_threshold(&support, scale),
         expert_actions: support,
     };
+    let coverage = latent_coverage(&m, &controller, args, &inputs, &prevs, &val);
     controller.save(&args.out.join("controller.json"))?;
     std::fs::write(
         args.out.join("checkpoint.json"),
@@ -342,6 +358,10 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
         val_recon: last_val.0,
         val_rmse: last_val.1,
         codes_used: last_val.2,
+        posterior_ood_rate: coverage.0,
+        prior_ood_rate: coverage.1,
+        posterior_mean_abs_p99: coverage.2,
+        posterior_sigma_mean: coverage.3,
         wall_s: t0.elapsed().as_secs_f64(),
     };
     std::fs::write(
@@ -393,6 +413,67 @@ fn validate(
         se[k % 2] += (diff * f64::from(scale[k % 2])).powi(2) / b as f64;
     }
     (mse, se.map(f64::sqrt), used.len())
+}
+
+/// (posterior OOD rate, prior OOD rate, per-dimension p99 of |μ| and mean σ) on the validation
+/// rows, see [`Stage1Report`]. Its own RNG stream, so it changes nothing of the training.
+fn latent_coverage(
+    m: &Model,
+    c: &Controller,
+    args: &Stage1Args,
+    inputs: &[f32],
+    prevs: &[f32],
+    val: &[usize],
+) -> (f64, f64, Vec<f64>, Vec<f64>) {
+    const PRIOR_DRAWS: usize = 4;
+    let (d, b) = (args.latent_dim, val.len());
+    if b == 0 {
+        return (0.0, 0.0, Vec::new(), Vec::new());
+    }
+    let vq = args.variant == Variant::VqLpc;
+    let o = m.enc.predict(&gather(inputs, INPUT_DIM, val), b);
+    let eo = o.len() / b;
+    let mut rng = Pcg64::seed_from_u64(args.seed ^ 0x00c0_ffee);
+    let ood = |raw: [f32; 2]| c.is_ood([raw[0] * c.action_scale[0], raw[1] * c.action_scale[1]]);
+    let (mut n_post, mut n_prior) = (0usize, 0usize);
+    let mut abs_mu = vec![Vec::with_capacity(b); if vq { 0 } else { d }];
+    let mut sigma = vec![0.0f64; if vq { 0 } else { d }];
+    for (q, &r) in val.iter().enumerate() {
+        let a_prev = [prevs[2 * r], prevs[2 * r + 1]];
+        let or = &o[q * eo..(q + 1) * eo];
+        let post = if vq {
+            c.decode_code(nearest(&m.codebook, d, or), a_prev)
+        } else {
+            c.decode(&or[..d], a_prev)
+        };
+        n_post += usize::from(ood(post));
+        for _ in 0..PRIOR_DRAWS {
+            let prior = if vq {
+                c.decode_code(rng.random_range(0..c.codebook_size()), a_prev)
+            } else {
+                let z: Vec<f32> = (0..d).map(|_| rng.sample(StandardNormal)).collect();
+                c.decode(&z, a_prev)
+            };
+            n_prior += usize::from(ood(prior));
+        }
+        for (j, v) in abs_mu.iter_mut().enumerate() {
+            v.push(f64::from(or[j].abs()));
+            sigma[j] += f64::from((0.5 * or[d + j].clamp(-10.0, 4.0)).exp()) / b as f64;
+        }
+    }
+    let p99 = abs_mu
+        .into_iter()
+        .map(|mut v| {
+            v.sort_by(f64::total_cmp);
+            v[((v.len() as f64) * 0.99) as usize]
+        })
+        .collect();
+    (
+        n_post as f64 / b as f64,
+        n_prior as f64 / (PRIOR_DRAWS * b) as f64,
+        p99,
+        sigma,
+    )
 }
 
 fn decoder_input(z: &[f32], a_prev: &[f32], b: usize, d: usize, conditioned: bool) -> Vec<f32> {
