@@ -5,6 +5,13 @@
 //! - action space: LPC → diagonal Gaussian over the latent z (state-independent log-std), the
 //!   action is decoder(z [, a_prev]) ⊙ scale; VQ-LPC → categorical over the K frozen codewords;
 //!   direct → diagonal Gaussian over the raw action, clipped to [−1, 1] ⊙ scale;
+//! - the LPC head starts at σ = e^−1 ≈ 0.37, not CleanRL's σ = 1: with a zero mean, σ = 1 is
+//!   the Stage I prior N(0, I), and the decoder was trained on posterior samples, which fill
+//!   only part of it (`stage1_report.json`: `prior_ood_rate` 8 % against `posterior_ood_rate`
+//!   1.3 %, the posterior's σ well below 1 on the used dimensions). Exploring at the prior's
+//!   scale, PPO finds the decoder's extrapolated actions (driving faster than any expert pays
+//!   on the waypoint reward) and the mean follows: 41.8 % OOD at σ₀ = 1, 0 % at σ₀ = 0.37
+//!   (README, Training);
 //! - the encoder (actor) sees the task observation, + the last action (m/s, rad/s) for
 //!   conditioned decoders; observations normalised by running mean/variance (frozen within an
 //!   iteration), baked into the exported encoder's first layer;
@@ -111,9 +118,11 @@ pub struct Stage2Args {
     /// Hidden width of actor and critic (two layers).
     #[arg(long, default_value_t = 64)]
     pub hidden: usize,
-    /// Initial log-std of the Gaussian heads.
-    #[arg(long, default_value_t = 0.0)]
-    pub init_log_std: f32,
+    /// Initial log-std of the Gaussian head. Default: −1.0 over an LPC latent (σ ≈ 0.37, the
+    /// Stage I posterior's scale rather than the prior's 1: see the module docs), 0.0 for
+    /// --direct (CleanRL's).
+    #[arg(long, allow_hyphen_values = true)]
+    pub init_log_std: Option<f32>,
     /// Dense reversing penalty w_a of the row-change reward (6).
     #[arg(long, default_value_t = 0.0)]
     pub w_a: f32,
@@ -124,6 +133,9 @@ pub struct Stage2Args {
     #[arg(long, default_value_t = 6.0)]
     pub row_length_m: f64,
 }
+
+/// Default initial log-std over an LPC latent (see [`Stage2Args::init_log_std`]).
+pub const LPC_INIT_LOG_STD: f32 = -1.0;
 
 /// What PPO trains and checkpoints.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -255,7 +267,14 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         actor: Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, &mut rng),
         critic: Net::new(&[obs_dim, h, h, 1], Act::Tanh, 1.0, &mut rng),
         log_std: match &space {
-            Space::Gaussian { dim, .. } => vec![args.init_log_std; *dim],
+            Space::Gaussian { dim, controller } => {
+                let default = if controller.is_some() {
+                    LPC_INIT_LOG_STD
+                } else {
+                    0.0
+                };
+                vec![args.init_log_std.unwrap_or(default); *dim]
+            }
             Space::Categorical { .. } => Vec::new(),
         },
         obs_mean: vec![0.0; obs_dim],
