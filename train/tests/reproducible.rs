@@ -4,7 +4,7 @@ use clap::Parser;
 use phantom_train::controller::{Controller, Variant};
 use phantom_train::eval::{self, EvalArgs};
 use phantom_train::nn::{Act, Net};
-use phantom_train::ppo::{self, Stage2Args, TaskArg};
+use phantom_train::ppo::{self, Stage2Args};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
@@ -88,4 +88,29 @@ fn same_seed_same_metrics_and_model() {
         assert_eq!(a.1, b.1, "{v:?}: encoder bytes differ");
         assert_eq!(a.2, b.2);
     }
+}
+
+/// Regression (issue 6): an LPC head explores at the Stage I posterior's scale, σ₀ = e^−1, not
+/// at the prior's σ = 1, which drove the waypoint policy 41.8 % out of the experts' support.
+#[test]
+fn lpc_head_starts_at_the_posterior_scale() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    stage2_once(dir.path(), "lpc", Variant::Lpc);
+    let text = std::fs::read_to_string(dir.path().join("lpc").join("checkpoint.json"))
+        .expect("checkpoint");
+    let agent: ppo::Agent = serde_json::from_str(&text).expect("agent");
+    assert_eq!(agent.log_std.len(), 2);
+    // Two tiny PPO iterations move it by at most a few lr steps.
+    assert!(
+        agent
+            .log_std
+            .iter()
+            .all(|s| (s - ppo::LPC_INIT_LOG_STD).abs() < 0.05),
+        "log-std {:?}",
+        agent.log_std
+    );
+    assert!(
+        (ppo::LPC_INIT_LOG_STD + 1.0).abs() < 1e-6,
+        "the README's σ₀ = e^−1"
+    );
 }
