@@ -7,6 +7,9 @@
 //! target/cross, from this tree (cargo rebuilds what changed; minutes the first time, on a
 //! fresh CI machine, where tests/run.sh has installed qemu-user, the cross gcc and the rustup
 //! target). Without qemu-aarch64 or the cross toolchain the tests say why and pass.
+mod common;
+
+use common::repo;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -22,10 +25,6 @@ use serde_json::Value;
 const T0: u64 = 1_700_000_000_000_000_000;
 const MS: u64 = 1_000_000;
 const TRIPLE: &str = "aarch64-unknown-linux-gnu";
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 fn fixture() -> Fixture {
     Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 11)

@@ -2,29 +2,17 @@
 //! exactly the format `phantom sim` writes (same topics, same types), both decode with the
 //! Python `mcap` + `mcap-ros2-support` and `rosbags` readers with equal values, and the robot
 //! really followed the route (its odometry ends at the last waypoint).
+mod common;
+
+use common::{python, repo};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use phantom_bag::{BagReader, Filter};
 use phantom_msgs::Odometry;
 use serde_json::{json, Value};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let p = std::env::var_os("PHANTOM_PYTHON")
-        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
-    assert!(
-        p.exists(),
-        "{} missing: run tests/setup_python.sh",
-        p.display()
-    );
-    p
-}
 
 fn stop(mut child: Child, what: &str) {
     let pid = child.id().to_string();
@@ -97,9 +85,8 @@ fn python_readers_agree(bag: &Path, expected: &[Value], dir: &Path) {
 
 #[test]
 fn nmpc_expert_over_dds_records_the_same_format_as_phantom_sim() {
-    let dir = std::env::temp_dir().join(format!("phantom-dds-nmpc-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir_guard = common::TestDir::new("dds-nmpc");
+    let dir = dir_guard.path().to_path_buf();
 
     let sim_bag = dir.join("sim.mcap");
     let status = Command::new(env!("CARGO_BIN_EXE_phantom"))

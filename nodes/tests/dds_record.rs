@@ -1,16 +1,15 @@
 //! `record` against a real rclpy publisher over Fast DDS: every message arrives in the bag with
 //! its values, the bag has rosbag2's conventions (read back by `phantom_bag`), and SIGINT
 //! finishes it cleanly.
+mod common;
+
+use common::repo;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use phantom_bag::{BagReader, Filter};
 use phantom_msgs::{Imu, Odometry, Twist};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 #[test]
 fn record_writes_what_an_rclpy_peer_publishes() {
@@ -21,9 +20,8 @@ fn record_writes_what_an_rclpy_peer_publishes() {
         "{} missing: run tests/setup_python.sh",
         python.display()
     );
-    let dir = std::env::temp_dir().join(format!("phantom-dds-record-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir_guard = common::TestDir::new("dds-record");
+    let dir = dir_guard.path().to_path_buf();
     let bag = dir.join("run.mcap");
     let domain = (30 + std::process::id() % 190).to_string();
     let mut record = Command::new(env!("CARGO_BIN_EXE_record"))

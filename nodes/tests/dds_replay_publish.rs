@@ -2,6 +2,9 @@
 //! replayed 520 KB Livox clouds at 10 Hz whole when it uses `deploy/fastdds/large_messages.xml`
 //! (a 4 MiB receive socket buffer), plus the IMU and `/clock`. Without the profile the same run
 //! is measured and printed, not asserted (it depends on the kernel's default buffer).
+mod common;
+
+use common::repo;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
@@ -11,10 +14,6 @@ use phantom_msgs::{Header, Imu, PointCloud2, Quaternion, Time};
 use serde_json::Value;
 
 const CLOUDS: u64 = 20;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 fn write_bag(path: &Path) {
     let mut w = BagWriter::create(path, WriterSettings::default()).expect("bag");
@@ -97,9 +96,8 @@ fn play(bag: &Path, dir: &Path, domain: u32, profile: Option<&Path>) -> Value {
 
 #[test]
 fn replayed_clouds_arrive_whole_at_an_rclpy_subscriber_with_the_large_message_profile() {
-    let dir = std::env::temp_dir().join(format!("phantom-dds-play-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir_guard = common::TestDir::new("dds-play");
+    let dir = dir_guard.path().to_path_buf();
     let bag = dir.join("play.mcap");
     write_bag(&bag);
     let base = 70 + std::process::id() % 150;

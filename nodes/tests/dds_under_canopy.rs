@@ -8,6 +8,9 @@
 //! logged by name and the node keeps running; SIGINT ends with a zero command and exit 0.
 //! A `record` node records the run; `phantom replay` of that recording reproduces the live
 //! node's commands bit for bit (replay equals live).
+mod common;
+
+use common::{python, repo};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -17,21 +20,6 @@ use phantom_msgs::{Header, PointCloud2, Time};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::{Policy, Task, Variant};
 use serde_json::Value;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
-    assert!(
-        path.exists(),
-        "{} missing: run tests/setup_python.sh",
-        path.display()
-    );
-    path
-}
 
 fn cloud_from(data: Vec<u8>, stamp_ns: u64) -> PointCloud2 {
     let width = (data.len() / 26) as u32;
@@ -65,9 +53,8 @@ fn install(prefix: &Path) {
 
 #[test]
 fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
-    let dir = std::env::temp_dir().join(format!("phantom-dds-uc-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir_guard = common::TestDir::new("dds-uc");
+    let dir = dir_guard.path().to_path_buf();
     let prefix = dir.join("install");
     install(&prefix);
 

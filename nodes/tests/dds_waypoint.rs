@@ -5,15 +5,14 @@
 //! The models are a known linear controller written as an LPC pair (encoder: latent = the
 //! waypoint in the robot frame; decoder: v = 0.6·x, ω = 2.5·y), so success is decided by the
 //! node's plumbing — frames, route progress, safety limits — not by training.
+mod common;
+
+use common::repo;
 use std::path::PathBuf;
 use std::process::Command;
 
 use phantom_policy::export;
 use phantom_policy::{Activation, Dense, Mlp, ModelContract, Role, Task, Variant};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 fn linear(w: [f32; 4]) -> Mlp {
     Mlp {
@@ -36,9 +35,8 @@ fn waypoint_follows_a_path_then_a_goal_in_closed_loop() {
         "{} missing: run tests/setup_python.sh",
         python.display()
     );
-    let dir = std::env::temp_dir().join(format!("phantom-dds-wp-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir_guard = common::TestDir::new("dds-wp");
+    let dir = dir_guard.path().to_path_buf();
     let enc = ModelContract {
         role: Role::Encoder,
         variant: Variant::Lpc,

@@ -1,21 +1,19 @@
 //! `phantom demo` end to end (with known-weight models, so it does not depend on training): it
 //! drives the twin, records, replays its own recording, and the replay reproduces every
 //! command it recorded; the report and the bags are where it says.
-use std::path::PathBuf;
+mod common;
+
+use common::repo;
 use std::process::Command;
 
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::Variant;
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 #[test]
 fn demo_drives_records_replays_and_reports() {
-    let dir = std::env::temp_dir().join(format!("phantom-demo-test-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_guard = common::TestDir::new("demo-test");
+    let dir = dir_guard.path().to_path_buf();
     let models = dir.join("models");
     std::fs::create_dir_all(&models).expect("dir");
     let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 11);

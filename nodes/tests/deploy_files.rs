@@ -3,6 +3,9 @@
 //! found through ament_index_python as `ros2 launch` finds it), starts executables that exist
 //! with params files that exist and load into the nodes' own params structs, and remaps the
 //! sensors on both nodes; the systemd unit and the sysctl file say what the robot needs.
+mod common;
+
+use common::{python, repo};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -12,21 +15,6 @@ use phantom::record_node::RecordParams;
 use phantom::waypoint_node::WaypointNodeParams;
 use phantom::{params, ros_args::RosArgs};
 use serde_json::Value;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
-    assert!(
-        path.exists(),
-        "{} missing: run tests/setup_python.sh",
-        path.display()
-    );
-    path
-}
 
 fn install(prefix: &Path) {
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_phantom"));
@@ -55,8 +43,8 @@ fn load_params(exec: &str, name: &str, file: &str) {
 
 #[test]
 fn launch_file_starts_installed_nodes_with_installed_params() {
-    let dir = std::env::temp_dir().join(format!("phantom-deploy-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_guard = common::TestDir::new("deploy");
+    let dir = dir_guard.path().to_path_buf();
     let prefix = dir.join("install");
     install(&prefix);
     let launch = prefix.join("share/phantom/launch/phantom.launch.xml");

@@ -4,27 +4,15 @@
 //! `deploy/install.sh`, must name each fault in its table and exit non-zero; params and models
 //! written with the node's contract load OK, and a params override that breaks the contract
 //! is reported naming the model field.
+mod common;
+
+use common::{python, repo};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::Variant;
 use serde_json::Value;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
-    assert!(
-        path.exists(),
-        "{} missing: run tests/setup_python.sh",
-        path.display()
-    );
-    path
-}
 
 fn install(prefix: &Path) {
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_phantom"));
@@ -54,9 +42,8 @@ fn status_of<'a>(table: &'a str, check: &str) -> (&'a str, &'a str) {
 
 #[test]
 fn doctor_names_each_fault_of_a_live_robot() {
-    let dir = std::env::temp_dir().join(format!("phantom-doctor-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir_guard = common::TestDir::new("doctor");
+    let dir = dir_guard.path().to_path_buf();
     let prefix = dir.join("install");
     install(&prefix);
     let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 3);
@@ -141,8 +128,8 @@ fn doctor_names_each_fault_of_a_live_robot() {
 
 #[test]
 fn doctor_reports_a_model_contract_mismatch_by_field() {
-    let dir = std::env::temp_dir().join(format!("phantom-doctor-models-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_guard = common::TestDir::new("doctor-models");
+    let dir = dir_guard.path().to_path_buf();
     let models = dir.join("models");
     std::fs::create_dir_all(&models).expect("models dir");
     let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 4);

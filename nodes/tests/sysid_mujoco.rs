@@ -3,26 +3,12 @@
 //! `tests/setup_python.sh` creates; `PHANTOM_PYTHON` overrides). Nobody declares an effect; the
 //! tool must find what the contact does to (v, ω) — a skid-steer turns slower than its wheels
 //! say — and cut the 2 s pose error on validation data ≥ 3×.
-use std::path::PathBuf;
+mod common;
+
+use common::{python, repo};
 use std::process::Command;
 
 use serde_json::Value;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    assert!(
-        path.exists(),
-        "{} is missing: run tests/setup_python.sh (or tests/run.sh) to create the Python venv with mujoco",
-        path.display()
-    );
-    path
-}
 
 #[test]
 fn sysid_finds_the_skid_of_a_mujoco_skid_steer() {

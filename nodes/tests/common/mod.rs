@@ -1,0 +1,55 @@
+//! Shared by the nodes' integration tests: where the repo and its Python venv are, and scratch
+//! folders that do not outlive the test.
+#![allow(dead_code)]
+use std::path::{Path, PathBuf};
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The venv's Python (or `PHANTOM_PYTHON`), which tests/setup_python.sh creates.
+pub fn python() -> PathBuf {
+    let path = std::env::var_os("PHANTOM_PYTHON")
+        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
+    assert!(
+        path.exists(),
+        "{} missing: run tests/setup_python.sh (or tests/run.sh)",
+        path.display()
+    );
+    path
+}
+
+/// `$TMPDIR/phantom-NAME-PID`, emptied on creation and removed when dropped. It must go: an
+/// installed test prefix hard-links the build's binaries, so a leftover one keeps every
+/// replaced binary's blocks on disk (gigabytes per run). A failing test keeps it for
+/// inspection and says where it is; `PHANTOM_KEEP_TEST_DIRS=1` keeps it always.
+pub struct TestDir(PathBuf);
+
+impl TestDir {
+    /// Creates the folder for test `name`.
+    pub fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("phantom-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        Self(dir)
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() || std::env::var_os("PHANTOM_KEEP_TEST_DIRS").is_some() {
+            eprintln!(
+                "kept {} (remove it when done: it may hard-link build outputs)",
+                self.0.display()
+            );
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
