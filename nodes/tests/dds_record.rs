@@ -4,7 +4,6 @@
 mod common;
 
 use common::repo;
-use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -13,13 +12,7 @@ use phantom_msgs::{Imu, Odometry, Twist};
 
 #[test]
 fn record_writes_what_an_rclpy_peer_publishes() {
-    let python = std::env::var_os("PHANTOM_PYTHON")
-        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
-    assert!(
-        python.exists(),
-        "{} missing: run tests/setup_python.sh",
-        python.display()
-    );
+    let python = common::python();
     let dir_guard = common::TestDir::new("dds-record");
     let dir = dir_guard.path().to_path_buf();
     let bag = dir.join("run.mcap");

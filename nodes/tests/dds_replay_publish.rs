@@ -5,7 +5,7 @@
 mod common;
 
 use common::repo;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 use phantom_bag::{BagWriter, QosProfile, WriterSettings};
@@ -59,13 +59,7 @@ fn write_bag(path: &Path) {
 }
 
 fn play(bag: &Path, dir: &Path, domain: u32, profile: Option<&Path>) -> Value {
-    let python = std::env::var_os("PHANTOM_PYTHON")
-        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
-    assert!(
-        python.exists(),
-        "{} missing: run tests/setup_python.sh",
-        python.display()
-    );
+    let python = common::python();
     let out = dir.join(format!("sub-{}.json", profile.is_some()));
     let mut sub = Command::new(python);
     sub.arg(repo().join("tests/python/replay_subscriber.py"))

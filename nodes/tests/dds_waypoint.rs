@@ -8,7 +8,6 @@
 mod common;
 
 use common::repo;
-use std::path::PathBuf;
 use std::process::Command;
 
 use phantom_policy::export;
@@ -28,13 +27,7 @@ fn linear(w: [f32; 4]) -> Mlp {
 
 #[test]
 fn waypoint_follows_a_path_then_a_goal_in_closed_loop() {
-    let python = std::env::var_os("PHANTOM_PYTHON")
-        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
-    assert!(
-        python.exists(),
-        "{} missing: run tests/setup_python.sh",
-        python.display()
-    );
+    let python = common::python();
     let dir_guard = common::TestDir::new("dds-wp");
     let dir = dir_guard.path().to_path_buf();
     let enc = ModelContract {
