@@ -132,6 +132,10 @@ pub struct Stage2Args {
     /// Row length of the grid tasks, m.
     #[arg(long, default_value_t = 6.0)]
     pub row_length_m: f64,
+    /// Row change: share of training episodes spawned at a random point of the nominal
+    /// maneuver instead of its start (`tasks::Env::spawn_along_path`; eval uses 0).
+    #[arg(long, default_value_t = 1.0)]
+    pub spawn_along_path: f64,
 }
 
 /// Default initial log-std over an LPC latent (see [`Stage2Args::init_log_std`]).
@@ -255,6 +259,7 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         e.w_a = args.w_a;
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
+        e.spawn_along_path = args.spawn_along_path;
     });
     let obs_dim = envs.obs_dim + if conditioned { 2 } else { 0 };
     let out_dim = match &space {

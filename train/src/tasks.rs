@@ -12,9 +12,17 @@
 //!   entry with random lateral offset and heading, goal a disk past the row end; collision of
 //!   the footprint or time-out end it. Observation: the 2D multi-channel LiDAR emulation (range
 //!   noise, dropout) through the node's `GridBuilder` and `write_observation`.
-//! - **row_change**, eq. (6): R = w_a r^a + w_g r^g + w_c r^c. Spawn near a corridor's end,
-//!   goal inside the neighbour corridor on the left (`Field::next_row_goal`), r^a the dense
-//!   penalty on reversing (w_a, 0 by default).
+//! - **row_change**, eq. (6): R = w_a r^a + w_g r^g + w_c r^c. The maneuver starts
+//!   [`ROW_CHANGE_START_M`] before a corridor's end; the goal is a disk inside the neighbour
+//!   corridor on the left (`Field::next_row_goal`); collision or the time limit end it. Eq. (6)
+//!   has no time-out term, so a time-out ends the episode with reward 0 (w_t = 0), where the
+//!   under-canopy task's eq. (5) gives −1. r^a is the dense penalty on reversing (w_a, 0 by
+//!   default). Spawn range (the thesis' "range of agent's spawning position"): with probability
+//!   [`Env::spawn_along_path`] the episode starts at a uniformly drawn point of the nominal
+//!   maneuver ([`row_change_path`]: out of the row, a half circle over the headland, into the
+//!   neighbour) instead of at its start. Training uses it (a full 180° turn is never found by
+//!   per-step exploration noise, so without it no episode ever reaches the goal); `phantom
+//!   eval` runs the full maneuver only (0).
 //!
 //! Twin DR per episode (as Stage I): wheel-slip efficiencies, a constant external force, and
 //! random yaw-rate impulses.
@@ -38,6 +46,18 @@ pub const WAYPOINT_TOLERANCE_M: f64 = 0.3;
 pub const WAYPOINT_DEADLINE_S: f64 = 8.0;
 /// Waypoint episode length (success when reached), s.
 pub const WAYPOINT_EPISODE_S: f64 = 20.0;
+/// Row change: the maneuver starts this far before the row end, m.
+pub const ROW_CHANGE_START_M: f64 = 1.0;
+/// Row change: straight distance past the row end before the nominal half circle, m (as the
+/// row-change expert's default `exit_distance_m`).
+pub const ROW_CHANGE_EXIT_M: f64 = 0.5;
+/// Row change: the goal disk's centre this far back inside the neighbour corridor, m.
+pub const ROW_CHANGE_GOAL_INSIDE_M: f64 = 1.0;
+/// Row change: goal radius, m.
+pub const ROW_CHANGE_GOAL_RADIUS_M: f64 = 0.4;
+/// Row change: time limit of the full maneuver, s (an episode spawned at progress u along
+/// the maneuver gets this × max(1 − u, 0.3)).
+pub const ROW_CHANGE_TIME_LIMIT_S: f64 = 25.0;
 
 /// The grid the grid tasks train with: 3 bands × 24 × 24 cells of 0.125 m, robot-centred.
 pub fn training_grid() -> GridSettings {
@@ -96,6 +116,9 @@ pub struct Env {
     pub obstacles: u32,
     /// Row length of the grid tasks, m.
     pub row_length_m: f64,
+    /// Row change: probability that an episode starts at a uniformly drawn point of the
+    /// nominal maneuver instead of its start (0 = always the full maneuver, as `phantom eval`).
+    pub spawn_along_path: f64,
 }
 
 fn randomized_twin(rng: &mut Pcg64) -> Twin {
@@ -141,6 +164,7 @@ impl Env {
             w_a: 0.0,
             obstacles: 0,
             row_length_m: 6.0,
+            spawn_along_path: 0.0,
         }
     }
 
@@ -216,16 +240,24 @@ impl Env {
                         (self.row_length_m + 1.0) / 0.3,
                     )
                 } else {
-                    let (x, y) = field.corridor_point(k, self.row_length_m - 1.0);
-                    let e = Pose2 {
-                        x_m: x,
-                        y_m: y,
-                        theta_rad: fs.pose.theta_rad,
+                    let path = row_change_path(&field, k);
+                    let u: f64 = if rng.random_range(0.0..1.0) < self.spawn_along_path {
+                        rng.random_range(0.0..1.0)
+                    } else {
+                        0.0
                     };
                     let g = field
-                        .next_row_goal(k, true, 1.0, 0.4)
+                        .next_row_goal(
+                            k,
+                            true,
+                            ROW_CHANGE_GOAL_INSIDE_M,
+                            ROW_CHANGE_GOAL_RADIUS_M,
+                        )
                         .expect("k + 1 is a corridor");
-                    (e, g, 25.0)
+                    // The time limit shrinks with the part of the maneuver left (a spawn
+                    // near the goal gets no 25 s to wander in the headland).
+                    let limit = ROW_CHANGE_TIME_LIMIT_S * (1.0 - u).max(0.3);
+                    (path.at(u), g, limit)
                 };
                 let (sin, cos) = spawn.theta_rad.sin_cos();
                 let lat = rng.random_range(-0.08..0.08);
@@ -336,7 +368,10 @@ impl Env {
                     out.done = true;
                     out.success = true;
                 } else if self.t_s >= self.time_limit_s {
-                    out.reward -= 1.0;
+                    // Eq. (5) weighs a time-out (w_t = −1); eq. (6) has no such term.
+                    if self.task == Task::UnderCanopy {
+                        out.reward -= 1.0;
+                    }
                     out.done = true;
                 }
             }
@@ -347,6 +382,72 @@ impl Env {
             self.observe(rng, obs);
         }
         out
+    }
+}
+
+/// The nominal left row change from corridor `k` (what the row-change expert drives, in the
+/// field's geometry): along the corridor's centre line from [`ROW_CHANGE_START_M`] before the
+/// row end to [`ROW_CHANGE_EXIT_M`] past it, a half circle of radius row_spacing / 2 over the
+/// headland, and straight back along corridor k + 1's centre line to its mouth (the row end;
+/// the goal lies [`ROW_CHANGE_GOAL_INSIDE_M`] further in).
+#[derive(Debug, Clone)]
+pub struct RowChangePath {
+    field: FieldSettings,
+    k: u32,
+}
+
+/// The nominal row change from corridor `k` into `k + 1` of `field`.
+pub fn row_change_path(field: &Field, k: u32) -> RowChangePath {
+    RowChangePath {
+        field: field.settings().clone(),
+        k,
+    }
+}
+
+impl RowChangePath {
+    fn straight_m(&self) -> f64 {
+        ROW_CHANGE_START_M + ROW_CHANGE_EXIT_M
+    }
+
+    fn radius_m(&self) -> f64 {
+        0.5 * self.field.row_spacing_m
+    }
+
+    /// Total length from the start to the neighbour's mouth, m (the first leg counted along
+    /// the field's x).
+    pub fn length_m(&self) -> f64 {
+        self.straight_m() + std::f64::consts::PI * self.radius_m() + ROW_CHANGE_EXIT_M
+    }
+
+    /// The pose at progress `u` ∈ [0, 1] of [`RowChangePath::length_m`], heading along the path.
+    pub fn at(&self, u: f64) -> Pose2 {
+        use std::f64::consts::PI;
+        let f = &self.field;
+        let (l, r) = (f.row_length_m, self.radius_m());
+        // Field frame: corridor k's centre line, bent as its rows up to the row end
+        // (y = y_k + κx²/2) and continued parallel past it (as `Field::corridor_point`).
+        let y_k = (f64::from(self.k) + 0.5) * f.row_spacing_m;
+        let bend = |x: f64| 0.5 * f.row_curvature_per_m * x.clamp(0.0, l).powi(2);
+        let s = u.clamp(0.0, 1.0) * self.length_m();
+        let arc = PI * r;
+        let x_exit = l + ROW_CHANGE_EXIT_M;
+        let (x, y, th) = if s <= self.straight_m() {
+            let x = l - ROW_CHANGE_START_M + s;
+            let slope = if x < l { f.row_curvature_per_m * x } else { 0.0 };
+            (x, y_k + bend(x), slope.atan())
+        } else if s <= self.straight_m() + arc {
+            let phi = (s - self.straight_m()) / r;
+            (x_exit + r * phi.sin(), y_k + bend(l) + r - r * phi.cos(), phi)
+        } else {
+            let back = s - self.straight_m() - arc;
+            (x_exit - back, y_k + bend(l) + 2.0 * r, PI)
+        };
+        let (sin, cos) = f.pose.theta_rad.sin_cos();
+        Pose2 {
+            x_m: f.pose.x_m + cos * x - sin * y,
+            y_m: f.pose.y_m + sin * x + cos * y,
+            theta_rad: f.pose.theta_rad + th,
+        }
     }
 }
 
@@ -397,5 +498,170 @@ impl VecEnv {
                 )
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use phantom_core::expert::{RobotState, RowChange, RowChangePhase, RowChangeSettings};
+    use rand::SeedableRng;
+
+    fn row_change_env(seed: u64) -> (Env, Pcg64, Vec<f32>) {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
+        let mut obs = vec![0.0; env.obs_dim()];
+        env.reset(&mut rng, &mut obs);
+        (env, rng, obs)
+    }
+
+    #[test]
+    fn row_change_path_runs_from_the_row_into_the_neighbours_mouth() {
+        let (env, ..) = row_change_env(1);
+        let field = env.field.as_ref().expect("grid task");
+        let path = row_change_path(field, 0);
+        let s = field.settings();
+        let start = path.at(0.0);
+        let (x0, y0) = field.corridor_point(0, s.row_length_m - ROW_CHANGE_START_M);
+        assert!((start.x_m - x0).hypot(start.y_m - y0) < 1e-9);
+        let end = path.at(1.0);
+        let (x1, y1) = field.corridor_point(1, s.row_length_m);
+        assert!((end.x_m - x1).hypot(end.y_m - y1) < 1e-9);
+        let turned = end.theta_rad - s.pose.theta_rad;
+        assert!((turned - std::f64::consts::PI).abs() < 1e-9);
+        // Continuous: samples 1/400 of the length apart are at most that far apart (+1% for
+        // the bent first leg, counted along x).
+        let step = path.length_m() / 400.0;
+        for i in 0..400 {
+            let (a, b) = (path.at(i as f64 / 400.0), path.at((i + 1) as f64 / 400.0));
+            assert!((a.x_m - b.x_m).hypot(a.y_m - b.y_m) <= 1.01 * step);
+        }
+        // The goal lies ROW_CHANGE_GOAL_INSIDE_M beyond the path's end.
+        let g = field
+            .next_row_goal(0, true, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M)
+            .expect("corridor 1");
+        let d = (g.x_m - end.x_m).hypot(g.y_m - end.y_m);
+        assert!((d - ROW_CHANGE_GOAL_INSIDE_M).abs() < 0.05, "{d}");
+    }
+
+    #[test]
+    fn row_change_path_is_collision_free_and_outside_the_goal() {
+        for seed in 0..20 {
+            let (env, ..) = row_change_env(seed);
+            let field = env.field.as_ref().expect("grid task");
+            for k in 0..field.corridors() - 1 {
+                let path = row_change_path(field, k);
+                let g = field
+                    .next_row_goal(k, true, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M)
+                    .expect("k + 1");
+                for i in 0..=200 {
+                    let p = path.at(i as f64 / 200.0);
+                    assert!(!env.footprint.collides(field.index(), &p), "seed {seed} k {k} u {i}");
+                    assert!(!g.contains(p.x_m, p.y_m));
+                }
+            }
+        }
+    }
+
+    /// The task is solvable by the expert that made the Stage I row-change demonstrations,
+    /// with the twin's domain randomization, from the maneuver's start.
+    #[test]
+    fn the_row_change_expert_solves_the_row_change_task() {
+        let (mut succ, mut collided, n) = (0, 0, 40);
+        for seed in 0..n {
+            let (mut env, mut rng, mut obs) = row_change_env(100 + seed);
+            let spacing = env.field.as_ref().expect("grid task").settings().row_spacing_m;
+            let mut expert = RowChange::new(RowChangeSettings {
+                row_spacing_m: spacing,
+                exit_distance_m: ROW_CHANGE_START_M + ROW_CHANGE_EXIT_M,
+                enter_distance_m: ROW_CHANGE_EXIT_M + ROW_CHANGE_GOAL_INSIDE_M,
+                ..RowChangeSettings::default()
+            })
+            .expect("valid settings");
+            for i in 0..(ROW_CHANGE_TIME_LIMIT_S / CONTROL_DT_S) as u64 + 1 {
+                let s = *env.twin.state();
+                let out = expert.step(
+                    &RobotState {
+                        x_m: s.x_m,
+                        y_m: s.y_m,
+                        theta_rad: s.theta_rad,
+                        v_m_s: s.v_m_s,
+                        omega_rad_s: s.omega_rad_s,
+                    },
+                    i * 100_000_000,
+                );
+                let r = env.step(
+                    [out.v_m_s as f32, out.omega_rad_s as f32],
+                    &mut rng,
+                    &mut obs,
+                );
+                if r.done {
+                    succ += usize::from(r.success);
+                    collided += usize::from(!r.success && r.reward < 0.0);
+                    break;
+                }
+                assert_ne!(expert.phase(), RowChangePhase::TimedOut);
+            }
+        }
+        // The spawn's ±0.15 rad heading error tilts the expert's row frame (fixed at its
+        // first step), so a few episodes may clip a stem.
+        assert!(succ * 10 >= n as usize * 9, "{succ}/{n} ({collided} collisions)");
+    }
+
+    #[test]
+    fn a_row_change_time_out_is_unrewarded_and_an_under_canopy_one_penalised() {
+        for (task, want) in [(Task::RowChange, 0.0), (Task::UnderCanopy, -1.0)] {
+            let mut rng = Pcg64::seed_from_u64(7);
+            let mut env = Env::new(task, &training_grid(), &mut rng);
+            let mut obs = vec![0.0; env.obs_dim()];
+            env.reset(&mut rng, &mut obs);
+            // Standing still, without the external-force DR (it would push the robot into a
+            // row), in the open: the headland (row change) or before the rows (under-canopy).
+            let field = env.field.clone().expect("grid task");
+            let at = match task {
+                Task::RowChange => row_change_path(&field, 0).at(0.6),
+                _ => field.corridor_entry(0, 0.5),
+            };
+            env.twin = Twin::new(&TwinParams::default()).expect("default twin");
+            env.twin.set_state(TwinState {
+                x_m: at.x_m,
+                y_m: at.y_m,
+                theta_rad: at.theta_rad,
+                v_m_s: 0.0,
+                omega_rad_s: 0.0,
+            });
+            let last = loop {
+                let r = env.step([0.0, 0.0], &mut rng, &mut obs);
+                if r.done {
+                    break r;
+                }
+            };
+            assert!(!last.success);
+            assert_eq!(last.reward, want, "{task:?}");
+        }
+    }
+
+    #[test]
+    fn spawns_along_the_path_cover_the_maneuver_and_eval_starts_at_its_start() {
+        let mut rng = Pcg64::seed_from_u64(3);
+        let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
+        let mut obs = vec![0.0; env.obs_dim()];
+        let heading_change = |env: &Env| {
+            let f = env.field.as_ref().expect("grid task");
+            (env.twin.state().theta_rad - f.settings().pose.theta_rad).abs()
+        };
+        // At the start: the rows' heading (≤ atan(0.02 · 5 m) at the start) ± 0.15 rad.
+        for _ in 0..20 {
+            env.reset(&mut rng, &mut obs);
+            assert!(heading_change(&env) <= 0.1f64.atan() + 0.15 + 1e-9);
+        }
+        env.spawn_along_path = 1.0;
+        let turned = (0..50)
+            .filter(|_| {
+                env.reset(&mut rng, &mut obs);
+                heading_change(&env) > 1.0
+            })
+            .count();
+        assert!((10..50).contains(&turned), "{turned}");
     }
 }
