@@ -46,6 +46,10 @@ pub struct EvalArgs {
     /// Row length of the grid tasks, m.
     #[arg(long, default_value_t = 6.0)]
     pub row_length_m: f64,
+    /// Row change: share of episodes spawned along the nominal maneuver, as in training
+    /// (default 0: every episode is the full maneuver).
+    #[arg(long, default_value_t = 0.0)]
+    pub spawn_along_path: f64,
     /// Print only the JSON summary.
     #[arg(long, default_value_t = false)]
     pub json: bool,
@@ -159,6 +163,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     let mut envs = VecEnv::new(task, args.num_envs, args.seed, |e| {
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
+        e.spawn_along_path = args.spawn_along_path;
     });
     let d = envs.obs_dim;
     let mut last = vec![[0.0f32; 2]; args.num_envs];

@@ -14,10 +14,12 @@
 //!   noise, dropout) through the node's `GridBuilder` and `write_observation`.
 //! - **row_change**, eq. (6): R = w_a r^a + w_g r^g + w_c r^c. The maneuver starts
 //!   [`ROW_CHANGE_START_M`] before a corridor's end; the goal is a disk inside the neighbour
-//!   corridor on the left (`Field::next_row_goal`); collision or the time limit end it. Eq. (6)
-//!   has no time-out term, so a time-out ends the episode with reward 0 (w_t = 0), where the
-//!   under-canopy task's eq. (5) gives −1. r^a is the dense penalty on reversing (w_a, 0 by
-//!   default). Spawn range (the thesis' "range of agent's spawning position"): with probability
+//!   corridor on the left (`Field::next_row_goal`); collision or the time limit end it. A
+//!   time-out is weighed as a collision (−1), as in eq. (5): eq. (6) prints no r^t, but the
+//!   thesis ends both grid tasks "negatively (collision or time-out)", and with a time-out
+//!   worth 0 the policy learns to wait in the headland rather than risk the row's mouth
+//!   (measured: 20 % training success after 250k steps, every failure a time-out). r^a is the
+//!   dense penalty on reversing (w_a, 0 by default). Spawn range (the thesis' "range of agent's spawning position"): with probability
 //!   [`Env::spawn_along_path`] the episode starts at a uniformly drawn point of the nominal
 //!   maneuver ([`row_change_path`]: out of the row, a half circle over the headland, into the
 //!   neighbour) instead of at its start. Training uses it (a full 180° turn is never found by
@@ -368,10 +370,7 @@ impl Env {
                     out.done = true;
                     out.success = true;
                 } else if self.t_s >= self.time_limit_s {
-                    // Eq. (5) weighs a time-out (w_t = −1); eq. (6) has no such term.
-                    if self.task == Task::UnderCanopy {
-                        out.reward -= 1.0;
-                    }
+                    out.reward -= 1.0;
                     out.done = true;
                 }
             }
@@ -609,8 +608,8 @@ mod tests {
     }
 
     #[test]
-    fn a_row_change_time_out_is_unrewarded_and_an_under_canopy_one_penalised() {
-        for (task, want) in [(Task::RowChange, 0.0), (Task::UnderCanopy, -1.0)] {
+    fn a_time_out_is_penalised_as_a_collision() {
+        for (task, want) in [(Task::RowChange, -1.0), (Task::UnderCanopy, -1.0)] {
             let mut rng = Pcg64::seed_from_u64(7);
             let mut env = Env::new(task, &training_grid(), &mut rng);
             let mut obs = vec![0.0; env.obs_dim()];
