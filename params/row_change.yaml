@@ -1,5 +1,6 @@
 # Parameters of `ros2 run phantom row_change` (ROS 2 params layout); the same keys as
-# under_canopy.yaml. Every key is optional; the values below are the defaults.
+# under_canopy.yaml. Every key is optional (a key left out takes the node's default; the grid's
+# defaults are 0.05 m, 64 × 64, origin -1.6 m).
 row_change:
   ros__parameters:
     model_dir: row_change          # folder with encoder.onnx + decoder.onnx (under share/phantom/models if relative)
@@ -8,10 +9,15 @@ row_change:
     stamped_cmd_vel: false
     base_frame: base_link
     publish_grid: true
+    # The geometry the bundled models were trained on (models/row_change/MODEL_CARD.md; the
+    # same for models/row_change_vq with variant: vq-lpc); the loader refuses a model whose
+    # phantom.grid.* differs.
     grid:
-      resolution_m: 0.05
-      cells_x: 64
-      cells_y: 64
+      resolution_m: 0.125
+      cells_x: 24
+      cells_y: 24
+      origin_x_m: -1.5
+      origin_y_m: -1.5
     safety:
       max_v_m_s: 1.2
       max_omega_rad_s: 6.0
