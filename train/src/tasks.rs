@@ -249,12 +249,7 @@ impl Env {
                         0.0
                     };
                     let g = field
-                        .next_row_goal(
-                            k,
-                            true,
-                            ROW_CHANGE_GOAL_INSIDE_M,
-                            ROW_CHANGE_GOAL_RADIUS_M,
-                        )
+                        .next_row_goal(k, true, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M)
                         .expect("k + 1 is a corridor");
                     // The time limit shrinks with the part of the maneuver left (a spawn
                     // near the goal gets no 25 s to wander in the headland).
@@ -432,11 +427,19 @@ impl RowChangePath {
         let x_exit = l + ROW_CHANGE_EXIT_M;
         let (x, y, th) = if s <= self.straight_m() {
             let x = l - ROW_CHANGE_START_M + s;
-            let slope = if x < l { f.row_curvature_per_m * x } else { 0.0 };
+            let slope = if x < l {
+                f.row_curvature_per_m * x
+            } else {
+                0.0
+            };
             (x, y_k + bend(x), slope.atan())
         } else if s <= self.straight_m() + arc {
             let phi = (s - self.straight_m()) / r;
-            (x_exit + r * phi.sin(), y_k + bend(l) + r - r * phi.cos(), phi)
+            (
+                x_exit + r * phi.sin(),
+                y_k + bend(l) + r - r * phi.cos(),
+                phi,
+            )
         } else {
             let back = s - self.straight_m() - arc;
             (x_exit - back, y_k + bend(l) + 2.0 * r, PI)
@@ -555,7 +558,10 @@ mod tests {
                     .expect("k + 1");
                 for i in 0..=200 {
                     let p = path.at(i as f64 / 200.0);
-                    assert!(!env.footprint.collides(field.index(), &p), "seed {seed} k {k} u {i}");
+                    assert!(
+                        !env.footprint.collides(field.index(), &p),
+                        "seed {seed} k {k} u {i}"
+                    );
                     assert!(!g.contains(p.x_m, p.y_m));
                 }
             }
@@ -569,7 +575,12 @@ mod tests {
         let (mut succ, mut collided, n) = (0, 0, 40);
         for seed in 0..n {
             let (mut env, mut rng, mut obs) = row_change_env(100 + seed);
-            let spacing = env.field.as_ref().expect("grid task").settings().row_spacing_m;
+            let spacing = env
+                .field
+                .as_ref()
+                .expect("grid task")
+                .settings()
+                .row_spacing_m;
             let mut expert = RowChange::new(RowChangeSettings {
                 row_spacing_m: spacing,
                 exit_distance_m: ROW_CHANGE_START_M + ROW_CHANGE_EXIT_M,
@@ -604,7 +615,10 @@ mod tests {
         }
         // The spawn's ±0.15 rad heading error tilts the expert's row frame (fixed at its
         // first step), so a few episodes may clip a stem.
-        assert!(succ * 10 >= n as usize * 9, "{succ}/{n} ({collided} collisions)");
+        assert!(
+            succ * 10 >= n as usize * 9,
+            "{succ}/{n} ({collided} collisions)"
+        );
     }
 
     #[test]
