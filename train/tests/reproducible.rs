@@ -8,7 +8,12 @@ use phantom_train::ppo::{self, Stage2Args};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
-fn stage2_once(root: &std::path::Path, name: &str, variant: Variant) -> (String, Vec<u8>, String) {
+fn stage2_once(
+    root: &std::path::Path,
+    name: &str,
+    variant: Variant,
+    task: &str,
+) -> (String, Vec<u8>, String) {
     let mut rng = Pcg64::seed_from_u64(5);
     let ctrl_dir = root.join(format!("ctrl-{name}"));
     std::fs::create_dir_all(&ctrl_dir).expect("mkdir");
@@ -39,7 +44,7 @@ fn stage2_once(root: &std::path::Path, name: &str, variant: Variant) -> (String,
     let args = Stage2Args::parse_from([
         "stage2",
         "--task",
-        "waypoint",
+        task,
         "--controller",
         ctrl_dir.to_str().unwrap_or_default(),
         "--out",
@@ -59,7 +64,7 @@ fn stage2_once(root: &std::path::Path, name: &str, variant: Variant) -> (String,
     let e = eval::run(&EvalArgs::parse_from([
         "eval",
         "--task",
-        "waypoint",
+        task,
         "--model",
         out.to_str().unwrap_or_default(),
         "--episodes",
@@ -81,11 +86,16 @@ fn stage2_once(root: &std::path::Path, name: &str, variant: Variant) -> (String,
 #[test]
 fn same_seed_same_metrics_and_model() {
     let dir = tempfile::tempdir().expect("tempdir");
-    for v in [Variant::Lpc, Variant::VqLpc] {
-        let a = stage2_once(dir.path(), &format!("{v:?}-a"), v);
-        let b = stage2_once(dir.path(), &format!("{v:?}-b"), v);
+    // The row change draws its spawns along the maneuver from the same streams.
+    for (v, task) in [
+        (Variant::Lpc, "waypoint"),
+        (Variant::VqLpc, "waypoint"),
+        (Variant::Lpc, "row-change"),
+    ] {
+        let a = stage2_once(dir.path(), &format!("{v:?}-{task}-a"), v, task);
+        let b = stage2_once(dir.path(), &format!("{v:?}-{task}-b"), v, task);
         assert_eq!(a.0, b.0);
-        assert_eq!(a.1, b.1, "{v:?}: encoder bytes differ");
+        assert_eq!(a.1, b.1, "{v:?} {task}: encoder bytes differ");
         assert_eq!(a.2, b.2);
     }
 }
@@ -95,7 +105,7 @@ fn same_seed_same_metrics_and_model() {
 #[test]
 fn lpc_head_starts_at_the_posterior_scale() {
     let dir = tempfile::tempdir().expect("tempdir");
-    stage2_once(dir.path(), "lpc", Variant::Lpc);
+    stage2_once(dir.path(), "lpc", Variant::Lpc, "waypoint");
     let text = std::fs::read_to_string(dir.path().join("lpc").join("checkpoint.json"))
         .expect("checkpoint");
     let agent: ppo::Agent = serde_json::from_str(&text).expect("agent");
