@@ -9,9 +9,10 @@ row_change:
     stamped_cmd_vel: false
     base_frame: base_link
     publish_grid: true
-    # The geometry the bundled models were trained on (models/row_change/MODEL_CARD.md; the
-    # same for models/row_change_vq with variant: vq-lpc); the loader refuses a model whose
-    # phantom.grid.* differs.
+    # The geometry `phantom train stage2 --task row-change` trains with; the loader refuses a
+    # model whose phantom.grid.* differs. No row-change model is bundled: the trained ones
+    # complete 0 of 200 row changes (README, Training), so the node stops at start-up asking
+    # for one instead of driving a policy that fails.
     grid:
       resolution_m: 0.125
       cells_x: 24
