@@ -1,10 +1,58 @@
-//! A uniform grid over the circles, so a ray or a footprint tests only the circles near it.
+//! A uniform grid over the circles, so a footprint or a scan tests only the circles near it.
 //!
-//! Compressed rows: `starts[cell]..starts[cell + 1]` indexes `items`, the circles whose
-//! bounding box overlaps that cell (a circle may be listed in several cells). A ray walks the
-//! cells it crosses in order (Amanatides–Woo) and stops once the nearest hit found so far lies
-//! before the far edge of the current cell: nothing in a later cell can be nearer.
+//! Two layouts over the same cells, both compressed rows:
+//! - by overlap: `starts[cell]..starts[cell + 1]` indexes `items`, the circles whose bounding
+//!   box overlaps that cell (a circle may be listed in several cells), for box queries;
+//! - by centre: `centre_starts` indexes [`CircleColumns`], each circle once, in the cell of its
+//!   centre. Cells are numbered row by row, so the cells of one grid row that a disc covers are
+//!   one contiguous run of columns: a disc query hands out a few long runs, not many short
+//!   cells, and the caller loops over plain arrays.
 use super::circle::Circle;
+
+/// Circles as parallel columns (struct of arrays), all of one length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CircleColumns<'a> {
+    /// Axis x, m.
+    pub x_m: &'a [f64],
+    /// Axis y, m.
+    pub y_m: &'a [f64],
+    /// Radius, m.
+    pub radius_m: &'a [f64],
+    /// Top height, m.
+    pub height_m: &'a [f64],
+}
+
+impl CircleColumns<'_> {
+    /// Number of circles.
+    pub fn len(&self) -> usize {
+        self.x_m.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.x_m.is_empty()
+    }
+
+    /// Circle `i` (`None` past the end).
+    pub fn get(&self, i: usize) -> Option<Circle> {
+        Some(Circle {
+            x_m: *self.x_m.get(i)?,
+            y_m: *self.y_m.get(i)?,
+            radius_m: *self.radius_m.get(i)?,
+            height_m: *self.height_m.get(i)?,
+        })
+    }
+}
+
+/// The by-centre layout: owned columns plus the per-cell starts.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct ByCentre {
+    starts: Vec<u32>,
+    x_m: Vec<f64>,
+    y_m: Vec<f64>,
+    radius_m: Vec<f64>,
+    height_m: Vec<f64>,
+}
 
 /// Circles bucketed into square cells.
 #[derive(Debug, Clone, PartialEq)]
@@ -18,6 +66,8 @@ pub struct CircleIndex {
     ny: usize,
     starts: Vec<u32>,
     items: Vec<Circle>,
+    by_centre: ByCentre,
+    max_radius_m: f64,
 }
 
 impl CircleIndex {
@@ -86,6 +136,37 @@ impl CircleIndex {
                 }
             }
         }
+        let centre_cell = |c: &Circle| {
+            let ix = (((c.x_m - lo_x) * inv).floor().max(0.0) as usize).min(nx - 1);
+            let iy = (((c.y_m - lo_y) * inv).floor().max(0.0) as usize).min(ny - 1);
+            iy * nx + ix
+        };
+        let mut centre_starts = vec![0u32; nx * ny + 1];
+        for c in &circles {
+            centre_starts[centre_cell(c) + 1] += 1;
+        }
+        for i in 1..centre_starts.len() {
+            centre_starts[i] += centre_starts[i - 1];
+        }
+        let mut fill = centre_starts.clone();
+        let n = circles.len();
+        let mut by_centre = ByCentre {
+            starts: centre_starts,
+            x_m: vec![0.0; n],
+            y_m: vec![0.0; n],
+            radius_m: vec![0.0; n],
+            height_m: vec![0.0; n],
+        };
+        for c in &circles {
+            let slot = &mut fill[centre_cell(c)];
+            let k = *slot as usize;
+            by_centre.x_m[k] = c.x_m;
+            by_centre.y_m[k] = c.y_m;
+            by_centre.radius_m[k] = c.radius_m;
+            by_centre.height_m[k] = c.height_m;
+            *slot += 1;
+        }
+        let max_radius_m = circles.iter().map(|c| c.radius_m).fold(0.0, f64::max);
         Self {
             circles,
             min_x_m: lo_x,
@@ -96,7 +177,14 @@ impl CircleIndex {
             ny,
             starts,
             items,
+            by_centre,
+            max_radius_m,
         }
+    }
+
+    /// The largest radius, m (0 without circles).
+    pub fn max_radius_m(&self) -> f64 {
+        self.max_radius_m
     }
 
     /// Every circle, once each.
@@ -141,103 +229,59 @@ impl CircleIndex {
         }
     }
 
-    /// Walks the ray `(ox, oy) + t·(dx, dy)` (unit direction) over `t ∈ [0, t_max]`, calling
-    /// `hit(circle, t_entry)` for each circle it enters, cell by cell in order of distance.
-    /// `hit` returns the distance beyond which it no longer cares (its nearest hit so far);
-    /// the walk stops when the next cell starts beyond that.
-    #[inline]
-    pub fn cast(
+    /// Calls `visit` with runs of circles that together hold, once each, every circle whose
+    /// centre lies within `radius_m` of `(x_m, y_m)`; circles a little beyond may come too
+    /// (whole cells are handed out), so the caller still tests distance.
+    pub fn for_each_run_in_disc(
         &self,
-        ox: f64,
-        oy: f64,
-        dx: f64,
-        dy: f64,
-        t_max: f64,
-        mut hit: impl FnMut(&Circle, f64) -> f64,
+        x_m: f64,
+        y_m: f64,
+        radius_m: f64,
+        mut visit: impl FnMut(CircleColumns<'_>),
     ) {
-        if self.circles.is_empty() {
+        if self.circles.is_empty() || radius_m.is_nan() || radius_m < 0.0 {
             return;
         }
-        // Clip the ray to the grid's box (slab test), so the walk starts inside it.
-        let (bx0, by0) = (self.min_x_m, self.min_y_m);
-        let (bx1, by1) = (
-            bx0 + self.nx as f64 * self.cell_m,
-            by0 + self.ny as f64 * self.cell_m,
-        );
-        let (mut t0, mut t1) = (0.0f64, t_max);
-        for (o, d, lo, hi) in [(ox, dx, bx0, bx1), (oy, dy, by0, by1)] {
-            if d == 0.0 {
-                if o < lo || o >= hi {
-                    return;
-                }
-            } else {
-                let inv = 1.0 / d;
-                let (a, b) = ((lo - o) * inv, (hi - o) * inv);
-                let (a, b) = if a < b { (a, b) } else { (b, a) };
-                t0 = t0.max(a);
-                t1 = t1.min(b);
-            }
-        }
-        if t0 > t1 {
+        let inv = self.inv_cell_per_m;
+        let fy0 = ((y_m - radius_m - self.min_y_m) * inv).floor();
+        let fy1 = ((y_m + radius_m - self.min_y_m) * inv).floor();
+        if fy1 < 0.0 || fy0 >= self.ny as f64 || fy0.is_nan() || fy1.is_nan() {
             return;
         }
-        let (px, py) = (ox + t0 * dx, oy + t0 * dy);
-        let mut ix =
-            (((px - bx0) * self.inv_cell_per_m).floor().max(0.0) as usize).min(self.nx - 1);
-        let mut iy =
-            (((py - by0) * self.inv_cell_per_m).floor().max(0.0) as usize).min(self.ny - 1);
-        let step_x: isize = if dx > 0.0 { 1 } else { -1 };
-        let step_y: isize = if dy > 0.0 { 1 } else { -1 };
-        let next_boundary = |i: usize, step: isize, lo: f64| {
-            lo + (i as f64 + if step > 0 { 1.0 } else { 0.0 }) * self.cell_m
-        };
-        let mut t_next_x = if dx != 0.0 {
-            (next_boundary(ix, step_x, bx0) - ox) / dx
-        } else {
-            f64::INFINITY
-        };
-        let mut t_next_y = if dy != 0.0 {
-            (next_boundary(iy, step_y, by0) - oy) / dy
-        } else {
-            f64::INFINITY
-        };
-        let dt_x = if dx != 0.0 {
-            self.cell_m / dx.abs()
-        } else {
-            f64::INFINITY
-        };
-        let dt_y = if dy != 0.0 {
-            self.cell_m / dy.abs()
-        } else {
-            f64::INFINITY
-        };
-        let mut care = t1;
-        loop {
-            for c in self.cell(ix, iy) {
-                if let Some(t) = c.ray_entry(ox, oy, dx, dy) {
-                    if t <= care {
-                        care = care.min(hit(c, t));
-                    }
-                }
+        let iy0 = fy0.max(0.0) as usize;
+        let iy1 = (fy1 as usize).min(self.ny - 1);
+        let b = &self.by_centre;
+        for iy in iy0..=iy1 {
+            // The disc's x extent over this grid row is widest at the row's point nearest the
+            // disc centre. A centre binned by rounding may sit a hair outside its row, hence
+            // the slack; centres clamped into the first or last row may sit anywhere beyond
+            // it, so those rows take the disc's full width.
+            let row_lo = self.min_y_m + iy as f64 * self.cell_m;
+            let mut gap = ((row_lo - y_m).max(y_m - (row_lo + self.cell_m)) - 1e-9).max(0.0);
+            if iy == 0 || iy == self.ny - 1 {
+                gap = 0.0;
             }
-            let t_exit = t_next_x.min(t_next_y);
-            if t_exit >= care || t_exit >= t1 {
-                return;
+            let half_sq = radius_m * radius_m - gap * gap;
+            if half_sq < 0.0 {
+                continue;
             }
-            if t_next_x < t_next_y {
-                let n = ix as isize + step_x;
-                if n < 0 || n >= self.nx as isize {
-                    return;
-                }
-                ix = n as usize;
-                t_next_x += dt_x;
-            } else {
-                let n = iy as isize + step_y;
-                if n < 0 || n >= self.ny as isize {
-                    return;
-                }
-                iy = n as usize;
-                t_next_y += dt_y;
+            let half = half_sq.sqrt();
+            let fx0 = ((x_m - half - self.min_x_m) * inv).floor();
+            let fx1 = ((x_m + half - self.min_x_m) * inv).floor();
+            if fx1 < 0.0 || fx0 >= self.nx as f64 || fx0.is_nan() || fx1.is_nan() {
+                continue;
+            }
+            let ix0 = fx0.max(0.0) as usize;
+            let ix1 = (fx1 as usize).min(self.nx - 1);
+            let a = b.starts[iy * self.nx + ix0] as usize;
+            let e = b.starts[iy * self.nx + ix1 + 1] as usize;
+            if a < e {
+                visit(CircleColumns {
+                    x_m: &b.x_m[a..e],
+                    y_m: &b.y_m[a..e],
+                    radius_m: &b.radius_m[a..e],
+                    height_m: &b.height_m[a..e],
+                });
             }
         }
     }
@@ -247,53 +291,64 @@ impl CircleIndex {
 mod tests {
     use super::*;
 
-    fn stem(x: f64, y: f64) -> Circle {
-        Circle {
-            x_m: x,
-            y_m: y,
-            radius_m: 0.02,
-            height_m: 1.0,
-        }
-    }
-
-    /// The walk finds exactly the nearest entry a brute-force scan finds, from inside and
-    /// outside the grid, in every direction.
-    #[test]
-    fn cast_matches_brute_force() {
-        let mut circles = Vec::new();
-        let mut s = 12345u64;
-        let mut u = || {
+    /// A seeded uniform draw in [0, 1) (an LCG: the test needs no distribution, only spread).
+    fn lcg(mut s: u64) -> impl FnMut() -> f64 {
+        move || {
             s = s
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
-        };
-        for _ in 0..300 {
-            circles.push(Circle {
+        }
+    }
+
+    /// The runs of a disc query hold each circle at most once and every circle whose centre is
+    /// in the disc, from inside and outside the grid, for discs small and large.
+    #[test]
+    fn disc_runs_hold_every_centre_in_the_disc_once() {
+        let mut u = lcg(12345);
+        let mut circles: Vec<Circle> = (0..400)
+            .map(|_| Circle {
                 x_m: u() * 6.0 - 3.0,
-                y_m: u() * 6.0 - 3.0,
-                radius_m: 0.01 + 0.1 * u(),
-                height_m: 1.0,
-            });
-        }
-        circles.push(stem(10.0, 10.0));
+                y_m: u() * 3.0 - 1.0,
+                radius_m: 0.001 + 0.1 * u(),
+                height_m: u(),
+            })
+            .collect();
+        circles.push(Circle {
+            x_m: 10.0,
+            y_m: 10.0,
+            radius_m: 0.02,
+            height_m: 1.0,
+        });
         let index = CircleIndex::new(circles.clone(), 0.25);
-        for k in 0..400 {
-            let (ox, oy) = (u() * 10.0 - 5.0, u() * 10.0 - 5.0);
-            let a = u() * std::f64::consts::TAU;
-            let (dx, dy) = (a.cos(), a.sin());
-            let t_max = if k % 2 == 0 { 4.0 } else { 30.0 };
-            let brute = circles
-                .iter()
-                .filter_map(|c| c.ray_entry(ox, oy, dx, dy))
-                .filter(|t| *t <= t_max)
-                .fold(f64::INFINITY, f64::min);
-            let mut best = f64::INFINITY;
-            index.cast(ox, oy, dx, dy, t_max, |_, t| {
-                best = best.min(t);
-                best
+        assert_eq!(
+            index.max_radius_m(),
+            circles.iter().map(|c| c.radius_m).fold(0.0, f64::max)
+        );
+        for k in 0..300 {
+            let (x, y) = (u() * 16.0 - 5.0, u() * 16.0 - 5.0);
+            let radius = if k % 3 == 0 { 0.3 * u() } else { 6.0 * u() };
+            let mut seen = Vec::new();
+            index.for_each_run_in_disc(x, y, radius, |run| {
+                seen.extend(
+                    (0..run.len())
+                        .filter_map(|i| run.get(i))
+                        .map(|c| (c.x_m, c.y_m)),
+                );
             });
-            assert_eq!(best, brute, "ray {k} from ({ox}, {oy}) at {a}");
+            let mut unique = seen.clone();
+            unique.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
+            unique.dedup();
+            assert_eq!(unique.len(), seen.len(), "query {k}: a circle came twice");
+            for c in &circles {
+                if (c.x_m - x).hypot(c.y_m - y) <= radius {
+                    assert!(seen.contains(&(c.x_m, c.y_m)), "query {k} missed {c:?}");
+                }
+            }
         }
+        let mut none = 0;
+        CircleIndex::new(Vec::new(), 0.25).for_each_run_in_disc(0.0, 0.0, 5.0, |_| none += 1);
+        index.for_each_run_in_disc(0.0, 0.0, f64::NAN, |_| none += 1);
+        assert_eq!(none, 0);
     }
 }

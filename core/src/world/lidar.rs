@@ -6,8 +6,9 @@
 //! horizontal plane), so along a ray at range t the height is `h + t·tan(el)`. A ray returns
 //! the nearest point where it enters a cylinder below that cylinder's top, or where it meets
 //! the ground (downward channels), within `max_range_m`; otherwise nothing (as a real lidar
-//! reports no point). Ranges then get Gaussian noise and independent dropout. All channels of
-//! one azimuth share one walk through the [`CircleIndex`].
+//! reports no point). Ranges then get Gaussian noise and independent dropout. The geometry is
+//! an angular z-buffer over the circles within reach ([`zbuffer`]): all channels of one
+//! azimuth share one exact ray–circle entry per circle that can touch it.
 //!
 //! Output points are in the lidar frame (origin `lidar_height_m` above base_link's ground
 //! point, axes as base_link's: the mount is assumed level and forward), ready for
@@ -21,7 +22,7 @@ use super::field::Pose2;
 use super::index::CircleIndex;
 use crate::settings_error::{finite, positive_finite, SettingsError};
 
-/// Most channels accepted (the per-azimuth state lives on the stack).
+/// Most channels accepted (the per-channel constants live on the stack).
 pub const MAX_LIDAR_CHANNELS: usize = 16;
 
 /// One channel: a fan of rays from a height, at an elevation.
@@ -145,6 +146,10 @@ pub struct LidarEmulator {
     settings: LidarSettings,
     /// (cos, sin) of each beam's azimuth in the lidar frame.
     beam_dirs: Vec<(f64, f64)>,
+    /// Azimuth of beam 0, rad; beam `i` is at `start_rad + i · spacing_rad`.
+    start_rad: f64,
+    /// Azimuth step between neighbouring beams, rad.
+    spacing_rad: f64,
     tan_el: Vec<f64>,
     /// Range at which each channel meets the ground, ∞ if it never does.
     ground_range_m: Vec<f64>,
@@ -190,6 +195,8 @@ impl LidarEmulator {
         Ok(Self {
             settings,
             beam_dirs,
+            start_rad: start,
+            spacing_rad: spacing,
             tan_el,
             ground_range_m,
         })
@@ -216,39 +223,13 @@ impl LidarEmulator {
         ranges: &mut Vec<f32>,
     ) {
         let s = &self.settings;
-        let nc = s.channels.len();
-        let nb = self.beam_dirs.len();
+        let (nc, nb) = (s.channels.len(), self.beam_dirs.len());
         ranges.clear();
         ranges.resize(nc * nb, f32::INFINITY);
-        let (sin, cos) = pose.theta_rad.sin_cos();
-        let mut heights = [0.0f64; MAX_LIDAR_CHANNELS];
-        for (h, c) in heights.iter_mut().zip(&s.channels) {
-            *h = c.height_m;
-        }
+        self.cast_geometry(index, pose, ranges);
         let max_range = s.max_range_m;
-        for (b, &(bc, bs)) in self.beam_dirs.iter().enumerate() {
-            let (dx, dy) = (cos * bc - sin * bs, sin * bc + cos * bs);
-            let mut best = [f64::INFINITY; MAX_LIDAR_CHANNELS];
-            best[..nc].copy_from_slice(&self.ground_range_m);
-            index.cast(pose.x_m, pose.y_m, dx, dy, max_range, |circle, t| {
-                let mut care = 0.0f64;
-                for c in 0..nc {
-                    let z = heights[c] + t * self.tan_el[c];
-                    if t < best[c] && z >= 0.0 && z < circle.height_m {
-                        best[c] = t;
-                    }
-                    care = care.max(best[c]);
-                }
-                care
-            });
-            for c in 0..nc {
-                if best[c] <= max_range {
-                    ranges[c * nb + b] = best[c] as f32;
-                }
-            }
-        }
         // Noise and dropout after the geometry, channel-major, so the draws do not depend on
-        // how the walk went.
+        // the order the circles were visited in.
         let (sigma, p_drop) = (s.range_noise_std_m, s.dropout_probability);
         if sigma > 0.0 || p_drop > 0.0 {
             for r in ranges.iter_mut().filter(|r| r.is_finite()) {
@@ -273,16 +254,27 @@ impl LidarEmulator {
     /// frame to `points`.
     pub fn points_from_ranges(&self, ranges: &[f32], points: &mut Vec<[f32; 3]>) {
         let nb = self.beam_dirs.len();
+        // Every slot is written and only returns advance `n`: no branch on whether a beam
+        // returned, which is unpredictable among stems.
+        let mut n = points.len();
+        points.resize(n + ranges.len().min(nb * self.tan_el.len()), [0.0; 3]);
         for (c, ch) in self.settings.channels.iter().enumerate() {
             let z0 = ch.height_m - self.settings.lidar_height_m;
             let tan = self.tan_el[c];
-            for (&(bc, bs), &r) in self.beam_dirs.iter().zip(&ranges[c * nb..(c + 1) * nb]) {
-                if r.is_finite() {
-                    let r = f64::from(r);
-                    points.push([(r * bc) as f32, (r * bs) as f32, (z0 + r * tan) as f32]);
-                }
+            let Some(rs) = ranges.get(c * nb..(c + 1) * nb) else {
+                break;
+            };
+            for (&(bc, bs), &r) in self.beam_dirs.iter().zip(rs) {
+                let r64 = f64::from(r);
+                points[n] = [
+                    (r64 * bc) as f32,
+                    (r64 * bs) as f32,
+                    (z0 + r64 * tan) as f32,
+                ];
+                n += usize::from(r.is_finite());
             }
         }
+        points.truncate(n);
     }
 
     /// One scan as lidar-frame points (cleared first); `ranges` is scratch space.
@@ -299,6 +291,8 @@ impl LidarEmulator {
         self.points_from_ranges(ranges, points);
     }
 }
+
+mod zbuffer;
 
 #[cfg(test)]
 mod tests;

@@ -17,5 +17,5 @@ pub use circle::Circle;
 pub use field::{Field, FieldSettings, ObstacleSettings, Pose2};
 pub use footprint::Footprint;
 pub use goal::GoalRegion;
-pub use index::CircleIndex;
+pub use index::{CircleColumns, CircleIndex};
 pub use lidar::{LidarChannel, LidarEmulator, LidarSettings, MAX_LIDAR_CHANNELS};

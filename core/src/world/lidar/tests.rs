@@ -270,3 +270,246 @@ fn row_scan_builds_a_grid_with_the_stems_in_their_cells() {
         "every stem beside the robot is in the stem band"
     );
 }
+
+/// The reference: every beam of every channel against every circle, the entry found from the
+/// perpendicular foot of the circle's axis (not the emulator's quadratic), plus the ground.
+/// `None` where nothing is within max range.
+fn brute_force(lidar: &LidarEmulator, circles: &[Circle], pose: Pose2) -> Vec<Option<f64>> {
+    let s = lidar.settings();
+    let nb = s.beams_per_channel as usize;
+    let mut out = Vec::new();
+    for ch in &s.channels {
+        let tan = ch.elevation_rad.tan();
+        for b in 0..nb {
+            let az = lidar.beam_azimuth_rad(b).expect("beam");
+            let (dy, dx) = (pose.theta_rad + az).sin_cos();
+            let mut best = if tan < 0.0 && ch.height_m > 0.0 {
+                -ch.height_m / tan
+            } else {
+                f64::INFINITY
+            };
+            for c in circles {
+                let (vx, vy) = (c.x_m - pose.x_m, c.y_m - pose.y_m);
+                let along = vx * dx + vy * dy;
+                let across = vx * dy - vy * dx;
+                let inside = vx.hypot(vy) < c.radius_m;
+                if inside || along < 0.0 || across.abs() > c.radius_m {
+                    continue;
+                }
+                let t = along - (c.radius_m * c.radius_m - across * across).sqrt();
+                let z = ch.height_m + t * tan;
+                if z >= 0.0 && z < c.height_m && t < best {
+                    best = t;
+                }
+            }
+            out.push((best <= s.max_range_m).then_some(best));
+        }
+    }
+    out
+}
+
+/// Asserts the emulator's noiseless scan equals the reference beam by beam; returns the scan.
+fn assert_matches_reference(
+    lidar: &LidarEmulator,
+    circles: &[Circle],
+    pose: Pose2,
+    what: &str,
+) -> Vec<f32> {
+    let index = CircleIndex::new(circles.to_vec(), 0.25);
+    let got = ranges(lidar, &index, pose);
+    let want = brute_force(lidar, circles, pose);
+    assert_eq!(got.len(), want.len());
+    for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+        match w {
+            Some(w) => assert!(
+                (f64::from(*g) - w).abs() <= 1e-4,
+                "{what}: beam {i}: got {g}, reference {w}"
+            ),
+            None => assert!(g.is_infinite(), "{what}: beam {i}: got {g}, reference none"),
+        }
+    }
+    got
+}
+
+/// A seeded uniform draw in [lo, hi).
+fn draw(rng: &mut Pcg64Mcg, lo: f64, hi: f64) -> f64 {
+    use rand::RngExt;
+    lo + (hi - lo) * rng.random::<f64>()
+}
+
+/// On many seeded worlds (generated fields, stray circles of all sizes, some around the
+/// robot), poses and lidar layouts (partial and full fans, 1 to 361 beams, tilted channels,
+/// short and long max ranges), the z-buffer scan has the reference's hits and misses and its
+/// ranges within 1e-4 m.
+#[test]
+fn zbuffer_matches_brute_force_on_random_worlds() {
+    use rand::RngExt;
+    let mut rng = Pcg64Mcg::seed_from_u64(2024);
+    let (mut hits, mut misses, mut range_misses) = (0usize, 0usize, 0usize);
+    for world in 0..60 {
+        let fs = FieldSettings {
+            rows: rng.random_range(2..6),
+            row_length_m: draw(&mut rng, 1.0, 8.0),
+            row_curvature_per_m: draw(&mut rng, -0.1, 0.1),
+            pose: Pose2 {
+                x_m: draw(&mut rng, -2.0, 2.0),
+                y_m: draw(&mut rng, -2.0, 2.0),
+                theta_rad: draw(&mut rng, -3.2, 3.2),
+            },
+            obstacles: crate::world::ObstacleSettings {
+                count: rng.random_range(0..4),
+                ..Default::default()
+            },
+            ..FieldSettings::default()
+        };
+        let field = Field::generate(&fs, &mut rng).expect("valid");
+        let mut circles = field.index().circles().to_vec();
+        let (px, py) = field.corridor_point(0, draw(&mut rng, -1.0, 6.0));
+        let pose = Pose2 {
+            x_m: px + draw(&mut rng, -0.5, 0.5),
+            y_m: py + draw(&mut rng, -0.5, 0.5),
+            theta_rad: draw(&mut rng, -4.0, 4.0),
+        };
+        for _ in 0..rng.random_range(0..30) {
+            let (a, d) = (draw(&mut rng, -3.2, 3.2), draw(&mut rng, 0.0, 5.0));
+            circles.push(stem(
+                pose.x_m + d * a.cos(),
+                pose.y_m + d * a.sin(),
+                draw(&mut rng, 0.001, 0.6),
+                draw(&mut rng, 0.1, 1.5),
+            ));
+        }
+        let channels = (0..rng.random_range(1..5))
+            .map(|_| LidarChannel {
+                height_m: draw(&mut rng, 0.0, 1.2),
+                elevation_rad: if rng.random::<bool>() {
+                    0.0
+                } else {
+                    draw(&mut rng, -0.4, 0.4)
+                },
+            })
+            .collect();
+        let settings = LidarSettings {
+            fov_rad: if world % 3 == 0 {
+                draw(&mut rng, 0.05, std::f64::consts::TAU)
+            } else {
+                std::f64::consts::TAU
+            },
+            beams_per_channel: [1, 2, 7, 180, 361][rng.random_range(0..5)],
+            channels,
+            max_range_m: draw(&mut rng, 0.5, 6.0),
+            ..noiseless()
+        };
+        let lidar = LidarEmulator::new(settings).expect("valid");
+        let got = assert_matches_reference(&lidar, &circles, pose, &format!("world {world}"));
+        let full = brute_force(
+            &LidarEmulator::new(LidarSettings {
+                max_range_m: 1e3,
+                ..lidar.settings().clone()
+            })
+            .expect("valid"),
+            &circles,
+            pose,
+        );
+        for (g, f) in got.iter().zip(&full) {
+            match (g.is_finite(), f.is_some()) {
+                (true, _) => hits += 1,
+                (false, true) => range_misses += 1,
+                (false, false) => misses += 1,
+            }
+        }
+    }
+    assert!(
+        hits > 5000 && misses > 5000 && range_misses > 1500,
+        "{hits} hits, {misses} misses, {range_misses} beyond max range"
+    );
+}
+
+/// The edge cases by construction: beams grazing a stem just inside and just outside its
+/// radius, entries just inside and beyond max range, a circle straddling the ±π seam of a full
+/// fan, and circles reaching into a partial fan's edge beams from outside it.
+#[test]
+fn zbuffer_edge_cases_match_brute_force() {
+    let lidar = LidarEmulator::new(noiseless()).expect("valid");
+    let pose = Pose2 {
+        x_m: 0.3,
+        y_m: -0.7,
+        theta_rad: 2.5,
+    };
+    let beam_dir = |lidar: &LidarEmulator, b: usize| {
+        let (s, c) = (pose.theta_rad + lidar.beam_azimuth_rad(b).expect("beam")).sin_cos();
+        (c, s)
+    };
+    // Grazing: the axis at 1e-7 of the radius inside / outside beam 37's line, 2.5 m out.
+    let (dx, dy) = beam_dir(&lidar, 37);
+    let r = 0.006;
+    for (k, scale) in [(true, 1.0 - 1e-7), (false, 1.0 + 1e-7)] {
+        let (ax, ay) = (
+            pose.x_m + 2.5 * dx - r * scale * dy,
+            pose.y_m + 2.5 * dy + r * scale * dx,
+        );
+        let got = assert_matches_reference(&lidar, &[stem(ax, ay, r, 1.1)], pose, "graze");
+        assert_eq!(got[37].is_finite(), k, "graze inside: {k}");
+        assert_eq!(
+            got.iter().filter(|r| r.is_finite()).count(),
+            if k { 3 } else { 0 }
+        );
+    }
+    // Max range: the entry 1e-6 m inside and beyond 4 m.
+    for (k, entry) in [(true, 4.0 - 1e-6), (false, 4.0 + 1e-6)] {
+        let d = entry + r;
+        let c = stem(pose.x_m + d * dx, pose.y_m + d * dy, r, 1.1);
+        let got = assert_matches_reference(&lidar, &[c], pose, "max range");
+        assert_eq!(got[37].is_finite(), k, "within max range: {k}");
+    }
+    // The seam: beam 0 is at −180°, beam 179 at +178°; a drum straight behind covers both.
+    let back = pose.theta_rad + std::f64::consts::PI;
+    let drum = stem(
+        pose.x_m + 1.5 * back.cos(),
+        pose.y_m + 1.5 * back.sin(),
+        0.2,
+        1.1,
+    );
+    let got = assert_matches_reference(&lidar, &[drum], pose, "seam");
+    for b in [0, 1, 178, 179] {
+        assert!(got[b].is_finite(), "seam beam {b}");
+    }
+    // A stem at +179.5°, on the far side of the seam from beam 0 (0.5° away) and 1.5° from
+    // beam 179, subtending ±1°: beam 0 only.
+    let az = pose.theta_rad + 179.5f64.to_radians();
+    let c = stem(
+        az.cos() + pose.x_m,
+        az.sin() + pose.y_m,
+        1f64.to_radians().sin(),
+        1.1,
+    );
+    let got = assert_matches_reference(&lidar, &[c], pose, "seam stem");
+    assert!(got[0].is_finite() && got[179].is_infinite());
+    // The lidar on a circle's edge (it sees it at range 0 over half a turn), and at the
+    // centre of a circle of radius 0 (every beam at range 0).
+    let at = Pose2 {
+        x_m: 0.5,
+        y_m: 0.0,
+        theta_rad: 0.0,
+    };
+    let got = assert_matches_reference(&lidar, &[stem(0.75, 0.0, 0.25, 1.1)], at, "edge");
+    assert!(got.iter().filter(|r| r.is_finite()).count() >= 3 * 90);
+    let got = assert_matches_reference(&lidar, &[stem(0.5, 0.0, 0.0, 1.1)], at, "point");
+    assert!(got.iter().all(|r| *r == 0.0));
+    // A partial fan of 10 beams over 90°: stems just outside either edge reach the edge beam.
+    let fan = LidarEmulator::new(LidarSettings {
+        fov_rad: std::f64::consts::FRAC_PI_2,
+        beams_per_channel: 10,
+        ..noiseless()
+    })
+    .expect("valid");
+    for (edge, side) in [(0usize, -1.0), (9, 1.0)] {
+        let az = pose.theta_rad + side * (45f64 + 0.5).to_radians();
+        for (k, r) in [(true, 0.01), (false, 0.008)] {
+            // At 1 m, 0.5° off the edge beam is 8.7 mm across.
+            let c = stem(pose.x_m + az.cos(), pose.y_m + az.sin(), r, 1.1);
+            let got = assert_matches_reference(&fan, &[c], pose, "fan edge");
+            assert_eq!(got[edge].is_finite(), k, "edge beam {edge}, radius {r}");
+        }
+    }
+}
