@@ -110,8 +110,8 @@ impl Policy {
     }
 
     fn from_files(
-        enc: ModelFile,
-        dec: ModelFile,
+        mut enc: ModelFile,
+        mut dec: ModelFile,
         config: &PolicyConfig,
     ) -> Result<Self, PolicyError> {
         let (ec, dc) = (&enc.contract, &dec.contract);
@@ -133,6 +133,7 @@ impl Policy {
         let action_scale = dc.action_scale.unwrap_or([1.0, 1.0]);
         let variant = ec.variant;
         let conditioned = ec.conditioned;
+        let control_rate_hz = ec.control_rate_hz;
 
         let (enc_out, dec_in_latent, dec_outputs, k) = match variant {
             Variant::VqLpc => {
@@ -155,19 +156,19 @@ impl Policy {
                 0,
             ),
         };
-        let encoder = Runner::build(&enc, &[f32_spec(tensors::OBS, obs_dim)], &[enc_out])?;
+        let encoder = Runner::build(&mut enc, &[f32_spec(tensors::OBS, obs_dim)], &[enc_out])?;
         let mut dec_inputs = vec![dec_in_latent];
         if conditioned {
             dec_inputs.push(f32_spec(tensors::LAST_ACTION, 2));
         }
-        let decoder = Runner::build(&dec, &dec_inputs, &dec_outputs)?;
+        let decoder = Runner::build(&mut dec, &dec_inputs, &dec_outputs)?;
         Ok(Policy {
             kind: Kind::Latent { encoder, decoder },
             variant,
             conditioned,
             obs_dim,
             action_scale,
-            control_rate_hz: ec.control_rate_hz,
+            control_rate_hz,
             latent: vec![0.0; m],
             logits: vec![0.0; k],
             encoder_contract: Some(enc.contract),
@@ -175,7 +176,7 @@ impl Policy {
         })
     }
 
-    fn from_single_file(file: ModelFile, config: &PolicyConfig) -> Result<Self, PolicyError> {
+    fn from_single_file(mut file: ModelFile, config: &PolicyConfig) -> Result<Self, PolicyError> {
         let c = &file.contract;
         if c.role != Role::Policy {
             return Err(contract_err(
@@ -188,8 +189,9 @@ impl Policy {
         }
         config.check(c).map_err(|e| contract_err(&file, e))?;
         let obs_dim = c.obs_dim.unwrap_or(0);
+        let (action_scale, control_rate_hz) = (c.action_scale, c.control_rate_hz);
         let policy = Runner::build(
-            &file,
+            &mut file,
             &[f32_spec(tensors::OBS, obs_dim)],
             &[f32_spec(tensors::ACTIONS, 2)],
         )?;
@@ -198,8 +200,8 @@ impl Policy {
             variant: Variant::Direct,
             conditioned: false,
             obs_dim,
-            action_scale: c.action_scale.unwrap_or([1.0, 1.0]),
-            control_rate_hz: c.control_rate_hz,
+            action_scale: action_scale.unwrap_or([1.0, 1.0]),
+            control_rate_hz,
             latent: Vec::new(),
             logits: Vec::new(),
             encoder_contract: None,

@@ -39,7 +39,8 @@ pub(crate) struct TensorSpec {
     pub shape: Vec<usize>,
 }
 
-/// A decoded file: its proto (graph still to be built) and its contract.
+/// A decoded file: its proto (graph still to be built; taken by [`Runner::build`]) and its
+/// contract.
 #[derive(Debug)]
 pub(crate) struct ModelFile {
     pub path: PathBuf,
@@ -185,14 +186,19 @@ fn tract_err(path: &Path, e: impl std::fmt::Display) -> PolicyError {
 impl Runner {
     /// Checks the graph's I/O against `inputs` / `outputs` (by name; inputs may be declared in
     /// any order) and builds the tract plan with only `outputs` kept (others are pruned).
+    ///
+    /// Takes the file's proto and frees it as soon as tract has its own copy of the weights,
+    /// before optimisation packs them again: at load, the proto, tract's tensors and the packed
+    /// weights would otherwise all be alive at once (3 × 12.6 MB for a 12288-256 first layer,
+    /// most of the node's peak memory).
     pub fn build(
-        file: &ModelFile,
+        file: &mut ModelFile,
         inputs: &[TensorSpec],
         outputs: &[TensorSpec],
     ) -> Result<Self, PolicyError> {
+        let proto = std::mem::take(&mut file.proto);
         let path = &file.path;
-        let graph = file
-            .proto
+        let graph = proto
             .graph
             .as_ref()
             .ok_or_else(|| tract_err(path, "no graph"))?;
@@ -255,8 +261,9 @@ impl Runner {
         }
 
         let mut model = tract_onnx::onnx()
-            .model_for_proto_model(&file.proto)
+            .model_for_proto_model(&proto)
             .map_err(|e| tract_err(path, e))?;
+        drop(proto);
         for (ix, spec) in ordered.iter().enumerate() {
             let fact = match spec.elem {
                 Elem::F32 => f32::fact(spec.shape.clone()),
