@@ -125,6 +125,7 @@ pub fn diag_layout(latent_len: usize) -> MultiArrayLayout {
 
 /// Runs a grid-policy node until SIGINT/SIGTERM.
 pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
+    crate::memory::return_large_blocks_to_the_os();
     let args = RosArgs::parse(argv)?;
     let node_name = args
         .node_name

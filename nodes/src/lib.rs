@@ -6,6 +6,7 @@
 pub mod dds;
 pub mod grid_policy_node;
 pub mod install_layout;
+pub mod memory;
 pub mod nmpc_expert_node;
 pub mod node_common;
 pub mod params;
