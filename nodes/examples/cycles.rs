@@ -1,16 +1,23 @@
 //! Runs N control cycles of the under-canopy pipeline in process, for instruction counting:
 //! decode a 20,000-point Livox cloud from CDR (what the subscription does), build the grid,
-//! run encoder + decoder (deployment size, known weights) and the safety filter.
+//! run encoder + decoder and the safety filter. The models are the 3 × 64 × 64 fixture
+//! (the grid's default size, 12288-256-256-8 encoder, known weights), or with `--bundled` the
+//! bundled `models/under_canopy` with `params/under_canopy.yaml` (3 × 24 × 24), loaded as the
+//! node loads them.
 //!
 //!   cargo build --release -p phantom --example cycles
 //!   valgrind --tool=callgrind --callgrind-out-file=/dev/null target/release/examples/cycles 0
-//!   valgrind --tool=callgrind --callgrind-out-file=/dev/null target/release/examples/cycles 100
+//!   valgrind --tool=callgrind --callgrind-out-file=/dev/null target/release/examples/cycles 20
 //!
-//! The difference of the two totals over 100 is the cost of one cycle without the setup
-//! (model building and loading, cloud generation). Prints a checksum so nothing is optimized out.
+//! The difference of the two totals over 20 is the cost of one cycle without the setup
+//! (model building and loading, cloud generation). `deploy/qemu/count_insns.sh` does the same
+//! for the aarch64 build under qemu-aarch64. Prints a checksum so nothing is optimized out.
 use std::hint::black_box;
+use std::path::PathBuf;
 
+use phantom::grid_policy_node::GridPolicyNodeParams;
 use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom::{params, ros_args::RosArgs};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, PointCloud2, RosMessage, Time};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
@@ -49,10 +56,38 @@ fn main() -> anyhow::Result<()> {
         &points,
     );
     let payload = cloud.to_cdr()?;
-    let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 7);
-    let settings = GridPolicySettings::default();
-    let config = settings.policy_config(Task::UnderCanopy)?;
-    let policy = Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)?;
+    let (settings, policy) = if std::env::args().any(|a| a == "--bundled") {
+        let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+        let file = repo.join("params/under_canopy.yaml");
+        let args = RosArgs::parse(
+            ["--ros-args", "--params-file"]
+                .map(String::from)
+                .into_iter()
+                .chain([file.display().to_string()]),
+        )?;
+        let p: GridPolicyNodeParams = params::load("under_canopy", &args)?;
+        let settings = GridPolicySettings {
+            grid: p.grid,
+            safety: p.safety,
+            variant: p.variant,
+            conditioned: p.conditioned,
+        };
+        let config = settings.policy_config(Task::UnderCanopy)?;
+        let dir = repo.join("models/under_canopy");
+        let policy = Policy::load(
+            &dir.join("encoder.onnx"),
+            &dir.join("decoder.onnx"),
+            &config,
+        )?;
+        (settings, policy)
+    } else {
+        let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 7);
+        let settings = GridPolicySettings::default();
+        let config = settings.policy_config(Task::UnderCanopy)?;
+        let policy =
+            Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)?;
+        (settings, policy)
+    };
     let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
     let mut t_ns = 10_000_000_000u64;
     let mut sum = 0.0f64;
