@@ -91,15 +91,25 @@ fn over_dds(fixture: &Fixture) {
         format!("under_canopy:\n  ros__parameters:\n    model_dir: {}\n    tick_on_cloud: true\n    publish_grid: false\n", dir.display()),
     )
     .expect("params");
+    // The bundled model (3x24x24 grid, models/under_canopy) with its params' grid.
+    let bundled = dir.join("bundled.yaml");
+    std::fs::write(
+        &bundled,
+        format!("under_canopy:\n  ros__parameters:\n    model_dir: {}\n    tick_on_cloud: true\n    publish_grid: false\n    grid: {{resolution_m: 0.125, cells_x: 24, cells_y: 24, origin_x_m: -1.5, origin_y_m: -1.5}}\n", repo.join("models/under_canopy").display()),
+    )
+    .expect("params");
     let mut results = Vec::new();
-    for (i, mode) in ["relay", "node"].into_iter().enumerate() {
-        let out = dir.join(format!("{mode}.json"));
+    for (i, (mode, params)) in [("relay", &params), ("node", &params), ("node", &bundled)]
+        .into_iter()
+        .enumerate()
+    {
+        let out = dir.join(format!("{i}-{mode}.json"));
         let status = Command::new(&python)
             .arg(repo.join("tests/python/latency_peer.py"))
             .arg(mode)
             .arg(&out)
             .arg(env!("CARGO_BIN_EXE_under_canopy"))
-            .arg(&params)
+            .arg(params)
             .env(
                 "ROS_DOMAIN_ID",
                 (150 + i as u32 + std::process::id() % 40).to_string(),
@@ -112,7 +122,7 @@ fn over_dds(fixture: &Fixture) {
         results.push(r);
     }
     let f = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or(f64::NAN);
-    let (relay, node) = (&results[0], &results[1]);
+    let (relay, node, small) = (&results[0], &results[1], &results[2]);
     println!("end-to-end latency, rclpy cloud publish → rclpy receives the answer (20k-point cloud, 10 Hz)");
     println!(
         "  rclpy relay      p50 {:6.2} ms  p99 {:6.2} ms  ({} of {} answered)",
@@ -134,8 +144,16 @@ fn over_dds(fixture: &Fixture) {
         f(node, "p99_ms") / f(relay, "p99_ms")
     );
     println!(
-        "  under_canopy peak RSS {:.1} MB (VmHWM)",
+        "  under_canopy peak RSS {:.1} MB (VmHWM; goal ≤ 50 MB)",
         f(node, "peak_rss_kib") / 1024.0
+    );
+    println!(
+        "  with the bundled model (grid 3x24x24, models/under_canopy): p50 {:6.2} ms  p99 {:6.2} ms  ({} of {} answered), peak RSS {:.1} MB",
+        f(small, "p50_ms"),
+        f(small, "p99_ms"),
+        small["answered"],
+        small["sent"],
+        f(small, "peak_rss_kib") / 1024.0
     );
 }
 
