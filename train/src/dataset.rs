@@ -13,6 +13,10 @@
 //! - target a*: the command (v [m/s], ω [rad/s]).
 //!
 //! Encoder input x = [a_{t−1}, …, a_{t−K}, v, ω, p_1, …, p_M] ([`INPUT_DIM`] floats).
+//!
+//! Each episode is also kept whole ([`ExpertEpisode`]: poses at the odometry rate, commands at
+//! the expert's control rate) for Stage I in the twin, which builds the same input from the
+//! agent's own state ([`crate::stage1_twin`]).
 use std::path::Path;
 
 use phantom_bag::{BagReader, Filter};
@@ -45,6 +49,45 @@ pub struct Dataset {
     pub experts: Vec<String>,
     /// Episodes read.
     pub episodes: usize,
+    /// Per sample, the index of its episode in [`Dataset::expert_episodes`].
+    pub sample_episode: Vec<usize>,
+    /// The episodes themselves (poses and commands), for Stage I in the twin.
+    pub expert_episodes: Vec<ExpertEpisode>,
+}
+
+/// One demonstration episode as the twin rollout replays it: the expert's poses at the
+/// odometry rate and its commands (the frames) at its own control rate.
+#[derive(Debug, Clone, Default)]
+pub struct ExpertEpisode {
+    /// Expert kind (`nmpc/<config>` or `row_change`).
+    pub name: String,
+    /// Odometry stamps, ns, ascending.
+    pub odom_t_ns: Vec<u64>,
+    /// Odometry poses (x, y, yaw) [m, m, rad] at those stamps.
+    pub poses: Vec<[f64; 3]>,
+    /// The expert's commands from the first non-zero one on: stamp (ns) and a* = (v, ω). Each
+    /// is held until the next one, so the gap to the next stamp is the control period.
+    pub frames: Vec<(u64, [f64; 2])>,
+}
+
+impl ExpertEpisode {
+    /// Index of the latest odometry at or before `t_ns` (the first one before any).
+    pub fn odom_index(&self, t_ns: u64) -> usize {
+        self.odom_t_ns
+            .partition_point(|t| *t <= t_ns)
+            .saturating_sub(1)
+    }
+
+    /// The expert's pose at `t_ns` (the latest odometry at or before it).
+    pub fn pose_at(&self, t_ns: u64) -> [f64; 3] {
+        self.poses[self.odom_index(t_ns)]
+    }
+
+    /// Whether the full future reference (all of [`FUTURE_HORIZONS_S`]) exists at `t_ns`.
+    pub fn has_future(&self, t_ns: u64) -> bool {
+        let last = self.odom_t_ns.last().copied().unwrap_or(0);
+        t_ns + (FUTURE_HORIZONS_S[FUTURE_HORIZONS_S.len() - 1] * 1e9) as u64 <= last
+    }
 }
 
 impl Dataset {
@@ -56,6 +99,24 @@ impl Dataset {
     /// True when empty.
     pub fn is_empty(&self) -> bool {
         self.actions.is_empty()
+    }
+
+    /// Adds one episode from memory, as [`load`] does from a bag: odometry `(t_ns, [x, y, yaw,
+    /// v, ω])` and expert commands `(t_ns, [v, ω])`, both ascending in time.
+    pub fn push_episode(
+        &mut self,
+        name: &str,
+        odom: Vec<(u64, [f64; 5])>,
+        cmds: Vec<(u64, [f64; 2])>,
+    ) {
+        add_episode(
+            self,
+            Episode {
+                name: name.to_string(),
+                odom,
+                cmds,
+            },
+        );
     }
 }
 
@@ -134,6 +195,13 @@ fn add_episode(ds: &mut Dataset, ep: Episode) {
         return;
     };
     ds.episodes += 1;
+    ds.expert_episodes.push(ExpertEpisode {
+        name: ep.name.clone(),
+        odom_t_ns: ep.odom.iter().map(|(t, _)| *t).collect(),
+        poses: ep.odom.iter().map(|(_, s)| [s[0], s[1], s[2]]).collect(),
+        frames: ep.cmds[first..].to_vec(),
+    });
+    let episode = ds.expert_episodes.len() - 1;
     let state_at = |t: u64| {
         let k = ep.odom.partition_point(|(to, _)| *to <= t);
         ep.odom[k.saturating_sub(1)].1
@@ -157,5 +225,6 @@ fn add_episode(ds: &mut Dataset, ep: Episode) {
         let prev = if j > 0 { ep.cmds[j - 1].1 } else { [0.0; 2] };
         ds.prev_actions.extend(prev.map(|v| v as f32));
         ds.experts.push(ep.name.clone());
+        ds.sample_episode.push(episode);
     }
 }

@@ -3,7 +3,7 @@
 //! build on it (see the open training issue).
 //!
 //! Training (issue 6), one file per algorithm: [`dataset`] (demonstration bags), [`stage1`]
-//! (LPC / VQ-LPC, losses (1) and (2)), [`ppo`] (Stage II and the direct baseline), [`tasks`]
+//! (LPC / VQ-LPC, losses (1) and (2); [`stage1_twin`] its rollouts in the twin), [`ppo`] (Stage II and the direct baseline), [`tasks`]
 //! (the three tasks in the twin with their sparse rewards), [`eval`] (success and OOD rate
 //! through the deployed runtime), [`export`] (ONNX + contract), on the hand-written [`nn`].
 pub mod controller;
@@ -15,6 +15,7 @@ pub mod export;
 pub mod nn;
 pub mod ppo;
 pub mod stage1;
+pub mod stage1_twin;
 pub mod tasks;
 mod vec_sim;
 

@@ -10,10 +10,19 @@
 //!   the decoder fed e with the straight-through gradient ∂L/∂z_e = ∂L/∂e. Codewords no
 //!   sample chose in an epoch are re-seeded at random encoder outputs (dead-code restart).
 //!
-//! What is done of the thesis' Stage I: behaviour cloning on the demonstration dataset (the
-//! thesis rolls the encoder out in the twin on the expert's reference with DR); the DR here is
-//! input noise on the proprioceptive part. The Stage II OOD metric checks, as the thesis does,
-//! that no dataset aggregation is needed.
+//! Two modes, the same networks, losses and optimiser:
+//!
+//! - `--mode bc`: behaviour cloning on the recorded samples (the expert's own state and
+//!   reference), with noise on the proprioceptive inputs;
+//! - `--mode twin`: the thesis' Stage I — the controller drives the vectorised twin with domain
+//!   randomisation from the expert episodes' frames, seeing its own past actions and body
+//!   velocities and the expert's future reference centred in its own frame, and the same loss is
+//!   taken against the expert's action a*_t of the frame ([`crate::stage1_twin`]).
+//!
+//! With `--holdout-every N` every N-th episode is held out (validation reconstruction on its
+//! samples, and closed-loop imitation: the encoder + decoder driving the twin with DR on its
+//! reference). The Stage II OOD metric checks, as the thesis does, that no dataset aggregation
+//! is needed.
 use std::path::PathBuf;
 
 use clap::Parser;
@@ -25,6 +34,16 @@ use rand_pcg::Pcg64;
 use crate::controller::{ood_threshold, Controller, Variant};
 use crate::dataset::{self, INPUT_DIM, PAST_ACTIONS};
 use crate::nn::{clip_grad_norm, Act, Adam, Net, Tape};
+
+/// How Stage I sees the demonstrations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stage1Mode {
+    /// Behaviour cloning on the recorded samples.
+    Bc,
+    /// The controller drives the twin with DR along the expert episodes (thesis §2.2).
+    Twin,
+}
 
 /// `phantom train stage1`: train an LPC or VQ-LPC controller on demonstration bags.
 #[derive(Debug, Clone, Parser)]
@@ -81,6 +100,39 @@ pub struct Stage1Args {
     /// Expert actions kept as the OOD support.
     #[arg(long, default_value_t = 4000)]
     pub support_size: usize,
+    /// Behaviour cloning on the samples, or rollouts in the twin.
+    #[arg(long, value_enum, default_value_t = Stage1Mode::Bc)]
+    pub mode: Stage1Mode,
+    /// Hold out every N-th episode (episodes N−1, 2N−1, …) instead of a random `val_fraction`
+    /// of samples; enables the closed-loop imitation check. 0 = off.
+    #[arg(long, default_value_t = 0)]
+    pub holdout_every: usize,
+    /// Twin mode: parallel agents.
+    #[arg(long, default_value_t = 64)]
+    pub num_envs: usize,
+    /// Twin mode: control frames to train on (default: epochs × training samples, the BC
+    /// budget).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Spawn offset from the expert's pose at its first non-zero action, uniform in ±this
+    /// along and across its heading, m.
+    #[arg(long, default_value_t = 0.05)]
+    pub spawn_offset_m: f64,
+    /// Spawn heading offset, uniform in ±this, rad.
+    #[arg(long, default_value_t = 0.05)]
+    pub spawn_heading_rad: f64,
+    /// Twin mode: an agent farther than this from the expert's path starts a new episode
+    /// (the loss' a*_t is the expert's nominal action, not a correction, so states beyond
+    /// this teach nothing). The thesis has no such reset; 0 = none.
+    #[arg(long, default_value_t = 0.5)]
+    pub reset_drift_m: f64,
+    /// Closed-loop check: DR draws per held-out episode (0 = skip).
+    #[arg(long, default_value_t = 8)]
+    pub closed_loop_repeats: usize,
+    /// Closed-loop check: an episode fails once the agent is farther than this from the
+    /// expert's path, m.
+    #[arg(long, default_value_t = 0.5)]
+    pub drift_limit_m: f64,
 }
 
 /// Final metrics of a Stage I run.
@@ -111,14 +163,203 @@ pub struct Stage1Report {
     /// collapsed a dimension onto the prior, so the decoder ignores it; the scale Stage II's
     /// initial log-std is chosen against).
     pub posterior_sigma_mean: Vec<f64>,
+    /// Mode.
+    pub mode: Stage1Mode,
+    /// Closed-loop imitation on the held-out episodes (with `--holdout-every`).
+    pub closed_loop: Option<crate::stage1_twin::ClosedLoop>,
     /// Wall time, s.
     pub wall_s: f64,
 }
 
-struct Model {
-    enc: Net,
-    dec: Net,
-    codebook: Vec<f32>,
+/// The networks being trained: encoder, decoder and (VQ-LPC) codebook.
+pub(crate) struct Model {
+    pub(crate) enc: Net,
+    pub(crate) dec: Net,
+    pub(crate) codebook: Vec<f32>,
+}
+
+/// Encoder-input normalisation and action scale, fixed from the dataset before training.
+#[derive(Debug, Clone)]
+pub(crate) struct Scaling {
+    /// Per-input mean and std of the encoder inputs (the expert's samples).
+    pub(crate) mean: Vec<f32>,
+    pub(crate) std: Vec<f32>,
+    /// (s_v, s_ω): raw action = physical / scale.
+    pub(crate) action: [f32; 2],
+}
+
+impl Scaling {
+    /// Normalised encoder input of a physical one.
+    pub(crate) fn input(&self, x: &[f32]) -> Vec<f32> {
+        x.iter()
+            .enumerate()
+            .map(|(j, v)| (v - self.mean[j]) / self.std[j])
+            .collect()
+    }
+}
+
+/// The optimiser state and the gradients being accumulated.
+pub(crate) struct Trainer {
+    opt_enc: Adam,
+    opt_dec: Adam,
+    opt_cb: Adam,
+    pub(crate) g_enc: Vec<f32>,
+    pub(crate) g_dec: Vec<f32>,
+    pub(crate) g_cb: Vec<f32>,
+    /// Codewords chosen since the last dead-code restart.
+    pub(crate) used: Vec<bool>,
+    /// Σ reconstruction and Σ latent loss since the last read (divided by `denom` per row).
+    pub(crate) sum_recon: f64,
+    pub(crate) sum_latent: f64,
+}
+
+impl Trainer {
+    pub(crate) fn new(m: &Model, args: &Stage1Args) -> Self {
+        Self {
+            opt_enc: Adam::new(m.enc.params.len(), args.lr),
+            opt_dec: Adam::new(m.dec.params.len(), args.lr),
+            opt_cb: Adam::new(m.codebook.len(), args.lr),
+            g_enc: vec![0.0; m.enc.params.len()],
+            g_dec: vec![0.0; m.dec.params.len()],
+            g_cb: vec![0.0; m.codebook.len()],
+            used: vec![false; args.codebook_size],
+            sum_recon: 0.0,
+            sum_latent: 0.0,
+        }
+    }
+
+    /// Loss (1) or (2) on `b` rows: normalised encoder inputs `x` (the proprioceptive part
+    /// noised here), raw targets `y`, raw previous actions `ap`. Adds the gradients of
+    /// Σ_rows loss / `denom` to the accumulators and returns the raw actions the decoder gave.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn accumulate(
+        &mut self,
+        m: &Model,
+        args: &Stage1Args,
+        mut x: Vec<f32>,
+        y: &[f32],
+        ap: &[f32],
+        b: usize,
+        denom: f32,
+        rng: &mut Pcg64,
+    ) -> Vec<f32> {
+        let (d, vq) = (args.latent_dim, args.variant == Variant::VqLpc);
+        let enc_out = if vq { d } else { 2 * d };
+        let dec_in = d + if args.conditioned { 2 } else { 0 };
+        // DR on the proprioceptive part (past actions and body velocities).
+        for r in 0..b {
+            for j in 0..2 * PAST_ACTIONS + 2 {
+                let e: f32 = rng.sample(StandardNormal);
+                x[r * INPUT_DIM + j] += args.state_noise * e;
+            }
+        }
+        let (mut te, mut td) = (Tape::default(), Tape::default());
+        let e_out = m.enc.forward(&x, b, &mut te);
+        let bf = denom;
+        // Latent z and what the latent loss contributes to dL/d(encoder output).
+        let mut z = vec![0.0f32; b * d];
+        let mut d_enc = vec![0.0f32; b * enc_out];
+        let mut eps_store = vec![0.0f32; b * d];
+        for r in 0..b {
+            let o = &e_out[r * enc_out..(r + 1) * enc_out];
+            if vq {
+                let k = nearest(&m.codebook, d, o);
+                self.used[k] = true;
+                let e = &m.codebook[k * d..(k + 1) * d];
+                for j in 0..d {
+                    z[r * d + j] = e[j];
+                    let diff = o[j] - e[j];
+                    self.sum_latent +=
+                        f64::from((1.0 + args.beta_c) * diff * diff) / f64::from(denom);
+                    // codebook term ‖sg[z_e] − e‖² → e; commitment β_c ‖z_e − sg[e]‖² → z_e.
+                    self.g_cb[k * d + j] += -2.0 * diff / bf;
+                    d_enc[r * enc_out + j] += 2.0 * args.beta_c * diff / bf;
+                }
+            } else {
+                for j in 0..d {
+                    let (mu, lv) = (o[j], o[d + j].clamp(-10.0, 4.0));
+                    let eps: f32 = rng.sample(StandardNormal);
+                    eps_store[r * d + j] = eps;
+                    z[r * d + j] = mu + (0.5 * lv).exp() * eps;
+                    self.sum_latent +=
+                        f64::from(-0.5 * (1.0 + lv - mu * mu - lv.exp())) / f64::from(denom);
+                    d_enc[r * enc_out + j] += args.beta * mu / bf;
+                    d_enc[r * enc_out + d + j] += args.beta * 0.5 * (lv.exp() - 1.0) / bf;
+                }
+            }
+        }
+        let dec_x = decoder_input(&z, ap, b, d, args.conditioned);
+        let a = m.dec.forward(&dec_x, b, &mut td);
+        let mut da = vec![0.0f32; b * 2];
+        for k in 0..b * 2 {
+            let diff = a[k] - y[k];
+            self.sum_recon += f64::from(diff * diff) / f64::from(denom);
+            da[k] = 2.0 * diff / bf;
+        }
+        let dz_in = m.dec.backward(&td, &da, &mut self.g_dec);
+        for r in 0..b {
+            for j in 0..d {
+                let g = dz_in[r * dec_in + j];
+                if vq {
+                    d_enc[r * enc_out + j] += g; // straight-through
+                } else {
+                    let lv = e_out[r * enc_out + d + j].clamp(-10.0, 4.0);
+                    d_enc[r * enc_out + j] += g;
+                    d_enc[r * enc_out + d + j] += g * eps_store[r * d + j] * 0.5 * (0.5 * lv).exp();
+                }
+            }
+        }
+        m.enc.backward(&te, &d_enc, &mut self.g_enc);
+        a
+    }
+
+    /// One Adam step on the accumulated gradients (each first scaled by `scale`), then clears
+    /// them.
+    pub(crate) fn step(&mut self, m: &mut Model, args: &Stage1Args, scale: f32) {
+        if scale != 1.0 {
+            for g in [&mut self.g_enc, &mut self.g_dec, &mut self.g_cb] {
+                g.iter_mut().for_each(|v| *v *= scale);
+            }
+        }
+        clip_grad_norm(
+            &mut [&mut self.g_enc, &mut self.g_dec, &mut self.g_cb],
+            args.max_grad_norm,
+        );
+        self.opt_enc.step(&mut m.enc.params, &self.g_enc, 1e-8);
+        self.opt_dec.step(&mut m.dec.params, &self.g_dec, 1e-8);
+        if args.variant == Variant::VqLpc {
+            self.opt_cb.step(&mut m.codebook, &self.g_cb, 1e-8);
+        }
+        for g in [&mut self.g_enc, &mut self.g_dec, &mut self.g_cb] {
+            g.iter_mut().for_each(|v| *v = 0.0);
+        }
+    }
+
+    /// Dead-code restart: codewords nobody chose since the last call are re-seeded at the
+    /// encoder outputs of random training samples.
+    pub(crate) fn restart_dead_codes(
+        &mut self,
+        m: &mut Model,
+        args: &Stage1Args,
+        inputs: &[f32],
+        train: &[usize],
+        rng: &mut Pcg64,
+    ) {
+        if args.variant != Variant::VqLpc {
+            return;
+        }
+        let d = args.latent_dim;
+        for (k, u) in self.used.iter().enumerate() {
+            if !u {
+                let r = train[rng.random_range(0..train.len())];
+                let o = m
+                    .enc
+                    .predict(&inputs[r * INPUT_DIM..(r + 1) * INPUT_DIM], 1);
+                m.codebook[k * d..(k + 1) * d].copy_from_slice(&o);
+            }
+        }
+        self.used.iter_mut().for_each(|u| *u = false);
+    }
 }
 
 /// Runs Stage I.
@@ -127,6 +368,16 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
     println!("stage1 args: {args:?}");
     std::fs::create_dir_all(&args.out)?;
     let ds = dataset::load(&args.bags)?;
+    run_on(args, &ds, t0)
+}
+
+/// Runs Stage I on a loaded dataset (`t0`: the run's start, for the wall time).
+pub fn run_on(
+    args: &Stage1Args,
+    ds: &dataset::Dataset,
+    t0: std::time::Instant,
+) -> anyhow::Result<Stage1Report> {
+    std::fs::create_dir_all(&args.out)?;
     anyhow::ensure!(ds.len() > 10, "only {} samples in the bags", ds.len());
     let n = ds.len();
     // Action scale: the experts' largest |v| and |ω|, rounded up to 0.1.
@@ -148,17 +399,15 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
             .enumerate()
             .for_each(|(j, v)| std[j] += (f64::from(*v) - mean[j]).powi(2) / n as f64);
     }
-    let std: Vec<f32> = std.iter().map(|v| (v.sqrt() as f32).max(1e-3)).collect();
-    let mean: Vec<f32> = mean.iter().map(|v| *v as f32).collect();
+    let scaling = Scaling {
+        std: std.iter().map(|v| (v.sqrt() as f32).max(1e-3)).collect(),
+        mean: mean.iter().map(|v| *v as f32).collect(),
+        action: scale,
+    };
     let inputs: Vec<f32> = ds
         .inputs
         .chunks_exact(INPUT_DIM)
-        .flat_map(|x| {
-            x.iter()
-                .enumerate()
-                .map(|(j, v)| (v - mean[j]) / std[j])
-                .collect::<Vec<_>>()
-        })
+        .flat_map(|x| scaling.input(x))
         .collect();
     let raw = |v: &[f32]| -> Vec<f32> {
         v.chunks_exact(2)
@@ -171,9 +420,19 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
     let mut rng = Pcg64::seed_from_u64(args.seed);
     let mut order: Vec<usize> = (0..n).collect();
     shuffle(&mut order, &mut rng);
-    let n_val = ((n as f64) * args.val_fraction) as usize;
-    let (val, train) = order.split_at(n_val);
-    let (val, mut train) = (val.to_vec(), train.to_vec());
+    let held_out =
+        |e: usize| args.holdout_every > 0 && e % args.holdout_every == args.holdout_every - 1;
+    let (val, mut train): (Vec<usize>, Vec<usize>) = if args.holdout_every > 0 {
+        order.iter().partition(|&&i| held_out(ds.sample_episode[i]))
+    } else {
+        let n_val = ((n as f64) * args.val_fraction) as usize;
+        let (val, train) = order.split_at(n_val);
+        (val.to_vec(), train.to_vec())
+    };
+    anyhow::ensure!(
+        !train.is_empty(),
+        "no training samples left after the hold-out"
+    );
 
     let (d, h) = (args.latent_dim, args.hidden);
     let vq = args.variant == Variant::VqLpc;
@@ -192,138 +451,92 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
         let x = gather(&inputs, INPUT_DIM, &rows);
         m.codebook = m.enc.predict(&x, rows.len());
     }
-    let mut opt_enc = Adam::new(m.enc.params.len(), args.lr);
-    let mut opt_dec = Adam::new(m.dec.params.len(), args.lr);
-    let mut opt_cb = Adam::new(m.codebook.len(), args.lr);
+    let mut tr = Trainer::new(&m, args);
     println!(
-        "stage1: {n} samples from {} episodes, action scale {scale:?}, {} train / {} val",
+        "stage1 ({:?}): {n} samples from {} episodes, action scale {scale:?}, {} train / {} val",
+        args.mode,
         ds.episodes,
         train.len(),
         val.len()
     );
     let mut metrics = std::fs::File::create(args.out.join("metrics.jsonl"))?;
     let steps_per_epoch = train.len().div_ceil(args.batch_size);
-    let pb = ProgressBar::new((args.epochs * steps_per_epoch) as u64);
-    pb.set_style(ProgressStyle::with_template(
-        "stage1 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
-    )?);
     let mut last_val = (0.0, [0.0; 2], 0);
-    for epoch in 0..args.epochs {
-        shuffle(&mut train, &mut rng);
-        let (mut sum_recon, mut sum_latent, mut used) =
-            (0.0f64, 0.0f64, vec![false; args.codebook_size]);
-        for rows in train.chunks(args.batch_size) {
-            let b = rows.len();
-            let mut x = gather(&inputs, INPUT_DIM, rows);
-            // DR on the proprioceptive part (past actions and body velocities).
-            for r in 0..b {
-                for j in 0..2 * PAST_ACTIONS + 2 {
-                    let e: f32 = rng.sample(StandardNormal);
-                    x[r * INPUT_DIM + j] += args.state_noise * e;
+    match args.mode {
+        Stage1Mode::Bc => {
+            let pb = ProgressBar::new((args.epochs * steps_per_epoch) as u64);
+            pb.set_style(ProgressStyle::with_template(
+                "stage1 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
+            )?);
+            for epoch in 0..args.epochs {
+                shuffle(&mut train, &mut rng);
+                (tr.sum_recon, tr.sum_latent) = (0.0, 0.0);
+                for rows in train.chunks(args.batch_size) {
+                    let b = rows.len();
+                    let x = gather(&inputs, INPUT_DIM, rows);
+                    let y = gather(&targets, 2, rows);
+                    let ap = gather(&prevs, 2, rows);
+                    tr.accumulate(&m, args, x, &y, &ap, b, b as f32, &mut rng);
+                    tr.step(&mut m, args, 1.0);
+                    pb.inc(1);
                 }
+                tr.restart_dead_codes(&mut m, args, &inputs, &train, &mut rng);
+                last_val = validate(&m, args, &inputs, &targets, &prevs, &val, scale);
+                let line = serde_json::json!({
+                    "epoch": epoch,
+                    "losses/recon": tr.sum_recon / steps_per_epoch as f64,
+                    "losses/latent": tr.sum_latent / steps_per_epoch as f64,
+                    "losses/val_recon": last_val.0,
+                    "charts/val_rmse_v": last_val.1[0],
+                    "charts/val_rmse_omega": last_val.1[1],
+                    "charts/codes_used": last_val.2,
+                });
+                use std::io::Write;
+                writeln!(metrics, "{line}")?;
+                pb.set_message(format!(
+                    "recon {:.4} val {:.4}",
+                    tr.sum_recon / steps_per_epoch as f64,
+                    last_val.0
+                ));
             }
-            let y = gather(&targets, 2, rows);
-            let ap = gather(&prevs, 2, rows);
-            let (mut te, mut td) = (Tape::default(), Tape::default());
-            let e_out = m.enc.forward(&x, b, &mut te);
-            let mut g_enc = vec![0.0; m.enc.params.len()];
-            let mut g_dec = vec![0.0; m.dec.params.len()];
-            let mut g_cb = vec![0.0; m.codebook.len()];
-            let bf = b as f32;
-            // Latent z and what the latent loss contributes to dL/d(encoder output).
-            let mut z = vec![0.0f32; b * d];
-            let mut d_enc = vec![0.0f32; b * enc_out];
-            let mut eps_store = vec![0.0f32; b * d];
-            let mut codes = vec![0usize; b];
-            for r in 0..b {
-                let o = &e_out[r * enc_out..(r + 1) * enc_out];
-                if vq {
-                    let k = nearest(&m.codebook, d, o);
-                    codes[r] = k;
-                    used[k] = true;
-                    let e = &m.codebook[k * d..(k + 1) * d];
-                    for j in 0..d {
-                        z[r * d + j] = e[j];
-                        let diff = o[j] - e[j];
-                        sum_latent += f64::from((1.0 + args.beta_c) * diff * diff) / b as f64;
-                        // codebook term ‖sg[z_e] − e‖² → e; commitment β_c ‖z_e − sg[e]‖² → z_e.
-                        g_cb[k * d + j] += -2.0 * diff / bf;
-                        d_enc[r * enc_out + j] += 2.0 * args.beta_c * diff / bf;
-                    }
-                } else {
-                    for j in 0..d {
-                        let (mu, lv) = (o[j], o[d + j].clamp(-10.0, 4.0));
-                        let eps: f32 = rng.sample(StandardNormal);
-                        eps_store[r * d + j] = eps;
-                        z[r * d + j] = mu + (0.5 * lv).exp() * eps;
-                        sum_latent += f64::from(-0.5 * (1.0 + lv - mu * mu - lv.exp())) / b as f64;
-                        d_enc[r * enc_out + j] += args.beta * mu / bf;
-                        d_enc[r * enc_out + d + j] += args.beta * 0.5 * (lv.exp() - 1.0) / bf;
-                    }
-                }
-            }
-            let dec_x = decoder_input(&z, &ap, b, d, args.conditioned);
-            let a = m.dec.forward(&dec_x, b, &mut td);
-            let mut da = vec![0.0f32; b * 2];
-            for k in 0..b * 2 {
-                let diff = a[k] - y[k];
-                sum_recon += f64::from(diff * diff) / b as f64;
-                da[k] = 2.0 * diff / bf;
-            }
-            let dz_in = m.dec.backward(&td, &da, &mut g_dec);
-            for r in 0..b {
-                for j in 0..d {
-                    let g = dz_in[r * dec_in + j];
-                    if vq {
-                        d_enc[r * enc_out + j] += g; // straight-through
-                    } else {
-                        let lv = e_out[r * enc_out + d + j].clamp(-10.0, 4.0);
-                        d_enc[r * enc_out + j] += g;
-                        d_enc[r * enc_out + d + j] +=
-                            g * eps_store[r * d + j] * 0.5 * (0.5 * lv).exp();
-                    }
-                }
-            }
-            m.enc.backward(&te, &d_enc, &mut g_enc);
-            clip_grad_norm(&mut [&mut g_enc, &mut g_dec, &mut g_cb], args.max_grad_norm);
-            opt_enc.step(&mut m.enc.params, &g_enc, 1e-8);
-            opt_dec.step(&mut m.dec.params, &g_dec, 1e-8);
-            if vq {
-                opt_cb.step(&mut m.codebook, &g_cb, 1e-8);
-            }
-            pb.inc(1);
+            pb.finish();
         }
-        if vq {
-            // Dead-code restart at random encoder outputs.
-            for (k, u) in used.iter().enumerate() {
-                if !u {
-                    let r = train[rng.random_range(0..train.len())];
-                    let o = m
-                        .enc
-                        .predict(&inputs[r * INPUT_DIM..(r + 1) * INPUT_DIM], 1);
-                    m.codebook[k * d..(k + 1) * d].copy_from_slice(&o);
-                }
-            }
+        Stage1Mode::Twin => {
+            let episodes: Vec<usize> = (0..ds.expert_episodes.len())
+                .filter(|e| !held_out(*e))
+                .collect();
+            let data = crate::stage1_twin::TrainData {
+                inputs: &inputs,
+                targets: &targets,
+                prevs: &prevs,
+                train: &train,
+                val: &val,
+            };
+            last_val = crate::stage1_twin::train(
+                &mut m,
+                &mut tr,
+                args,
+                &ds.expert_episodes,
+                &episodes,
+                &scaling,
+                &data,
+                &mut metrics,
+                &mut rng,
+            )?;
         }
-        last_val = validate(&m, args, &inputs, &targets, &prevs, &val, scale);
-        let line = serde_json::json!({
-            "epoch": epoch,
-            "losses/recon": sum_recon / steps_per_epoch as f64,
-            "losses/latent": sum_latent / steps_per_epoch as f64,
-            "losses/val_recon": last_val.0,
-            "charts/val_rmse_v": last_val.1[0],
-            "charts/val_rmse_omega": last_val.1[1],
-            "charts/codes_used": last_val.2,
-        });
-        use std::io::Write;
-        writeln!(metrics, "{line}")?;
-        pb.set_message(format!(
-            "recon {:.4} val {:.4}",
-            sum_recon / steps_per_epoch as f64,
-            last_val.0
-        ));
     }
-    pb.finish();
+
+    let closed_loop = if args.holdout_every > 0 && args.closed_loop_repeats > 0 {
+        let episodes: Vec<usize> = (0..ds.expert_episodes.len())
+            .filter(|e| held_out(*e))
+            .collect();
+        let r =
+            crate::stage1_twin::closed_loop(&m, args, &ds.expert_episodes, &episodes, &scaling)?;
+        println!("stage1 closed loop: {}", serde_json::to_string(&r)?);
+        Some(r)
+    } else {
+        None
+    };
 
     // The OOD support: a seeded subsample of the expert actions.
     let mut idx: Vec<usize> = (0..n).collect();
@@ -348,7 +561,7 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
     std::fs::write(
         args.out.join("checkpoint.json"),
         serde_json::to_string(
-            &serde_json::json!({"encoder": m.enc, "decoder": m.dec, "codebook": m.codebook, "input_mean": mean, "input_std": std}),
+            &serde_json::json!({"encoder": m.enc, "decoder": m.dec, "codebook": m.codebook, "input_mean": scaling.mean, "input_std": scaling.std}),
         )?,
     )?;
     crate::export::write_decoder(&controller, &args.out.join("decoder.onnx"))?;
@@ -362,6 +575,8 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
         prior_ood_rate: coverage.1,
         posterior_mean_abs_p99: coverage.2,
         posterior_sigma_mean: coverage.3,
+        mode: args.mode,
+        closed_loop,
         wall_s: t0.elapsed().as_secs_f64(),
     };
     std::fs::write(
@@ -372,7 +587,7 @@ pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
     Ok(report)
 }
 
-fn validate(
+pub(crate) fn validate(
     m: &Model,
     args: &Stage1Args,
     inputs: &[f32],
@@ -476,7 +691,13 @@ fn latent_coverage(
     )
 }
 
-fn decoder_input(z: &[f32], a_prev: &[f32], b: usize, d: usize, conditioned: bool) -> Vec<f32> {
+pub(crate) fn decoder_input(
+    z: &[f32],
+    a_prev: &[f32],
+    b: usize,
+    d: usize,
+    conditioned: bool,
+) -> Vec<f32> {
     if !conditioned {
         return z.to_vec();
     }
@@ -503,7 +724,7 @@ pub fn nearest(codebook: &[f32], d: usize, x: &[f32]) -> usize {
     best.0
 }
 
-fn gather(data: &[f32], width: usize, rows: &[usize]) -> Vec<f32> {
+pub(crate) fn gather(data: &[f32], width: usize, rows: &[usize]) -> Vec<f32> {
     rows.iter()
         .flat_map(|&r| data[r * width..(r + 1) * width].iter().copied())
         .collect()
