@@ -429,6 +429,8 @@ pub struct ClosedLoop {
     pub rms_path_m: f64,
     /// Mean over runs of the largest distance to the path, m.
     pub mean_max_path_m: f64,
+    /// Mean over runs of the share of the episode's frames driven before the end or a failure.
+    pub mean_progress: f64,
     /// Per expert kind (`nmpc`, `row_change`): runs, completed, RMS path distance.
     pub by_expert: BTreeMap<String, (usize, usize, f64)>,
 }
@@ -502,12 +504,19 @@ pub(crate) fn closed_loop(
         }
         ro.step()?;
     }
-    let (mut sq, mut frames, mut max_sum) = (0.0, 0usize, 0.0);
+    let (mut sq, mut frames, mut max_sum, mut progress) = (0.0, 0usize, 0.0, 0.0);
     let mut by_expert: BTreeMap<String, (usize, usize, f64, usize)> = BTreeMap::new();
     for (i, a) in ro.agents.iter().enumerate() {
         sq += a.sq_sum;
         frames += a.frames;
         max_sum += a.max_dist;
+        let ep = &episodes[runs[i]];
+        let usable = ep.frames.iter().filter(|f| ep.has_future(f.0)).count();
+        progress += if completed[i] {
+            1.0
+        } else {
+            a.frame as f64 / usable.max(1) as f64
+        };
         let kind = episodes[runs[i]]
             .name
             .split('/')
@@ -527,6 +536,7 @@ pub(crate) fn closed_loop(
         completed_share: done as f64 / runs.len() as f64,
         rms_path_m: (sq / frames.max(1) as f64).sqrt(),
         mean_max_path_m: max_sum / runs.len() as f64,
+        mean_progress: progress / runs.len() as f64,
         by_expert: by_expert
             .into_iter()
             .map(|(k, v)| (k, (v.0, v.1, (v.2 / v.3.max(1) as f64).sqrt())))
