@@ -10,7 +10,9 @@
 //! the frame whatever the agent's pose, not a correction, so a start offset is a perturbation
 //! the label never answers; kept within a few times the expert's own closed-loop tracking error
 //! (the NMPC tracks its route to 0.02–0.04 m RMS in the twin) it varies the start without
-//! teaching the encoder to ignore the reference.
+//! teaching the encoder to ignore the reference. Measured (README "Training", seeds 1–3):
+//! ±0.2 m / ±0.2 rad instead drove 62/47/46% of the held-out references vs 52/41/45% — no clear
+//! difference, so the smaller default stays.
 //!
 //! At each of the episode's frames (the expert's command stamps, i.e. its control rate: 5 Hz
 //! NMPC, 10 Hz row change) the encoder sees the agent's own last [`PAST_ACTIONS`] actions, its
@@ -324,15 +326,18 @@ pub(crate) fn train(
     let scale = scaling.action;
     let (mut done, mut in_batch, mut in_epoch, mut epoch) = (0usize, 0usize, 0usize, 0usize);
     let (mut completed, mut drift_resets, mut sq_dist, mut dist_frames) = (0, 0, 0.0f64, 0usize);
-    let mut last_val = validate(
-        m,
-        args,
-        data.inputs,
-        data.targets,
-        data.prevs,
-        data.val,
-        scale,
-    );
+    let val = |m: &Model| {
+        validate(
+            m,
+            args,
+            data.inputs,
+            data.targets,
+            data.prevs,
+            data.val,
+            scale,
+        )
+    };
+    let mut last_val = val(m);
     (tr.sum_recon, tr.sum_latent) = (0.0, 0.0);
     while done < total {
         let due = ro.due();
@@ -376,15 +381,7 @@ pub(crate) fn train(
         }
         if in_epoch >= frames_per_epoch || done >= total {
             tr.restart_dead_codes(m, args, data.inputs, data.train, rng);
-            last_val = validate(
-                m,
-                args,
-                data.inputs,
-                data.targets,
-                data.prevs,
-                data.val,
-                scale,
-            );
+            last_val = val(m);
             let recon = tr.sum_recon / in_epoch.max(1) as f64;
             let line = serde_json::json!({
                 "epoch": epoch,
