@@ -19,7 +19,7 @@ use phantom_bag::{BagWriter, QosProfile, WriterSettings};
 use phantom_core::twin::{Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::{Field, FieldSettings, Footprint, LidarEmulator, LidarSettings, Pose2};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
-use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist, Vector3};
+use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist};
 use phantom_policy::Task;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -161,18 +161,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
                     return Err(anyhow!("policy: {e}"));
                 }
                 cmd = TwinInput::new(cycle.cmd.v_m_s, cycle.cmd.omega_rad_s);
-                let twist = Twist {
-                    linear: Vector3 {
-                        x: cmd.v_m_s,
-                        y: 0.0,
-                        z: 0.0,
-                    },
-                    angular: Vector3 {
-                        x: 0.0,
-                        y: 0.0,
-                        z: cmd.omega_rad_s,
-                    },
-                };
+                let twist = Twist::planar(cmd.v_m_s, cmd.omega_rad_s);
                 w.write("/cmd_vel", &twist, tick_ns, tick_ns)?;
                 let status = serde_json::json!({
                     "t_ns": tick_ns,

@@ -15,7 +15,7 @@ use phantom_bag::{BagWriter, WriterSettings};
 use phantom_core::expert::{NmpcExpert, NmpcExpertParams, NmpcSettings, RobotState};
 use phantom_core::safety::{SafetyFilter, SafetyInput, SafetySettings, VelocityCommand};
 use phantom_core::twin::TwinParams;
-use phantom_msgs::{Imu, Odometry, Path, StringMsg, Twist, Vector3};
+use phantom_msgs::{Imu, Odometry, Path, StringMsg, Twist};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
@@ -249,18 +249,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         let (cmd, _status) = safety.filter(proposed, now);
         cmd_pub.publish(cmd, now)?;
         if let Some(w) = writer.as_mut() {
-            let twist = Twist {
-                linear: Vector3 {
-                    x: cmd.v_m_s,
-                    y: 0.0,
-                    z: 0.0,
-                },
-                angular: Vector3 {
-                    x: 0.0,
-                    y: 0.0,
-                    z: cmd.omega_rad_s,
-                },
-            };
+            let twist = Twist::planar(cmd.v_m_s, cmd.omega_rad_s);
             w.write(topics::CMD_VEL, &twist, now, now)?;
         }
     }

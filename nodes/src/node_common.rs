@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use anyhow::{anyhow, Context as _, Result};
 use phantom_core::safety::VelocityCommand;
-use phantom_msgs::{Header, Time, Twist, TwistStamped, Vector3};
+use phantom_msgs::{Header, Time, Twist, TwistStamped};
 use ros2_client::ros2::LogLevel;
 use ros2_client::Publisher;
 
@@ -41,18 +41,7 @@ impl CmdVelPublisher {
 
     /// Publishes (v, ω) stamped `now_ns`.
     pub fn publish(&self, cmd: VelocityCommand, now_ns: u64) -> Result<()> {
-        let twist = Twist {
-            linear: Vector3 {
-                x: cmd.v_m_s,
-                y: 0.0,
-                z: 0.0,
-            },
-            angular: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: cmd.omega_rad_s,
-            },
-        };
+        let twist = Twist::planar(cmd.v_m_s, cmd.omega_rad_s);
         match self {
             Self::Twist(p) => p
                 .publish(twist)

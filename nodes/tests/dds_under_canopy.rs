@@ -10,8 +10,7 @@
 //! node's commands bit for bit (replay equals live).
 mod common;
 
-use common::{python, repo};
-use std::path::{Path, PathBuf};
+use common::{install, python, repo};
 use std::process::Command;
 
 use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
@@ -37,18 +36,6 @@ fn cloud_from(data: Vec<u8>, stamp_ns: u64) -> PointCloud2 {
         data,
         is_dense: true,
     }
-}
-
-fn install(prefix: &Path) {
-    let exe = PathBuf::from(env!("CARGO_BIN_EXE_under_canopy"));
-    let status = Command::new("bash")
-        .arg(repo().join("deploy/install.sh"))
-        .arg("--from-target")
-        .arg(exe.parent().expect("target dir"))
-        .arg(prefix)
-        .status()
-        .expect("run install.sh");
-    assert!(status.success(), "deploy/install.sh failed");
 }
 
 #[test]

@@ -5,7 +5,7 @@
 //! sensors on both nodes; the systemd unit and the sysctl file say what the robot needs.
 mod common;
 
-use common::{python, repo};
+use common::{install, python, repo};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -15,18 +15,6 @@ use phantom::record_node::RecordParams;
 use phantom::waypoint_node::WaypointNodeParams;
 use phantom::{params, ros_args::RosArgs};
 use serde_json::Value;
-
-fn install(prefix: &Path) {
-    let exe = PathBuf::from(env!("CARGO_BIN_EXE_phantom"));
-    let status = Command::new("bash")
-        .arg(repo().join("deploy/install.sh"))
-        .arg("--from-target")
-        .arg(exe.parent().expect("target dir"))
-        .arg(prefix)
-        .status()
-        .expect("run install.sh");
-    assert!(status.success(), "deploy/install.sh failed");
-}
 
 fn load_params(exec: &str, name: &str, file: &str) {
     let args = RosArgs {

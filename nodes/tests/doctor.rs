@@ -6,25 +6,12 @@
 //! is reported naming the model field.
 mod common;
 
-use common::{python, repo};
-use std::path::{Path, PathBuf};
+use common::{install, python, repo};
 use std::process::Command;
 
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::Variant;
 use serde_json::Value;
-
-fn install(prefix: &Path) {
-    let exe = PathBuf::from(env!("CARGO_BIN_EXE_phantom"));
-    let status = Command::new("bash")
-        .arg(repo().join("deploy/install.sh"))
-        .arg("--from-target")
-        .arg(exe.parent().expect("target dir"))
-        .arg(prefix)
-        .status()
-        .expect("run install.sh");
-    assert!(status.success(), "deploy/install.sh failed");
-}
 
 /// The status column of the row whose check is `check`, and its detail.
 fn status_of<'a>(table: &'a str, check: &str) -> (&'a str, &'a str) {

@@ -116,6 +116,25 @@ pub struct Twist {
     pub angular: Vector3,
 }
 
+impl Twist {
+    /// A ground robot's twist: forward speed `v_m_s` along x, yaw rate `omega_rad_s` about z,
+    /// the rest zero (what `/cmd_vel` carries for a (v, ω)-commanded rover).
+    pub fn planar(v_m_s: f64, omega_rad_s: f64) -> Self {
+        Self {
+            linear: Vector3 {
+                x: v_m_s,
+                y: 0.0,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: omega_rad_s,
+            },
+        }
+    }
+}
+
 /// `geometry_msgs/msg/TwistStamped`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TwistStamped {

@@ -26,7 +26,7 @@ use phantom_bag::{BagError, BagReader, BagWriter, Filter, QosProfile, RawTopic, 
 use phantom_core::safety::{SafetyInput, SafetySettings};
 use phantom_msgs::{
     Float32MultiArray, Header, Imu, OccupancyGrid, Odometry, PointCloud2, RosMessage, StringMsg,
-    Time, Twist, TwistStamped, Vector3,
+    Time, Twist, TwistStamped,
 };
 
 use super::schedule::ScheduleSource;
@@ -442,18 +442,7 @@ pub fn replay(
             age(SafetyInput::Odom),
         ];
         let policy = cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]);
-        let twist = Twist {
-            linear: Vector3 {
-                x: cycle.cmd.v_m_s,
-                y: 0.0,
-                z: 0.0,
-            },
-            angular: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: cycle.cmd.omega_rad_s,
-            },
-        };
+        let twist = Twist::planar(cycle.cmd.v_m_s, cycle.cmd.omega_rad_s);
         if settings.stamped_cmd_vel {
             let header = Header {
                 stamp: Time::from_nanos(t_ns),

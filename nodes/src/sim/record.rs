@@ -2,7 +2,6 @@
 use phantom_bag::{BagError, BagWriter, QosProfile};
 use phantom_msgs::{
     Header, Imu, Odometry, Path, Point, Pose, PoseStamped, Quaternion, StringMsg, Time, Twist,
-    Vector3,
 };
 
 use super::episode::{Episode, EpisodeEnd, ExpertSpec};
@@ -96,18 +95,7 @@ pub fn write_episode(
         if s.new_cmd {
             // The command was issued at the start of this step.
             let t_cmd = t.saturating_sub(20_000_000);
-            let twist = Twist {
-                linear: Vector3 {
-                    x: s.cmd.v_m_s,
-                    y: 0.0,
-                    z: 0.0,
-                },
-                angular: Vector3 {
-                    x: 0.0,
-                    y: 0.0,
-                    z: s.cmd.omega_rad_s,
-                },
-            };
+            let twist = Twist::planar(s.cmd.v_m_s, s.cmd.omega_rad_s);
             w.write(topics::CMD_VEL, &twist, t_cmd, t_cmd)?;
         }
         end = t;

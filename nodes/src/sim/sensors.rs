@@ -26,18 +26,7 @@ pub fn odometry(s: &TwinState, t_ns: u64) -> Odometry {
             covariance: [0.0; 36],
         },
         twist: TwistWithCovariance {
-            twist: Twist {
-                linear: Vector3 {
-                    x: s.v_m_s,
-                    y: 0.0,
-                    z: 0.0,
-                },
-                angular: Vector3 {
-                    x: 0.0,
-                    y: 0.0,
-                    z: s.omega_rad_s,
-                },
-            },
+            twist: Twist::planar(s.v_m_s, s.omega_rad_s),
             covariance: [0.0; 36],
         },
     }

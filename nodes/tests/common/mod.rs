@@ -20,6 +20,20 @@ pub fn python() -> PathBuf {
     path
 }
 
+/// Lays out the ament prefix at `prefix` with deploy/install.sh from this build's binaries
+/// (hard-linked, as `--from-target` does), the way `ros2 run phantom ...` finds them.
+pub fn install(prefix: &Path) {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_phantom"));
+    let status = std::process::Command::new("bash")
+        .arg(repo().join("deploy/install.sh"))
+        .arg("--from-target")
+        .arg(exe.parent().expect("target dir"))
+        .arg(prefix)
+        .status()
+        .expect("run install.sh");
+    assert!(status.success(), "deploy/install.sh failed");
+}
+
 /// `$TMPDIR/phantom-NAME-PID`, emptied on creation and removed when dropped. It must go: an
 /// installed test prefix hard-links the build's binaries, so a leftover one keeps every
 /// replaced binary's blocks on disk (gigabytes per run). A failing test keeps it for
