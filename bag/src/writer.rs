@@ -71,6 +71,19 @@ impl RawTopic {
         }
     }
 
+    /// The topic of a channel read from a bag, schema and metadata included, to copy it
+    /// into another bag unchanged (filter, replay).
+    pub fn copy_of(c: &crate::message::ChannelInfo) -> Self {
+        Self {
+            name: c.topic.clone(),
+            type_name: c.type_name.clone(),
+            schema_encoding: c.schema_encoding.clone(),
+            schema_data: c.schema_data.to_vec(),
+            message_encoding: c.message_encoding.clone(),
+            metadata: c.metadata.clone(),
+        }
+    }
+
     /// The topic a typed writer would add for `T` with these QoS profiles.
     pub fn of<T: RosMessage>(name: &str, qos: &[QosProfile]) -> Result<Self, BagError> {
         Ok(Self::ros2(

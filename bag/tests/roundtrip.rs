@@ -218,16 +218,7 @@ fn filter_copy_keeps_unknown_types_raw_with_their_schema() {
         let m = m.unwrap();
         assert!(!m.is_supported() && m.to_json().unwrap().is_none());
         let c = &m.channel;
-        let id = out
-            .add_raw_topic(RawTopic {
-                name: c.topic.clone(),
-                type_name: c.type_name.clone(),
-                schema_encoding: c.schema_encoding.clone(),
-                schema_data: c.schema_data.to_vec(),
-                message_encoding: c.message_encoding.clone(),
-                metadata: c.metadata.clone(),
-            })
-            .unwrap();
+        let id = out.add_raw_topic(RawTopic::copy_of(c)).unwrap();
         out.write_raw(id, m.data(), m.log_time, m.publish_time)
             .unwrap();
     }

@@ -154,15 +154,7 @@ fn copy_floor(input: &Path, out: &Path) -> f64 {
         let m = m.unwrap();
         let id = *ids.entry(m.channel.id).or_insert_with(|| {
             let c = &m.channel;
-            w.add_raw_topic(RawTopic {
-                name: c.topic.clone(),
-                type_name: c.type_name.clone(),
-                schema_encoding: c.schema_encoding.clone(),
-                schema_data: c.schema_data.to_vec(),
-                message_encoding: c.message_encoding.clone(),
-                metadata: c.metadata.clone(),
-            })
-            .unwrap()
+            w.add_raw_topic(RawTopic::copy_of(c)).unwrap()
         });
         w.write_raw(id, m.data(), m.log_time, m.publish_time)
             .unwrap();

@@ -168,14 +168,7 @@ fn filter(input: &Path, output: &Path, f: Filter, tolerant: bool) -> Result<()> 
             Some(id) => id,
             None => {
                 let c = &m.channel;
-                writer.add_raw_topic(RawTopic {
-                    name: c.topic.clone(),
-                    type_name: c.type_name.clone(),
-                    schema_encoding: c.schema_encoding.clone(),
-                    schema_data: c.schema_data.to_vec(),
-                    message_encoding: c.message_encoding.clone(),
-                    metadata: c.metadata.clone(),
-                })?
+                writer.add_raw_topic(RawTopic::copy_of(c))?
             }
         };
         writer.write_raw(id, m.data(), m.log_time, m.publish_time)?;

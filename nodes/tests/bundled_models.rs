@@ -5,21 +5,10 @@
 //! say so plainly.
 //! No topic is published on the test's `ROS_DOMAIN_ID`, so the topic rows fail; only the
 //! params and models rows are checked.
-use std::process::Command;
+mod common;
 
-/// The status column of the row whose check is `check`, and its detail.
-fn status_of<'a>(table: &'a str, check: &str) -> (&'a str, &'a str) {
-    for line in table.lines() {
-        if let Some(rest) = line.strip_prefix(check) {
-            if rest.starts_with("  ") {
-                let rest = rest.trim_start();
-                let (status, detail) = rest.split_once(' ').unwrap_or((rest, ""));
-                return (status, detail.trim());
-            }
-        }
-    }
-    panic!("no row `{check}` in\n{table}");
-}
+use common::status_of;
+use std::process::Command;
 
 fn doctor(mode: &str, offset: u32) -> String {
     let domain = 20 + (std::process::id() + offset) % 200;

@@ -6,26 +6,12 @@
 //! is reported naming the model field.
 mod common;
 
-use common::{install, python, repo};
+use common::{install, python, repo, status_of};
 use std::process::Command;
 
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::Variant;
 use serde_json::Value;
-
-/// The status column of the row whose check is `check`, and its detail.
-fn status_of<'a>(table: &'a str, check: &str) -> (&'a str, &'a str) {
-    for line in table.lines() {
-        if let Some(rest) = line.strip_prefix(check) {
-            if rest.starts_with("  ") {
-                let rest = rest.trim_start();
-                let (status, detail) = rest.split_once(' ').unwrap_or((rest, ""));
-                return (status, detail.trim());
-            }
-        }
-    }
-    panic!("no row `{check}` in\n{table}");
-}
 
 #[test]
 fn doctor_names_each_fault_of_a_live_robot() {

@@ -553,14 +553,7 @@ pub fn replay(
             Some(&id) => id,
             None => {
                 let c = &m.channel;
-                let id = writer.add_raw_topic(RawTopic {
-                    name: c.topic.clone(),
-                    type_name: c.type_name.clone(),
-                    schema_encoding: c.schema_encoding.clone(),
-                    schema_data: c.schema_data.to_vec(),
-                    message_encoding: c.message_encoding.clone(),
-                    metadata: c.metadata.clone(),
-                })?;
+                let id = writer.add_raw_topic(RawTopic::copy_of(c))?;
                 copied.insert(c.id, id);
                 id
             }

@@ -34,6 +34,21 @@ pub fn install(prefix: &Path) {
     assert!(status.success(), "deploy/install.sh failed");
 }
 
+/// In a `phantom doctor` table: the status column of the row whose check is `check`, and its
+/// detail.
+pub fn status_of<'a>(table: &'a str, check: &str) -> (&'a str, &'a str) {
+    for line in table.lines() {
+        if let Some(rest) = line.strip_prefix(check) {
+            if rest.starts_with("  ") {
+                let rest = rest.trim_start();
+                let (status, detail) = rest.split_once(' ').unwrap_or((rest, ""));
+                return (status, detail.trim());
+            }
+        }
+    }
+    panic!("no row `{check}` in\n{table}");
+}
+
 /// `$TMPDIR/phantom-NAME-PID`, emptied on creation and removed when dropped. It must go: an
 /// installed test prefix hard-links the build's binaries, so a leftover one keeps every
 /// replaced binary's blocks on disk (gigabytes per run). A failing test keeps it for
