@@ -46,16 +46,7 @@ fn drive(params: &NmpcExpertParams, twin_params: &TwinParams, path: &[[f64; 2]])
     let (mut sq, mut n) = (0.0, 0usize);
     for k in 0..((60.0 / dt) as u64) {
         let s = *twin.state();
-        let out = nmpc.step(
-            &RobotState {
-                x_m: s.x_m,
-                y_m: s.y_m,
-                theta_rad: s.theta_rad,
-                v_m_s: s.v_m_s,
-                omega_rad_s: s.omega_rad_s,
-            },
-            k * (dt * 1e9) as u64,
-        );
+        let out = nmpc.step(&RobotState::from(&s), k * (dt * 1e9) as u64);
         if out.status.to_string().contains("goal reached") {
             return ((sq / n as f64).sqrt(), k as f64 * dt);
         }

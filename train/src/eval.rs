@@ -91,6 +91,10 @@ pub struct EvalReport {
     pub ood_rate: f64,
     /// Episodes run.
     pub episodes: usize,
+    /// Episodes ended by a collision / episodes.
+    pub collision_rate: f64,
+    /// Episodes ended by the time limit (or a missed waypoint) / episodes.
+    pub timeout_rate: f64,
 }
 
 fn histogram(xs: impl Iterator<Item = f32>, lo: f32, hi: f32) -> Vec<f64> {
@@ -168,6 +172,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     let d = envs.obs_dim;
     let mut last = vec![[0.0f32; 2]; args.num_envs];
     let (mut eps, mut succ, mut ood, mut cmds) = (0usize, 0usize, 0usize, 0usize);
+    let (mut collisions, mut timeouts) = (0usize, 0usize);
     let mut commanded: Vec<[f32; 2]> = Vec::new();
     // Count only the first `episodes` episodes started (each env's episodes in order).
     let per_env = args.episodes.div_ceil(args.num_envs);
@@ -204,6 +209,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 done_per_env[i] += 1;
                 eps += 1;
                 succ += usize::from(outs[i].success);
+                collisions += usize::from(outs[i].collided);
+                timeouts += usize::from(outs[i].timed_out);
             }
         }
     }
@@ -215,6 +222,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             f64::NAN
         },
         episodes: eps,
+        collision_rate: collisions as f64 / eps.max(1) as f64,
+        timeout_rate: timeouts as f64 / eps.max(1) as f64,
     };
     if let Some(path) = &args.histograms {
         let (vmax, wmax) = support
@@ -236,7 +245,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"success_rate": report.success_rate, "ood_rate": report.ood_rate, "episodes": report.episodes})
+            serde_json::json!({
+                "success_rate": report.success_rate, "ood_rate": report.ood_rate,
+                "episodes": report.episodes, "collision_rate": report.collision_rate,
+                "timeout_rate": report.timeout_rate,
+            })
         );
     } else {
         println!("eval: {report:?}");

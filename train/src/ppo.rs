@@ -136,6 +136,27 @@ pub struct Stage2Args {
     /// maneuver instead of its start (`tasks::Env::spawn_along_path`; eval uses 0).
     #[arg(long, default_value_t = 1.0)]
     pub spawn_along_path: f64,
+    /// Row change: reverse curriculum over the spawn progress (Florensa et al. 2017). Spawns
+    /// start along the last (1 − this) of the maneuver, always along the path; each time an
+    /// iteration's episodes succeed at [`CURRICULUM_PROMOTE_AT`], the earliest spawn moves
+    /// [`CURRICULUM_STEP`] back towards the row, and once it reaches the start the
+    /// `--spawn-along-path` mix (with full maneuvers) takes over. 0 = off.
+    #[arg(long, default_value_t = 0.0)]
+    pub spawn_curriculum: f64,
+}
+
+/// Success rate of one iteration's episodes that moves the reverse curriculum one step back.
+pub const CURRICULUM_PROMOTE_AT: f64 = 0.7;
+/// Progress the curriculum's earliest spawn moves back per promotion.
+pub const CURRICULUM_STEP: f64 = 0.05;
+
+/// The spawn settings of a curriculum stage: (share spawned along the path, earliest progress).
+fn curriculum_spawns(args: &Stage2Args, progress_min: f64) -> (f64, f64) {
+    if progress_min > 0.0 {
+        (1.0, progress_min)
+    } else {
+        (args.spawn_along_path, 0.0)
+    }
 }
 
 /// Default initial log-std over an LPC latent (see [`Stage2Args::init_log_std`]).
@@ -255,11 +276,12 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     let batch = n_env * n_steps;
     let mb = batch / args.num_minibatches;
     let iterations = args.total_timesteps / batch;
+    let mut progress_min = args.spawn_curriculum.clamp(0.0, 0.95);
     let mut envs = VecEnv::new(task, n_env, args.seed, |e| {
         e.w_a = args.w_a;
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
-        e.spawn_along_path = args.spawn_along_path;
+        (e.spawn_along_path, e.spawn_progress_min) = curriculum_spawns(args, progress_min);
     });
     let obs_dim = envs.obs_dim + if conditioned { 2 } else { 0 };
     let out_dim = match &space {
@@ -531,11 +553,20 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         } else {
             f64::NAN
         };
+        if progress_min > 0.0 && sr >= CURRICULUM_PROMOTE_AT {
+            progress_min = (progress_min - CURRICULUM_STEP).max(0.0);
+            if progress_min < 1e-9 {
+                progress_min = 0.0;
+            }
+            for e in &mut envs.envs {
+                (e.spawn_along_path, e.spawn_progress_min) = curriculum_spawns(args, progress_min);
+            }
+        }
         let line = serde_json::json!({
             "iteration": it, "global_step": (it + 1) * batch,
             "charts/success_rate": sr, "charts/episodes": it_eps,
             "charts/reward_per_step": ret_sum / batch as f64,
-            "charts/learning_rate": opt_a.lr,
+            "charts/learning_rate": opt_a.lr, "charts/spawn_progress_min": progress_min,
             "losses/policy_loss": pg_sum / nm, "losses/value_loss": v_sum / nm,
             "losses/entropy": ent_sum / nm, "losses/approx_kl": kl_sum / nm, "losses/clipfrac": cf_sum / nm,
         });

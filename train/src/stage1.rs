@@ -156,6 +156,18 @@ pub struct Stage1Report {
     /// conditioned). What Stage II can reach; high when the posterior does not fill the prior
     /// and the decoder extrapolates there.
     pub prior_ood_rate: f64,
+    /// Share of the validation expert actions that the decoder, driven from the prior, does not
+    /// reach: none of [`PRIOR_REACH_DRAWS`] draws z ~ N(0, I) (LPC) or none of the codewords
+    /// (VQ-LPC) decodes to within the OOD threshold of a*. The converse of `prior_ood_rate`:
+    /// an expert primitive Stage II's exploration cannot find (high for the row-change turn
+    /// when its latents sit in the prior's tail).
+    pub prior_miss_rate: f64,
+    /// `prior_miss_rate` over the turning samples only (|ω*| > [`TURNING_OMEGA_RAD_S`]).
+    pub prior_miss_rate_turning: f64,
+    /// Validation RMSE of ω over the turning samples, rad/s (the posterior, as `val_rmse`).
+    pub val_rmse_omega_turning: f64,
+    /// Turning samples in the validation set.
+    pub val_turning_samples: usize,
     /// LPC: 99th percentile of |μ_j| on validation, per latent dimension (where the posterior
     /// lives).
     pub posterior_mean_abs_p99: Vec<f64>,
@@ -556,7 +568,7 @@ pub fn run_on(
         ood_threshold: ood_threshold(&support, scale),
         expert_actions: support,
     };
-    let coverage = latent_coverage(&m, &controller, args, &inputs, &prevs, &val);
+    let coverage = latent_coverage(&m, &controller, args, &inputs, &targets, &prevs, &val);
     controller.save(&args.out.join("controller.json"))?;
     std::fs::write(
         args.out.join("checkpoint.json"),
@@ -571,10 +583,14 @@ pub fn run_on(
         val_recon: last_val.0,
         val_rmse: last_val.1,
         codes_used: last_val.2,
-        posterior_ood_rate: coverage.0,
-        prior_ood_rate: coverage.1,
-        posterior_mean_abs_p99: coverage.2,
-        posterior_sigma_mean: coverage.3,
+        posterior_ood_rate: coverage.posterior_ood_rate,
+        prior_ood_rate: coverage.prior_ood_rate,
+        prior_miss_rate: coverage.prior_miss_rate,
+        prior_miss_rate_turning: coverage.prior_miss_rate_turning,
+        val_rmse_omega_turning: coverage.val_rmse_omega_turning,
+        val_turning_samples: coverage.val_turning_samples,
+        posterior_mean_abs_p99: coverage.posterior_mean_abs_p99,
+        posterior_sigma_mean: coverage.posterior_sigma_mean,
         mode: args.mode,
         closed_loop,
         wall_s: t0.elapsed().as_secs_f64(),
@@ -630,31 +646,60 @@ pub(crate) fn validate(
     (mse, se.map(f64::sqrt), used.len())
 }
 
-/// (posterior OOD rate, prior OOD rate, per-dimension p99 of |μ| and mean σ) on the validation
-/// rows, see [`Stage1Report`]. Its own RNG stream, so it changes nothing of the training.
+/// Prior draws per validation sample in [`Stage1Report::prior_miss_rate`] (LPC).
+pub const PRIOR_REACH_DRAWS: usize = 256;
+/// |ω| above which an expert sample counts as turning, rad/s (the row-change half circle
+/// commands ≈ 0.7–1.4; the NMPC's routes mostly stay below).
+pub const TURNING_OMEGA_RAD_S: f32 = 0.6;
+
+/// How the latent space covers the expert actions on the validation rows, see
+/// [`Stage1Report`].
+#[derive(Debug, Clone, Default)]
+struct LatentCoverage {
+    posterior_ood_rate: f64,
+    prior_ood_rate: f64,
+    prior_miss_rate: f64,
+    prior_miss_rate_turning: f64,
+    val_rmse_omega_turning: f64,
+    val_turning_samples: usize,
+    posterior_mean_abs_p99: Vec<f64>,
+    posterior_sigma_mean: Vec<f64>,
+}
+
+/// [`LatentCoverage`] on the validation rows. Its own RNG stream, so it changes nothing of
+/// the training.
 fn latent_coverage(
     m: &Model,
     c: &Controller,
     args: &Stage1Args,
     inputs: &[f32],
+    targets: &[f32],
     prevs: &[f32],
     val: &[usize],
-) -> (f64, f64, Vec<f64>, Vec<f64>) {
+) -> LatentCoverage {
     const PRIOR_DRAWS: usize = 4;
     let (d, b) = (args.latent_dim, val.len());
     if b == 0 {
-        return (0.0, 0.0, Vec::new(), Vec::new());
+        return LatentCoverage::default();
     }
     let vq = args.variant == Variant::VqLpc;
     let o = m.enc.predict(&gather(inputs, INPUT_DIM, val), b);
     let eo = o.len() / b;
     let mut rng = Pcg64::seed_from_u64(args.seed ^ 0x00c0_ffee);
+    // A second stream for the reach draws, so `prior_ood_rate` stays what it was.
+    let mut reach_rng = Pcg64::seed_from_u64(args.seed ^ 0x0000_beef);
     let ood = |raw: [f32; 2]| c.is_ood([raw[0] * c.action_scale[0], raw[1] * c.action_scale[1]]);
     let (mut n_post, mut n_prior) = (0usize, 0usize);
+    let (mut n_miss, mut n_miss_turn, mut n_turn, mut se_turn) = (0usize, 0usize, 0usize, 0.0f64);
     let mut abs_mu = vec![Vec::with_capacity(b); if vq { 0 } else { d }];
     let mut sigma = vec![0.0f64; if vq { 0 } else { d }];
+    // Distance of two raw actions in the OOD metric's scaled axes (raw = physical / scale,
+    // which is the metric's scaling).
+    let dist = |p: [f32; 2], q: [f32; 2]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
     for (q, &r) in val.iter().enumerate() {
         let a_prev = [prevs[2 * r], prevs[2 * r + 1]];
+        let target = [targets[2 * r], targets[2 * r + 1]];
+        let turning = (target[1] * c.action_scale[1]).abs() > TURNING_OMEGA_RAD_S;
         let or = &o[q * eo..(q + 1) * eo];
         let post = if vq {
             c.decode_code(nearest(&m.codebook, d, or), a_prev)
@@ -662,6 +707,21 @@ fn latent_coverage(
             c.decode(&or[..d], a_prev)
         };
         n_post += usize::from(ood(post));
+        let reached = if vq {
+            (0..c.codebook_size())
+                .any(|k| dist(c.decode_code(k, a_prev), target) <= c.ood_threshold)
+        } else {
+            (0..PRIOR_REACH_DRAWS).any(|_| {
+                let z: Vec<f32> = (0..d).map(|_| reach_rng.sample(StandardNormal)).collect();
+                dist(c.decode(&z, a_prev), target) <= c.ood_threshold
+            })
+        };
+        n_miss += usize::from(!reached);
+        if turning {
+            n_turn += 1;
+            n_miss_turn += usize::from(!reached);
+            se_turn += f64::from((post[1] - target[1]) * c.action_scale[1]).powi(2);
+        }
         for _ in 0..PRIOR_DRAWS {
             let prior = if vq {
                 c.decode_code(rng.random_range(0..c.codebook_size()), a_prev)
@@ -683,12 +743,16 @@ fn latent_coverage(
             v[((v.len() as f64) * 0.99) as usize]
         })
         .collect();
-    (
-        n_post as f64 / b as f64,
-        n_prior as f64 / (PRIOR_DRAWS * b) as f64,
-        p99,
-        sigma,
-    )
+    LatentCoverage {
+        posterior_ood_rate: n_post as f64 / b as f64,
+        prior_ood_rate: n_prior as f64 / (PRIOR_DRAWS * b) as f64,
+        prior_miss_rate: n_miss as f64 / b as f64,
+        prior_miss_rate_turning: n_miss_turn as f64 / n_turn.max(1) as f64,
+        val_rmse_omega_turning: (se_turn / n_turn.max(1) as f64).sqrt(),
+        val_turning_samples: n_turn,
+        posterior_mean_abs_p99: p99,
+        posterior_sigma_mean: sigma,
+    }
 }
 
 pub(crate) fn decoder_input(

@@ -28,12 +28,14 @@
 //!
 //! Twin DR per episode (as Stage I): wheel-slip efficiencies, a constant external force, and
 //! random yaw-rate impulses.
+use phantom_core::expert::{RowChange, RowChangeSettings};
 use phantom_core::grid::{GridBuilder, GridSettings, Levelling};
 use phantom_core::route::{Pose2 as RoutePose, Route};
 use phantom_core::twin::{EffectName, Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::{
     Field, FieldSettings, Footprint, GoalRegion, LidarEmulator, LidarSettings, Pose2,
 };
+use phantom_core::SettingsError;
 use phantom_policy::{GridGeometry, Task};
 use rand::RngExt;
 use rand_pcg::Pcg64;
@@ -92,6 +94,10 @@ pub struct StepOut {
     pub done: bool,
     /// Episode over and succeeded.
     pub success: bool,
+    /// Episode over by a collision of the footprint (grid tasks).
+    pub collided: bool,
+    /// Episode over by its time limit, or by a waypoint not reached in time.
+    pub timed_out: bool,
 }
 
 /// One robot in one task.
@@ -121,6 +127,10 @@ pub struct Env {
     /// Row change: probability that an episode starts at a uniformly drawn point of the
     /// nominal maneuver instead of its start (0 = always the full maneuver, as `phantom eval`).
     pub spawn_along_path: f64,
+    /// Row change: the earliest progress a spawn along the path may start at (the reverse
+    /// curriculum of `phantom train stage2 --spawn-curriculum` lowers it from near the goal
+    /// to 0 as the policy succeeds).
+    pub spawn_progress_min: f64,
 }
 
 fn randomized_twin(rng: &mut Pcg64) -> Twin {
@@ -167,7 +177,18 @@ impl Env {
             obstacles: 0,
             row_length_m: 6.0,
             spawn_along_path: 0.0,
+            spawn_progress_min: 0.0,
         }
+    }
+
+    /// The twin's state (pose and body velocities): what a privileged expert sees.
+    pub fn twin_state(&self) -> &TwinState {
+        self.twin.state()
+    }
+
+    /// The grid tasks' field of the current episode.
+    pub fn field(&self) -> Option<&Field> {
+        self.field.as_ref()
     }
 
     /// Observation length.
@@ -178,7 +199,8 @@ impl Env {
         }
     }
 
-    fn pose(&self) -> Pose2 {
+    /// The robot's pose in the world.
+    pub fn pose(&self) -> Pose2 {
         let s = self.twin.state();
         Pose2 {
             x_m: s.x_m,
@@ -244,7 +266,7 @@ impl Env {
                 } else {
                     let path = row_change_path(&field, k);
                     let u: f64 = if rng.random_range(0.0..1.0) < self.spawn_along_path {
-                        rng.random_range(0.0..1.0)
+                        rng.random_range(self.spawn_progress_min.clamp(0.0, 0.99)..1.0)
                     } else {
                         0.0
                     };
@@ -348,6 +370,7 @@ impl Env {
                 if self.since_waypoint_s > WAYPOINT_DEADLINE_S {
                     out.reward -= 1.0;
                     out.done = true;
+                    out.timed_out = true;
                 } else if self.t_s >= WAYPOINT_EPISODE_S - 1e-9 {
                     out.done = true;
                     out.success = true;
@@ -360,6 +383,7 @@ impl Env {
                 if collided {
                     out.reward -= 1.0;
                     out.done = true;
+                    out.collided = true;
                 } else if self.goal.contains(pose.x_m, pose.y_m) {
                     out.reward += 1.0;
                     out.done = true;
@@ -367,6 +391,7 @@ impl Env {
                 } else if self.t_s >= self.time_limit_s {
                     out.reward -= 1.0;
                     out.done = true;
+                    out.timed_out = true;
                 }
             }
         }
@@ -453,6 +478,18 @@ impl RowChangePath {
     }
 }
 
+/// The row-change expert set up for this task's maneuver in `field` (the nominal
+/// [`row_change_path`]: its exit leg from the spawn, [`ROW_CHANGE_START_M`] before the row
+/// end, and its entry leg up to the goal).
+pub fn row_change_expert(field: &Field) -> Result<RowChange, SettingsError> {
+    RowChange::new(RowChangeSettings {
+        row_spacing_m: field.settings().row_spacing_m,
+        exit_distance_m: ROW_CHANGE_START_M + ROW_CHANGE_EXIT_M,
+        enter_distance_m: ROW_CHANGE_EXIT_M + ROW_CHANGE_GOAL_INSIDE_M,
+        ..RowChangeSettings::default()
+    })
+}
+
 /// Several environments stepped in order with one RNG stream each.
 #[derive(Debug)]
 pub struct VecEnv {
@@ -506,7 +543,7 @@ impl VecEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use phantom_core::expert::{RobotState, RowChange, RowChangePhase, RowChangeSettings};
+    use phantom_core::expert::{RobotState, RowChangePhase};
     use rand::SeedableRng;
 
     fn row_change_env(seed: u64) -> (Env, Pcg64, Vec<f32>) {
@@ -575,31 +612,10 @@ mod tests {
         let (mut succ, mut collided, n) = (0, 0, 40);
         for seed in 0..n {
             let (mut env, mut rng, mut obs) = row_change_env(100 + seed);
-            let spacing = env
-                .field
-                .as_ref()
-                .expect("grid task")
-                .settings()
-                .row_spacing_m;
-            let mut expert = RowChange::new(RowChangeSettings {
-                row_spacing_m: spacing,
-                exit_distance_m: ROW_CHANGE_START_M + ROW_CHANGE_EXIT_M,
-                enter_distance_m: ROW_CHANGE_EXIT_M + ROW_CHANGE_GOAL_INSIDE_M,
-                ..RowChangeSettings::default()
-            })
-            .expect("valid settings");
+            let mut expert =
+                row_change_expert(env.field.as_ref().expect("grid task")).expect("valid settings");
             for i in 0..(ROW_CHANGE_TIME_LIMIT_S / CONTROL_DT_S) as u64 + 1 {
-                let s = *env.twin.state();
-                let out = expert.step(
-                    &RobotState {
-                        x_m: s.x_m,
-                        y_m: s.y_m,
-                        theta_rad: s.theta_rad,
-                        v_m_s: s.v_m_s,
-                        omega_rad_s: s.omega_rad_s,
-                    },
-                    i * 100_000_000,
-                );
+                let out = expert.step(&RobotState::from(env.twin.state()), i * 100_000_000);
                 let r = env.step(
                     [out.v_m_s as f32, out.omega_rad_s as f32],
                     &mut rng,
@@ -650,6 +666,7 @@ mod tests {
                 }
             };
             assert!(!last.success);
+            assert!(last.timed_out && !last.collided, "{task:?}");
             assert_eq!(last.reward, want, "{task:?}");
         }
     }
@@ -676,5 +693,21 @@ mod tests {
             })
             .count();
         assert!((10..50).contains(&turned), "{turned}");
+    }
+
+    #[test]
+    fn the_curriculum_floor_keeps_spawns_past_it() {
+        // Progress ≥ 0.9 is past the half circle (it ends at u ≈ 0.84 for any spacing): every
+        // spawn faces back along the rows (|Δθ| ≈ π ± 0.15).
+        let mut rng = Pcg64::seed_from_u64(4);
+        let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
+        let mut obs = vec![0.0; env.obs_dim()];
+        (env.spawn_along_path, env.spawn_progress_min) = (1.0, 0.9);
+        for _ in 0..30 {
+            env.reset(&mut rng, &mut obs);
+            let f = env.field.as_ref().expect("grid task");
+            let d = env.twin.state().theta_rad - f.settings().pose.theta_rad;
+            assert!(d.cos() < (std::f64::consts::PI - 0.2).cos(), "Δθ {d}");
+        }
     }
 }

@@ -16,6 +16,19 @@ pub struct TwinState {
     pub omega_rad_s: f64,
 }
 
+impl From<&TwinState> for crate::expert::RobotState {
+    /// What an expert driving the twin sees: its true pose and body velocities.
+    fn from(s: &TwinState) -> Self {
+        Self {
+            x_m: s.x_m,
+            y_m: s.y_m,
+            theta_rad: s.theta_rad,
+            v_m_s: s.v_m_s,
+            omega_rad_s: s.omega_rad_s,
+        }
+    }
+}
+
 /// A command (v, ω) as sent on `/cmd_vel`, or an actuator target after the command stage.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct TwinInput {

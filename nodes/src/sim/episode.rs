@@ -120,13 +120,7 @@ pub fn run(
     let steps = (max_duration_s / dt_s).ceil() as u64;
     let mut samples = Vec::with_capacity(steps as usize);
     let mut cmd = TwinInput::default();
-    let robot = |s: &TwinState| RobotState {
-        x_m: s.x_m,
-        y_m: s.y_m,
-        theta_rad: s.theta_rad,
-        v_m_s: s.v_m_s,
-        omega_rad_s: s.omega_rad_s,
-    };
+    let robot = |s: &TwinState| RobotState::from(s);
     match spec {
         ExpertSpec::Nmpc {
             settings,
