@@ -109,6 +109,10 @@ pub struct Stage2Args {
     /// Entropy coefficient c₂.
     #[arg(long, default_value_t = 0.0)]
     pub ent_coef: f32,
+    /// Stop an iteration's epochs early once their mean approximate KL to the rollout policy
+    /// exceeds this (CleanRL's `--target-kl`). Off by default.
+    #[arg(long)]
+    pub target_kl: Option<f64>,
     /// Value coefficient c₁.
     #[arg(long, default_value_t = 0.5)]
     pub vf_coef: f32,
@@ -138,24 +142,53 @@ pub struct Stage2Args {
     pub spawn_along_path: f64,
     /// Row change: reverse curriculum over the spawn progress (Florensa et al. 2017). Spawns
     /// start along the last (1 − this) of the maneuver, always along the path; each time an
-    /// iteration's episodes succeed at [`CURRICULUM_PROMOTE_AT`], the earliest spawn moves
+    /// iteration's episodes succeed at `--curriculum-promote-at`, the earliest spawn moves
     /// [`CURRICULUM_STEP`] back towards the row, and once it reaches the start the
     /// `--spawn-along-path` mix (with full maneuvers) takes over. 0 = off.
     #[arg(long, default_value_t = 0.0)]
     pub spawn_curriculum: f64,
+    /// Reverse curriculum: spawns start within this much progress past its frontier (1 = up to
+    /// the goal; smaller spends the samples where the policy is still failing).
+    #[arg(long, default_value_t = 1.0)]
+    pub curriculum_window: f64,
+    /// Reverse curriculum: an iteration's success rate that moves the frontier back.
+    #[arg(long, default_value_t = CURRICULUM_PROMOTE_AT)]
+    pub curriculum_promote_at: f64,
 }
 
-/// Success rate of one iteration's episodes that moves the reverse curriculum one step back.
+/// Default success rate of one iteration's episodes that moves the reverse curriculum one
+/// step back.
 pub const CURRICULUM_PROMOTE_AT: f64 = 0.7;
 /// Progress the curriculum's earliest spawn moves back per promotion.
 pub const CURRICULUM_STEP: f64 = 0.05;
 
-/// The spawn settings of a curriculum stage: (share spawned along the path, earliest progress).
-fn curriculum_spawns(args: &Stage2Args, progress_min: f64) -> (f64, f64) {
-    if progress_min > 0.0 {
-        (1.0, progress_min)
+/// The curriculum's earliest spawn after an iteration whose episodes succeeded at
+/// `success_rate` (NaN when none ended): one step back at `promote_at`, 0 once
+/// it gets there.
+fn next_progress_min(progress_min: f64, success_rate: f64, promote_at: f64) -> f64 {
+    if progress_min > 0.0 && success_rate >= promote_at {
+        let next = progress_min - CURRICULUM_STEP;
+        if next < 1e-9 {
+            0.0
+        } else {
+            next
+        }
     } else {
-        (args.spawn_along_path, 0.0)
+        progress_min
+    }
+}
+
+/// Sets a curriculum stage's spawns: along the path from `progress_min` over the window, or
+/// (`progress_min` = 0) the `--spawn-along-path` mix over the whole maneuver.
+fn set_curriculum_spawns(e: &mut crate::tasks::Env, args: &Stage2Args, progress_min: f64) {
+    if progress_min > 0.0 {
+        e.spawn_along_path = 1.0;
+        e.spawn_progress_min = progress_min;
+        e.spawn_progress_max = (progress_min + args.curriculum_window).min(1.0);
+    } else {
+        e.spawn_along_path = args.spawn_along_path;
+        e.spawn_progress_min = 0.0;
+        e.spawn_progress_max = 1.0;
     }
 }
 
@@ -281,7 +314,7 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         e.w_a = args.w_a;
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
-        (e.spawn_along_path, e.spawn_progress_min) = curriculum_spawns(args, progress_min);
+        set_curriculum_spawns(e, args, progress_min);
     });
     let obs_dim = envs.obs_dim + if conditioned { 2 } else { 0 };
     let out_dim = match &space {
@@ -449,6 +482,7 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         let (mut pg_sum, mut v_sum, mut ent_sum, mut kl_sum, mut cf_sum, mut nmb) =
             (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
         for _epoch in 0..args.update_epochs {
+            let (kl_before, nmb_before) = (kl_sum, nmb);
             crate::stage1::shuffle(&mut idx, &mut rng);
             for rows in idx.chunks(mb) {
                 let b = rows.len();
@@ -545,6 +579,10 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
                 opt_s.step(&mut agent.log_std, &d_logstd, 1e-5);
                 nmb += 1;
             }
+            let epoch_kl = (kl_sum - kl_before) / (nmb - nmb_before).max(1) as f64;
+            if args.target_kl.is_some_and(|t| epoch_kl > t) {
+                break;
+            }
         }
         agent.update_norm(&b_obs);
         let nm = nmb.max(1) as f64;
@@ -553,13 +591,11 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         } else {
             f64::NAN
         };
-        if progress_min > 0.0 && sr >= CURRICULUM_PROMOTE_AT {
-            progress_min = (progress_min - CURRICULUM_STEP).max(0.0);
-            if progress_min < 1e-9 {
-                progress_min = 0.0;
-            }
+        let promoted = next_progress_min(progress_min, sr, args.curriculum_promote_at);
+        if promoted != progress_min {
+            progress_min = promoted;
             for e in &mut envs.envs {
-                (e.spawn_along_path, e.spawn_progress_min) = curriculum_spawns(args, progress_min);
+                set_curriculum_spawns(e, args, progress_min);
             }
         }
         let line = serde_json::json!({
@@ -645,4 +681,55 @@ pub fn softmax(x: &[f32]) -> Vec<f32> {
     let e: Vec<f32> = x.iter().map(|v| (v - m).exp()).collect();
     let s: f32 = e.iter().sum();
     e.iter().map(|v| v / s).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_curriculum_moves_back_only_on_success_and_stops_at_the_start() {
+        assert_eq!(next_progress_min(0.8, 0.69, 0.7), 0.8);
+        assert_eq!(next_progress_min(0.8, f64::NAN, 0.7), 0.8);
+        assert!((next_progress_min(0.8, 0.7, 0.7) - 0.75).abs() < 1e-12);
+        // 0.8 − 16 steps of 0.05 lands on 0 exactly, not on −1e-16 or 1e-16.
+        let mut u = 0.8;
+        for _ in 0..16 {
+            u = next_progress_min(u, 1.0, 0.7);
+        }
+        assert_eq!(u, 0.0);
+        assert_eq!(next_progress_min(0.0, 1.0, 0.7), 0.0);
+    }
+
+    #[test]
+    fn curriculum_spawns_cover_the_window_then_the_whole_maneuver() {
+        use clap::Parser;
+        let args = Stage2Args::parse_from([
+            "stage2",
+            "--task",
+            "row-change",
+            "--out",
+            "x",
+            "--direct",
+            "--spawn-along-path",
+            "0.5",
+            "--curriculum-window",
+            "0.3",
+        ]);
+        let mut rng = Pcg64::seed_from_u64(1);
+        let mut e =
+            crate::tasks::Env::new(Task::RowChange, &crate::tasks::training_grid(), &mut rng);
+        set_curriculum_spawns(&mut e, &args, 0.6);
+        assert_eq!((e.spawn_along_path, e.spawn_progress_min), (1.0, 0.6));
+        assert!((e.spawn_progress_max - 0.9).abs() < 1e-12);
+        set_curriculum_spawns(&mut e, &args, 0.0);
+        assert_eq!(
+            (
+                e.spawn_along_path,
+                e.spawn_progress_min,
+                e.spawn_progress_max
+            ),
+            (0.5, 0.0, 1.0)
+        );
+    }
 }

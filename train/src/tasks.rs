@@ -131,6 +131,9 @@ pub struct Env {
     /// curriculum of `phantom train stage2 --spawn-curriculum` lowers it from near the goal
     /// to 0 as the policy succeeds).
     pub spawn_progress_min: f64,
+    /// Row change: the latest progress a spawn along the path may start at (1 = up to the
+    /// neighbour's mouth; the curriculum's window keeps spawns near its frontier).
+    pub spawn_progress_max: f64,
 }
 
 fn randomized_twin(rng: &mut Pcg64) -> Twin {
@@ -178,6 +181,7 @@ impl Env {
             row_length_m: 6.0,
             spawn_along_path: 0.0,
             spawn_progress_min: 0.0,
+            spawn_progress_max: 1.0,
         }
     }
 
@@ -266,7 +270,8 @@ impl Env {
                 } else {
                     let path = row_change_path(&field, k);
                     let u: f64 = if rng.random_range(0.0..1.0) < self.spawn_along_path {
-                        rng.random_range(self.spawn_progress_min.clamp(0.0, 0.99)..1.0)
+                        let lo = self.spawn_progress_min.clamp(0.0, 0.99);
+                        rng.random_range(lo..self.spawn_progress_max.clamp(lo + 0.01, 1.0))
                     } else {
                         0.0
                     };
@@ -703,6 +708,7 @@ mod tests {
         let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
         let mut obs = vec![0.0; env.obs_dim()];
         (env.spawn_along_path, env.spawn_progress_min) = (1.0, 0.9);
+        env.spawn_progress_max = 0.95;
         for _ in 0..30 {
             env.reset(&mut rng, &mut obs);
             let f = env.field.as_ref().expect("grid task");

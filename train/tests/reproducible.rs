@@ -59,6 +59,13 @@ fn stage2_once(
         "2",
         "--seed",
         "3",
+        // The row change's curriculum and early stopping, so their draws are pinned too.
+        "--spawn-curriculum",
+        "0.5",
+        "--curriculum-window",
+        "0.3",
+        "--target-kl",
+        "0.01",
     ]);
     let r = ppo::run(&args).expect("stage2");
     let e = eval::run(&EvalArgs::parse_from([
