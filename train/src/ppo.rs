@@ -113,6 +113,11 @@ pub struct Stage2Args {
     /// exceeds this (CleanRL's `--target-kl`). Off by default.
     #[arg(long)]
     pub target_kl: Option<f64>,
+    /// Asymmetric actor-critic (Pinto et al. 2018): the critic also sees privileged state
+    /// (`tasks::Env::critic_extras`: time left, actual (v, ω), the goal in the robot frame).
+    /// The exported policy is the actor alone, so the model contract does not change.
+    #[arg(long, default_value_t = false)]
+    pub asymmetric_critic: bool,
     /// Value coefficient c₁.
     #[arg(long, default_value_t = 0.5)]
     pub vf_coef: f32,
@@ -323,9 +328,29 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     };
     let mut rng = Pcg64::seed_from_u64(args.seed);
     let h = args.hidden;
+    let ext_dim = if args.asymmetric_critic {
+        crate::tasks::CRITIC_EXTRAS
+    } else {
+        0
+    };
+    // The critic's input: the normalised observation rows, then their privileged extras.
+    let critic_input = |x: &[f32], ext: &[f32], n: usize| -> Vec<f32> {
+        if ext_dim == 0 {
+            return x.to_vec();
+        }
+        (0..n)
+            .flat_map(|r| {
+                x[r * obs_dim..(r + 1) * obs_dim]
+                    .iter()
+                    .chain(&ext[r * ext_dim..(r + 1) * ext_dim])
+                    .copied()
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
     let mut agent = Agent {
         actor: Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, &mut rng),
-        critic: Net::new(&[obs_dim, h, h, 1], Act::Tanh, 1.0, &mut rng),
+        critic: Net::new(&[obs_dim + ext_dim, h, h, 1], Act::Tanh, 1.0, &mut rng),
         log_std: match &space {
             Space::Gaussian { dim, controller } => {
                 let default = if controller.is_some() {
@@ -353,6 +378,7 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     let mut b_rew = vec![0.0f32; batch];
     let mut b_done = vec![0.0f32; batch];
     let mut b_val = vec![0.0f32; batch];
+    let mut b_ext = vec![0.0f32; batch * ext_dim];
     let mut last_action = vec![[0.0f32; 2]; n_env]; // physical
     let mut next_done = vec![0.0f32; n_env];
     let (mut episodes, mut successes_recent, mut episodes_recent) = (0usize, 0usize, 0usize);
@@ -386,8 +412,15 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
             }
             let mut x = b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].to_vec();
             normalize(&mut x);
+            if ext_dim > 0 {
+                b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim]
+                    .copy_from_slice(&envs.critic_extras());
+            }
             let head = agent.actor.predict(&x, n_env);
-            let values = agent.critic.predict(&x, n_env);
+            let values = agent.critic.predict(
+                &critic_input(&x, &b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim], n_env),
+                n_env,
+            );
             let mut actions = vec![[0.0f32; 2]; n_env];
             for i in 0..n_env {
                 let hd = &head[i * out_dim..(i + 1) * out_dim];
@@ -454,7 +487,14 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
             }
         }
         normalize(&mut x);
-        let next_value = agent.critic.predict(&x, n_env);
+        let next_ext = if ext_dim > 0 {
+            envs.critic_extras()
+        } else {
+            Vec::new()
+        };
+        let next_value = agent
+            .critic
+            .predict(&critic_input(&x, &next_ext, n_env), n_env);
         let mut adv = vec![0.0f32; batch];
         let mut lastgae = vec![0.0f32; n_env];
         for t in (0..n_steps).rev() {
@@ -493,7 +533,11 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
                     .collect();
                 let (mut ta, mut tc) = (Tape::default(), Tape::default());
                 let head = agent.actor.forward(&x, b, &mut ta);
-                let v = agent.critic.forward(&x, b, &mut tc);
+                let ext: Vec<f32> = rows
+                    .iter()
+                    .flat_map(|&r| b_ext[r * ext_dim..(r + 1) * ext_dim].iter().copied())
+                    .collect();
+                let v = agent.critic.forward(&critic_input(&x, &ext, b), b, &mut tc);
                 let mut a_mb: Vec<f32> = rows.iter().map(|&r| adv[r]).collect();
                 let am = a_mb.iter().sum::<f32>() / bf;
                 let asd = (a_mb.iter().map(|a| (a - am) * (a - am)).sum::<f32>()

@@ -85,6 +85,9 @@ pub fn grid_geometry(g: &GridSettings) -> GridGeometry {
     }
 }
 
+/// Length of [`Env::critic_extras`].
+pub const CRITIC_EXTRAS: usize = 5;
+
 /// Result of one step.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StepOut {
@@ -188,6 +191,28 @@ impl Env {
     /// The twin's state (pose and body velocities): what a privileged expert sees.
     pub fn twin_state(&self) -> &TwinState {
         self.twin.state()
+    }
+
+    /// Privileged state for an asymmetric critic (never the policy's input): the share of
+    /// the episode's time left (of the waypoint's deadline in the waypoint task), the twin's
+    /// actual (v, ω), and the goal's position in the robot frame (grid tasks; 0 for waypoint,
+    /// whose observation already is that).
+    pub fn critic_extras(&self, out: &mut [f32]) {
+        let s = self.twin.state();
+        let left = match self.task {
+            Task::Waypoint => 1.0 - self.since_waypoint_s / WAYPOINT_DEADLINE_S,
+            _ => 1.0 - self.t_s / self.time_limit_s.max(CONTROL_DT_S),
+        };
+        let (sin, cos) = s.theta_rad.sin_cos();
+        let (dx, dy) = (self.goal.x_m - s.x_m, self.goal.y_m - s.y_m);
+        let goal = match self.task {
+            Task::Waypoint => [0.0; 2],
+            _ => [cos * dx + sin * dy, -sin * dx + cos * dy],
+        };
+        let x = [left, s.v_m_s, s.omega_rad_s, goal[0], goal[1]];
+        for (o, v) in out.iter_mut().zip(x) {
+            *o = v as f32;
+        }
     }
 
     /// The grid tasks' field of the current episode.
@@ -530,6 +555,15 @@ impl VecEnv {
         }
     }
 
+    /// [`Env::critic_extras`] of every environment, `[n, CRITIC_EXTRAS]`.
+    pub fn critic_extras(&self) -> Vec<f32> {
+        let mut out = vec![0.0; self.envs.len() * CRITIC_EXTRAS];
+        for (e, o) in self.envs.iter().zip(out.chunks_exact_mut(CRITIC_EXTRAS)) {
+            e.critic_extras(o);
+        }
+        out
+    }
+
     /// Steps every environment with its action (physical units).
     pub fn step(&mut self, actions: &[[f32; 2]]) -> Vec<StepOut> {
         let d = self.obs_dim;
@@ -698,6 +732,21 @@ mod tests {
             })
             .count();
         assert!((10..50).contains(&turned), "{turned}");
+    }
+
+    #[test]
+    fn critic_extras_count_down_the_time_and_see_the_goal_in_the_robot_frame() {
+        let (mut env, mut rng, mut obs) = row_change_env(9);
+        let mut ext = [0.0f32; CRITIC_EXTRAS];
+        env.critic_extras(&mut ext);
+        assert!((ext[0] - 1.0).abs() < 1e-6, "{ext:?}");
+        // At the start the goal (the neighbour corridor on the left, back down the rows) lies
+        // to the robot's left.
+        assert!(ext[4] > 0.3, "{ext:?}");
+        env.step([0.3, 0.0], &mut rng, &mut obs);
+        let mut after = [0.0f32; CRITIC_EXTRAS];
+        env.critic_extras(&mut after);
+        assert!(after[0] < ext[0] && after[1] > 0.0, "{after:?}");
     }
 
     #[test]

@@ -41,7 +41,7 @@ fn stage2_once(
     };
     c.save(&ctrl_dir.join("controller.json")).expect("save");
     let out = root.join(name);
-    let args = Stage2Args::parse_from([
+    let mut argv = vec![
         "stage2",
         "--task",
         task,
@@ -66,7 +66,11 @@ fn stage2_once(
         "0.3",
         "--target-kl",
         "0.01",
-    ]);
+    ];
+    if task == "row-change" {
+        argv.push("--asymmetric-critic");
+    }
+    let args = Stage2Args::parse_from(argv);
     let r = ppo::run(&args).expect("stage2");
     let e = eval::run(&EvalArgs::parse_from([
         "eval",
