@@ -91,6 +91,12 @@ pub struct Stage1Args {
     /// randomization of the state the encoder sees.
     #[arg(long, default_value_t = 0.05)]
     pub state_noise: f32,
+    /// Std of the Gaussian noise on the conditioned decoder's last-action input (raw units):
+    /// makes p(a | z, a_prev) read the level of a from z rather than copy a_prev, so that a
+    /// Stage II policy cannot integrate small codeword steps into actions the experts never
+    /// took. 0 = off (the default, as the bundled models).
+    #[arg(long, default_value_t = 0.0)]
+    pub prev_action_noise: f32,
     /// Share of samples held out for validation.
     #[arg(long, default_value_t = 0.1)]
     pub val_fraction: f64,
@@ -300,6 +306,19 @@ impl Trainer {
                 }
             }
         }
+        let noisy_ap: Vec<f32>;
+        let ap = if args.conditioned && args.prev_action_noise > 0.0 {
+            noisy_ap = ap
+                .iter()
+                .map(|v| {
+                    let e: f32 = rng.sample(StandardNormal);
+                    v + args.prev_action_noise * e
+                })
+                .collect();
+            &noisy_ap[..]
+        } else {
+            ap
+        };
         let dec_x = decoder_input(&z, ap, b, d, args.conditioned);
         let a = m.dec.forward(&dec_x, b, &mut td);
         let mut da = vec![0.0f32; b * 2];
