@@ -61,6 +61,21 @@ impl Controller {
         }
     }
 
+    /// This controller as a conditioned one whose decoder ignores the last action (zero
+    /// weights on it): the same actions, but a Stage II policy on it sees the last command too
+    /// (the contract gives the last action to the policy exactly when the decoder is
+    /// conditioned). Unchanged if already conditioned.
+    pub fn with_policy_last_action(&self) -> Self {
+        if self.conditioned {
+            return self.clone();
+        }
+        Self {
+            conditioned: true,
+            decoder: self.decoder.with_ignored_inputs(2),
+            ..self.clone()
+        }
+    }
+
     /// Raw action for latent `z` (LPC) and previous raw action `a_prev` (conditioned only).
     pub fn decode(&self, z: &[f32], a_prev: [f32; 2]) -> [f32; 2] {
         let mut x = z.to_vec();

@@ -93,6 +93,25 @@ impl Net {
         self.sizes[self.sizes.len() - 1]
     }
 
+    /// The same function of the first `in` inputs, taking `extra` more inputs that it
+    /// ignores (zero weights): widens the first layer.
+    pub fn with_ignored_inputs(&self, extra: usize) -> Self {
+        let (i, o) = (self.sizes[0], self.sizes[1]);
+        let mut params = Vec::with_capacity(self.params.len() + extra * o);
+        for k in 0..o {
+            params.extend_from_slice(&self.params[k * i..(k + 1) * i]);
+            params.extend(std::iter::repeat_n(0.0, extra));
+        }
+        params.extend_from_slice(&self.params[i * o..]);
+        let mut sizes = self.sizes.clone();
+        sizes[0] += extra;
+        Self {
+            sizes,
+            act: self.act,
+            params,
+        }
+    }
+
     fn offsets(&self) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
         let mut off = 0;
         self.sizes.windows(2).map(move |w| {
@@ -271,6 +290,21 @@ pub fn clip_grad_norm(grads: &mut [&mut Vec<f32>], max_norm: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn ignored_inputs_change_nothing() {
+        let mut rng = Pcg64::seed_from_u64(2);
+        let net = Net::new(&[3, 8, 2], Act::Tanh, 1.0, &mut rng);
+        let wide = net.with_ignored_inputs(2);
+        for x in [[0.3f32, -1.0, 2.0], [0.0, 0.5, -0.25]] {
+            let want = net.predict(&x, 1);
+            for extra in [[0.0f32, 0.0], [5.0, -3.0]] {
+                let xw: Vec<f32> = x.iter().chain(&extra).copied().collect();
+                assert_eq!(wide.predict(&xw, 1), want);
+            }
+        }
+    }
+
     use super::*;
     use rand::SeedableRng;
 

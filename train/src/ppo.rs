@@ -118,6 +118,11 @@ pub struct Stage2Args {
     /// The exported policy is the actor alone, so the model contract does not change.
     #[arg(long, default_value_t = false)]
     pub asymmetric_critic: bool,
+    /// Give the policy the last command even when the Stage I decoder is not conditioned: the
+    /// decoder is exported as a conditioned one that ignores it
+    /// ([`Controller::with_policy_last_action`]), so its actions are unchanged.
+    #[arg(long, default_value_t = false)]
+    pub policy_last_action: bool,
     /// Value coefficient c₁.
     #[arg(long, default_value_t = 0.5)]
     pub vf_coef: f32,
@@ -290,7 +295,14 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     std::fs::create_dir_all(&args.out)?;
     let controller = match (&args.controller, args.direct) {
         (_, true) => None,
-        (Some(dir), false) => Some(Controller::load(&dir.join("controller.json"))?),
+        (Some(dir), false) => {
+            let c = Controller::load(&dir.join("controller.json"))?;
+            Some(if args.policy_last_action {
+                c.with_policy_last_action()
+            } else {
+                c
+            })
+        }
         (None, false) => anyhow::bail!("--controller DIR (Stage I output) or --direct"),
     };
     let space = match &controller {
