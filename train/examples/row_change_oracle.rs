@@ -16,9 +16,12 @@ use rand_pcg::Pcg64;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let c = Controller::load(&std::path::Path::new(&args[1]).join("controller.json"))?;
-    let n: u64 = args.get(2).map_or(100, |s| s.parse().unwrap_or(100));
-    let sigma: f32 = args.get(3).map_or(1.0, |s| s.parse().unwrap_or(1.0));
+    let dir = args
+        .get(1)
+        .ok_or_else(|| anyhow::anyhow!("usage: row_change_oracle STAGE1_DIR [EPISODES] [SIGMA]"))?;
+    let c = Controller::load(&std::path::Path::new(dir).join("controller.json"))?;
+    let n: u64 = args.get(2).map_or(Ok(100), |s| s.parse())?;
+    let sigma: f32 = args.get(3).map_or(Ok(1.0), |s| s.parse())?;
     let mut rng = Pcg64::seed_from_u64(7);
     // The decoder's action set (physical units).
     let set: Vec<[f32; 2]> = if c.variant == Variant::VqLpc {

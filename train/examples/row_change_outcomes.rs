@@ -10,8 +10,11 @@ use phantom_train::tasks::VecEnv;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let dir = std::path::PathBuf::from(&args[1]);
-    let episodes: usize = args.get(2).map_or(40, |s| s.parse().unwrap_or(40));
+    let dir = std::path::PathBuf::from(
+        args.get(1)
+            .ok_or_else(|| anyhow::anyhow!("usage: row_change_outcomes MODEL_DIR [EPISODES]"))?,
+    );
+    let episodes: usize = args.get(2).map_or(Ok(40), |s| s.parse())?;
     let mut policy = None;
     for (v, c) in [
         (Variant::Lpc, false),
@@ -29,16 +32,16 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let (mut policy, conditioned) = policy.ok_or_else(|| anyhow::anyhow!("no row-change model"))?;
-    let along: f64 = std::env::var("ALONG")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0.0);
+    // Optional spawn settings from the environment: a malformed value is an error, not 0.
+    let env_f64 = |name: &str| -> anyhow::Result<f64> {
+        std::env::var(name).map_or(Ok(0.0), |s| {
+            s.parse().map_err(|e| anyhow::anyhow!("{name}={s:?}: {e}"))
+        })
+    };
+    let (along, progress_min) = (env_f64("ALONG")?, env_f64("UMIN")?);
     let mut envs = VecEnv::new(Task::RowChange, 1, 1_000_003, |e| {
         e.spawn_along_path = along;
-        e.spawn_progress_min = std::env::var("UMIN")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(0.0);
+        e.spawn_progress_min = progress_min;
     });
     let d = envs.obs_dim;
     let mut last = [0.0f32; 2];
