@@ -8,6 +8,7 @@
 pub mod expert;
 pub mod grid;
 pub mod route;
+pub mod row_change_route;
 pub mod safety;
 pub mod settings_error;
 pub mod sysid;

@@ -51,7 +51,8 @@ fn in_process(fixture: &Fixture) {
     let config = settings.policy_config(Task::UnderCanopy).expect("config");
     let policy = Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)
         .expect("policy");
-    let mut pipeline = GridPolicyPipeline::new(&settings, policy).expect("pipeline");
+    let mut pipeline =
+        GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy).expect("pipeline");
     let (mut memcpy, mut cycle) = (Vec::new(), Vec::new());
     let mut t_ns = 10_000_000_000u64;
     for _ in 0..200 {

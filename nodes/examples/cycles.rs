@@ -66,12 +66,7 @@ fn main() -> anyhow::Result<()> {
                 .chain([file.display().to_string()]),
         )?;
         let p: GridPolicyNodeParams = params::load("under_canopy", &args)?;
-        let settings = GridPolicySettings {
-            grid: p.grid,
-            safety: p.safety,
-            variant: p.variant,
-            conditioned: p.conditioned,
-        };
+        let settings = p.pipeline_settings();
         let config = settings.policy_config(Task::UnderCanopy)?;
         let dir = repo.join("models/under_canopy");
         let policy = Policy::load(
@@ -88,7 +83,7 @@ fn main() -> anyhow::Result<()> {
             Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)?;
         (settings, policy)
     };
-    let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy)?;
     let mut t_ns = 10_000_000_000u64;
     let mut sum = 0.0f64;
     for _ in 0..n {

@@ -73,7 +73,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     }
     let settings = p.pipeline_settings();
     let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(Task::UnderCanopy)?)?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy)?;
     let twin_file = install_layout::resolve("twin.yaml", "params")
         .ok_or_else(|| anyhow!("params/twin.yaml not found"))?;
     let twin_params: TwinParams = params::load(
@@ -134,7 +134,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
                 .map_err(|e| anyhow!("imu: {e}"))?;
             let odom = phantom::sim::sensors::odometry(&s, t_ns);
             w.write("/dlio/odom_node/odom", &odom, t_ns, t_ns)?;
-            pipeline.on_odom(t_ns);
+            pipeline.on_odom(&odom, t_ns);
             if k % period == 0 {
                 lidar.scan(field.index(), &pose, &mut rng, &mut ranges, &mut points);
                 let cloud_points: Vec<LivoxPoint> = points

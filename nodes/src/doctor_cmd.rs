@@ -18,7 +18,6 @@ use phantom_policy::{Policy, PolicyConfig, Task};
 
 use phantom::dds::{sensor_qos, RosNode};
 use phantom::grid_policy_node::GridPolicyNodeParams;
-use phantom::pipeline::grid_policy::GridPolicySettings;
 use phantom::record_node::RecordParams;
 use phantom::waypoint_node::WaypointNodeParams;
 use phantom::{install_layout, params, ros_args::RosArgs};
@@ -174,12 +173,7 @@ fn load_node_config(mode: &str, args: &RosArgs, rows: &mut Vec<Row>) -> Option<N
                     Task::UnderCanopy
                 };
                 let p: GridPolicyNodeParams = params::load(mode, args)?;
-                let settings = GridPolicySettings {
-                    grid: p.grid.clone(),
-                    safety: p.safety.clone(),
-                    variant: p.variant.clone(),
-                    conditioned: p.conditioned,
-                };
+                let settings = p.pipeline_settings();
                 NodeConfig {
                     model_dir: p.model_dir.clone(),
                     config: settings.policy_config(task)?,

@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context as _, Result};
 use phantom_core::grid::GridSettings;
+use phantom_core::row_change_route::RowChangeRouteSettings;
 use phantom_core::safety::{SafetyInput, SafetySettings};
 use phantom_msgs::{
     Float32MultiArray, Imu, MultiArrayDimension, MultiArrayLayout, OccupancyGrid, Odometry,
@@ -51,6 +52,9 @@ pub struct GridPolicyNodeParams {
     pub grid: GridSettings,
     /// Safety filter.
     pub safety: SafetySettings,
+    /// `row_change` only: its route from the pose at start-up (`row_spacing_m`,
+    /// `row_end_ahead_m`, ...; see `phantom_core::row_change_route`).
+    pub row_change: RowChangeRouteSettings,
     /// ROS 2's own parameter; accepted so launch files may set it.
     pub use_sim_time: bool,
 }
@@ -63,6 +67,7 @@ impl GridPolicyNodeParams {
             safety: self.safety.clone(),
             variant: self.variant.clone(),
             conditioned: self.conditioned,
+            row_change: self.row_change.clone(),
         }
     }
 
@@ -91,6 +96,7 @@ impl Default for GridPolicyNodeParams {
             conditioned: p.conditioned,
             grid: p.grid,
             safety: p.safety,
+            row_change: p.row_change,
             use_sim_time: false,
         }
     }
@@ -138,7 +144,7 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
     let settings = p.pipeline_settings();
     let config = settings.policy_config(task)?;
     let (policy, dir) = node_common::load_policy(&p.model_dir, &config)?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
     let rate_hz = f64::from(pipeline.control_rate_hz());
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
         return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
@@ -228,7 +234,7 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
         }
         loop {
             match odom_sub.take() {
-                Ok(Some((_odom, _))) => pipeline.on_odom(ros.now_ns()),
+                Ok(Some((odom, _))) => pipeline.on_odom(&odom, ros.now_ns()),
                 Ok(None) => break,
                 Err(_) => break,
             }

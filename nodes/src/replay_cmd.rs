@@ -151,7 +151,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     }
     let settings = p.pipeline_settings();
     let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node_kind.task())?)?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, policy)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, node_kind.task(), policy)?;
     let replay_settings = ReplaySettings {
         node: node.to_owned(),
         topics: ReplayTopics {

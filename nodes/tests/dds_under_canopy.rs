@@ -144,7 +144,8 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
     let config = settings.policy_config(Task::UnderCanopy).expect("config");
     let policy = Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)
         .expect("policy");
-    let mut offline = GridPolicyPipeline::new(&settings, policy).expect("pipeline");
+    let mut offline =
+        GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy).expect("pipeline");
     let mut compared = 0;
     let mut status_cmds = Vec::new();
     for s in r["statuses"].as_array().expect("statuses") {

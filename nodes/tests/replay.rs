@@ -87,7 +87,7 @@ fn write_bag(path: &Path, spec: &BagSpec) {
     let f = fixture();
     let policy =
         Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
-    let mut live = GridPolicyPipeline::new(&settings, policy).expect("pipeline");
+    let mut live = GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy).expect("pipeline");
     // Events on a 1 ms grid: clouds at 0, 100, ...; ticks at 37, 137, ... (after inputs).
     for ms in 0..spec.seconds * 1000 {
         let t = T0 + ms * MS;
@@ -114,7 +114,7 @@ fn write_bag(path: &Path, spec: &BagSpec) {
             odom.header.stamp = Time::from_nanos(t);
             odom.pose.pose.position.x = ms as f64 * 5e-4;
             w.write("/dlio/odom_node/odom", &odom, t, t).expect("odom");
-            live.on_odom(t);
+            live.on_odom(&odom, t);
         }
         if ms % 100 == 37 && spec.with_live {
             let (cycle, _) = live.tick(t);

@@ -87,6 +87,14 @@ pub struct GridGeometry {
 }
 
 impl GridGeometry {
+    /// No grid (the waypoint task's observation has none).
+    pub const NONE: GridGeometry = GridGeometry {
+        resolution_m: 0.0,
+        cells_x: 0,
+        cells_y: 0,
+        channels: 0,
+    };
+
     /// Number of floats the grid contributes to the observation.
     pub fn len(&self) -> usize {
         self.cells_x as usize * self.cells_y as usize * self.channels as usize

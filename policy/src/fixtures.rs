@@ -4,6 +4,7 @@
 use crate::contract::{GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant};
 use crate::export;
 use crate::mlp::{Activation, Mlp, SplitMix64};
+use crate::observation::ObservationSpec;
 
 /// Network sizes of a fixture.
 #[derive(Debug, Clone, PartialEq)]
@@ -79,26 +80,25 @@ pub struct Fixture {
 }
 
 impl Fixture {
-    /// Builds a fixture with weights from `seed`.
+    /// Builds an under-canopy fixture with weights from `seed`.
     pub fn new(variant: Variant, conditioned: bool, sizes: &FixtureSizes, seed: u64) -> Self {
+        Self::for_task(Task::UnderCanopy, variant, conditioned, sizes, seed)
+    }
+
+    /// Builds a fixture for a grid task (`UnderCanopy` or `RowChange`, whose observation also
+    /// carries the goal hint) with weights from `seed`.
+    pub fn for_task(
+        task: Task,
+        variant: Variant,
+        conditioned: bool,
+        sizes: &FixtureSizes,
+        seed: u64,
+    ) -> Self {
         let grid = sizes.grid;
-        let c = grid.channels;
-        let (x, y) = (grid.cells_x, grid.cells_y);
         // Conditioned variants' encoders see the last action too (thesis 2.3: "in case of
         // state-dependent controller also the last action").
-        let (obs_dim, obs_layout, obs_units) = if conditioned {
-            (
-                grid.len() + 2,
-                format!("grid[{c}x{x}x{y}],last_action[2]"),
-                "grid:occupancy_0_1,last_action:m_s|rad_s".to_string(),
-            )
-        } else {
-            (
-                grid.len(),
-                format!("grid[{c}x{x}x{y}]"),
-                "grid:occupancy_0_1".to_string(),
-            )
-        };
+        let obs = ObservationSpec::new(task, &grid, conditioned);
+        let (obs_dim, obs_layout, obs_units) = (obs.len, obs.layout, obs.units);
         let action_scale = [1.0, 1.5];
         let control_rate_hz = 10.0;
         let m = sizes.latent_dim;
@@ -140,7 +140,6 @@ impl Fixture {
         } else {
             vec![]
         };
-        let task = Task::UnderCanopy;
         let encoder_contract = ModelContract {
             role: if variant == Variant::Direct {
                 Role::Policy

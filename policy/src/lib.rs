@@ -27,10 +27,12 @@ pub mod export;
 pub mod fixtures;
 pub mod keys;
 pub mod mlp;
+pub mod observation;
 mod policy;
 mod runner;
 
 pub use contract::{check_pair, GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant};
 pub use error::{ContractError, PolicyError};
 pub use mlp::{Activation, Dense, Mlp, SplitMix64};
+pub use observation::ObservationSpec;
 pub use policy::{Policy, PolicyOutput};

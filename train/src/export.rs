@@ -1,9 +1,9 @@
 //! ONNX export through `phantom_policy::export`, with the metadata contract the nodes check.
-//! The observation layout/units strings are built exactly as the nodes build them
-//! (`GridPolicySettings::policy_config`, `WaypointPolicySettings::policy_config`).
+//! The observation layout/units strings come from `phantom_policy::ObservationSpec`, as the
+//! nodes' (`GridPolicySettings::policy_config`, `WaypointPolicySettings::policy_config`).
 use std::path::Path;
 
-use phantom_policy::{export, GridGeometry, ModelContract, Role, Task, Variant};
+use phantom_policy::{export, GridGeometry, ModelContract, ObservationSpec, Role, Task, Variant};
 
 use crate::controller::Controller;
 use crate::nn::Net;
@@ -11,50 +11,27 @@ use crate::nn::Net;
 /// Control rate every model is trained at, Hz.
 pub const CONTROL_RATE_HZ: f32 = 10.0;
 
-/// The observation part of a task's contract: (obs_dim, layout, units, grid).
+/// The observation part of a task's contract: (obs_dim, layout, units, grid), from
+/// [`ObservationSpec`], the definition the nodes check against.
 pub fn obs_contract(
     task: Task,
     conditioned: bool,
     grid: Option<GridGeometry>,
 ) -> (usize, String, String, Option<GridGeometry>) {
-    match (task, grid) {
-        (Task::Waypoint, _) => {
-            if conditioned {
-                (
-                    4,
-                    "waypoint[2],last_action[2]".into(),
-                    "waypoint:m,last_action:m_s|rad_s".into(),
-                    None,
-                )
-            } else {
-                (2, "waypoint[2]".into(), "waypoint:m".into(), None)
-            }
-        }
-        (_, g) => {
-            let g = g.unwrap_or(GridGeometry {
-                resolution_m: 0.125,
-                cells_x: 24,
-                cells_y: 24,
-                channels: 3,
-            });
-            let (c, x, y) = (g.channels, g.cells_x, g.cells_y);
-            if conditioned {
-                (
-                    g.len() + 2,
-                    format!("grid[{c}x{x}x{y}],last_action[2]"),
-                    "grid:occupancy_0_1,last_action:m_s|rad_s".into(),
-                    Some(g),
-                )
-            } else {
-                (
-                    g.len(),
-                    format!("grid[{c}x{x}x{y}]"),
-                    "grid:occupancy_0_1".into(),
-                    Some(g),
-                )
-            }
-        }
-    }
+    let grid = (task != Task::Waypoint).then(|| {
+        grid.unwrap_or(GridGeometry {
+            resolution_m: 0.125,
+            cells_x: 24,
+            cells_y: 24,
+            channels: 3,
+        })
+    });
+    let spec = ObservationSpec::new(
+        task,
+        grid.as_ref().unwrap_or(&GridGeometry::NONE),
+        conditioned,
+    );
+    (spec.len, spec.layout, spec.units, grid)
 }
 
 /// The decoder's contract.

@@ -93,6 +93,29 @@ impl Net {
         self.sizes[self.sizes.len() - 1]
     }
 
+    /// Rescales the first layer so each input group contributes the same share of its
+    /// pre-activation variance at initialisation: a group of `n_g` of the `n` inputs gets
+    /// weights × √(n / (G · n_g)) for G groups (inputs are normalised, so a column's share is
+    /// its weights' share). Without it the row change's 2 waypoint inputs start at 2/1730 of
+    /// the first layer next to the 1,728 grid cells, and PPO never learned to use them
+    /// (measured: 0.05–0.18 training success after 480k steps). `groups` are the input
+    /// ranges, covering `0..in_dim` in order.
+    pub fn balance_input_groups(&mut self, groups: &[std::ops::Range<usize>]) {
+        let (i, o) = (self.sizes[0], self.sizes[1]);
+        let g = groups.len() as f32;
+        for r in groups {
+            if r.is_empty() {
+                continue;
+            }
+            let factor = (i as f32 / (g * r.len() as f32)).sqrt();
+            for k in 0..o {
+                for w in &mut self.params[k * i + r.start..k * i + r.end] {
+                    *w *= factor;
+                }
+            }
+        }
+    }
+
     /// The same function of the first `in` inputs, taking `extra` more inputs that it
     /// ignores (zero weights): widens the first layer.
     pub fn with_ignored_inputs(&self, extra: usize) -> Self {
@@ -290,6 +313,31 @@ pub fn clip_grad_norm(grads: &mut [&mut Vec<f32>], max_norm: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn balanced_input_groups_start_with_equal_shares_of_the_first_layer() {
+        let mut rng = Pcg64::seed_from_u64(4);
+        let mut net = Net::new(&[1730, 64, 2], Act::Tanh, 1.0, &mut rng);
+        let before = net.params.clone();
+        let groups = [0..1728, 1728..1730];
+        net.balance_input_groups(&groups);
+        let share = |r: &std::ops::Range<usize>| -> f32 {
+            (0..64)
+                .map(|k| {
+                    net.params[k * 1730 + r.start..k * 1730 + r.end]
+                        .iter()
+                        .map(|w| w * w)
+                        .sum::<f32>()
+                })
+                .sum()
+        };
+        let (grid, wp) = (share(&groups[0]), share(&groups[1]));
+        let ratio = wp / grid;
+        assert!((0.8..1.25).contains(&ratio), "waypoint/grid share {ratio}");
+        // Only the first layer's weights change.
+        let first = 1730 * 64;
+        assert_eq!(net.params[first..], before[first..]);
+    }
 
     #[test]
     fn ignored_inputs_change_nothing() {

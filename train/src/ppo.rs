@@ -137,6 +137,10 @@ pub struct Stage2Args {
     /// --direct (CleanRL's).
     #[arg(long, allow_hyphen_values = true)]
     pub init_log_std: Option<f32>,
+    /// Row change: reward for each waypoint of the maneuver's route reached before the goal
+    /// (eq. (4)'s sparse r^g on the route). 0 = eq. (6): the goal alone.
+    #[arg(long, default_value_t = 0.0)]
+    pub route_waypoint_reward: f32,
     /// Dense reversing penalty w_a of the row-change reward (6).
     #[arg(long, default_value_t = 0.0)]
     pub w_a: f32,
@@ -329,6 +333,7 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     let mut progress_min = args.spawn_curriculum.clamp(0.0, 0.95);
     let mut envs = VecEnv::new(task, n_env, args.seed, |e| {
         e.w_a = args.w_a;
+        e.route_waypoint_reward = args.route_waypoint_reward;
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
         set_curriculum_spawns(e, args, progress_min);
@@ -360,9 +365,28 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
             })
             .collect()
     };
+    let mut actor = Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, &mut rng);
+    let mut critic = Net::new(&[obs_dim + ext_dim, h, h, 1], Act::Tanh, 1.0, &mut rng);
+    // A grid observation with more inputs after it (the row change's waypoint, the last
+    // action): each group starts with an equal share of the first layer.
+    let grid_len = envs.envs[0].grid_observation_len();
+    if grid_len > 0 && obs_dim > grid_len {
+        let mut groups = vec![0..grid_len];
+        if envs.obs_dim > grid_len {
+            groups.push(grid_len..envs.obs_dim);
+        }
+        if conditioned {
+            groups.push(envs.obs_dim..obs_dim);
+        }
+        actor.balance_input_groups(&groups);
+        if ext_dim > 0 {
+            groups.push(obs_dim..obs_dim + ext_dim);
+        }
+        critic.balance_input_groups(&groups);
+    }
     let mut agent = Agent {
-        actor: Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, &mut rng),
-        critic: Net::new(&[obs_dim + ext_dim, h, h, 1], Act::Tanh, 1.0, &mut rng),
+        actor,
+        critic,
         log_std: match &space {
             Space::Gaussian { dim, controller } => {
                 let default = if controller.is_some() {
@@ -410,6 +434,7 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
                 .for_each(|(j, v)| *v = (*v - mean[j % obs_dim]) / std[j % obs_dim])
         };
         let (mut it_succ, mut it_eps, mut ret_sum) = (0usize, 0usize, 0.0f64);
+        let (mut it_coll, mut it_timeout) = (0usize, 0usize);
         for step in 0..n_steps {
             let row0 = step * n_env;
             // Raw observation of every env (+ last action).
@@ -481,6 +506,8 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
                     episodes += 1;
                     it_eps += 1;
                     it_succ += usize::from(outs[i].success);
+                    it_coll += usize::from(outs[i].collided);
+                    it_timeout += usize::from(outs[i].timed_out);
                     if it * 10 >= iterations * 9 {
                         episodes_recent += 1;
                         successes_recent += usize::from(outs[i].success);
@@ -642,11 +669,14 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         }
         agent.update_norm(&b_obs);
         let nm = nmb.max(1) as f64;
-        let sr = if it_eps > 0 {
-            it_succ as f64 / it_eps as f64
-        } else {
-            f64::NAN
+        let share = |n: usize| {
+            if it_eps > 0 {
+                n as f64 / it_eps as f64
+            } else {
+                f64::NAN
+            }
         };
+        let sr = share(it_succ);
         let promoted = next_progress_min(progress_min, sr, args.curriculum_promote_at);
         if promoted != progress_min {
             progress_min = promoted;
@@ -657,6 +687,7 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         let line = serde_json::json!({
             "iteration": it, "global_step": (it + 1) * batch,
             "charts/success_rate": sr, "charts/episodes": it_eps,
+            "charts/collision_rate": share(it_coll), "charts/timeout_rate": share(it_timeout),
             "charts/reward_per_step": ret_sum / batch as f64,
             "charts/learning_rate": opt_a.lr, "charts/spawn_progress_min": progress_min,
             "losses/policy_loss": pg_sum / nm, "losses/value_loss": v_sum / nm,

@@ -31,6 +31,7 @@
 use phantom_core::expert::{RowChange, RowChangeSettings};
 use phantom_core::grid::{GridBuilder, GridSettings, Levelling};
 use phantom_core::route::{Pose2 as RoutePose, Route};
+use phantom_core::row_change_route::{RowChangeRoute, RowChangeRouteSettings};
 use phantom_core::twin::{EffectName, Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::{
     Field, FieldSettings, Footprint, GoalRegion, LidarEmulator, LidarSettings, Pose2,
@@ -57,6 +58,8 @@ pub const ROW_CHANGE_START_M: f64 = 1.0;
 pub const ROW_CHANGE_EXIT_M: f64 = 0.5;
 /// Row change: the goal disk's centre this far back inside the neighbour corridor, m.
 pub const ROW_CHANGE_GOAL_INSIDE_M: f64 = 1.0;
+/// Row change: an episode ends (as a time-out) when the robot is this far from its route, m.
+pub const ROW_CHANGE_STRAY_M: f64 = 1.0;
 /// Row change: goal radius, m.
 pub const ROW_CHANGE_GOAL_RADIUS_M: f64 = 0.4;
 /// Row change: time limit of the full maneuver, s (an episode spawned at progress u along
@@ -115,6 +118,8 @@ pub struct Env {
     /// Grid tasks.
     field: Option<Field>,
     goal: GoalRegion,
+    /// Row change: the route the `row_change` node would build (observation `waypoint[2]`).
+    row_change_route: RowChangeRoute,
     time_limit_s: f64,
     lidar: LidarEmulator,
     grid: GridBuilder,
@@ -123,6 +128,9 @@ pub struct Env {
     points: Vec<[f32; 3]>,
     /// Dense row-change penalty weight w_a.
     pub w_a: f32,
+    /// Row change: reward for each waypoint of the route reached before the goal (eq. (4)'s
+    /// r^g on the maneuver's route; 0 = eq. (6), the goal alone).
+    pub route_waypoint_reward: f32,
     /// Obstacles per under-canopy field.
     pub obstacles: u32,
     /// Row length of the grid tasks, m.
@@ -173,6 +181,10 @@ impl Env {
                 y_m: 0.0,
                 radius_m: 0.0,
             },
+            row_change_route: RowChangeRoute::from_start(
+                &RoutePose::default(),
+                &RowChangeRouteSettings::default(),
+            ),
             time_limit_s: 0.0,
             lidar,
             grid: GridBuilder::new(grid.clone()).expect("training grid settings are valid"),
@@ -180,6 +192,7 @@ impl Env {
             ranges: Vec::new(),
             points: Vec::new(),
             w_a: 0.0,
+            route_waypoint_reward: 0.0,
             obstacles: 0,
             row_length_m: 6.0,
             spawn_along_path: 0.0,
@@ -220,11 +233,20 @@ impl Env {
         self.field.as_ref()
     }
 
+    /// Length of the grid part of the observation (0 for the waypoint task).
+    pub fn grid_observation_len(&self) -> usize {
+        match self.task {
+            Task::Waypoint => 0,
+            _ => self.grid.grid().observation_len(),
+        }
+    }
+
     /// Observation length.
     pub fn obs_dim(&self) -> usize {
         match self.task {
             Task::Waypoint => 2,
-            _ => self.grid.grid().observation_len(),
+            Task::UnderCanopy => self.grid.grid().observation_len(),
+            Task::RowChange => self.grid.grid().observation_len() + 2,
         }
     }
 
@@ -285,12 +307,13 @@ impl Env {
                 fs.obstacles.lateral_offset_m = 0.25;
                 let field = Field::generate(&fs, rng).expect("randomized field settings are valid");
                 let k = rng.random_range(0..field.corridors() - 1);
-                let (spawn, goal, limit) = if self.task == Task::UnderCanopy {
+                let (spawn, goal, limit, full_row_change) = if self.task == Task::UnderCanopy {
                     let e = field.corridor_entry(k, 0.5);
                     (
                         e,
                         field.end_of_row_goal(k, 0.5, 0.4),
                         (self.row_length_m + 1.0) / 0.3,
+                        false,
                     )
                 } else {
                     let path = row_change_path(&field, k);
@@ -303,20 +326,45 @@ impl Env {
                     let g = field
                         .next_row_goal(k, true, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M)
                         .expect("k + 1 is a corridor");
-                    // The time limit shrinks with the part of the maneuver left (a spawn
-                    // near the goal gets no 25 s to wander in the headland).
-                    let limit = ROW_CHANGE_TIME_LIMIT_S * (1.0 - u).max(0.3);
-                    (path.at(u), g, limit)
+                    // The time limit shrinks with the part of the maneuver left, to half of
+                    // it at the goal. It once shrank to 30 %: a spawn at progress 0.6 then had
+                    // 10 s for 1.9 m, and a privileged path follower at the experts' turn
+                    // speed (0.25 m/s) timed out in 18 % of them (`--example
+                    // row_change_feasibility`), a ceiling the curriculum could not pass.
+                    let limit = ROW_CHANGE_TIME_LIMIT_S * (1.0 - 0.5 * u);
+                    (path.at(u), g, limit, u == 0.0)
+                };
+                // A full row change starts where the under-canopy policy hands over, on the
+                // row's centre line and aligned with it (±5 cm, ±0.05 rad): its route is
+                // built from that pose, and a start turned by 0.15 rad would swing the half
+                // circle 0.25 m sideways, as far as the row end. A spawn along the path keeps
+                // the wider spread, so the policy learns to correct its pose.
+                let (lat_max, yaw_max) = if full_row_change {
+                    (0.05, 0.05)
+                } else {
+                    (0.08, 0.15)
                 };
                 let (sin, cos) = spawn.theta_rad.sin_cos();
-                let lat = rng.random_range(-0.08..0.08);
+                let lat = rng.random_range(-lat_max..lat_max);
                 self.twin.set_state(TwinState {
                     x_m: spawn.x_m - sin * lat,
                     y_m: spawn.y_m + cos * lat,
-                    theta_rad: spawn.theta_rad + rng.random_range(-0.15..0.15),
+                    theta_rad: spawn.theta_rad + rng.random_range(-yaw_max..yaw_max),
                     v_m_s: 0.0,
                     omega_rad_s: 0.0,
                 });
+                if self.task == Task::RowChange {
+                    let pose = self.pose();
+                    self.row_change_route = randomized_row_change_route(
+                        &row_change_path(&field, k),
+                        pose,
+                        full_row_change,
+                        fs.row_spacing_m,
+                        rng,
+                    );
+                    // A spawn along the path starts with the waypoints behind it passed.
+                    self.row_change_route.update(&route_pose(pose));
+                }
                 self.field = Some(field);
                 self.goal = goal;
                 self.time_limit_s = limit;
@@ -351,7 +399,13 @@ impl Env {
                     &Levelling::NONE,
                     (self.t_s * 1e9) as u64,
                 );
-                g.write_observation(obs).expect("obs has the grid's length");
+                let n = g.observation_len();
+                g.write_observation(&mut obs[..n])
+                    .expect("obs has the grid's length");
+                if self.task == Task::RowChange {
+                    obs[n..n + 2]
+                        .copy_from_slice(&self.row_change_route.observation(&route_pose(pose)));
+                }
             }
         }
     }
@@ -383,6 +437,12 @@ impl Env {
         self.t_s += CONTROL_DT_S;
         self.since_waypoint_s += CONTROL_DT_S;
         let pose = self.pose();
+        let mut route_waypoints_reached = 0;
+        if self.task == Task::RowChange {
+            let before = self.row_change_route.next_index();
+            self.row_change_route.update(&route_pose(pose));
+            route_waypoints_reached = self.row_change_route.next_index() - before;
+        }
         let mut out = StepOut::default();
         match self.task {
             Task::Waypoint => {
@@ -407,8 +467,11 @@ impl Env {
                 }
             }
             _ => {
-                if self.task == Task::RowChange && action[0] < 0.0 {
-                    out.reward -= self.w_a;
+                if self.task == Task::RowChange {
+                    if action[0] < 0.0 {
+                        out.reward -= self.w_a;
+                    }
+                    out.reward += self.route_waypoint_reward * route_waypoints_reached as f32;
                 }
                 if collided {
                     out.reward -= 1.0;
@@ -418,7 +481,7 @@ impl Env {
                     out.reward += 1.0;
                     out.done = true;
                     out.success = true;
-                } else if self.t_s >= self.time_limit_s {
+                } else if self.t_s >= self.time_limit_s || self.strayed(pose) {
                     out.reward -= 1.0;
                     out.done = true;
                     out.timed_out = true;
@@ -520,6 +583,61 @@ pub fn row_change_expert(field: &Field) -> Result<RowChange, SettingsError> {
     })
 }
 
+impl Env {
+    /// Row change: the robot is more than [`ROW_CHANGE_STRAY_M`] from its route. It ends the
+    /// episode as the time-out it would come to: with the time-out 25 s away, and discounted
+    /// by γ^250 ≈ 0.08, driving out of the field into open ground was the policy's way to
+    /// avoid the early −1 of a collision (measured: 85 % time-outs, the greedy policy driving
+    /// straight out of the headland).
+    fn strayed(&self, pose: Pose2) -> bool {
+        self.task == Task::RowChange
+            && self.row_change_route.distance_m([pose.x_m, pose.y_m]) > ROW_CHANGE_STRAY_M
+    }
+}
+
+/// The odometry-frame pose type of `phantom_core::route`.
+fn route_pose(p: Pose2) -> RoutePose {
+    RoutePose {
+        x_m: p.x_m,
+        y_m: p.y_m,
+        yaw_rad: p.theta_rad,
+    }
+}
+
+/// The route of one row-change episode, as the `row_change` node would build it: from the
+/// odometry pose where the maneuver starts, with the errors the field adds. For a full
+/// maneuver the start is the spawn itself; for a spawn along the path it is the nominal start
+/// with a full maneuver's placement noise (±5 cm, ±0.05 rad). On top: a start up to ±0.15 m
+/// early or late along the row and a `row_spacing_m` parameter off by up to ±0.03 m.
+fn randomized_row_change_route(
+    path: &RowChangePath,
+    spawn: Pose2,
+    full_row_change: bool,
+    row_spacing_m: f64,
+    rng: &mut Pcg64,
+) -> RowChangeRoute {
+    let nominal = path.at(0.0);
+    let start = if full_row_change {
+        spawn
+    } else {
+        let (sin, cos) = nominal.theta_rad.sin_cos();
+        let lat = rng.random_range(-0.05..0.05);
+        Pose2 {
+            x_m: nominal.x_m - sin * lat,
+            y_m: nominal.y_m + cos * lat,
+            theta_rad: nominal.theta_rad + rng.random_range(-0.05..0.05),
+        }
+    };
+    let settings = RowChangeRouteSettings {
+        row_spacing_m: row_spacing_m + rng.random_range(-0.03..0.03),
+        row_end_ahead_m: ROW_CHANGE_START_M + rng.random_range(-0.15..0.15),
+        exit_past_end_m: ROW_CHANGE_EXIT_M,
+        goal_inside_m: ROW_CHANGE_GOAL_INSIDE_M,
+        ..RowChangeRouteSettings::default()
+    };
+    RowChangeRoute::from_start(&route_pose(start), &settings)
+}
+
 /// Several environments stepped in order with one RNG stream each.
 #[derive(Debug)]
 pub struct VecEnv {
@@ -591,6 +709,36 @@ mod tests {
         let mut obs = vec![0.0; env.obs_dim()];
         env.reset(&mut rng, &mut obs);
         (env, rng, obs)
+    }
+
+    #[test]
+    fn the_row_change_observation_ends_with_the_routes_next_waypoint() {
+        for seed in 0..20 {
+            let (mut env, mut rng, mut obs) = row_change_env(300 + seed);
+            let n = env.grid.grid().observation_len();
+            assert_eq!(obs.len(), n + 2);
+            // A full maneuver: the exit point 1.5 m (± the start's 0.15 m) straight ahead.
+            let w = [obs[n], obs[n + 1]];
+            assert!((1.3..=1.7).contains(&w[0]) && w[1].abs() < 0.12, "{w:?}");
+            // The row-change expert's run ends with the route at its goal.
+            let mut expert =
+                row_change_expert(env.field.as_ref().expect("grid task")).expect("valid settings");
+            for i in 0..300u64 {
+                let out = expert.step(&RobotState::from(env.twin_state()), i * 100_000_000);
+                let last = env.row_change_route.clone();
+                if env
+                    .step(
+                        [out.v_m_s as f32, out.omega_rad_s as f32],
+                        &mut rng,
+                        &mut obs,
+                    )
+                    .done
+                {
+                    assert_eq!(last.next_index(), last.waypoints().len() - 1, "seed {seed}");
+                    break;
+                }
+            }
+        }
     }
 
     #[test]

@@ -5,14 +5,22 @@
 //! (plus the last command for a conditioned decoder) and passes its (v, ω) through the safety
 //! filter, which zeroes it when the cloud or IMU is stale. A cloud with a bad layout is reported
 //! and dropped; the previous grid stays, and ages out through the safety filter.
+//!
+//! The row change also feeds the policy the next waypoint of its route
+//! (`phantom_core::row_change_route`): the first odometry pose after start-up is the
+//! maneuver's start and fixes the route; each pose advances it, and each tick the next
+//! waypoint is expressed in the latest pose. Until a pose has arrived the row change commands
+//! zero, and it requires odometry in the safety filter (stale odometry is a stale waypoint).
 use phantom_core::grid::{GridBuilder, GridError, GridSettings, Levelling};
+use phantom_core::route::Pose2;
+use phantom_core::row_change_route::{RowChangeRoute, RowChangeRouteSettings};
 use phantom_core::safety::{
     SafetyFilter, SafetyInput, SafetySettings, SafetyStatus, VelocityCommand,
 };
 use phantom_core::SettingsError;
-use phantom_msgs::{Imu, OccupancyGrid, PointCloud2};
+use phantom_msgs::{Imu, OccupancyGrid, Odometry, PointCloud2};
 use phantom_policy::{
-    GridGeometry, Policy, PolicyConfig, PolicyError, PolicyOutput, Task, Variant,
+    GridGeometry, ObservationSpec, Policy, PolicyConfig, PolicyError, PolicyOutput, Task, Variant,
 };
 
 /// Settings of the grid-policy pipeline.
@@ -27,6 +35,8 @@ pub struct GridPolicySettings {
     pub variant: String,
     /// Whether the decoder takes the last action.
     pub conditioned: bool,
+    /// Row change: its route from the start pose (ignored by `under_canopy`).
+    pub row_change: RowChangeRouteSettings,
 }
 
 impl Default for GridPolicySettings {
@@ -36,6 +46,7 @@ impl Default for GridPolicySettings {
             safety: SafetySettings::default(),
             variant: "lpc".into(),
             conditioned: false,
+            row_change: RowChangeRouteSettings::default(),
         }
     }
 }
@@ -61,27 +72,14 @@ impl GridPolicySettings {
             cells_y: g.cells_y,
             channels: u32::try_from(g.height_bands_m.len()).unwrap_or(u32::MAX),
         };
-        let (c, x, y) = (grid.channels, grid.cells_x, grid.cells_y);
-        let (obs_dim, obs_layout, obs_units) = if self.conditioned {
-            (
-                grid.len() + 2,
-                format!("grid[{c}x{x}x{y}],last_action[2]"),
-                "grid:occupancy_0_1,last_action:m_s|rad_s".to_string(),
-            )
-        } else {
-            (
-                grid.len(),
-                format!("grid[{c}x{x}x{y}]"),
-                "grid:occupancy_0_1".to_string(),
-            )
-        };
+        let obs = ObservationSpec::new(task, &grid, self.conditioned);
         Ok(PolicyConfig {
             task,
             variant,
             conditioned: self.conditioned,
-            obs_dim,
-            obs_layout,
-            obs_units,
+            obs_dim: obs.len,
+            obs_layout: obs.layout,
+            obs_units: obs.units,
             grid: Some(grid),
             control_rate_hz: None,
             action_scale: None,
@@ -125,17 +123,50 @@ pub struct GridPolicyPipeline {
     conditioned: bool,
     grid_stamp_ns: Option<u64>,
     last_cmd: VelocityCommand,
+    /// Row change only: its route's settings, the latest pose, and the route once started.
+    row_change: Option<RowChangeState>,
+}
+
+#[derive(Debug)]
+struct RowChangeState {
+    settings: RowChangeRouteSettings,
+    pose: Option<Pose2>,
+    route: Option<RowChangeRoute>,
 }
 
 impl GridPolicyPipeline {
-    /// Builds the pipeline around a loaded, contract-checked policy.
-    pub fn new(settings: &GridPolicySettings, policy: Policy) -> Result<Self, SettingsError> {
+    /// Builds the pipeline for `task` around a loaded, contract-checked policy.
+    pub fn new(
+        settings: &GridPolicySettings,
+        task: Task,
+        policy: Policy,
+    ) -> Result<Self, SettingsError> {
         let grid = GridBuilder::new(settings.grid.clone())?;
         let grid_len = grid.grid().observation_len();
         let conditioned = settings.conditioned;
+        let row_change = if task == Task::RowChange {
+            settings
+                .row_change
+                .validate()
+                .map_err(|e| SettingsError::new(format!("row_change.{}", e.field), e.reason))?;
+            Some(RowChangeState {
+                settings: settings.row_change.clone(),
+                pose: None,
+                route: None,
+            })
+        } else {
+            None
+        };
+        let hint_len = if row_change.is_some() { 2 } else { 0 };
+        let mut safety = settings.safety.clone();
+        if row_change.is_some() && !safety.required_inputs.contains(&SafetyInput::Odom) {
+            // The goal hint is only as fresh as the odometry it is expressed in.
+            safety.required_inputs.push(SafetyInput::Odom);
+        }
         Ok(Self {
-            safety: SafetyFilter::new(settings.safety.clone())?,
-            obs: vec![0.0; grid_len + if conditioned { 2 } else { 0 }],
+            safety: SafetyFilter::new(safety)?,
+            obs: vec![0.0; grid_len + hint_len + if conditioned { 2 } else { 0 }],
+            row_change,
             grid,
             policy,
             levelling: Levelling::NONE,
@@ -180,9 +211,37 @@ impl GridPolicyPipeline {
         Ok(())
     }
 
-    /// Odometry arrived (the grid policy does not use it; the safety filter may require it).
-    pub fn on_odom(&mut self, recv_ns: u64) {
+    /// Odometry arrived: the row change's pose (its first one fixes the route, each one
+    /// advances it); the safety filter may require it. A pose that is not finite is ignored.
+    pub fn on_odom(&mut self, odom: &Odometry, recv_ns: u64) {
+        let p = &odom.pose.pose;
+        let pose = Pose2 {
+            x_m: p.position.x,
+            y_m: p.position.y,
+            yaw_rad: p.orientation.yaw(),
+        };
+        if !(pose.x_m.is_finite() && pose.y_m.is_finite() && pose.yaw_rad.is_finite()) {
+            return;
+        }
+        if let Some(rc) = &mut self.row_change {
+            rc.pose = Some(pose);
+            rc.route
+                .get_or_insert_with(|| RowChangeRoute::from_start(&pose, &rc.settings))
+                .update(&pose);
+        }
         self.safety.note_input(SafetyInput::Odom, recv_ns);
+    }
+
+    /// Row change: the route, once the first pose has fixed it.
+    pub fn row_change_route(&self) -> Option<&RowChangeRoute> {
+        self.row_change.as_ref()?.route.as_ref()
+    }
+
+    /// Row change: the next waypoint in the robot frame (`None` before the first pose, or
+    /// when this is not a row change).
+    fn route_observation(&self) -> Option<[f32; 2]> {
+        let rc = self.row_change.as_ref()?;
+        Some(rc.route.as_ref()?.observation(&rc.pose?))
     }
 
     /// The latest grid as a debug message.
@@ -196,11 +255,17 @@ impl GridPolicyPipeline {
     pub fn tick(&mut self, now_ns: u64) -> (Cycle, Option<PipelineError>) {
         let mut error = None;
         let mut policy = None;
-        let proposed = if self.grid_stamp_ns.is_some() {
+        let hint = self.route_observation();
+        let ready = self.grid_stamp_ns.is_some() && (self.row_change.is_none() || hint.is_some());
+        let proposed = if ready {
             let last = [self.last_cmd.v_m_s as f32, self.last_cmd.omega_rad_s as f32];
+            let mut at = self.grid_len;
+            if let Some(h) = hint {
+                self.obs[at..at + 2].copy_from_slice(&h);
+                at += 2;
+            }
             if self.conditioned {
-                self.obs[self.grid_len] = last[0];
-                self.obs[self.grid_len + 1] = last[1];
+                self.obs[at..at + 2].copy_from_slice(&last);
             }
             match self.policy.step(&self.obs, last) {
                 Ok(out) => {
@@ -232,5 +297,171 @@ impl GridPolicyPipeline {
     pub fn stop(&mut self) -> VelocityCommand {
         self.last_cmd = self.safety.stop();
         self.last_cmd
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
+    use phantom_msgs::{Header, Quaternion, Time};
+    use phantom_policy::fixtures::{Fixture, FixtureSizes};
+
+    const T0: u64 = 1_700_000_000_000_000_000;
+
+    fn settings(sizes: &FixtureSizes) -> GridPolicySettings {
+        let g = sizes.grid;
+        let mut s = GridPolicySettings::default();
+        s.grid.resolution_m = f64::from(g.resolution_m);
+        s.grid.cells_x = g.cells_x;
+        s.grid.cells_y = g.cells_y;
+        s.grid.origin_x_m = -0.4;
+        s.grid.origin_y_m = -0.4;
+        s.grid.height_bands_m = vec![[0.05, 0.3], [0.3, 0.8]];
+        s
+    }
+
+    fn cloud(t_ns: u64) -> PointCloud2 {
+        let pts: Vec<LivoxPoint> = (0..40)
+            .map(|i| LivoxPoint {
+                x: -0.3 + 0.02 * i as f32,
+                y: if i % 2 == 0 { 0.3 } else { -0.3 },
+                z: 0.2 - 0.45,
+                intensity: 10.0,
+                tag: 0,
+                line: 0,
+                timestamp: 0.0,
+            })
+            .collect();
+        let header = Header {
+            stamp: Time::from_nanos(t_ns),
+            frame_id: "livox_frame".into(),
+        };
+        livox_cloud(header, &pts)
+    }
+
+    fn odom(x: f64, y: f64, yaw: f64) -> Odometry {
+        let mut o = Odometry::default();
+        o.pose.pose.position.x = x;
+        o.pose.pose.position.y = y;
+        o.pose.pose.orientation = Quaternion::from_yaw(yaw);
+        o
+    }
+
+    #[test]
+    fn the_row_change_sees_its_route_from_the_first_pose_in_the_latest_one() {
+        let sizes = FixtureSizes::small();
+        let f = Fixture::for_task(Task::RowChange, Variant::Lpc, true, &sizes, 5);
+        let mut s = settings(&sizes);
+        s.conditioned = true;
+        s.row_change.row_spacing_m = 0.7;
+        let config = s.policy_config(Task::RowChange).expect("config");
+        assert_eq!(config.obs_layout, "grid[2x8x8],waypoint[2],last_action[2]");
+        let policy =
+            Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
+        let mut p = GridPolicyPipeline::new(&s, Task::RowChange, policy).expect("pipeline");
+        let c = cloud(T0);
+        p.on_cloud(&c, T0).expect("cloud");
+        p.on_imu(&Imu::default(), T0).expect("imu");
+        // A grid but no pose yet: no route, so no policy step.
+        let (cycle, err) = p.tick(T0 + 1);
+        assert!(err.is_none() && cycle.policy.is_none(), "{cycle:?}");
+        assert_eq!(cycle.cmd, VelocityCommand::ZERO);
+
+        // Start at (1, 2) facing +y: the first waypoint, the exit, is 1.5 m ahead at (1, 3.5);
+        // the goal 0.7 m to the left, at (0.3, 2).
+        p.on_odom(&odom(1.0, 2.0, std::f64::consts::FRAC_PI_2), T0 + 2);
+        let route = p
+            .row_change_route()
+            .expect("fixed by the first pose")
+            .clone();
+        let (w0, goal) = (
+            route.waypoints()[0],
+            *route.waypoints().last().expect("goal"),
+        );
+        assert!(
+            (w0[0] - 1.0).abs() < 1e-9 && (w0[1] - 3.5).abs() < 1e-9,
+            "{w0:?}"
+        );
+        assert!(
+            (goal[0] - 0.3).abs() < 1e-9 && (goal[1] - 2.0).abs() < 1e-9,
+            "{goal:?}"
+        );
+        // A later pose moves the robot, not the route (the exit is not reached yet).
+        p.on_odom(&odom(0.5, 2.5, std::f64::consts::PI), T0 + 3);
+        assert_eq!(
+            p.row_change_route().expect("route").waypoints(),
+            route.waypoints()
+        );
+        assert_eq!(p.row_change_route().expect("route").next_index(), 0);
+        let (cycle, err) = p.tick(T0 + 4);
+        assert!(err.is_none(), "{err:?}");
+        let out = cycle.policy.expect("policy ran");
+
+        let mut builder = GridBuilder::new(s.grid.clone()).expect("grid");
+        let g = builder
+            .build_from_cloud(&c, &Levelling::NONE, T0)
+            .expect("grid");
+        let mut obs = vec![0.0; config.obs_dim];
+        g.write_observation(&mut obs[..sizes.grid.len()])
+            .expect("obs");
+        // From (0.5, 2.5) facing −x, the exit (1, 3.5) is 0.5 m behind and 1 m to the right.
+        let n = sizes.grid.len();
+        obs[n] = -0.5;
+        obs[n + 1] = -1.0;
+        let (want, ..) = f.reference_step(&obs, [0.0; 2]);
+        assert!(
+            (out.v_m_s - want[0]).abs() < 1e-5 && (out.omega_rad_s - want[1]).abs() < 1e-5,
+            "{out:?} vs {want:?}"
+        );
+    }
+
+    #[test]
+    fn the_row_change_stops_when_odometry_goes_stale_and_ignores_a_bad_pose() {
+        let sizes = FixtureSizes::small();
+        let f = Fixture::for_task(Task::RowChange, Variant::VqLpc, false, &sizes, 6);
+        let mut s = settings(&sizes);
+        s.variant = "vq-lpc".into();
+        let config = s.policy_config(Task::RowChange).expect("config");
+        let policy =
+            Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
+        let mut p = GridPolicyPipeline::new(&s, Task::RowChange, policy).expect("pipeline");
+        p.on_odom(&odom(f64::NAN, 0.0, 0.0), T0);
+        assert!(p.row_change_route().is_none(), "a NaN pose fixes no route");
+        p.on_cloud(&cloud(T0), T0).expect("cloud");
+        p.on_imu(&Imu::default(), T0).expect("imu");
+        p.on_odom(&odom(0.0, 0.0, 0.0), T0);
+        let (cycle, _) = p.tick(T0 + 1_000_000);
+        assert!(cycle.policy.is_some());
+        // An hour later only the odometry is stale (cloud and IMU are refreshed).
+        let later = T0 + 3_600_000_000_000;
+        p.on_cloud(&cloud(later), later).expect("cloud");
+        p.on_imu(&Imu::default(), later).expect("imu");
+        let (cycle, _) = p.tick(later + 1);
+        assert_eq!(cycle.cmd, VelocityCommand::ZERO);
+        assert!(
+            matches!(
+                cycle.status,
+                SafetyStatus::Zeroed(phantom_core::safety::ZeroReason::Stale {
+                    input: SafetyInput::Odom,
+                    ..
+                })
+            ),
+            "{:?}",
+            cycle.status
+        );
+    }
+
+    #[test]
+    fn a_bad_row_spacing_is_a_settings_error_naming_it() {
+        let sizes = FixtureSizes::small();
+        let f = Fixture::for_task(Task::RowChange, Variant::Lpc, false, &sizes, 7);
+        let mut s = settings(&sizes);
+        let config = s.policy_config(Task::RowChange).expect("config");
+        let policy =
+            Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
+        s.row_change.row_spacing_m = -1.0;
+        let e = GridPolicyPipeline::new(&s, Task::RowChange, policy).unwrap_err();
+        assert_eq!(e.field, "row_change.row_spacing_m");
     }
 }

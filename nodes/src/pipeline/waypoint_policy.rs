@@ -12,7 +12,9 @@ use phantom_core::safety::{
 };
 use phantom_core::SettingsError;
 use phantom_msgs::{Odometry, Path, PoseStamped};
-use phantom_policy::{Policy, PolicyConfig, PolicyError, PolicyOutput, Task, Variant};
+use phantom_policy::{
+    GridGeometry, ObservationSpec, Policy, PolicyConfig, PolicyError, PolicyOutput, Task, Variant,
+};
 
 /// Settings of the waypoint pipeline.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
@@ -62,22 +64,14 @@ impl WaypointPolicySettings {
                 ))
             }
         };
-        let (obs_dim, obs_layout, obs_units) = if self.conditioned {
-            (
-                4,
-                "waypoint[2],last_action[2]".to_string(),
-                "waypoint:m,last_action:m_s|rad_s".to_string(),
-            )
-        } else {
-            (2, "waypoint[2]".to_string(), "waypoint:m".to_string())
-        };
+        let obs = ObservationSpec::new(Task::Waypoint, &GridGeometry::NONE, self.conditioned);
         Ok(PolicyConfig {
             task: Task::Waypoint,
             variant,
             conditioned: self.conditioned,
-            obs_dim,
-            obs_layout,
-            obs_units,
+            obs_dim: obs.len,
+            obs_layout: obs.layout,
+            obs_units: obs.units,
             grid: None,
             control_rate_hz: None,
             action_scale: None,

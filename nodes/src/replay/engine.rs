@@ -602,7 +602,7 @@ pub fn replay(
                 Ok(odom) => {
                     let p = &odom.pose.pose.position;
                     outcome.trajectory.push((t, p.x, p.y));
-                    pipeline.on_odom(t);
+                    pipeline.on_odom(&odom, t);
                     Ok(None)
                 }
                 Err(e) => Err(e.to_string()),
