@@ -9,10 +9,17 @@ row_change:
     stamped_cmd_vel: false
     base_frame: base_link
     publish_grid: true
+    # The maneuver's route (phantom_core::row_change_route), fixed by the first odometry pose
+    # after start-up: start the node on the row's centre line, aligned with it, this far before
+    # the row end; the neighbour row is on the left.
+    row_change:
+      row_spacing_m: 0.76          # measure it: the half circle's diameter and the goal's offset
+      row_end_ahead_m: 1.0         # the start's distance to the row end (training: 1.0 ± 0.15)
+      exit_past_end_m: 0.5
+      goal_inside_m: 1.0
+      tolerance_m: 0.25
     # The geometry `phantom train stage2 --task row-change` trains with; the loader refuses a
-    # model whose phantom.grid.* differs. No row-change model is bundled: the trained ones
-    # complete 0 of 200 row changes (README, Training), so the node stops at start-up asking
-    # for one instead of driving a policy that fails.
+    # model whose phantom.grid.* differs.
     grid:
       resolution_m: 0.125
       cells_x: 24

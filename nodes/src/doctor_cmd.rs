@@ -502,7 +502,10 @@ pub fn diagnose(a: &DoctorArgs) -> Result<Vec<Row>> {
     let safety = node
         .as_ref()
         .map_or_else(SafetySettings::default, |c| c.safety.clone());
-    let required = |i| safety.required_inputs.contains(&i);
+    // The row change's route is expressed in the odometry pose: its pipeline requires it.
+    let required = |i| {
+        safety.required_inputs.contains(&i) || (a.mode == "row_change" && i == SafetyInput::Odom)
+    };
     let mut inputs = vec![
         Input {
             which: SafetyInput::Cloud,

@@ -1,8 +1,6 @@
 //! The bundled models load as the nodes load them: `phantom doctor --mode M` with the node's
 //! default params (`params/M.yaml`, no overrides) resolves `model_dir` to `models/M` and the
 //! policy loader accepts the model's contract (task, variant, observation and grid geometry).
-//! No row-change model is bundled (none trained here completes the maneuver): the doctor must
-//! say so plainly.
 //! No topic is published on the test's `ROS_DOMAIN_ID`, so the topic rows fail; only the
 //! params and models rows are checked.
 mod common;
@@ -22,12 +20,12 @@ fn doctor(mode: &str, offset: u32) -> String {
 }
 
 #[test]
-fn the_row_change_node_says_that_no_row_change_model_is_installed() {
+fn the_row_change_node_loads_the_bundled_row_change_model_by_default() {
     let table = doctor("row_change", 37);
     assert_eq!(status_of(&table, "params row_change").0, "OK", "{table}");
     let (st, detail) = status_of(&table, "models");
-    assert_eq!(st, "FAIL", "{table}");
-    assert!(detail.contains("row_change"), "{detail}");
+    assert_eq!(st, "OK", "{table}");
+    assert!(detail.contains("models/row_change:"), "{detail}");
 }
 
 #[test]

@@ -117,7 +117,13 @@ fn main() -> anyhow::Result<()> {
             if trace && seed == 0 {
                 println!(
                     "waypoint {:.2} {:.2}  pose {:.2} {:.2} {:.2}  cmd {:.2} {:.2}",
-                    obs[nwp], obs[nwp + 1], p.x_m, p.y_m, p.theta_rad, a[0], a[1]
+                    obs[nwp],
+                    obs[nwp + 1],
+                    p.x_m,
+                    p.y_m,
+                    p.theta_rad,
+                    a[0],
+                    a[1]
                 );
             }
             let r = env.step(a, &mut rng, &mut obs);
