@@ -5,7 +5,9 @@
 //! clouds so they take the real cloud path), records the run to a bag exactly as the robot's
 //! recorder would (clouds, IMU, odometry, `/cmd_vel`, `/phantom/status`), then replays that bag
 //! through `phantom replay` and writes the report. The pipeline is the live node's
-//! (`GridPolicyPipeline`), so the replay must reproduce every command bit for bit.
+//! (`GridPolicyPipeline`), so the replay must reproduce every command bit for bit. With
+//! `--task row-change` it runs the bundled row-change model instead: one left row change from
+//! 1 m before the end of each row, its route fixed by the first odometry pose, as on the robot.
 use std::path::PathBuf;
 
 use anyhow::{anyhow, Context as _, Result};
@@ -20,7 +22,9 @@ use phantom_core::twin::{Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::{Field, FieldSettings, Footprint, LidarEmulator, LidarSettings, Pose2};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist};
-use phantom_policy::Task;
+use phantom_train::tasks::{
+    row_change_path, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M, ROW_CHANGE_START_M,
+};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
@@ -32,21 +36,44 @@ pub struct DemoArgs {
     /// Where the bag, the replay and the report go.
     #[arg(long, default_value = "phantom-demo")]
     pub out_dir: PathBuf,
-    /// Model folder (default: the bundled `under_canopy`).
+    /// What to drive: `under-canopy` (down each row) or `row-change` (from each row's end
+    /// into the next row on the left).
+    #[arg(long, value_enum, default_value_t = DemoTask::UnderCanopy)]
+    pub task: DemoTask,
+    /// Model folder (default: the bundled one of the task's node).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// The node's params file (default: the bundled `params/under_canopy.yaml`).
-    #[arg(long, default_value = "under_canopy.yaml")]
-    pub params: String,
-    /// Rows (corridors) to drive.
-    #[arg(long, default_value_t = 3)]
-    pub rows: u32,
+    /// The node's params file (default: the bundled `params/under_canopy.yaml` or
+    /// `params/row_change.yaml`).
+    #[arg(long)]
+    pub params: Option<String>,
+    /// Rows (corridors) to drive (default 3; a row change is one maneuver per run).
+    #[arg(long)]
+    pub rows: Option<u32>,
     /// Time limit per row, s.
     #[arg(long, default_value_t = 60.0)]
     pub max_row_s: f64,
     /// Seed of the field.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+/// The demo's task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DemoTask {
+    /// Row following with the `under_canopy` node's pipeline.
+    UnderCanopy,
+    /// Row changes with the `row_change` node's pipeline.
+    RowChange,
+}
+
+impl DemoTask {
+    fn node(self) -> ReplayNode {
+        match self {
+            Self::UnderCanopy => ReplayNode::UnderCanopy,
+            Self::RowChange => ReplayNode::RowChange,
+        }
+    }
 }
 
 const STEP_S: f64 = 0.02;
@@ -61,19 +88,31 @@ fn header(t_ns: u64, frame: &str) -> Header {
 
 /// Runs `phantom demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
-    let params_path = install_layout::resolve(&a.params, "params")
-        .ok_or_else(|| anyhow!("params file {} not found", a.params))?;
+    let node = a.task.node();
+    let params_name = a
+        .params
+        .clone()
+        .unwrap_or_else(|| format!("{}.yaml", node.name()));
+    let params_path = install_layout::resolve(&params_name, "params")
+        .ok_or_else(|| anyhow!("params file {params_name} not found"))?;
     let ros_args = RosArgs {
         params_files: vec![params_path.clone()],
         ..RosArgs::default()
     };
-    let mut p: GridPolicyNodeParams = params::load("under_canopy", &ros_args)?;
+    let mut p: GridPolicyNodeParams = params::load(node.name(), &ros_args)?;
+    if p.model_dir.is_empty() {
+        p.model_dir = node.name().to_owned();
+    }
     if let Some(m) = &a.model {
         p.model_dir = m.display().to_string();
     }
+    let field_settings = FieldSettings::default();
+    if a.task == DemoTask::RowChange {
+        // The operator measures the spacing and sets it; here it is the field's.
+        p.row_change.row_spacing_m = field_settings.row_spacing_m;
+        p.row_change.row_end_ahead_m = ROW_CHANGE_START_M;
+    }
     let settings = p.pipeline_settings();
-    let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(Task::UnderCanopy)?)?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy)?;
     let twin_file = install_layout::resolve("twin.yaml", "params")
         .ok_or_else(|| anyhow!("params/twin.yaml not found"))?;
     let twin_params: TwinParams = params::load(
@@ -85,8 +124,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     )?;
     let mut twin = Twin::new(&twin_params).map_err(|e| anyhow!("twin: {e}"))?;
     let mut rng = Pcg64Mcg::seed_from_u64(a.seed);
-    let field =
-        Field::generate(&FieldSettings::default(), &mut rng).map_err(|e| anyhow!("field: {e}"))?;
+    let field = Field::generate(&field_settings, &mut rng).map_err(|e| anyhow!("field: {e}"))?;
     let lidar = LidarEmulator::new(LidarSettings::default()).map_err(|e| anyhow!("lidar: {e}"))?;
     let footprint = Footprint::default();
 
@@ -100,15 +138,53 @@ pub fn run(a: DemoArgs) -> Result<()> {
     w.add_topic::<Twist>("/cmd_vel", &[QosProfile::reliable()])?;
     w.add_topic::<StringMsg>("/phantom/status", &[QosProfile::reliable()])?;
 
-    let period = ((1.0 / f64::from(pipeline.control_rate_hz())) / STEP_S)
-        .round()
-        .max(1.0) as u64;
+    // The model's control rate, as the node runs it.
+    let rate_hz = {
+        let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node.task())?)?;
+        GridPolicyPipeline::new(&settings, node.task(), policy)?.control_rate_hz()
+    };
+    let period = ((1.0 / f64::from(rate_hz)) / STEP_S).round().max(1.0) as u64;
     let (mut ranges, mut points) = (Vec::new(), Vec::new());
     let mut t_ns = T0_NS;
     let mut outcomes = Vec::new();
-    for row in 0..a.rows.min(field.corridors()) {
-        let start = field.corridor_entry(row, 0.5);
-        let goal = field.end_of_row_goal(row, 0.3, 0.4);
+    let rows = match a.task {
+        DemoTask::UnderCanopy => a.rows.unwrap_or(3).min(field.corridors()),
+        // The route is fixed by the first odometry pose of the node's run, and the replay
+        // runs the whole bag through one pipeline: one maneuver per bag, as on the robot.
+        DemoTask::RowChange => match a.rows {
+            None | Some(1) => 1,
+            Some(n) => {
+                return Err(anyhow!(
+                    "--rows {n}: a row change demo drives one maneuver (its route is fixed by \
+                     the first odometry pose, and its replay runs the whole bag); run it again \
+                     with another --seed"
+                ))
+            }
+        },
+    };
+    for row in 0..rows {
+        // A fresh pipeline per run: the row change's route is fixed by its first pose.
+        let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node.task())?)?;
+        let mut pipeline = GridPolicyPipeline::new(&settings, node.task(), policy)?;
+        let (start, goal) = match a.task {
+            DemoTask::UnderCanopy => (
+                field.corridor_entry(row, 0.5),
+                field.end_of_row_goal(row, 0.3, 0.4),
+            ),
+            // The training task's maneuver: from the nominal path's start, 1 m before the row
+            // end, to the goal inside the next row.
+            DemoTask::RowChange => (
+                row_change_path(&field, row).at(0.0),
+                field
+                    .next_row_goal(
+                        row,
+                        true,
+                        ROW_CHANGE_GOAL_INSIDE_M,
+                        ROW_CHANGE_GOAL_RADIUS_M,
+                    )
+                    .ok_or_else(|| anyhow!("row {row} has no neighbour on the left"))?,
+            ),
+        };
         twin.set_state(TwinState {
             x_m: start.x_m,
             y_m: start.y_m,
@@ -205,8 +281,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
     }
     w.finish()?;
     let goals = outcomes.iter().filter(|o| **o == "goal").count();
+    let what = match a.task {
+        DemoTask::UnderCanopy => "reached the end of the row",
+        DemoTask::RowChange => "reached the next row",
+    };
     println!(
-        "drove {} rows in the twin: {goals} reached the end of the row; recorded {}",
+        "drove {} rows in the twin: {goals} {what}; recorded {}",
         outcomes.len(),
         bag.display()
     );
@@ -218,7 +298,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         a.model.clone(),
         a.out_dir.join("replay.mcap"),
         report.clone(),
-        ReplayNode::UnderCanopy,
+        node,
     ))?;
     println!(
         "look at: {} (open it in a browser), {} and {} (open them in Foxglove)",

@@ -26,13 +26,13 @@ pub enum ReplayNode {
 }
 
 impl ReplayNode {
-    fn name(self) -> &'static str {
+    pub(crate) fn name(self) -> &'static str {
         match self {
             Self::UnderCanopy => "under_canopy",
             Self::RowChange => "row_change",
         }
     }
-    fn task(self) -> Task {
+    pub(crate) fn task(self) -> Task {
         match self {
             Self::UnderCanopy => Task::UnderCanopy,
             Self::RowChange => Task::RowChange,

@@ -32,6 +32,7 @@ use phantom_core::expert::{RowChange, RowChangeSettings};
 use phantom_core::grid::{GridBuilder, GridSettings, Levelling};
 use phantom_core::route::{Pose2 as RoutePose, Route};
 use phantom_core::row_change_route::{RowChangeRoute, RowChangeRouteSettings};
+use phantom_core::safety::{SafetyFilter, SafetySettings, VelocityCommand};
 use phantom_core::twin::{EffectName, Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::{
     Field, FieldSettings, Footprint, GoalRegion, LidarEmulator, LidarSettings, Pose2,
@@ -120,6 +121,9 @@ pub struct Env {
     goal: GoalRegion,
     /// Row change: the route the `row_change` node would build (observation `waypoint[2]`).
     row_change_route: RowChangeRoute,
+    /// Row change: the node's safety filter between the policy and the twin (see
+    /// [`node_command_limits`]); reset with each episode.
+    command_limits: Option<SafetyFilter>,
     time_limit_s: f64,
     lidar: LidarEmulator,
     grid: GridBuilder,
@@ -185,6 +189,7 @@ impl Env {
                 &RoutePose::default(),
                 &RowChangeRouteSettings::default(),
             ),
+            command_limits: (task == Task::RowChange).then(node_command_limits),
             time_limit_s: 0.0,
             lidar,
             grid: GridBuilder::new(grid.clone()).expect("training grid settings are valid"),
@@ -263,6 +268,9 @@ impl Env {
     /// Starts a new randomized episode and writes the first observation.
     pub fn reset(&mut self, rng: &mut Pcg64, obs: &mut [f32]) {
         self.twin = randomized_twin(rng);
+        if let Some(f) = &mut self.command_limits {
+            *f = node_command_limits();
+        }
         self.t_s = 0.0;
         self.since_waypoint_s = 0.0;
         match self.task {
@@ -413,10 +421,20 @@ impl Env {
     /// Applies (v [m/s], ω [rad/s]) for one control period and writes the next observation
     /// (of the new episode when this one ended).
     pub fn step(&mut self, action: [f32; 2], rng: &mut Pcg64, obs: &mut [f32]) -> StepOut {
-        let cmd = TwinInput {
+        let mut cmd = TwinInput {
             v_m_s: f64::from(action[0]),
             omega_rad_s: f64::from(action[1]),
         };
+        if let Some(f) = &mut self.command_limits {
+            let (limited, _) = f.filter(
+                VelocityCommand::new(cmd.v_m_s, cmd.omega_rad_s),
+                (self.t_s * 1e9).round() as u64,
+            );
+            cmd = TwinInput {
+                v_m_s: limited.v_m_s,
+                omega_rad_s: limited.omega_rad_s,
+            };
+        }
         let substeps = (CONTROL_DT_S / TWIN_DT_S).round() as usize;
         let mut collided = false;
         for _ in 0..substeps {
@@ -595,6 +613,21 @@ impl Env {
     }
 }
 
+/// The row-change node's safety filter as the twin task runs it: the default limits of
+/// `params/row_change.yaml` (|v| ≤ 1.2 m/s, |ω| ≤ 6 rad/s, 1.5 m/s², 8 rad/s²) and no input
+/// checks (the twin's inputs are never stale). The row change trains and evaluates with it in
+/// the loop, so the twin gets what the robot would: the first row-change model, trained
+/// without it, chattered (70 % of its commands at |ω| > 0.62 rad/s, speeds spread over
+/// −0.2 to 1.1 m/s) and, with the node's rate limits applied in `phantom demo --task
+/// row-change`, completed 36 of 60 maneuvers against 0.96 in `phantom eval`.
+fn node_command_limits() -> SafetyFilter {
+    SafetyFilter::new(SafetySettings {
+        required_inputs: Vec::new(),
+        ..SafetySettings::default()
+    })
+    .expect("the default safety settings are valid")
+}
+
 /// The odometry-frame pose type of `phantom_core::route`.
 fn route_pose(p: Pose2) -> RoutePose {
     RoutePose {
@@ -709,6 +742,27 @@ mod tests {
         let mut obs = vec![0.0; env.obs_dim()];
         env.reset(&mut rng, &mut obs);
         (env, rng, obs)
+    }
+
+    #[test]
+    fn the_row_change_drives_the_twin_through_the_nodes_rate_limits() {
+        let (mut env, mut rng, mut obs) = row_change_env(77);
+        // From rest, full speed asked: one 0.1 s step moves at most 1.5 m/s² × 0.1 s.
+        let out = env.step([1.2, 6.0], &mut rng, &mut obs);
+        assert!(!out.done);
+        let s = env.twin_state();
+        assert!(s.v_m_s <= 0.15 + 1e-6, "v {}", s.v_m_s);
+        assert!(
+            s.omega_rad_s.abs() <= 0.8 + 0.5 + 1e-6,
+            "ω {}",
+            s.omega_rad_s
+        );
+        // The under-canopy task has no such filter (its bundled models were trained without).
+        let mut rng = Pcg64::seed_from_u64(77);
+        let mut uc = Env::new(Task::UnderCanopy, &training_grid(), &mut rng);
+        let mut obs = vec![0.0; uc.obs_dim()];
+        uc.reset(&mut rng, &mut obs);
+        assert!(uc.command_limits.is_none() && env.command_limits.is_some());
     }
 
     #[test]
