@@ -10,33 +10,13 @@
 //! node's commands bit for bit (replay equals live).
 mod common;
 
-use common::{install, python, repo};
+use common::install;
 use std::process::Command;
 
 use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
-use phantom_msgs::livox_cloud::livox_fields;
-use phantom_msgs::{Header, PointCloud2, Time};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::{Policy, Task, Variant};
 use serde_json::Value;
-
-fn cloud_from(data: Vec<u8>, stamp_ns: u64) -> PointCloud2 {
-    let width = (data.len() / 26) as u32;
-    PointCloud2 {
-        header: Header {
-            stamp: Time::from_nanos(stamp_ns),
-            frame_id: "livox_frame".into(),
-        },
-        height: 1,
-        width,
-        fields: livox_fields(),
-        is_bigendian: false,
-        point_step: 26,
-        row_step: 26 * width,
-        data,
-        is_dense: true,
-    }
-}
 
 #[test]
 fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
@@ -47,19 +27,8 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
 
     // Known-weight models with the node's default contract (3 bands × 64 × 64, LPC).
     let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 7);
-    let models = dir.join("models");
-    std::fs::create_dir_all(&models).expect("models dir");
-    std::fs::write(models.join("encoder.onnx"), fixture.encoder_bytes()).expect("encoder");
-    std::fs::write(models.join("decoder.onnx"), fixture.decoder_bytes()).expect("decoder");
-    let params = dir.join("params.yaml");
-    std::fs::write(
-        &params,
-        format!(
-            "under_canopy:\n  ros__parameters:\n    model_dir: {}\n",
-            models.display()
-        ),
-    )
-    .expect("params");
+    let models = common::write_models(&dir, &fixture);
+    let params = common::write_model_params(&dir, "under_canopy", &models);
 
     // Its own domain, so parallel runs and other processes on domain 0 cannot cross-talk.
     let domain = 20 + std::process::id() % 200;
@@ -80,32 +49,14 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .expect("start record");
-    let out = dir.join("peer.json");
-    let status = Command::new(python())
-        .arg(repo().join("tests/python/dds_under_canopy_peer.py"))
-        .arg(&out)
-        .arg(&dir)
-        .arg("6")
-        .arg(&params)
-        .env("ROS_DOMAIN_ID", domain.to_string())
-        .env("AMENT_PREFIX_PATH", &prefix)
-        .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-        .status()
-        .expect("run the rclpy peer");
-    assert!(status.success(), "the rclpy peer failed");
+    let r = common::run_grid_node_peer(&dir, "under_canopy", 6, &params, domain, &prefix);
     let _ = Command::new("kill")
         .args(["-INT", &recorder.id().to_string()])
         .status();
     let mut recorder = recorder;
     let rec_status = recorder.wait().expect("record exits");
     assert!(rec_status.success(), "record failed: {rec_status}");
-    let r: Value =
-        serde_json::from_slice(&std::fs::read(&out).expect("peer output")).expect("json");
     let stderr = r["stderr"].as_str().unwrap_or_default();
-    assert!(
-        r["discovered"].as_bool() == Some(true),
-        "rclpy never saw /cmd_vel; node stderr:\n{stderr}"
-    );
     assert!(r["exe"]
         .as_str()
         .unwrap_or_default()
@@ -126,17 +77,7 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
     );
 
     // 2. Each live tick's policy output equals the offline pipeline on the same cloud.
-    let sent: std::collections::HashMap<u64, usize> = r["sent_clouds"]
-        .as_array()
-        .expect("sent")
-        .iter()
-        .map(|s| {
-            (
-                s[0].as_u64().expect("stamp"),
-                s[1].as_u64().expect("k") as usize,
-            )
-        })
-        .collect();
+    let sent = common::peer_sent_clouds(&r);
     let blobs: Vec<Vec<u8>> = (0..4)
         .map(|k| std::fs::read(dir.join(format!("cloud_{k}.bin"))).expect("cloud blob"))
         .collect();
@@ -163,21 +104,11 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
         };
         let Some(&k) = sent.get(&stamp) else { continue };
         offline
-            .on_cloud(&cloud_from(blobs[k].clone(), stamp), stamp)
+            .on_cloud(&common::peer_cloud(blobs[k].clone(), stamp), stamp)
             .expect("offline cloud");
         let (cycle, err) = offline.tick(stamp);
         assert!(err.is_none(), "offline policy failed: {err:?}");
-        let want = cycle.policy.expect("offline policy ran");
-        let got = [
-            policy[0].as_f64().expect("v") as f32,
-            policy[1].as_f64().expect("w") as f32,
-        ];
-        assert!(
-            (got[0] - want.v_m_s).abs() <= 1e-6 && (got[1] - want.omega_rad_s).abs() <= 1e-6,
-            "cloud {stamp}: live policy {got:?} vs offline ({}, {})",
-            want.v_m_s,
-            want.omega_rad_s
-        );
+        common::assert_same_policy(policy, cycle.policy.expect("offline policy ran"), stamp);
         compared += 1;
     }
     assert!(
@@ -201,17 +132,7 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
     );
 
     // 3. With no cloud, commands are zero once the stale timeout (0.3 s) has passed.
-    let stale = phase_cmds("stale");
-    let t_stop = stale.first().map_or(0.0, |c| c[0].as_f64().unwrap_or(0.0));
-    let late: Vec<_> = stale
-        .iter()
-        .filter(|c| c[0].as_f64().unwrap_or(0.0) > t_stop + 0.3 + 0.15)
-        .collect();
-    assert!(!late.is_empty(), "no commands while the cloud was stale");
-    assert!(
-        late.iter().all(|c| c[1] == 0.0 && c[2] == 0.0),
-        "non-zero command with a stale cloud: {late:?}"
-    );
+    common::assert_zero_after(&phase_cmds("stale"), 0.3, "the cloud was stale");
 
     // 4. Malformed clouds: logged by name, node keeps running, recovers on good clouds.
     assert_eq!(

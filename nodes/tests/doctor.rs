@@ -20,19 +20,8 @@ fn doctor_names_each_fault_of_a_live_robot() {
     let prefix = dir.join("install");
     install(&prefix);
     let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 3);
-    let models = dir.join("models");
-    std::fs::create_dir_all(&models).expect("models dir");
-    std::fs::write(models.join("encoder.onnx"), fixture.encoder_bytes()).expect("encoder");
-    std::fs::write(models.join("decoder.onnx"), fixture.decoder_bytes()).expect("decoder");
-    let params = dir.join("params.yaml");
-    std::fs::write(
-        &params,
-        format!(
-            "under_canopy:\n  ros__parameters:\n    model_dir: {}\n",
-            models.display()
-        ),
-    )
-    .expect("params");
+    let models = common::write_models(&dir, &fixture);
+    let params = common::write_model_params(&dir, "under_canopy", &models);
     let doctor = prefix.join("lib/phantom/phantom");
     let domain = 20 + (std::process::id() + 101) % 200;
     let out = dir.join("peer.json");

@@ -5,7 +5,8 @@ Finds the node through the ament index (as `ros2 run phantom under_canopy` does)
 publishes a 20,000-point Livox-layout cloud at 10 Hz, Imu at 100 Hz and Odometry at 50 Hz, and
 records /cmd_vel and /phantom/status. Phases: `live` (all inputs), `stale` (no cloud),
 `malformed` (clouds with a wrong point_step or no `z` field), `recovered` (good clouds again),
-then SIGINT. Writes everything it saw as JSON (argv: OUT_JSON CLOUD_DIR [live_s]).
+then SIGINT. Writes everything it saw as JSON (argv: OUT_JSON CLOUD_DIR [live_s] [PARAMS];
+env PHANTOM_NODE=row_change for the row-change node, with a phase without odometry).
 ROS_DOMAIN_ID and AMENT_PREFIX_PATH come from the environment (the Rust test sets them).
 """
 import json
@@ -60,7 +61,10 @@ def main():
     for k, b in enumerate(blobs):
         (cloud_dir / f'cloud_{k}.bin').write_bytes(b)
 
-    exe = pathlib.Path(get_package_prefix('phantom')) / 'lib' / 'phantom' / 'under_canopy'
+    # PHANTOM_NODE=row_change runs the row-change node instead (same inputs; it also needs
+    # odometry, so it gets a phase without odometry).
+    node_name = os.environ.get('PHANTOM_NODE', 'under_canopy')
+    exe = pathlib.Path(get_package_prefix('phantom')) / 'lib' / 'phantom' / node_name
     cmd = [str(exe), '--ros-args'] + (['--params-file', params] if params else [])
     stderr_path = out_path.with_suffix('.stderr')
     node_proc = subprocess.Popen(cmd, stderr=open(stderr_path, 'w'), stdout=subprocess.DEVNULL)
@@ -88,7 +92,7 @@ def main():
         msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
         return ns
 
-    def run_phase(name, duration, cloud_kind):
+    def run_phase(name, duration, cloud_kind, odom=True):
         phase[0] = name
         start = time.time()
         next_cloud = next_imu = next_odom = start
@@ -118,7 +122,7 @@ def main():
                 m.linear_acceleration.z = 9.81
                 imu_pub.publish(m)
                 next_imu += 0.01
-            if now >= next_odom:
+            if odom and now >= next_odom:
                 o = Odometry()
                 o.header.frame_id, o.child_frame_id = 'odom', 'base_link'
                 stamp(o, now)
@@ -141,6 +145,9 @@ def main():
         result['live_window'] = [t0, time.time()]
         result['last_cloud_t'] = time.time()
         run_phase('stale', 1.5, None)
+        if node_name == 'row_change':
+            run_phase('back', 1.0, 'good')
+            run_phase('no_odom', 1.5, 'good', odom=False)
         run_phase('malformed', 1.0, 'bad_step')
         run_phase('malformed_no_z', 1.0, 'no_z')
         result['alive_after_malformed'] = node_proc.poll() is None

@@ -82,3 +82,130 @@ impl Drop for TestDir {
         }
     }
 }
+
+/// Writes a fixture's `encoder.onnx` and `decoder.onnx` into `dir/models` and returns it.
+pub fn write_models(dir: &Path, fixture: &phantom_policy::fixtures::Fixture) -> PathBuf {
+    let models = dir.join("models");
+    std::fs::create_dir_all(&models).expect("models dir");
+    std::fs::write(models.join("encoder.onnx"), fixture.encoder_bytes()).expect("encoder");
+    std::fs::write(models.join("decoder.onnx"), fixture.decoder_bytes()).expect("decoder");
+    models
+}
+
+/// The cloud the rclpy peer (`tests/python/dds_under_canopy_peer.py`) sent: its saved Livox
+/// point data with the peer's stamp and layout.
+pub fn peer_cloud(data: Vec<u8>, stamp_ns: u64) -> phantom_msgs::PointCloud2 {
+    let width = (data.len() / 26) as u32;
+    phantom_msgs::PointCloud2 {
+        header: phantom_msgs::Header {
+            stamp: phantom_msgs::Time::from_nanos(stamp_ns),
+            frame_id: "livox_frame".into(),
+        },
+        height: 1,
+        width,
+        fields: phantom_msgs::livox_cloud::livox_fields(),
+        is_bigendian: false,
+        point_step: 26,
+        row_step: 26 * width,
+        data,
+        is_dense: true,
+    }
+}
+
+/// A live node's policy output (its `/phantom/status` `policy` array) equals the offline
+/// pipeline's within 1e-6.
+pub fn assert_same_policy(
+    live: &[serde_json::Value],
+    offline: phantom_policy::PolicyOutput,
+    stamp_ns: u64,
+) {
+    let got = [
+        live[0].as_f64().expect("v") as f32,
+        live[1].as_f64().expect("w") as f32,
+    ];
+    assert!(
+        (got[0] - offline.v_m_s).abs() <= 1e-6 && (got[1] - offline.omega_rad_s).abs() <= 1e-6,
+        "cloud {stamp_ns}: live policy {got:?} vs offline ({}, {})",
+        offline.v_m_s,
+        offline.omega_rad_s
+    );
+}
+
+/// Writes `dir/params.yaml` pointing `node` at `models` and returns it.
+pub fn write_model_params(dir: &Path, node: &str, models: &Path) -> PathBuf {
+    let params = dir.join("params.yaml");
+    std::fs::write(
+        &params,
+        format!(
+            "{node}:\n  ros__parameters:\n    model_dir: {}\n",
+            models.display()
+        ),
+    )
+    .expect("params");
+    params
+}
+
+/// The rclpy peer's `sent_clouds`: stamp (ns) → which of its saved clouds it sent.
+pub fn peer_sent_clouds(r: &serde_json::Value) -> std::collections::HashMap<u64, usize> {
+    r["sent_clouds"]
+        .as_array()
+        .expect("sent")
+        .iter()
+        .map(|s| {
+            (
+                s[0].as_u64().expect("stamp"),
+                s[1].as_u64().expect("k") as usize,
+            )
+        })
+        .collect()
+}
+
+/// The peer's `cmds` rows of one phase (`[t_s, v, ω, phase]`) are all zero once `timeout_s`
+/// (+ 0.15 s for delivery) has passed since the phase began, and there are some.
+pub fn assert_zero_after(cmds: &[&serde_json::Value], timeout_s: f64, what: &str) {
+    let t0 = cmds.first().map_or(0.0, |c| c[0].as_f64().unwrap_or(0.0));
+    let late: Vec<_> = cmds
+        .iter()
+        .filter(|c| c[0].as_f64().unwrap_or(0.0) > t0 + timeout_s + 0.15)
+        .collect();
+    assert!(!late.is_empty(), "no commands while {what}");
+    assert!(
+        late.iter().all(|c| c[1] == 0.0 && c[2] == 0.0),
+        "non-zero command while {what}: {late:?}"
+    );
+}
+
+/// Runs the rclpy peer `tests/python/dds_under_canopy_peer.py` against `node` (found under
+/// the ament `prefix`) for `live_s` of live inputs on `domain`; returns what it saw.
+pub fn run_grid_node_peer(
+    dir: &Path,
+    node: &str,
+    live_s: u32,
+    params: &Path,
+    domain: u32,
+    prefix: &Path,
+) -> serde_json::Value {
+    let out = dir.join("peer.json");
+    let status = std::process::Command::new(python())
+        .arg(repo().join("tests/python/dds_under_canopy_peer.py"))
+        .arg(&out)
+        .arg(dir)
+        .arg(live_s.to_string())
+        .arg(params)
+        .env("PHANTOM_NODE", node)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .env("AMENT_PREFIX_PATH", prefix)
+        .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        .status()
+        .expect("run the rclpy peer");
+    assert!(status.success(), "the rclpy peer failed");
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&out).expect("peer output")).expect("json");
+    assert_eq!(
+        r["discovered"].as_bool(),
+        Some(true),
+        "rclpy never saw /cmd_vel; node stderr:\n{}",
+        r["stderr"].as_str().unwrap_or_default()
+    );
+    r
+}
