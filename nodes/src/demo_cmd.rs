@@ -138,12 +138,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
     w.add_topic::<Twist>("/cmd_vel", &[QosProfile::reliable()])?;
     w.add_topic::<StringMsg>("/phantom/status", &[QosProfile::reliable()])?;
 
-    // The model's control rate, as the node runs it.
-    let rate_hz = {
-        let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node.task())?)?;
-        GridPolicyPipeline::new(&settings, node.task(), policy)?.control_rate_hz()
-    };
-    let period = ((1.0 / f64::from(rate_hz)) / STEP_S).round().max(1.0) as u64;
+    // One pipeline for the whole bag, as the node and its replay run it.
+    let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node.task())?)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, node.task(), policy)?;
+    let period = ((1.0 / f64::from(pipeline.control_rate_hz())) / STEP_S)
+        .round()
+        .max(1.0) as u64;
     let (mut ranges, mut points) = (Vec::new(), Vec::new());
     let mut t_ns = T0_NS;
     let mut outcomes = Vec::new();
@@ -163,9 +163,6 @@ pub fn run(a: DemoArgs) -> Result<()> {
         },
     };
     for row in 0..rows {
-        // A fresh pipeline per run: the row change's route is fixed by its first pose.
-        let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node.task())?)?;
-        let mut pipeline = GridPolicyPipeline::new(&settings, node.task(), policy)?;
         let (start, goal) = match a.task {
             DemoTask::UnderCanopy => (
                 field.corridor_entry(row, 0.5),

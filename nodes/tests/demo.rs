@@ -68,7 +68,8 @@ fn demo_drives_records_replays_and_reports() {
     let dir = dir_guard.path().to_path_buf();
     let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 11);
     let (models, params) = write_inputs(&dir, "under_canopy", &fixture);
-    let out = demo(&dir, &models, &params, &["--rows", "1"]);
+    // Two rows: the replay runs the whole bag through one pipeline, so the demo must too.
+    let out = demo(&dir, &models, &params, &["--rows", "2"]);
     assert_replayed_bit_for_bit(&dir, &out);
     for f in [
         "out/demo.mcap",
