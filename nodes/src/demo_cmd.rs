@@ -7,7 +7,7 @@
 //! through `phantom replay` and writes the report. The pipeline is the live node's
 //! (`GridPolicyPipeline`), so the replay must reproduce every command bit for bit. With
 //! `--task row-change` it runs the bundled row-change model instead: one left row change from
-//! 1 m before the end of each row, its route fixed by the first odometry pose, as on the robot.
+//! 1 m before a row end, its route fixed by the first odometry pose, as on the robot.
 use std::path::PathBuf;
 
 use anyhow::{anyhow, Context as _, Result};

@@ -177,7 +177,7 @@ fn load_node_config(mode: &str, args: &RosArgs, rows: &mut Vec<Row>) -> Option<N
                 NodeConfig {
                     model_dir: p.model_dir.clone(),
                     config: settings.policy_config(task)?,
-                    safety: settings.safety,
+                    safety: settings.safety_for(task),
                     stamped_cmd_vel: p.stamped_cmd_vel,
                 }
             }
@@ -502,10 +502,7 @@ pub fn diagnose(a: &DoctorArgs) -> Result<Vec<Row>> {
     let safety = node
         .as_ref()
         .map_or_else(SafetySettings::default, |c| c.safety.clone());
-    // The row change's route is expressed in the odometry pose: its pipeline requires it.
-    let required = |i| {
-        safety.required_inputs.contains(&i) || (a.mode == "row_change" && i == SafetyInput::Odom)
-    };
+    let required = |i| safety.required_inputs.contains(&i);
     let mut inputs = vec![
         Input {
             which: SafetyInput::Cloud,

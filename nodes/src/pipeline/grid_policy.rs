@@ -52,6 +52,17 @@ impl Default for GridPolicySettings {
 }
 
 impl GridPolicySettings {
+    /// The safety settings the pipeline runs `task` with: the configured ones, and for the
+    /// row change odometry required too (its route's waypoint is only as fresh as the pose it
+    /// is expressed in). `phantom doctor` checks the inputs against these.
+    pub fn safety_for(&self, task: Task) -> SafetySettings {
+        let mut safety = self.safety.clone();
+        if task == Task::RowChange && !safety.required_inputs.contains(&SafetyInput::Odom) {
+            safety.required_inputs.push(SafetyInput::Odom);
+        }
+        safety
+    }
+
     /// The model contract this configuration implies, for `task`.
     pub fn policy_config(&self, task: Task) -> Result<PolicyConfig, SettingsError> {
         let variant = match self.variant.as_str() {
@@ -158,13 +169,8 @@ impl GridPolicyPipeline {
             None
         };
         let hint_len = if row_change.is_some() { 2 } else { 0 };
-        let mut safety = settings.safety.clone();
-        if row_change.is_some() && !safety.required_inputs.contains(&SafetyInput::Odom) {
-            // The goal hint is only as fresh as the odometry it is expressed in.
-            safety.required_inputs.push(SafetyInput::Odom);
-        }
         Ok(Self {
-            safety: SafetyFilter::new(safety)?,
+            safety: SafetyFilter::new(settings.safety_for(task))?,
             obs: vec![0.0; grid_len + hint_len + if conditioned { 2 } else { 0 }],
             row_change,
             grid,
@@ -214,12 +220,7 @@ impl GridPolicyPipeline {
     /// Odometry arrived: the row change's pose (its first one fixes the route, each one
     /// advances it); the safety filter may require it. A pose that is not finite is ignored.
     pub fn on_odom(&mut self, odom: &Odometry, recv_ns: u64) {
-        let p = &odom.pose.pose;
-        let pose = Pose2 {
-            x_m: p.position.x,
-            y_m: p.position.y,
-            yaw_rad: p.orientation.yaw(),
-        };
+        let pose = super::planar_pose(&odom.pose.pose);
         if !(pose.x_m.is_finite() && pose.y_m.is_finite() && pose.yaw_rad.is_finite()) {
             return;
         }

@@ -125,14 +125,6 @@ pub struct WaypointPolicyPipeline {
     last_cmd: VelocityCommand,
 }
 
-fn pose2(p: &phantom_msgs::Pose) -> Pose2 {
-    Pose2 {
-        x_m: p.position.x,
-        y_m: p.position.y,
-        yaw_rad: p.orientation.yaw(),
-    }
-}
-
 impl WaypointPolicyPipeline {
     /// Builds the pipeline around a loaded, contract-checked policy.
     pub fn new(settings: &WaypointPolicySettings, policy: Policy) -> Result<Self, SettingsError> {
@@ -159,7 +151,7 @@ impl WaypointPolicyPipeline {
 
     /// Odometry arrived.
     pub fn on_odom(&mut self, odom: &Odometry, recv_ns: u64) {
-        let p = pose2(&odom.pose.pose);
+        let p = super::planar_pose(&odom.pose.pose);
         if p.x_m.is_finite() && p.y_m.is_finite() && p.yaw_rad.is_finite() {
             self.pose = Some(p);
             self.safety.note_input(SafetyInput::Odom, recv_ns);
