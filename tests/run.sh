@@ -32,4 +32,11 @@ export PHANTOM_PYTHON="$repo/.venv/bin/python"
 # Each DDS test picks its own ROS_DOMAIN_ID; nothing here may talk on the default domain.
 unset ROS_DOMAIN_ID
 
+# A fresh machine builds from scratch, where incremental state only costs disk (0.8 GB) and time.
+export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
+
+# The build needs several GB under target/ (measured figure in the README); a full disk shows up
+# as a linker crash (SIGBUS), so say how much room there is before starting.
+echo "tests/run.sh: free disk for target/: $(df -h --output=avail "$repo" | tail -1 | tr -d ' ')" >&2
+
 cargo test --workspace --locked --no-fail-fast "$@"
