@@ -204,7 +204,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         }
         let outs = envs.step(&actions);
         for i in 0..args.num_envs {
-            last[i] = if outs[i].done { [0.0; 2] } else { actions[i] };
+            last[i] = if outs[i].done {
+                [0.0; 2]
+            } else {
+                outs[i].commanded
+            };
             if outs[i].done && done_per_env[i] < per_env {
                 done_per_env[i] += 1;
                 eps += 1;

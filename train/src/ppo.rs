@@ -500,7 +500,11 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
             for i in 0..n_env {
                 b_rew[row0 + i] = outs[i].reward;
                 next_done[i] = if outs[i].done { 1.0 } else { 0.0 };
-                last_action[i] = if outs[i].done { [0.0; 2] } else { actions[i] };
+                last_action[i] = if outs[i].done {
+                    [0.0; 2]
+                } else {
+                    outs[i].commanded
+                };
                 ret_sum += f64::from(outs[i].reward);
                 if outs[i].done {
                     episodes += 1;

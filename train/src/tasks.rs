@@ -105,6 +105,10 @@ pub struct StepOut {
     pub collided: bool,
     /// Episode over by its time limit, or by a waypoint not reached in time.
     pub timed_out: bool,
+    /// The (v [m/s], ω [rad/s]) the twin was given: the action after the node's safety filter
+    /// where the task runs it (row change). A conditioned decoder's `last_action` is this, as
+    /// in the node, which feeds back the command it published, not the policy's proposal.
+    pub commanded: [f32; 2],
 }
 
 /// One robot in one task.
@@ -461,7 +465,10 @@ impl Env {
             self.row_change_route.update(&route_pose(pose));
             route_waypoints_reached = self.row_change_route.next_index() - before;
         }
-        let mut out = StepOut::default();
+        let mut out = StepOut {
+            commanded: [cmd.v_m_s as f32, cmd.omega_rad_s as f32],
+            ..StepOut::default()
+        };
         match self.task {
             Task::Waypoint => {
                 let before = self.route.next_index();
@@ -756,6 +763,23 @@ mod tests {
             s.omega_rad_s.abs() <= 0.8 + 0.5 + 1e-6,
             "ω {}",
             s.omega_rad_s
+        );
+        // What a conditioned decoder is fed back is the limited command, as in the node: one
+        // rate-limited step up from the previous one.
+        let next = env.step([1.2, 6.0], &mut rng, &mut obs);
+        let dv = next.commanded[0] - out.commanded[0];
+        let dw = next.commanded[1] - out.commanded[1];
+        assert!(
+            (dv - 0.15).abs() < 1e-5,
+            "{:?} → {:?}",
+            out.commanded,
+            next.commanded
+        );
+        assert!(
+            (dw - 0.8).abs() < 1e-5,
+            "{:?} → {:?}",
+            out.commanded,
+            next.commanded
         );
         // The under-canopy task has no such filter (its bundled models were trained without).
         let mut rng = Pcg64::seed_from_u64(77);
