@@ -9,9 +9,14 @@ use common::status_of;
 use std::process::Command;
 
 fn doctor(mode: &str, offset: u32) -> String {
+    doctor_with(mode, &[], offset)
+}
+
+fn doctor_with(mode: &str, ros_args: &[&str], offset: u32) -> String {
     let domain = 20 + (std::process::id() + offset) % 200;
     let out = Command::new(env!("CARGO_BIN_EXE_phantom"))
         .args(["doctor", "--mode", mode, "--listen-s", "0.2"])
+        .args(ros_args)
         .env("ROS_DOMAIN_ID", domain.to_string())
         .env_remove("AMENT_PREFIX_PATH")
         .output()
@@ -35,4 +40,50 @@ fn the_under_canopy_node_loads_the_bundled_under_canopy_model_by_default() {
     let (st, detail) = status_of(&table, "models");
     assert_eq!(st, "OK", "{table}");
     assert!(detail.contains("models/under_canopy:"), "{detail}");
+}
+
+/// Every folder of `models/`: the node of its task, the variant and conditioning its model
+/// card gives to set, and that the node accepts it with them.
+const BUNDLED: [(&str, &str, &str, bool); 5] = [
+    ("waypoint", "waypoint", "lpc", false),
+    ("waypoint", "waypoint_vq", "vq-lpc", false),
+    ("under_canopy", "under_canopy", "lpc", false),
+    ("under_canopy", "under_canopy_vq", "vq-lpc", false),
+    ("row_change", "row_change", "lpc", false),
+];
+
+#[test]
+fn every_bundled_model_loads_in_the_node_of_its_task_with_the_params_its_card_gives() {
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let mut folders: Vec<String> = std::fs::read_dir(&models)
+        .expect("models/")
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    folders.sort();
+    let mut listed: Vec<String> = BUNDLED.iter().map(|b| b.1.to_string()).collect();
+    listed.sort();
+    assert_eq!(
+        folders, listed,
+        "a bundled model without its row in BUNDLED"
+    );
+    for (i, (mode, dir, variant, conditioned)) in BUNDLED.into_iter().enumerate() {
+        let model_dir = format!("model_dir:={dir}");
+        let variant = format!("variant:={variant}");
+        let conditioned = format!("conditioned:={conditioned}");
+        let args = [
+            "--ros-args",
+            "-p",
+            &model_dir,
+            "-p",
+            &variant,
+            "-p",
+            &conditioned,
+        ];
+        let table = doctor_with(mode, &args, 71 + i as u32);
+        let (st, detail) = status_of(&table, "models");
+        assert_eq!(st, "OK", "{dir} in {mode}:\n{table}");
+        assert!(detail.contains(&format!("models/{dir}:")), "{detail}");
+    }
 }
