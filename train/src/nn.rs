@@ -119,15 +119,23 @@ impl Net {
     /// The same function of the first `in` inputs, taking `extra` more inputs that it
     /// ignores (zero weights): widens the first layer.
     pub fn with_ignored_inputs(&self, extra: usize) -> Self {
+        self.with_inputs_at(0, self.sizes[0] + extra)
+    }
+
+    /// The same function of inputs `at..at + in` of a `total`-wide input, ignoring the rest
+    /// (zero weights): widens the first layer on both sides.
+    pub fn with_inputs_at(&self, at: usize, total: usize) -> Self {
         let (i, o) = (self.sizes[0], self.sizes[1]);
-        let mut params = Vec::with_capacity(self.params.len() + extra * o);
+        assert!(at + i <= total, "inputs {at}..{} of {total}", at + i);
+        let mut params = Vec::with_capacity(self.params.len() + (total - i) * o);
         for k in 0..o {
+            params.extend(std::iter::repeat_n(0.0, at));
             params.extend_from_slice(&self.params[k * i..(k + 1) * i]);
-            params.extend(std::iter::repeat_n(0.0, extra));
+            params.extend(std::iter::repeat_n(0.0, total - at - i));
         }
         params.extend_from_slice(&self.params[i * o..]);
         let mut sizes = self.sizes.clone();
-        sizes[0] += extra;
+        sizes[0] = total;
         Self {
             sizes,
             act: self.act,
@@ -349,6 +357,10 @@ mod tests {
             for extra in [[0.0f32, 0.0], [5.0, -3.0]] {
                 let xw: Vec<f32> = x.iter().chain(&extra).copied().collect();
                 assert_eq!(wide.predict(&xw, 1), want);
+                // Ignored inputs before and after.
+                let around = net.with_inputs_at(2, 6);
+                let xa: Vec<f32> = extra.iter().chain(&x).chain(&[7.0]).copied().collect();
+                assert_eq!(around.predict(&xa, 1), want);
             }
         }
     }

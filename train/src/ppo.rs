@@ -21,8 +21,9 @@
 //! Not done: the obs clip to ±10 and reward normalisation of CleanRL's wrappers (the rewards
 //! here are sparse ±1 already).
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
+use anyhow::Context as _;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use phantom_policy::Task;
@@ -141,6 +142,17 @@ pub struct Stage2Args {
     /// (eq. (4)'s sparse r^g on the route). 0 = eq. (6): the goal alone.
     #[arg(long, default_value_t = 0.0)]
     pub route_waypoint_reward: f32,
+    /// Start the actor from another Stage II model's actor (`DIR/actor.json`, trained on the
+    /// same frozen decoder, `DIR/decoder.onnx` byte for byte): its inputs become this task's
+    /// last ones, the others start ignored (zero weights), and the observation normalisation
+    /// is the identity throughout, so training starts from that model's policy exactly. For the
+    /// row change from a waypoint model: its observation ends with the route's next waypoint,
+    /// the waypoint task's observation. Why: a waypoint VQ-LPC policy driving on the route's
+    /// waypoint alone already completes 77 of 100 full row changes
+    /// (`--example row_change_feasibility`), where a categorical policy started from uniform
+    /// logits never found the maneuver.
+    #[arg(long)]
+    pub init_actor: Option<PathBuf>,
     /// Dense reversing penalty w_a of the row-change reward (6).
     #[arg(long, default_value_t = 0.0)]
     pub w_a: f32,
@@ -224,6 +236,10 @@ pub struct Agent {
     pub obs_var: Vec<f64>,
     /// Observations counted.
     pub obs_count: f64,
+    /// The normalisation stays the identity (`--init-actor`: the actor it starts from takes
+    /// raw inputs).
+    #[serde(default)]
+    pub identity_norm: bool,
 }
 
 /// Variance floor of the observation normalisation (a grid cell that never fills would
@@ -243,6 +259,9 @@ impl Agent {
     }
 
     fn update_norm(&mut self, obs: &[f32]) {
+        if self.identity_norm {
+            return;
+        }
         // Chan et al.'s parallel variance update (gym's RunningMeanStd).
         let d = self.obs_mean.len();
         let n = (obs.len() / d) as f64;
@@ -401,7 +420,14 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         obs_mean: vec![0.0; obs_dim],
         obs_var: vec![1.0; obs_dim],
         obs_count: 1e-4,
+        identity_norm: false,
     };
+    if let Some(dir) = &args.init_actor {
+        agent.actor = initial_actor(dir, args, obs_dim, out_dim)?;
+        agent.identity_norm = true;
+        // √(var + floor) = 1: the normalisation is the identity.
+        agent.obs_var = vec![1.0 - OBS_VAR_FLOOR; obs_dim];
+    }
     let mut opt_a = Adam::new(agent.actor.params.len(), args.learning_rate);
     let mut opt_c = Adam::new(agent.critic.params.len(), args.learning_rate);
     let mut opt_s = Adam::new(agent.log_std.len(), args.learning_rate);
@@ -726,6 +752,47 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     Ok(report)
 }
 
+/// `--init-actor DIR`: DIR's actor on the last inputs of an `obs_dim`-wide observation.
+fn initial_actor(
+    dir: &Path,
+    args: &Stage2Args,
+    obs_dim: usize,
+    out_dim: usize,
+) -> anyhow::Result<Net> {
+    let read =
+        |p: PathBuf| std::fs::read(&p).with_context(|| format!("--init-actor: {}", p.display()));
+    let controller = args
+        .controller
+        .as_ref()
+        .context("--init-actor needs --controller (the decoder both actors drive)")?;
+    if read(dir.join("decoder.onnx"))? != read(controller.join("decoder.onnx"))? {
+        anyhow::bail!(
+            "--init-actor {}: its decoder.onnx is not the one of --controller {}; an actor only \
+             carries over on the decoder it was trained on",
+            dir.display(),
+            controller.display()
+        );
+    }
+    let from: Net = serde_json::from_slice(&read(dir.join("actor.json"))?)
+        .with_context(|| format!("--init-actor: {}/actor.json", dir.display()))?;
+    let want_hidden = [args.hidden, args.hidden];
+    let n = from.sizes.len();
+    if n != 4
+        || from.sizes[1..3] != want_hidden
+        || from.sizes[3] != out_dim
+        || from.sizes[0] > obs_dim
+    {
+        anyhow::bail!(
+            "--init-actor {}: its actor is {:?}; this task needs [≤ {obs_dim}, {}, {}, {out_dim}]",
+            dir.display(),
+            from.sizes,
+            args.hidden,
+            args.hidden
+        );
+    }
+    Ok(from.with_inputs_at(obs_dim - from.sizes[0], obs_dim))
+}
+
 /// Writes the model folder: `encoder.onnx` + `decoder.onnx` (or `policy.onnx` for direct),
 /// with the normalisation baked in, and `ood_support.json` for `phantom eval`.
 fn export_agent(
@@ -790,6 +857,50 @@ mod tests {
         }
         assert_eq!(u, 0.0);
         assert_eq!(next_progress_min(0.0, 1.0, 0.7), 0.0);
+    }
+
+    #[test]
+    fn an_initial_actor_is_its_source_policy_on_the_last_inputs_and_only_on_its_decoder() {
+        use clap::Parser;
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let (from, stage1, other) = (
+            tmp.path().join("waypoint"),
+            tmp.path().join("stage1"),
+            tmp.path().join("other"),
+        );
+        for (d, decoder) in [(&from, "A"), (&stage1, "A"), (&other, "B")] {
+            std::fs::create_dir_all(d).expect("dir");
+            std::fs::write(d.join("decoder.onnx"), decoder).expect("decoder");
+        }
+        let mut rng = Pcg64::seed_from_u64(9);
+        let source = Net::new(&[2, 64, 64, 32], Act::Tanh, 0.01, &mut rng);
+        let json = serde_json::to_string(&source).expect("json");
+        std::fs::write(from.join("actor.json"), json).expect("actor");
+        let args = |controller: &Path| {
+            Stage2Args::parse_from([
+                "stage2".as_ref(),
+                "--task".as_ref(),
+                "row-change".as_ref(),
+                "--out".as_ref(),
+                "x".as_ref(),
+                "--controller".as_ref(),
+                controller.as_os_str(),
+            ])
+        };
+        let actor = initial_actor(&from, &args(&stage1), 10, 32).expect("same decoder");
+        assert_eq!(actor.sizes, [10, 64, 64, 32]);
+        for grid in [[0.0f32; 8], [1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0]] {
+            let waypoint = [0.8f32, 0.3];
+            let x: Vec<f32> = grid.iter().chain(&waypoint).copied().collect();
+            assert_eq!(actor.predict(&x, 1), source.predict(&waypoint, 1));
+        }
+        let err = initial_actor(&from, &args(&other), 10, 32).expect_err("another decoder");
+        assert!(
+            err.to_string().contains("not the one of --controller"),
+            "{err}"
+        );
+        let err = initial_actor(&from, &args(&stage1), 10, 16).expect_err("another codebook");
+        assert!(err.to_string().contains("[2, 64, 64, 32]"), "{err}");
     }
 
     #[test]
