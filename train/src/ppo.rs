@@ -153,6 +153,14 @@ pub struct Stage2Args {
     /// logits never found the maneuver.
     #[arg(long)]
     pub init_actor: Option<PathBuf>,
+    /// Continue the run in `--out` from its last checkpoint (written every
+    /// [`CHECKPOINT_EVERY`] iterations): the agent, the optimisers' moments, the iteration and
+    /// with it the learning-rate schedule, the curriculum stage and the success counters. The
+    /// settings must be the ones the run started with. The environments start new episodes
+    /// (seeded from `--seed` and the iteration), so a resumed run is deterministic but not the
+    /// uninterrupted run's twin.
+    #[arg(long, default_value_t = false)]
+    pub resume: bool,
     /// Dense reversing penalty w_a of the row-change reward (6).
     #[arg(long, default_value_t = 0.0)]
     pub w_a: f32,
@@ -290,6 +298,44 @@ impl Agent {
     }
 }
 
+/// Iterations between two checkpoints.
+pub const CHECKPOINT_EVERY: usize = 20;
+
+/// What `--resume` continues from (`checkpoint.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Stage2Checkpoint {
+    /// The run's settings (`Stage2Args` but `--resume`), to refuse resuming another run.
+    pub settings: String,
+    /// The first iteration still to run.
+    pub next_iteration: usize,
+    /// Actor, critic, log-std and normalisation.
+    pub agent: Agent,
+    /// Adam of the actor, the critic and the log-std.
+    pub optimizers: [Adam; 3],
+    /// Reverse curriculum: the earliest spawn progress.
+    pub progress_min: f64,
+    /// Episodes finished, and those of the last 10% of training and their successes.
+    pub counters: [usize; 3],
+}
+
+/// `args` as a checkpoint records them: all but `--resume` and `--out` (a run's folder may be
+/// moved before it resumes).
+fn checkpoint_settings(args: &Stage2Args) -> String {
+    format!(
+        "{:?}",
+        Stage2Args {
+            resume: false,
+            out: PathBuf::new(),
+            ..args.clone()
+        }
+    )
+}
+
+/// Seed of the environments of a run resumed at `iteration`.
+fn resumed_env_seed(seed: u64, iteration: usize) -> u64 {
+    seed ^ (iteration as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
 /// Final metrics of a Stage II run.
 #[derive(Debug, Clone, Serialize)]
 pub struct Stage2Report {
@@ -313,6 +359,16 @@ enum Space<'a> {
 
 /// Runs Stage II.
 pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
+    run_until(args, None)?.context("the run stopped before its end")
+}
+
+/// Runs Stage II, or, with `stop_after: Some(n)`, stops once iteration `n` has run and been
+/// checkpointed, as an interrupted run would (no export, `None`): what a resume test needs.
+/// `n` must be a multiple of [`CHECKPOINT_EVERY`].
+pub fn run_until(
+    args: &Stage2Args,
+    stop_after: Option<usize>,
+) -> anyhow::Result<Option<Stage2Report>> {
     let t0 = std::time::Instant::now();
     println!("stage2 args: {args:?}");
     std::fs::create_dir_all(&args.out)?;
@@ -350,13 +406,14 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     let mb = batch / args.num_minibatches;
     let iterations = args.total_timesteps / batch;
     let mut progress_min = args.spawn_curriculum.clamp(0.0, 0.95);
-    let mut envs = VecEnv::new(task, n_env, args.seed, |e| {
+    let configure = |e: &mut crate::tasks::Env, progress_min: f64| {
         e.w_a = args.w_a;
         e.route_waypoint_reward = args.route_waypoint_reward;
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
         set_curriculum_spawns(e, args, progress_min);
-    });
+    };
+    let mut envs = VecEnv::new(task, n_env, args.seed, |e| configure(e, progress_min));
     let obs_dim = envs.obs_dim + if conditioned { 2 } else { 0 };
     let out_dim = match &space {
         Space::Gaussian { dim, .. } => *dim,
@@ -431,7 +488,32 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     let mut opt_a = Adam::new(agent.actor.params.len(), args.learning_rate);
     let mut opt_c = Adam::new(agent.critic.params.len(), args.learning_rate);
     let mut opt_s = Adam::new(agent.log_std.len(), args.learning_rate);
-    let mut metrics = std::fs::File::create(args.out.join("metrics.jsonl"))?;
+    let (mut episodes, mut successes_recent, mut episodes_recent) = (0usize, 0usize, 0usize);
+    let checkpoint_path = args.out.join("checkpoint.json");
+    let mut first_iteration = 0;
+    if args.resume {
+        let c = read_checkpoint(&checkpoint_path, args)?;
+        if c.agent.actor.sizes != agent.actor.sizes || c.agent.critic.sizes != agent.critic.sizes {
+            anyhow::bail!(
+                "--resume: {} holds nets {:?} / {:?}, this run builds {:?} / {:?}",
+                checkpoint_path.display(),
+                c.agent.actor.sizes,
+                c.agent.critic.sizes,
+                agent.actor.sizes,
+                agent.critic.sizes
+            );
+        }
+        first_iteration = c.next_iteration;
+        agent = c.agent;
+        [opt_a, opt_c, opt_s] = c.optimizers;
+        progress_min = c.progress_min;
+        [episodes, episodes_recent, successes_recent] = c.counters;
+        let seed = resumed_env_seed(args.seed, first_iteration);
+        rng = Pcg64::seed_from_u64(seed);
+        envs = VecEnv::new(task, n_env, seed, |e| configure(e, progress_min));
+        println!("stage2: resuming at iteration {first_iteration} of {iterations}");
+    }
+    let mut metrics = open_metrics(&args.out.join("metrics.jsonl"), first_iteration)?;
 
     // Rollout storage.
     let mut b_obs = vec![0.0f32; batch * obs_dim];
@@ -443,12 +525,12 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     let mut b_ext = vec![0.0f32; batch * ext_dim];
     let mut last_action = vec![[0.0f32; 2]; n_env]; // physical
     let mut next_done = vec![0.0f32; n_env];
-    let (mut episodes, mut successes_recent, mut episodes_recent) = (0usize, 0usize, 0usize);
     let pb = ProgressBar::new(iterations as u64);
     pb.set_style(ProgressStyle::with_template(
         "stage2 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
     )?);
-    for it in 0..iterations {
+    pb.set_position(first_iteration as u64);
+    for it in first_iteration..iterations {
         let frac = 1.0 - it as f32 / iterations as f32;
         for o in [&mut opt_a, &mut opt_c, &mut opt_s] {
             o.lr = frac * args.learning_rate;
@@ -726,11 +808,22 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         writeln!(metrics, "{line}")?;
         pb.set_message(format!("success {sr:.2} eps {it_eps}"));
         pb.inc(1);
-        if (it + 1) % 20 == 0 || it + 1 == iterations {
-            std::fs::write(
-                args.out.join("checkpoint.json"),
-                serde_json::to_string(&agent)?,
-            )?;
+        if (it + 1) % CHECKPOINT_EVERY == 0 || it + 1 == iterations {
+            let c = Stage2Checkpoint {
+                settings: checkpoint_settings(args),
+                next_iteration: it + 1,
+                agent: agent.clone(),
+                optimizers: [opt_a.clone(), opt_c.clone(), opt_s.clone()],
+                progress_min,
+                counters: [episodes, episodes_recent, successes_recent],
+            };
+            // Written aside and renamed: an interruption mid-write keeps the last one whole.
+            let tmp = checkpoint_path.with_extension("json.tmp");
+            std::fs::write(&tmp, serde_json::to_string(&c)?)?;
+            std::fs::rename(&tmp, &checkpoint_path)?;
+            if stop_after == Some(it + 1) {
+                return Ok(None);
+            }
         }
     }
     pb.finish();
@@ -749,7 +842,52 @@ pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
         serde_json::to_string_pretty(&report)?,
     )?;
     println!("stage2 done: {}", serde_json::to_string(&report)?);
-    Ok(report)
+    Ok(Some(report))
+}
+
+/// The checkpoint `--resume` continues from, refused when it is another run's.
+fn read_checkpoint(path: &Path, args: &Stage2Args) -> anyhow::Result<Stage2Checkpoint> {
+    let text = std::fs::read_to_string(path).with_context(|| {
+        format!(
+            "--resume: no checkpoint to resume from at {}",
+            path.display()
+        )
+    })?;
+    let c: Stage2Checkpoint = serde_json::from_str(&text)
+        .with_context(|| format!("--resume: {} is not a Stage II checkpoint", path.display()))?;
+    let settings = checkpoint_settings(args);
+    if c.settings != settings {
+        anyhow::bail!(
+            "--resume: {} was written by a run with other settings:\n  it: {}\n  now: {settings}",
+            path.display(),
+            c.settings
+        );
+    }
+    Ok(c)
+}
+
+/// `metrics.jsonl` for a run starting at `first_iteration`: new, or, when resuming, the
+/// lines of the iterations before it kept (an interrupted run may have logged past its last
+/// checkpoint) and the rest appended.
+fn open_metrics(path: &Path, first_iteration: usize) -> anyhow::Result<std::fs::File> {
+    if first_iteration == 0 {
+        return Ok(std::fs::File::create(path)?);
+    }
+    let kept: String = std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v["iteration"].as_u64())
+                .is_some_and(|i| (i as usize) < first_iteration)
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let tmp = path.with_extension("jsonl.tmp");
+    std::fs::write(&tmp, kept)?;
+    std::fs::rename(&tmp, path)?;
+    Ok(std::fs::OpenOptions::new().append(true).open(path)?)
 }
 
 /// `--init-actor DIR`: DIR's actor on the last inputs of an `obs_dim`-wide observation.

@@ -1,12 +1,11 @@
 //! Tiny-budget smoke runs: Stage II PPO and `phantom eval` with the same seed give the same
 //! metrics and the same model bytes (CleanRL-style budget test).
+mod common;
+
 use clap::Parser;
-use phantom_train::controller::{Controller, Variant};
+use phantom_train::controller::Variant;
 use phantom_train::eval::{self, EvalArgs};
-use phantom_train::nn::{Act, Net};
 use phantom_train::ppo::{self, Stage2Args};
-use rand::SeedableRng;
-use rand_pcg::Pcg64;
 
 fn stage2_once(
     root: &std::path::Path,
@@ -14,32 +13,8 @@ fn stage2_once(
     variant: Variant,
     task: &str,
 ) -> (String, Vec<u8>, String) {
-    let mut rng = Pcg64::seed_from_u64(5);
     let ctrl_dir = root.join(format!("ctrl-{name}"));
-    std::fs::create_dir_all(&ctrl_dir).expect("mkdir");
-    let d = 2;
-    let c = Controller {
-        variant,
-        conditioned: false,
-        latent_dim: d,
-        codebook: if variant == Variant::VqLpc {
-            vec![0.5, 0.0, 0.5, 0.5, 0.5, -0.5, 0.0, 0.0]
-        } else {
-            Vec::new()
-        },
-        decoder: Net::new(&[d, 16, 2], Act::Tanh, 1.0, &mut rng),
-        action_scale: [1.0, 2.0],
-        expert_actions: vec![
-            [0.5, 0.0],
-            [0.4, 0.5],
-            [0.6, -0.5],
-            [0.5, 0.1],
-            [0.3, 0.0],
-            [0.2, 1.0],
-        ],
-        ood_threshold: 0.3,
-    };
-    c.save(&ctrl_dir.join("controller.json")).expect("save");
+    common::write_controller(&ctrl_dir, variant);
     let out = root.join(name);
     let mut argv = vec![
         "stage2",
@@ -119,7 +94,9 @@ fn lpc_head_starts_at_the_posterior_scale() {
     stage2_once(dir.path(), "lpc", Variant::Lpc, "waypoint");
     let text = std::fs::read_to_string(dir.path().join("lpc").join("checkpoint.json"))
         .expect("checkpoint");
-    let agent: ppo::Agent = serde_json::from_str(&text).expect("agent");
+    let agent = serde_json::from_str::<ppo::Stage2Checkpoint>(&text)
+        .expect("checkpoint")
+        .agent;
     assert_eq!(agent.log_std.len(), 2);
     // Two tiny PPO iterations move it by at most a few lr steps.
     assert!(
