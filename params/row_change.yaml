@@ -3,8 +3,8 @@
 # defaults are 0.05 m, 64 × 64, origin -1.6 m).
 row_change:
   ros__parameters:
-    model_dir: row_change          # folder with encoder.onnx + decoder.onnx (under share/phantom/models if relative)
-    variant: lpc                   # lpc | vq-lpc | direct: must match the models' phantom.variant
+    model_dir: row_change_vq       # folder with encoder.onnx + decoder.onnx (under share/phantom/models if relative)
+    variant: vq-lpc                # lpc | vq-lpc | direct: must match the models' phantom.variant
     conditioned: false
     stamped_cmd_vel: false
     base_frame: base_link

@@ -25,12 +25,12 @@ fn doctor_with(mode: &str, ros_args: &[&str], offset: u32) -> String {
 }
 
 #[test]
-fn the_row_change_node_loads_the_bundled_row_change_model_by_default() {
+fn the_row_change_node_loads_the_bundled_vq_lpc_row_change_model_by_default() {
     let table = doctor("row_change", 37);
     assert_eq!(status_of(&table, "params row_change").0, "OK", "{table}");
     let (st, detail) = status_of(&table, "models");
     assert_eq!(st, "OK", "{table}");
-    assert!(detail.contains("models/row_change:"), "{detail}");
+    assert!(detail.contains("models/row_change_vq:"), "{detail}");
 }
 
 #[test]
