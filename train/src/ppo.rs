@@ -257,6 +257,10 @@ pub const OBS_VAR_FLOOR: f64 = 1e-2;
 impl Agent {
     /// Normalisation (mean, std) as f32.
     pub fn norm(&self) -> (Vec<f32>, Vec<f32>) {
+        if self.identity_norm {
+            let d = self.obs_mean.len();
+            return (vec![0.0; d], vec![1.0; d]);
+        }
         (
             self.obs_mean.iter().map(|m| *m as f32).collect(),
             self.obs_var
@@ -482,8 +486,6 @@ pub fn run_until(
     if let Some(dir) = &args.init_actor {
         agent.actor = initial_actor(dir, args, obs_dim, out_dim)?;
         agent.identity_norm = true;
-        // √(var + floor) = 1: the normalisation is the identity.
-        agent.obs_var = vec![1.0 - OBS_VAR_FLOOR; obs_dim];
     }
     let mut opt_a = Adam::new(agent.actor.params.len(), args.learning_rate);
     let mut opt_c = Adam::new(agent.critic.params.len(), args.learning_rate);
