@@ -308,7 +308,8 @@ pub const CHECKPOINT_EVERY: usize = 20;
 /// What `--resume` continues from (`checkpoint.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Stage2Checkpoint {
-    /// The run's settings (`Stage2Args` but `--resume`), to refuse resuming another run.
+    /// The run's settings (`Stage2Args` but `--resume` and `--out`), to refuse resuming
+    /// another run.
     pub settings: String,
     /// The first iteration still to run.
     pub next_iteration: usize,
@@ -483,7 +484,8 @@ pub fn run_until(
         obs_count: 1e-4,
         identity_norm: false,
     };
-    if let Some(dir) = &args.init_actor {
+    // A resumed run's actor comes from its checkpoint (DIR may be gone by then).
+    if let Some(dir) = args.init_actor.as_ref().filter(|_| !args.resume) {
         agent.actor = initial_actor(dir, args, obs_dim, out_dim)?;
         agent.identity_norm = true;
     }
