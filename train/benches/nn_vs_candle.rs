@@ -10,7 +10,7 @@
 //! Both use f32 and tanh. candle multithreads its matmuls (`RAYON_NUM_THREADS`, default all
 //! cores); ours is single-threaded; the thread count is printed.
 //!
-//! `cargo bench -p phantom_train --features candle --bench nn_vs_candle`
+//! `cargo bench -p phantom_train --bench nn_vs_candle`
 use std::time::Instant;
 
 use candle_core::{Device, Tensor, Var};

@@ -13,6 +13,7 @@ mod error;
 pub mod eval;
 pub mod export;
 pub mod nn;
+mod nn_candle;
 pub mod ppo;
 pub mod stage1;
 pub mod stage1_twin;

@@ -1,11 +1,11 @@
-//! A small hand-written MLP with a forward pass, backpropagation and Adam — the training
-//! framework of Stage I and Stage II.
+//! The MLP of Stage I and Stage II: parameters, initialisation, Adam and gradient clipping,
+//! with its forward and backward passes computed by one of two [`Backend`]s: candle (its
+//! matrix products and autodiff, `nn_candle.rs`) or a hand-written single-threaded loop.
 //!
-//! Why not candle: the networks here are 2–4 dense layers of ≤ 128 units on batches of a few
-//! hundred rows, on 2 shared CPU cores. At that size the per-op overhead of a tensor library
-//! dominates, and `benches/nn_vs_candle.rs` measures the same training step (forward, MSE
-//! backward, Adam) in both in one run and prints the ratio. Everything is f32, single-threaded
-//! and in a fixed order, so a seed gives bit-identical training.
+//! Both are f32 in a fixed order, so a seed gives bit-identical training on either (candle's
+//! matrix products split the output, not the sums, over threads); they differ from each other
+//! by rounding only. `benches/nn_vs_candle.rs` times one training step of each, and
+//! `benches/stage2_backend.rs` a whole Stage II run, in one run, and print the ratio.
 //!
 //! Layout: all parameters of one network live in one flat `Vec<f32>` (layer by layer: weight
 //! `[out, in]` row-major as `torch.nn.Linear`, then bias), so Adam and gradient clipping are
@@ -23,6 +23,18 @@ pub enum Act {
     Relu,
 }
 
+/// Which library computes a network's forward and backward passes.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// candle-core: its matrix products (multithreaded, `RAYON_NUM_THREADS`) and autodiff.
+    Candle,
+    /// The hand-written single-threaded loops below (the bundled models were trained on it).
+    Native,
+}
+
 /// A multilayer perceptron with flat parameters.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Net {
@@ -32,13 +44,23 @@ pub struct Net {
     pub act: Act,
     /// All parameters, layer by layer (weight then bias).
     pub params: Vec<f32>,
+    /// Who computes the passes: a run's setting, not part of the network, so not saved (a
+    /// loaded network computes natively until told otherwise).
+    #[serde(skip, default = "native")]
+    pub backend: Backend,
 }
 
-/// What the forward pass keeps for the backward pass: each layer's input and the last output.
+fn native() -> Backend {
+    Backend::Native
+}
+
+/// What the forward pass keeps for the backward pass: natively each layer's input, in candle
+/// its graph.
 #[derive(Debug, Clone, Default)]
 pub struct Tape {
     inputs: Vec<Vec<f32>>,
     batch: usize,
+    candle: Option<crate::nn_candle::CandleTape>,
 }
 
 fn dot(a: &[f32], b: &[f32]) -> f32 {
@@ -80,7 +102,14 @@ impl Net {
             sizes: sizes.to_vec(),
             act,
             params,
+            backend: Backend::Native,
         }
+    }
+
+    /// The same network, its passes computed by `backend`.
+    pub fn on(mut self, backend: Backend) -> Self {
+        self.backend = backend;
+        self
     }
 
     /// Input width.
@@ -140,6 +169,7 @@ impl Net {
             sizes,
             act: self.act,
             params,
+            backend: self.backend,
         }
     }
 
@@ -157,6 +187,12 @@ impl Net {
     pub fn forward(&self, x: &[f32], batch: usize, tape: &mut Tape) -> Vec<f32> {
         tape.inputs.clear();
         tape.batch = batch;
+        tape.candle = None;
+        if self.backend == Backend::Candle {
+            let (y, graph) = crate::nn_candle::forward(self, x, batch);
+            tape.candle = Some(graph);
+            return y;
+        }
         let layers = self.sizes.len() - 1;
         let mut cur = x.to_vec();
         for (l, (off, i, o)) in self.offsets().enumerate() {
@@ -183,12 +219,18 @@ impl Net {
 
     /// Forward without a tape (inference).
     pub fn predict(&self, x: &[f32], batch: usize) -> Vec<f32> {
-        self.forward(x, batch, &mut Tape::default())
+        match self.backend {
+            Backend::Candle => crate::nn_candle::predict(self, x, batch),
+            Backend::Native => self.forward(x, batch, &mut Tape::default()),
+        }
     }
 
     /// Backward pass: given dL/dy (`[batch, out]`), accumulates dL/dθ into `grad` (same layout
     /// as `params`) and returns dL/dx (`[batch, in]`).
     pub fn backward(&self, tape: &Tape, dy: &[f32], grad: &mut [f32]) -> Vec<f32> {
+        if let Some(graph) = &tape.candle {
+            return crate::nn_candle::backward(self, graph, dy, grad);
+        }
         let batch = tape.batch;
         let offs: Vec<_> = self.offsets().collect();
         let mut d = dy.to_vec();
@@ -398,6 +440,85 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Candle's forward and autodiff against the hand-written loops, on the shapes Stage I
+    /// and Stage II train (a wide grid-like input included) and a loss whose dL/dy is not the
+    /// output itself: outputs, every parameter's gradient and dL/dx within rounding.
+    #[test]
+    fn candle_backend_matches_the_native_passes() {
+        let mut rng = Pcg64::seed_from_u64(5);
+        for (sizes, act, batch) in [
+            (vec![16, 128, 128, 8], Act::Tanh, 64),
+            (vec![6, 32, 2], Act::Relu, 7),
+            (vec![300, 64, 64, 4], Act::Tanh, 33),
+        ] {
+            let native = Net::new(&sizes, act, 0.5, &mut rng);
+            let candle = native.clone().on(Backend::Candle);
+            let x: Vec<f32> = (0..batch * sizes[0])
+                .map(|_| rng.random_range(-2.0..2.0))
+                .collect();
+            let dy: Vec<f32> = (0..batch * sizes[sizes.len() - 1])
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let (mut tn, mut tc) = (Tape::default(), Tape::default());
+            let yn = native.forward(&x, batch, &mut tn);
+            let yc = candle.forward(&x, batch, &mut tc);
+            assert_eq!(
+                candle.predict(&x, batch),
+                yc,
+                "{sizes:?}: predict = forward"
+            );
+            let close = |a: &[f32], b: &[f32], what: &str| {
+                assert_eq!(a.len(), b.len());
+                let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3);
+                for (k, (a, b)) in a.iter().zip(b).enumerate() {
+                    assert!(
+                        (a - b).abs() <= 1e-5 * scale,
+                        "{sizes:?} {what}[{k}]: native {a}, candle {b} (scale {scale})"
+                    );
+                }
+            };
+            close(&yn, &yc, "y");
+            // Gradients accumulate: start both from the same non-zero buffer.
+            let start: Vec<f32> = (0..native.params.len()).map(|k| k as f32 * 1e-4).collect();
+            let (mut gn, mut gc) = (start.clone(), start.clone());
+            let dxn = native.backward(&tn, &dy, &mut gn);
+            let dxc = candle.backward(&tc, &dy, &mut gc);
+            assert_ne!(gc, start, "candle accumulated nothing");
+            close(&gn, &gc, "dθ");
+            close(&dxn, &dxc, "dx");
+        }
+    }
+
+    #[test]
+    fn candle_training_steps_are_deterministic() {
+        let run = || {
+            let mut rng = Pcg64::seed_from_u64(6);
+            let mut net = Net::new(&[40, 64, 64, 3], Act::Tanh, 1.0, &mut rng).on(Backend::Candle);
+            let mut opt = Adam::new(net.params.len(), 1e-3);
+            let x: Vec<f32> = (0..256 * 40).map(|_| rng.random_range(-1.0..1.0)).collect();
+            for _ in 0..5 {
+                let mut tape = Tape::default();
+                let y = net.forward(&x, 256, &mut tape);
+                let mut g = vec![0.0; net.params.len()];
+                net.backward(&tape, &y, &mut g);
+                opt.step(&mut net.params, &g, 1e-8);
+            }
+            net.params
+        };
+        assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn the_backend_is_a_setting_not_saved_with_the_network() {
+        let mut rng = Pcg64::seed_from_u64(7);
+        let net = Net::new(&[3, 4, 2], Act::Tanh, 1.0, &mut rng).on(Backend::Candle);
+        let json = serde_json::to_string(&net).expect("serialize");
+        assert!(!json.contains("backend"), "{json}");
+        let back: Net = serde_json::from_str(&json).expect("deserialize");
+        assert_eq!(back.backend, Backend::Native);
+        assert_eq!(back.params, net.params);
     }
 
     #[test]

@@ -33,7 +33,7 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use crate::controller::{Controller, Variant};
-use crate::nn::{clip_grad_norm, Act, Adam, Net, Tape};
+use crate::nn::{clip_grad_norm, Act, Adam, Backend, Net, Tape};
 use crate::tasks::{grid_geometry, training_grid, VecEnv};
 
 /// Task name on the command line.
@@ -153,6 +153,11 @@ pub struct Stage2Args {
     /// logits never found the maneuver.
     #[arg(long)]
     pub init_actor: Option<PathBuf>,
+    /// Who computes the networks' passes (`nn::Backend`): candle, or the hand-written loops
+    /// the bundled models were trained on. Same seed and backend → same run; the two differ by
+    /// rounding.
+    #[arg(long, value_enum, default_value_t = Backend::Candle)]
+    pub backend: Backend,
     /// Continue the run in `--out` from its last checkpoint (written every
     /// [`CHECKPOINT_EVERY`] iterations): the agent, the optimisers' moments, the iteration and
     /// with it the learning-rate schedule, the curriculum stage and the success counters. The
@@ -517,6 +522,8 @@ pub fn run_until(
         envs = VecEnv::new(task, n_env, seed, |e| configure(e, progress_min));
         println!("stage2: resuming at iteration {first_iteration} of {iterations}");
     }
+    agent.actor.backend = args.backend;
+    agent.critic.backend = args.backend;
     let mut metrics = open_metrics(&args.out.join("metrics.jsonl"), first_iteration)?;
 
     // Rollout storage.

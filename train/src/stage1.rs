@@ -33,7 +33,7 @@ use rand_pcg::Pcg64;
 
 use crate::controller::{ood_threshold, Controller, Variant};
 use crate::dataset::{self, INPUT_DIM, PAST_ACTIONS};
-use crate::nn::{clip_grad_norm, Act, Adam, Net, Tape};
+use crate::nn::{clip_grad_norm, Act, Adam, Backend, Net, Tape};
 
 /// How Stage I sees the demonstrations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -103,6 +103,10 @@ pub struct Stage1Args {
     /// Seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Who computes the networks' passes (`nn::Backend`): candle, or the hand-written loops
+    /// the bundled models were trained on. Same seed and backend → same run.
+    #[arg(long, value_enum, default_value_t = Backend::Candle)]
+    pub backend: Backend,
     /// Expert actions kept as the OOD support.
     #[arg(long, default_value_t = 4000)]
     pub support_size: usize,
@@ -470,8 +474,8 @@ pub fn run_on(
     let enc_out = if vq { d } else { 2 * d };
     let dec_in = d + if args.conditioned { 2 } else { 0 };
     let mut m = Model {
-        enc: Net::new(&[INPUT_DIM, h, h, enc_out], Act::Tanh, 1.0, &mut rng),
-        dec: Net::new(&[dec_in, h, h, 2], Act::Tanh, 1.0, &mut rng),
+        enc: Net::new(&[INPUT_DIM, h, h, enc_out], Act::Tanh, 1.0, &mut rng).on(args.backend),
+        dec: Net::new(&[dec_in, h, h, 2], Act::Tanh, 1.0, &mut rng).on(args.backend),
         codebook: Vec::new(),
     };
     if vq {

@@ -5,7 +5,7 @@ use phantom_policy::{Policy, Task, Variant};
 use phantom_train::controller::{Controller, Variant as V};
 use phantom_train::eval::probe_config;
 use phantom_train::export;
-use phantom_train::nn::{Act, Net};
+use phantom_train::nn::{Act, Backend, Net};
 use phantom_train::stage1::nearest;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -69,39 +69,51 @@ fn tract_matches_training_forward_on_1000_inputs() {
         export::write_decoder(&c, &dec).expect("write decoder");
         let mut policy = Policy::load(&enc, &dec, &cfg).expect("load");
         assert_eq!(policy.variant(), variant.contract());
-        let mut worst = 0.0f32;
+        // The training side on both network backends: normalise, actor, decode.
+        let on_candle = {
+            let mut c = c.clone();
+            c.decoder = c.decoder.clone().on(Backend::Candle);
+            (actor.clone().on(Backend::Candle), c)
+        };
+        let mut worst = [0.0f32; 2];
         for _ in 0..1000 {
             let obs: Vec<f32> = (0..cfg.obs_dim)
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect();
             let last = [rng.random_range(-1.0..1.0), rng.random_range(-3.0..3.0)];
             let got = policy.step(&obs, last).expect("step");
-            // Training side: normalise, actor, decode.
             let xn: Vec<f32> = obs
                 .iter()
                 .enumerate()
                 .map(|(j, v)| (v - mean[j]) / std[j])
                 .collect();
-            let head = actor.predict(&xn, 1);
-            let a_prev = [last[0] / c.action_scale[0], last[1] / c.action_scale[1]];
-            let raw = if variant == V::Lpc {
-                c.decode(&head, a_prev)
-            } else {
-                let k = head
-                    .iter()
-                    .enumerate()
-                    .fold(0, |b, (j, v)| if *v > head[b] { j } else { b });
-                assert_eq!(got.code_index, Some(k));
-                let _ = nearest; // (Stage I picks codes by distance; Stage II by logits.)
-                c.decode_code(k, a_prev)
-            };
-            for j in 0..2 {
-                worst = worst.max((raw[j] - got.raw_action[j]).abs());
+            for (b, (actor, c)) in [(&actor, &c), (&on_candle.0, &on_candle.1)]
+                .into_iter()
+                .enumerate()
+            {
+                let head = actor.predict(&xn, 1);
+                let a_prev = [last[0] / c.action_scale[0], last[1] / c.action_scale[1]];
+                let raw = if variant == V::Lpc {
+                    c.decode(&head, a_prev)
+                } else {
+                    let k = head
+                        .iter()
+                        .enumerate()
+                        .fold(0, |b, (j, v)| if *v > head[b] { j } else { b });
+                    assert_eq!(got.code_index, Some(k));
+                    let _ = nearest; // (Stage I picks codes by distance; Stage II by logits.)
+                    c.decode_code(k, a_prev)
+                };
+                for j in 0..2 {
+                    worst[b] = worst[b].max((raw[j] - got.raw_action[j]).abs());
+                }
             }
         }
         assert!(
-            worst < 1e-5,
-            "{variant:?} conditioned={conditioned}: max |Δ| {worst}"
+            worst.iter().all(|w| *w < 1e-5),
+            "{variant:?} conditioned={conditioned}: max |Δ| native {}, candle {}",
+            worst[0],
+            worst[1]
         );
         assert_ne!(policy.variant(), Variant::Direct);
     }
@@ -126,9 +138,11 @@ fn direct_policy_matches_training_forward() {
             .map(|_| rng.random_range(0.0..1.0))
             .collect();
         let got = policy.step(&obs, [0.0; 2]).expect("step");
-        let want = actor.predict(&obs, 1);
-        for j in 0..2 {
-            assert!((want[j] - got.raw_action[j]).abs() < 1e-5);
+        for actor in [&actor, &actor.clone().on(Backend::Candle)] {
+            let want = actor.predict(&obs, 1);
+            for j in 0..2 {
+                assert!((want[j] - got.raw_action[j]).abs() < 1e-5);
+            }
         }
     }
 }

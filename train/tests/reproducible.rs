@@ -13,6 +13,16 @@ fn stage2_once(
     variant: Variant,
     task: &str,
 ) -> (String, Vec<u8>, String) {
+    stage2_on(root, name, variant, task, "native")
+}
+
+fn stage2_on(
+    root: &std::path::Path,
+    name: &str,
+    variant: Variant,
+    task: &str,
+    backend: &str,
+) -> (String, Vec<u8>, String) {
     let ctrl_dir = root.join(format!("ctrl-{name}"));
     common::write_controller(&ctrl_dir, variant);
     let out = root.join(name);
@@ -41,6 +51,8 @@ fn stage2_once(
         "0.3",
         "--target-kl",
         "0.01",
+        "--backend",
+        backend,
     ];
     if task == "row-change" {
         argv.push("--asymmetric-critic");
@@ -83,6 +95,22 @@ fn same_seed_same_metrics_and_model() {
         assert_eq!(a.0, b.0);
         assert_eq!(a.1, b.1, "{v:?} {task}: encoder bytes differ");
         assert_eq!(a.2, b.2);
+    }
+}
+
+/// Candle's matrix products are multithreaded; a seed still gives the same run, on the grid
+/// task's wide actor too, and a different one from the native backend's (rounding differs).
+#[test]
+fn candle_backend_same_seed_same_metrics_and_model() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (v, task) in [(Variant::VqLpc, "waypoint"), (Variant::Lpc, "under-canopy")] {
+        let a = stage2_on(dir.path(), &format!("{v:?}-{task}-ca"), v, task, "candle");
+        let b = stage2_on(dir.path(), &format!("{v:?}-{task}-cb"), v, task, "candle");
+        assert_eq!(a.0, b.0);
+        assert_eq!(a.1, b.1, "{v:?} {task}: encoder bytes differ");
+        assert_eq!(a.2, b.2);
+        let n = stage2_on(dir.path(), &format!("{v:?}-{task}-n"), v, task, "native");
+        assert_ne!(a.2, n.2, "{v:?} {task}: candle's run is the native one");
     }
 }
 
