@@ -14,6 +14,7 @@ pub mod eval;
 pub mod export;
 pub mod nn;
 pub mod ppo;
+mod resume;
 pub mod stage1;
 pub mod stage1_twin;
 pub mod tasks;

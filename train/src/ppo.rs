@@ -517,7 +517,11 @@ pub fn run_until(
         envs = VecEnv::new(task, n_env, seed, |e| configure(e, progress_min));
         println!("stage2: resuming at iteration {first_iteration} of {iterations}");
     }
-    let mut metrics = open_metrics(&args.out.join("metrics.jsonl"), first_iteration)?;
+    let mut metrics = crate::resume::open_metrics(
+        &args.out.join("metrics.jsonl"),
+        "iteration",
+        first_iteration,
+    )?;
 
     // Rollout storage.
     let mut b_obs = vec![0.0f32; batch * obs_dim];
@@ -821,10 +825,7 @@ pub fn run_until(
                 progress_min,
                 counters: [episodes, episodes_recent, successes_recent],
             };
-            // Written aside and renamed: an interruption mid-write keeps the last one whole.
-            let tmp = checkpoint_path.with_extension("json.tmp");
-            std::fs::write(&tmp, serde_json::to_string(&c)?)?;
-            std::fs::rename(&tmp, &checkpoint_path)?;
+            crate::resume::write_atomic(&checkpoint_path, &serde_json::to_string(&c)?)?;
             if stop_after == Some(it + 1) {
                 return Ok(None);
             }
@@ -851,47 +852,12 @@ pub fn run_until(
 
 /// The checkpoint `--resume` continues from, refused when it is another run's.
 fn read_checkpoint(path: &Path, args: &Stage2Args) -> anyhow::Result<Stage2Checkpoint> {
-    let text = std::fs::read_to_string(path).with_context(|| {
-        format!(
-            "--resume: no checkpoint to resume from at {}",
-            path.display()
-        )
-    })?;
-    let c: Stage2Checkpoint = serde_json::from_str(&text)
-        .with_context(|| format!("--resume: {} is not a Stage II checkpoint", path.display()))?;
-    let settings = checkpoint_settings(args);
-    if c.settings != settings {
-        anyhow::bail!(
-            "--resume: {} was written by a run with other settings:\n  it: {}\n  now: {settings}",
-            path.display(),
-            c.settings
-        );
-    }
-    Ok(c)
-}
-
-/// `metrics.jsonl` for a run starting at `first_iteration`: new, or, when resuming, the
-/// lines of the iterations before it kept (an interrupted run may have logged past its last
-/// checkpoint) and the rest appended.
-fn open_metrics(path: &Path, first_iteration: usize) -> anyhow::Result<std::fs::File> {
-    if first_iteration == 0 {
-        return Ok(std::fs::File::create(path)?);
-    }
-    let kept: String = std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .filter(|l| {
-            serde_json::from_str::<serde_json::Value>(l)
-                .ok()
-                .and_then(|v| v["iteration"].as_u64())
-                .is_some_and(|i| (i as usize) < first_iteration)
-        })
-        .map(|l| format!("{l}\n"))
-        .collect();
-    let tmp = path.with_extension("jsonl.tmp");
-    std::fs::write(&tmp, kept)?;
-    std::fs::rename(&tmp, path)?;
-    Ok(std::fs::OpenOptions::new().append(true).open(path)?)
+    crate::resume::read_checkpoint(
+        path,
+        "Stage II",
+        &checkpoint_settings(args),
+        |c: &Stage2Checkpoint| &c.settings,
+    )
 }
 
 /// `--init-actor DIR`: DIR's actor on the last inputs of an `obs_dim`-wide observation.
