@@ -30,8 +30,9 @@ macro_rules! registry {
             }
         }
 
-        /// One configured effect (parameters and any internal state).
-        #[derive(Debug, Clone, PartialEq)]
+        /// One configured effect (parameters and any internal state; serialised, the state
+        /// an effect skips is lost, see [`TransportDelay`]).
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
         pub enum Effect {
             $(#[doc = concat!("[`", stringify!($Type), "`]")] $Type($Type),)*
         }
