@@ -15,6 +15,10 @@ pub enum SimError {
         /// Commands passed.
         found: usize,
     },
+    /// A checkpoint cannot hold the simulator's state, or was not taken from a simulator like
+    /// this one.
+    #[error("simulator snapshot: {0}")]
+    Snapshot(String),
     /// A worker thread could not be started or panicked.
     #[error("worker thread: {0}")]
     Thread(String),

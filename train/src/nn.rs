@@ -287,6 +287,11 @@ impl Adam {
         }
     }
 
+    /// Parameters it holds moments for.
+    pub fn size(&self) -> usize {
+        self.m.len()
+    }
+
     /// θ ← θ − lr · m̂ / (√v̂ + ε), β = (0.9, 0.999), ε = 1e-8 (PyTorch's; CleanRL uses 1e-5).
     pub fn step(&mut self, params: &mut [f32], grad: &[f32], eps: f32) {
         self.t += 1;

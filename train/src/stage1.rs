@@ -25,11 +25,13 @@
 //! is needed.
 use std::path::PathBuf;
 
+use anyhow::Context as _;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
 
 use crate::controller::{ood_threshold, Controller, Variant};
 use crate::dataset::{self, INPUT_DIM, PAST_ACTIONS};
@@ -139,6 +141,14 @@ pub struct Stage1Args {
     /// expert's path, m.
     #[arg(long, default_value_t = 0.5)]
     pub drift_limit_m: f64,
+    /// Continue the interrupted run in `--out` from its checkpoint ([`CHECKPOINT_FILE`],
+    /// written every [`CHECKPOINT_EVERY`] epochs; in the twin, epochs of as many frames as
+    /// there are training samples): the networks, the Adam moments, the codewords' use since
+    /// their last restart, the training order, the RNG and, in the twin, the agents and their
+    /// simulators mid-episode. The settings must be the ones the run started with; the
+    /// resumed run ends with the uninterrupted run's bytes.
+    #[arg(long, default_value_t = false)]
+    pub resume: bool,
 }
 
 /// Final metrics of a Stage I run.
@@ -190,6 +200,7 @@ pub struct Stage1Report {
 }
 
 /// The networks being trained: encoder, decoder and (VQ-LPC) codebook.
+#[derive(Clone, Serialize, Deserialize)]
 pub(crate) struct Model {
     pub(crate) enc: Net,
     pub(crate) dec: Net,
@@ -217,6 +228,7 @@ impl Scaling {
 }
 
 /// The optimiser state and the gradients being accumulated.
+#[derive(Clone, Serialize, Deserialize)]
 pub(crate) struct Trainer {
     opt_enc: Adam,
     opt_dec: Adam,
@@ -393,13 +405,94 @@ impl Trainer {
     }
 }
 
+/// Epochs between two checkpoints (in the twin, epochs of `train.len()` frames).
+pub const CHECKPOINT_EVERY: usize = 10;
+
+/// The file in `--out` that `--resume` continues from (`checkpoint.json` is the trained
+/// model).
+pub const CHECKPOINT_FILE: &str = "stage1_checkpoint.json";
+
+/// What `--resume` continues from: everything a later epoch reads, so that the resumed run
+/// is the uninterrupted one bit for bit.
+#[derive(Serialize, Deserialize)]
+pub(crate) struct Stage1Checkpoint {
+    /// The run's settings (`Stage1Args` but `--resume` and `--out`), to refuse resuming
+    /// another run.
+    pub(crate) settings: String,
+    /// [`fingerprint`] of the samples, to refuse bags whose content changed under their names.
+    pub(crate) data: u64,
+    /// The first epoch still to run.
+    pub(crate) next_epoch: usize,
+    /// Encoder, decoder, codebook.
+    pub(crate) model: Model,
+    /// Adam moments, gradients accumulated towards the next step, codewords used.
+    pub(crate) trainer: Trainer,
+    /// Training rows in their current order (each epoch shuffles the last one's order).
+    pub(crate) train: Vec<usize>,
+    /// The run's RNG as the next epoch finds it.
+    pub(crate) rng: Pcg64,
+    /// Twin mode: the agents, their simulators and the running counters.
+    pub(crate) twin: Option<crate::stage1_twin::TwinCheckpoint>,
+}
+
+/// `args` as a checkpoint records them: all but `--resume` and `--out` (a run's folder may be
+/// moved before it resumes).
+fn checkpoint_settings(args: &Stage1Args) -> String {
+    format!(
+        "{:?}",
+        Stage1Args {
+            resume: false,
+            out: PathBuf::new(),
+            ..args.clone()
+        }
+    )
+}
+
+/// FNV-1a over the samples' bits: equal for the same demonstrations.
+fn fingerprint(ds: &dataset::Dataset) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let words = ds.inputs.iter().chain(&ds.actions).chain(&ds.prev_actions);
+    for w in words.map(|v| v.to_bits()).chain([ds.len() as u32]) {
+        for b in w.to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// Where and when a run checkpoints.
+pub(crate) struct Checkpoints {
+    path: PathBuf,
+    pub(crate) settings: String,
+    pub(crate) data: u64,
+    stop_after: Option<usize>,
+}
+
+impl Checkpoints {
+    /// Writes `c`; true when the run is to stop there, as an interrupted run would.
+    pub(crate) fn save(&self, c: &Stage1Checkpoint) -> anyhow::Result<bool> {
+        crate::resume::write_atomic(&self.path, &serde_json::to_string(c)?)?;
+        Ok(self.stop_after == Some(c.next_epoch))
+    }
+}
+
 /// Runs Stage I.
 pub fn run(args: &Stage1Args) -> anyhow::Result<Stage1Report> {
+    run_until(args, None)?.context("the run stopped before its end")
+}
+
+/// Runs Stage I, or, with `stop_after: Some(n)`, stops once epoch `n` has run and been
+/// checkpointed, as an interrupted run would (no export, `None`): what a resume test needs.
+/// `n` must be a multiple of [`CHECKPOINT_EVERY`].
+pub fn run_until(
+    args: &Stage1Args,
+    stop_after: Option<usize>,
+) -> anyhow::Result<Option<Stage1Report>> {
     let t0 = std::time::Instant::now();
     println!("stage1 args: {args:?}");
     std::fs::create_dir_all(&args.out)?;
     let ds = dataset::load(&args.bags)?;
-    run_on(args, &ds, t0)
+    run_on_until(args, &ds, t0, stop_after)
 }
 
 /// Runs Stage I on a loaded dataset (`t0`: the run's start, for the wall time).
@@ -408,6 +501,16 @@ pub fn run_on(
     ds: &dataset::Dataset,
     t0: std::time::Instant,
 ) -> anyhow::Result<Stage1Report> {
+    run_on_until(args, ds, t0, None)?.context("the run stopped before its end")
+}
+
+/// [`run_on`], stopping as [`run_until`] does.
+pub fn run_on_until(
+    args: &Stage1Args,
+    ds: &dataset::Dataset,
+    t0: std::time::Instant,
+    stop_after: Option<usize>,
+) -> anyhow::Result<Option<Stage1Report>> {
     std::fs::create_dir_all(&args.out)?;
     anyhow::ensure!(ds.len() > 10, "only {} samples in the bags", ds.len());
     let n = ds.len();
@@ -483,6 +586,24 @@ pub fn run_on(
         m.codebook = m.enc.predict(&x, rows.len());
     }
     let mut tr = Trainer::new(&m, args);
+    let ck = Checkpoints {
+        path: args.out.join(CHECKPOINT_FILE),
+        settings: checkpoint_settings(args),
+        data: fingerprint(ds),
+        stop_after,
+    };
+    // Resuming replaces what the steps above built with what the checkpoint holds; they ran
+    // anyway, for the split and the shapes to check it against.
+    let mut twin_resume = None;
+    let mut first_epoch = 0;
+    if args.resume {
+        let c = read_checkpoint(&ck, args.mode, &m, &tr, &train)?;
+        first_epoch = c.next_epoch;
+        (m, tr, train, rng, twin_resume) = (c.model, c.trainer, c.train, c.rng, c.twin);
+        if args.mode == Stage1Mode::Bc {
+            println!("stage1: resuming at epoch {first_epoch} of {}", args.epochs);
+        }
+    }
     println!(
         "stage1 ({:?}): {n} samples from {} episodes, action scale {scale:?}, {} train / {} val",
         args.mode,
@@ -490,16 +611,24 @@ pub fn run_on(
         train.len(),
         val.len()
     );
-    let mut metrics = std::fs::File::create(args.out.join("metrics.jsonl"))?;
+    let mut metrics =
+        crate::resume::open_metrics(&args.out.join("metrics.jsonl"), "epoch", first_epoch)?;
     let steps_per_epoch = train.len().div_ceil(args.batch_size);
-    let mut last_val = (0.0, [0.0; 2], 0);
+    // What the last epoch's validation gave: a pure function of the model, so a resumed run
+    // recomputes it rather than checkpointing it.
+    let mut last_val = if first_epoch > 0 {
+        validate(&m, args, &inputs, &targets, &prevs, &val, scale)
+    } else {
+        (0.0, [0.0; 2], 0)
+    };
     match args.mode {
         Stage1Mode::Bc => {
             let pb = ProgressBar::new((args.epochs * steps_per_epoch) as u64);
             pb.set_style(ProgressStyle::with_template(
                 "stage1 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
             )?);
-            for epoch in 0..args.epochs {
+            pb.set_position((first_epoch.min(args.epochs) * steps_per_epoch) as u64);
+            for epoch in first_epoch..args.epochs {
                 shuffle(&mut train, &mut rng);
                 (tr.sum_recon, tr.sum_latent) = (0.0, 0.0);
                 for rows in train.chunks(args.batch_size) {
@@ -529,6 +658,22 @@ pub fn run_on(
                     tr.sum_recon / steps_per_epoch as f64,
                     last_val.0
                 ));
+                if (epoch + 1) % CHECKPOINT_EVERY == 0 {
+                    let c = Stage1Checkpoint {
+                        settings: ck.settings.clone(),
+                        data: ck.data,
+                        next_epoch: epoch + 1,
+                        model: m.clone(),
+                        trainer: tr.clone(),
+                        train: train.clone(),
+                        rng: rng.clone(),
+                        twin: None,
+                    };
+                    if ck.save(&c)? {
+                        pb.abandon();
+                        return Ok(None);
+                    }
+                }
             }
             pb.finish();
         }
@@ -543,7 +688,7 @@ pub fn run_on(
                 train: &train,
                 val: &val,
             };
-            last_val = crate::stage1_twin::train(
+            let trained = crate::stage1_twin::train(
                 &mut m,
                 &mut tr,
                 args,
@@ -553,7 +698,13 @@ pub fn run_on(
                 &data,
                 &mut metrics,
                 &mut rng,
+                &ck,
+                twin_resume,
             )?;
+            let Some(v) = trained else {
+                return Ok(None);
+            };
+            last_val = v;
         }
     }
 
@@ -619,7 +770,56 @@ pub fn run_on(
         serde_json::to_string_pretty(&report)?,
     )?;
     println!("stage1 done: {}", serde_json::to_string(&report)?);
-    Ok(report)
+    Ok(Some(report))
+}
+
+/// The checkpoint `--resume` continues from, refused when it is another run's, was written
+/// on other demonstrations, or does not fit the networks and split this run builds (`m`, `tr`,
+/// `train`).
+fn read_checkpoint(
+    ck: &Checkpoints,
+    mode: Stage1Mode,
+    m: &Model,
+    tr: &Trainer,
+    train: &[usize],
+) -> anyhow::Result<Stage1Checkpoint> {
+    let c: Stage1Checkpoint = crate::resume::read_checkpoint(
+        &ck.path,
+        "Stage I",
+        &ck.settings,
+        |c: &Stage1Checkpoint| &c.settings,
+    )?;
+    let path = ck.path.display();
+    anyhow::ensure!(
+        c.data == ck.data,
+        "--resume: {path} was written on other demonstrations (the bags' samples changed)"
+    );
+    let shape = |m: &Model, tr: &Trainer| {
+        [
+            m.enc.params.len(),
+            m.dec.params.len(),
+            m.codebook.len(),
+            tr.opt_enc.size(),
+            tr.opt_dec.size(),
+            tr.opt_cb.size(),
+            tr.g_enc.len(),
+            tr.g_dec.len(),
+            tr.g_cb.len(),
+            tr.used.len(),
+        ]
+    };
+    let (mut ours, mut theirs) = (train.to_vec(), c.train.clone());
+    ours.sort_unstable();
+    theirs.sort_unstable();
+    anyhow::ensure!(
+        shape(&c.model, &c.trainer) == shape(m, tr)
+            && c.model.enc.sizes == m.enc.sizes
+            && c.model.dec.sizes == m.dec.sizes
+            && ours == theirs
+            && c.twin.is_some() == (mode == Stage1Mode::Twin),
+        "--resume: {path} does not fit this run's networks or training split"
+    );
+    Ok(c)
 }
 
 pub(crate) fn validate(

@@ -36,11 +36,15 @@ use phantom_core::twin::{TwinInput, TwinParams};
 use phantom_core::world::{FieldSettings, LidarSettings};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::controller::Variant;
 use crate::dataset::{ExpertEpisode, FUTURE_HORIZONS_S, INPUT_DIM, PAST_ACTIONS};
-use crate::stage1::{decoder_input, nearest, validate, Model, Scaling, Stage1Args, Trainer};
+use crate::stage1::{
+    decoder_input, nearest, validate, Checkpoints, Model, Scaling, Stage1Args, Stage1Checkpoint,
+    Trainer, CHECKPOINT_EVERY,
+};
+use crate::vec_sim::VecSimState;
 use crate::{DomainRandomization, VecSim, VecSimSettings};
 
 /// Seed offset of the held-out closed-loop runs (training uses the run's seed).
@@ -79,7 +83,7 @@ pub(crate) struct TrainData<'a> {
     pub(crate) val: &'a [usize],
 }
 
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 struct Agent {
     active: bool,
     episode: usize,
@@ -93,6 +97,19 @@ struct Agent {
     sq_sum: f64,
     frames: usize,
     max_dist: f64,
+}
+
+/// Twin mode's part of a [`Stage1Checkpoint`], taken between two twin steps at the end of an
+/// epoch: the agents mid-episode, their simulators, and the loop's counters.
+#[derive(Serialize, Deserialize)]
+pub(crate) struct TwinCheckpoint {
+    agents: Vec<Agent>,
+    cmds: Vec<TwinInput>,
+    sim: VecSimState,
+    /// Frames trained on, frames in the pending minibatch, epochs done.
+    done: usize,
+    in_batch: usize,
+    epochs: usize,
 }
 
 /// Agents in the vectorised twin, each following one expert episode.
@@ -293,8 +310,10 @@ fn usable(episodes: &[ExpertEpisode], pick: &[usize]) -> Vec<usize> {
         .collect()
 }
 
-/// Trains `m` in the twin on the episodes `train_episodes` (see the module docs); returns the
-/// last validation (reconstruction MSE, RMSE of v and ω, codes used) on `data.val`.
+/// Trains `m` in the twin on the episodes `train_episodes` (see the module docs), from
+/// `resume` when given, checkpointing every [`CHECKPOINT_EVERY`] epochs; returns the last
+/// validation (reconstruction MSE, RMSE of v and ω, codes used) on `data.val`, or `None`
+/// when `ck` stopped the run at a checkpoint.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn train(
     m: &mut Model,
@@ -306,7 +325,9 @@ pub(crate) fn train(
     data: &TrainData<'_>,
     metrics: &mut std::fs::File,
     rng: &mut Pcg64,
-) -> anyhow::Result<(f64, [f64; 2], usize)> {
+    ck: &Checkpoints,
+    resume: Option<TwinCheckpoint>,
+) -> anyhow::Result<Option<(f64, [f64; 2], usize)>> {
     let pool = usable(episodes, train_episodes);
     anyhow::ensure!(
         !pool.is_empty(),
@@ -315,17 +336,37 @@ pub(crate) fn train(
     let total = args.frames.unwrap_or(args.epochs * data.train.len());
     let frames_per_epoch = data.train.len().max(1);
     let mut ro = Rollout::new(args.num_envs, args.seed, episodes, args)?;
-    for i in 0..args.num_envs {
-        let e = pool[rng.random_range(0..pool.len())];
-        ro.start(i, e, rng)?;
+    let (mut done, mut in_batch, mut in_epoch, mut epoch) = (0usize, 0usize, 0usize, 0usize);
+    // The epoch's counters start at zero on a resume too: a checkpoint is taken as an epoch
+    // ends.
+    let (mut completed, mut drift_resets, mut sq_dist, mut dist_frames) = (0, 0, 0.0f64, 0usize);
+    match resume {
+        Some(c) => {
+            anyhow::ensure!(
+                c.agents.len() == args.num_envs
+                    && c.agents.iter().all(|a| a.episode < episodes.len()
+                        && a.frame <= episodes[a.episode].frames.len()),
+                "--resume: the checkpoint's agents do not fit this run's episodes"
+            );
+            ro.agents = c.agents;
+            ro.cmds = c.cmds;
+            ro.sim.restore(c.sim)?;
+            (done, in_batch, epoch) = (c.done, c.in_batch, c.epochs);
+            println!("stage1 twin: resuming at epoch {epoch}, frame {done} of {total}");
+        }
+        None => {
+            for i in 0..args.num_envs {
+                let e = pool[rng.random_range(0..pool.len())];
+                ro.start(i, e, rng)?;
+            }
+        }
     }
     let pb = ProgressBar::new(total as u64);
     pb.set_style(ProgressStyle::with_template(
         "stage1 twin {bar:40} {pos}/{len} frames {msg} [{elapsed}<{eta}]",
     )?);
+    pb.set_position(done.min(total) as u64);
     let scale = scaling.action;
-    let (mut done, mut in_batch, mut in_epoch, mut epoch) = (0usize, 0usize, 0usize, 0usize);
-    let (mut completed, mut drift_resets, mut sq_dist, mut dist_frames) = (0, 0, 0.0f64, 0usize);
     let val = |m: &Model| {
         validate(
             m,
@@ -379,7 +420,8 @@ pub(crate) fn train(
             tr.step(m, args, 1.0 / in_batch as f32);
             in_batch = 0;
         }
-        if in_epoch >= frames_per_epoch || done >= total {
+        let epoch_ends = in_epoch >= frames_per_epoch || done >= total;
+        if epoch_ends {
             tr.restart_dead_codes(m, args, data.inputs, data.train, rng);
             last_val = val(m);
             let recon = tr.sum_recon / in_epoch.max(1) as f64;
@@ -407,9 +449,32 @@ pub(crate) fn train(
             epoch += 1;
         }
         ro.step()?;
+        if epoch_ends && epoch % CHECKPOINT_EVERY == 0 {
+            let c = Stage1Checkpoint {
+                settings: ck.settings.clone(),
+                data: ck.data,
+                next_epoch: epoch,
+                model: m.clone(),
+                trainer: tr.clone(),
+                train: data.train.to_vec(),
+                rng: rng.clone(),
+                twin: Some(TwinCheckpoint {
+                    agents: ro.agents.clone(),
+                    cmds: ro.cmds.clone(),
+                    sim: ro.sim.snapshot()?,
+                    done,
+                    in_batch,
+                    epochs: epoch,
+                }),
+            };
+            if ck.save(&c)? {
+                pb.abandon();
+                return Ok(None);
+            }
+        }
     }
     pb.finish();
-    Ok(last_val)
+    Ok(Some(last_val))
 }
 
 /// Closed-loop imitation on held-out episodes.
@@ -541,35 +606,23 @@ pub(crate) fn closed_loop(
     })
 }
 
+/// The weaving demonstrations the Stage I tests share with `train/tests/stage1_resume.rs`.
+#[cfg(test)]
+#[path = "../tests/common/weave.rs"]
+mod weave;
+
 #[cfg(test)]
 mod tests {
     use clap::Parser;
-    use phantom_core::twin::{Twin, TwinState};
 
     use super::*;
     use crate::dataset::Dataset;
     use crate::stage1::{run_on, Stage1Mode};
 
-    /// Four 6 s episodes of a 10 Hz expert weaving at different yaw rates in the default twin.
     fn demos() -> Dataset {
         let mut ds = Dataset::default();
-        for (e, w) in [0.3, -0.3, 0.6, -0.6].into_iter().enumerate() {
-            let mut twin = Twin::new(&TwinParams::default()).expect("twin");
-            let mut s = TwinState::default();
-            let (mut odom, mut cmds) = (Vec::new(), Vec::new());
-            let mut cmd = TwinInput::default();
-            for k in 0..300u64 {
-                let t_ns = k * 20_000_000;
-                odom.push((t_ns, [s.x_m, s.y_m, s.theta_rad, s.v_m_s, s.omega_rad_s]));
-                if k % 5 == 0 {
-                    if k >= 5 {
-                        cmd = TwinInput::new(0.4, w * (0.5 * k as f64 * 0.02).sin() + 0.1 * w);
-                    }
-                    cmds.push((t_ns, [cmd.v_m_s, cmd.omega_rad_s]));
-                }
-                s = twin.step(cmd, 0.02);
-            }
-            ds.push_episode(&format!("weave/{e}"), odom, cmds);
+        for (name, odom, cmds) in super::weave::episodes() {
+            ds.push_episode(&name, odom, cmds);
         }
         ds
     }

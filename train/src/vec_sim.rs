@@ -86,7 +86,7 @@ struct EnvAux {
 }
 
 /// The environments' hot state, one array per component.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 struct Soa {
     x_m: Vec<f64>,
     y_m: Vec<f64>,
@@ -94,6 +94,25 @@ struct Soa {
     v_m_s: Vec<f64>,
     omega_rad_s: Vec<f64>,
     collided: Vec<bool>,
+}
+
+/// What changes in a [`VecSim`] as it runs, for a checkpoint: the environments' states, their
+/// effects (with the drawn randomisation and any internal state), streams and fields, and the
+/// step count. Not the field pool: a simulator built with the same settings regenerates it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct VecSimState {
+    soa: Soa,
+    envs: Vec<EnvState>,
+    steps: u64,
+}
+
+/// One environment's part of a [`VecSimState`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct EnvState {
+    effects: Vec<Effect>,
+    rng: Pcg64Mcg,
+    field: usize,
+    impulse_p: f64,
 }
 
 /// One thread's share.
@@ -237,6 +256,80 @@ impl VecSim {
                 aux.grid = Some(GridBuilder::new(self.grid_settings.clone())?);
             }
         }
+        Ok(())
+    }
+
+    /// The running state, for a checkpoint. Refused with LiDAR (its emulators and grids are
+    /// not held) and for an effect whose internal state serialisation skips (a transport
+    /// delay's command line): restored, such a simulator would not continue as this one.
+    pub(crate) fn snapshot(&self) -> Result<VecSimState, SimError> {
+        if self.settings.lidar {
+            return Err(SimError::Snapshot(
+                "the LiDAR emulators and grids are not held".into(),
+            ));
+        }
+        let envs: Vec<EnvState> = self
+            .aux
+            .iter()
+            .map(|a| EnvState {
+                effects: a.effects.clone(),
+                rng: a.rng.clone(),
+                field: a.field,
+                impulse_p: a.impulse_p,
+            })
+            .collect();
+        for (i, e) in envs.iter().enumerate() {
+            let back = serde_json::to_value(&e.effects)
+                .and_then(serde_json::from_value::<Vec<Effect>>)
+                .map_err(|err| SimError::Snapshot(format!("environment {i}: {err}")))?;
+            if let Some(k) = (0..back.len()).find(|&k| back[k] != e.effects[k]) {
+                return Err(SimError::Snapshot(format!(
+                    "environment {i}: effect {} has state a snapshot does not hold",
+                    e.effects[k].name().as_str()
+                )));
+            }
+        }
+        Ok(VecSimState {
+            soa: self.soa.clone(),
+            envs,
+            steps: self.steps,
+        })
+    }
+
+    /// Continues from `state`, a [`snapshot`](Self::snapshot) of a simulator built with the
+    /// same settings (refused when its sizes say otherwise).
+    pub(crate) fn restore(&mut self, state: VecSimState) -> Result<(), SimError> {
+        let n = self.settings.envs;
+        let s = &state.soa;
+        let lengths = [
+            state.envs.len(),
+            s.x_m.len(),
+            s.y_m.len(),
+            s.theta_rad.len(),
+            s.v_m_s.len(),
+            s.omega_rad_s.len(),
+            s.collided.len(),
+        ];
+        if lengths.iter().any(|&l| l != n) {
+            return Err(SimError::Snapshot(format!(
+                "taken of {lengths:?} environments, this simulator has {n}"
+            )));
+        }
+        if let Some(e) = state.envs.iter().find(|e| e.field >= self.fields.len()) {
+            return Err(SimError::Snapshot(format!(
+                "field {} of a pool of {}",
+                e.field,
+                self.fields.len()
+            )));
+        }
+        for (aux, e) in self.aux.iter_mut().zip(state.envs) {
+            aux.effects = e.effects;
+            aux.rng = e.rng;
+            aux.field = e.field;
+            aux.impulse_p = e.impulse_p;
+        }
+        self.soa = state.soa;
+        self.steps = state.steps;
         Ok(())
     }
 

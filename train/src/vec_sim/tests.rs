@@ -146,3 +146,37 @@ fn collision_is_reported() {
     }
     assert!(any);
 }
+
+#[test]
+fn a_restored_snapshot_continues_as_the_original() {
+    let mut a = sim(2, 11, false);
+    for k in 0..40 {
+        a.step(&cmds(7, k)).expect("step");
+    }
+    a.reset(3).expect("reset");
+    // Through JSON, as a checkpoint stores it.
+    let text = serde_json::to_string(&a.snapshot().expect("snapshot")).expect("to json");
+    let mut b = sim(1, 11, false);
+    b.restore(serde_json::from_str(&text).expect("from json"))
+        .expect("restore");
+    for k in 40..120 {
+        a.step(&cmds(7, k)).expect("step");
+        b.step(&cmds(7, k)).expect("step");
+        if k % 30 == 0 {
+            a.reset(k % 7).expect("reset");
+            b.reset(k % 7).expect("reset");
+        }
+    }
+    assert_eq!(a.soa, b.soa);
+    assert_eq!(a.steps(), b.steps());
+    // What a snapshot cannot hold is refused, not lost.
+    assert!(matches!(
+        sim(1, 11, true).snapshot(),
+        Err(SimError::Snapshot(_))
+    ));
+    let mut c = sim(1, 11, false);
+    let wrong = sim(1, 11, false);
+    let mut s = wrong.snapshot().expect("snapshot");
+    s.envs.pop();
+    assert!(matches!(c.restore(s), Err(SimError::Snapshot(_))));
+}
