@@ -15,6 +15,7 @@ pub mod export;
 pub mod nn;
 mod nn_candle;
 pub mod ppo;
+mod resume;
 pub mod stage1;
 pub mod stage1_twin;
 pub mod tasks;
