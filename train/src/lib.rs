@@ -13,6 +13,12 @@ mod error;
 pub mod eval;
 pub mod export;
 pub mod nn;
+// Candle where it builds (see train/Cargo.toml); elsewhere a stand-in that `--backend candle`
+// never reaches (`nn::Backend::available` refuses it first).
+#[cfg(any(not(target_arch = "aarch64"), target_feature = "fp16"))]
+mod nn_candle;
+#[cfg(not(any(not(target_arch = "aarch64"), target_feature = "fp16")))]
+#[path = "nn_candle_unavailable.rs"]
 mod nn_candle;
 pub mod ppo;
 mod resume;

@@ -54,6 +54,29 @@ fn native() -> Backend {
     Backend::Native
 }
 
+/// `--backend candle` on a build without candle.
+#[derive(Debug, thiserror::Error)]
+#[error("--backend candle: candle is not in this build (an aarch64 target without fp16); use --backend native")]
+pub struct BackendUnavailable;
+
+impl Backend {
+    /// `phantom train`'s default: candle where this build has it, else native.
+    pub const DEFAULT: Backend = if crate::nn_candle::AVAILABLE {
+        Backend::Candle
+    } else {
+        Backend::Native
+    };
+
+    /// Whether this build can run it: candle is not built for an aarch64 target without
+    /// half-precision arithmetic (the Raspberry Pi's, see train/Cargo.toml).
+    pub fn available(self) -> Result<Self, BackendUnavailable> {
+        match self {
+            Backend::Candle if !crate::nn_candle::AVAILABLE => Err(BackendUnavailable),
+            b => Ok(b),
+        }
+    }
+}
+
 /// What the forward pass keeps for the backward pass: natively each layer's input, in candle
 /// its graph.
 #[derive(Debug, Clone, Default)]
@@ -450,6 +473,7 @@ mod tests {
     /// Candle's forward and autodiff against the hand-written loops, on the shapes Stage I
     /// and Stage II train (a wide grid-like input included) and a loss whose dL/dy is not the
     /// output itself: outputs, every parameter's gradient and dL/dx within rounding.
+    #[cfg(any(not(target_arch = "aarch64"), target_feature = "fp16"))]
     #[test]
     fn candle_backend_matches_the_native_passes() {
         let mut rng = Pcg64::seed_from_u64(5);
@@ -496,6 +520,7 @@ mod tests {
         }
     }
 
+    #[cfg(any(not(target_arch = "aarch64"), target_feature = "fp16"))]
     #[test]
     fn candle_training_steps_are_deterministic() {
         let run = || {

@@ -14,6 +14,9 @@ use candle_core::{Device, Tensor, Var};
 
 use crate::nn::{Act, Net};
 
+/// This build has candle.
+pub(crate) const AVAILABLE: bool = true;
+
 /// What candle's backward pass needs: the graph's input, parameters and output.
 #[derive(Debug, Clone)]
 pub(crate) struct CandleTape {

@@ -156,7 +156,7 @@ pub struct Stage2Args {
     /// Who computes the networks' passes (`nn::Backend`): candle, or the hand-written loops
     /// the bundled models were trained on. Same seed and backend → same run; the two differ by
     /// rounding.
-    #[arg(long, value_enum, default_value_t = Backend::Candle)]
+    #[arg(long, value_enum, default_value_t = Backend::DEFAULT)]
     pub backend: Backend,
     /// Continue the run in `--out` from its last checkpoint (written every
     /// [`CHECKPOINT_EVERY`] iterations): the agent, the optimisers' moments, the iteration and
@@ -381,6 +381,7 @@ pub fn run_until(
 ) -> anyhow::Result<Option<Stage2Report>> {
     let t0 = std::time::Instant::now();
     println!("stage2 args: {args:?}");
+    args.backend.available()?;
     std::fs::create_dir_all(&args.out)?;
     let controller = match (&args.controller, args.direct) {
         (_, true) => None,

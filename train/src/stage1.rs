@@ -107,7 +107,7 @@ pub struct Stage1Args {
     pub seed: u64,
     /// Who computes the networks' passes (`nn::Backend`): candle, or the hand-written loops
     /// the bundled models were trained on. Same seed and backend → same run.
-    #[arg(long, value_enum, default_value_t = Backend::Candle)]
+    #[arg(long, value_enum, default_value_t = Backend::DEFAULT)]
     pub backend: Backend,
     /// Expert actions kept as the OOD support.
     #[arg(long, default_value_t = 4000)]
@@ -515,6 +515,7 @@ pub fn run_on_until(
     t0: std::time::Instant,
     stop_after: Option<usize>,
 ) -> anyhow::Result<Option<Stage1Report>> {
+    args.backend.available()?;
     std::fs::create_dir_all(&args.out)?;
     anyhow::ensure!(ds.len() > 10, "only {} samples in the bags", ds.len());
     let n = ds.len();
