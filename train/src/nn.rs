@@ -31,7 +31,7 @@ pub enum Act {
 pub enum Backend {
     /// candle-core: its matrix products (multithreaded, `RAYON_NUM_THREADS`) and autodiff.
     Candle,
-    /// The hand-written single-threaded loops below (the bundled models were trained on it).
+    /// The hand-written single-threaded loops below (the LPC bundles were trained on it).
     Native,
 }
 

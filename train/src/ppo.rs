@@ -154,7 +154,7 @@ pub struct Stage2Args {
     #[arg(long)]
     pub init_actor: Option<PathBuf>,
     /// Who computes the networks' passes (`nn::Backend`): candle, or the hand-written loops
-    /// the bundled models were trained on. Same seed and backend → same run; the two differ by
+    /// the LPC bundles were trained on. Same seed and backend → same run; the two differ by
     /// rounding.
     #[arg(long, value_enum, default_value_t = Backend::DEFAULT)]
     pub backend: Backend,

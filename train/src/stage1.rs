@@ -106,7 +106,7 @@ pub struct Stage1Args {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Who computes the networks' passes (`nn::Backend`): candle, or the hand-written loops
-    /// the bundled models were trained on. Same seed and backend → same run.
+    /// the LPC bundles were trained on. Same seed and backend → same run.
     #[arg(long, value_enum, default_value_t = Backend::DEFAULT)]
     pub backend: Backend,
     /// Expert actions kept as the OOD support.
