@@ -266,6 +266,49 @@ fn aarch64_binary_runs_under_qemu() {
     );
 }
 
+/// The Pi's build has no candle (its gemm-f16 needs `fullfp16`): `phantom train` there
+/// defaults to the native passes and refuses `--backend candle` with the reason, before it
+/// reads anything.
+#[test]
+fn aarch64_train_runs_natively_and_refuses_candle() {
+    let Some(exe) = runnable_aarch64() else {
+        return;
+    };
+    let help = ok(
+        "train stage2 --help",
+        &qemu(&exe, &["train", "stage2", "--help"]),
+    );
+    // The option's own entry: from `--backend` to the next option.
+    let backend = help
+        .split("--backend")
+        .nth(1)
+        .and_then(|rest| rest.split("\n      --").next())
+        .expect("--backend in the help");
+    assert!(backend.contains("[default: native]"), "{backend}");
+    let out = std::env::temp_dir().join(format!("phantom-aarch64-candle-{}", std::process::id()));
+    let refused = qemu(
+        &exe,
+        &[
+            "train",
+            "stage2",
+            "--task",
+            "waypoint",
+            "--direct",
+            "--out",
+            out.to_str().unwrap_or_default(),
+            "--backend",
+            "candle",
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&out);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "--backend candle ran on aarch64");
+    assert!(
+        stderr.contains("candle is not in this build"),
+        "stderr: {stderr}"
+    );
+}
+
 #[test]
 fn aarch64_replay_gives_the_x86_64_commands() {
     let Some(exe) = runnable_aarch64() else {
