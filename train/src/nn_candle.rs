@@ -29,22 +29,19 @@ fn invariant<T>(r: candle_core::Result<T>, what: &str) -> T {
     r.unwrap_or_else(|e| panic!("candle {what} on shapes the network fixed: {e}"))
 }
 
-/// Each layer's weight `[out, in]` and bias `[out]` as candle tensors (weight then bias).
-fn layer_tensors(net: &Net, dev: &Device) -> candle_core::Result<Vec<Tensor>> {
+/// Each layer's weight `[out, in]` and bias `[out]`, weight then bias, each made by `make`
+/// from its slice of `net.params` and its shape (a tensor for inference, a variable for
+/// training: one copy either way).
+fn layers<T>(
+    net: &Net,
+    mut make: impl FnMut(&[f32], candle_core::Shape) -> candle_core::Result<T>,
+) -> candle_core::Result<Vec<T>> {
     let mut out = Vec::new();
     let mut off = 0;
     for w in net.sizes.windows(2) {
         let (i, o) = (w[0], w[1]);
-        out.push(Tensor::from_slice(
-            &net.params[off..off + i * o],
-            (o, i),
-            dev,
-        )?);
-        out.push(Tensor::from_slice(
-            &net.params[off + i * o..off + i * o + o],
-            o,
-            dev,
-        )?);
+        out.push(make(&net.params[off..off + i * o], (o, i).into())?);
+        out.push(make(&net.params[off + i * o..off + i * o + o], o.into())?);
         off += i * o + o;
     }
     Ok(out)
@@ -83,9 +80,8 @@ pub(crate) fn predict(net: &Net, x: &[f32], batch: usize) -> Vec<f32> {
     let run = || -> candle_core::Result<Vec<f32>> {
         let dev = Device::Cpu;
         let x = Tensor::from_slice(x, (batch, net.in_dim()), &dev)?;
-        forward_graph(net, &x, &layer_tensors(net, &dev)?)?
-            .flatten_all()?
-            .to_vec1()
+        let params = layers(net, |p, shape| Tensor::from_slice(p, shape, &dev))?;
+        forward_graph(net, &x, &params)?.flatten_all()?.to_vec1()
     };
     invariant(run(), "forward")
 }
@@ -96,10 +92,7 @@ pub(crate) fn forward(net: &Net, x: &[f32], batch: usize) -> (Vec<f32>, CandleTa
     let run = || -> candle_core::Result<(Vec<f32>, CandleTape)> {
         let dev = Device::Cpu;
         let input = Var::from_slice(x, (batch, net.in_dim()), &dev)?;
-        let params = layer_tensors(net, &dev)?
-            .into_iter()
-            .map(|t| Var::from_tensor(&t))
-            .collect::<candle_core::Result<Vec<_>>>()?;
+        let params = layers(net, |p, shape| Var::from_slice(p, shape, &dev))?;
         let tensors: Vec<Tensor> = params.iter().map(|v| v.as_tensor().clone()).collect();
         let output = forward_graph(net, input.as_tensor(), &tensors)?;
         let y = output.flatten_all()?.to_vec1()?;
