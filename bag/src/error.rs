@@ -109,6 +109,16 @@ impl BagError {
         }
     }
 
+    /// What was wrong, without the file and offset the full message starts with (for a
+    /// report that names them itself).
+    pub fn detail(&self) -> String {
+        match self {
+            Self::Truncated { what, .. } => format!("truncated: {what}"),
+            Self::Corrupt { detail, .. } => detail.clone(),
+            other => other.to_string(),
+        }
+    }
+
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
         Self::Io {
             path: path.to_owned(),

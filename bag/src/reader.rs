@@ -68,12 +68,34 @@ pub struct ReadReport {
     pub stopped: Option<Damage>,
     /// True when the file ended properly (data end or footer record reached, or read by index).
     pub complete: bool,
+    /// Message-index records that disagree with the chunk before them, or do not parse (a
+    /// linear read checks each one; the messages themselves are intact, so nothing is lost,
+    /// but a reader that seeks by these indexes would find the wrong records).
+    pub damaged_indexes: Vec<Damage>,
+    /// Bytes of message-index records an indexed read passed over unread: it finds each
+    /// chunk through the summary's chunk index and reads the whole chunk, so it never needs
+    /// them, and damage there goes unseen. [`BagReader::scan`] reads and checks them.
+    pub unread_index_bytes: u64,
 }
 
 impl ReadReport {
-    /// True when nothing was lost.
+    /// True when nothing was lost and every record that was read was intact.
     pub fn is_clean(&self) -> bool {
-        self.complete && self.stopped.is_none() && self.skipped_chunks.is_empty()
+        self.complete
+            && self.stopped.is_none()
+            && self.skipped_chunks.is_empty()
+            && self.damaged_indexes.is_empty()
+    }
+
+    /// What the read passed over without checking, as a sentence, if anything.
+    pub fn unread_note(&self) -> Option<String> {
+        (self.unread_index_bytes > 0).then(|| {
+            format!(
+                "{} bytes of message-index records were not read (chunks are found through the \
+                 summary's chunk index); `phantom bag info --verify` checks them",
+                self.unread_index_bytes
+            )
+        })
     }
 }
 
@@ -202,6 +224,7 @@ impl BagReader {
             schemas: HashMap::new(),
             source: Source::Linear {
                 pending: VecDeque::new(),
+                last_chunk: None,
             },
             report,
             ended: false,
@@ -237,6 +260,7 @@ impl BagReader {
             .cloned()
             .collect();
         chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
+        let unread_index_bytes = chunks.iter().map(|c| c.message_index_length).sum();
         let scanner = Scanner::open(&self.path)?;
         Ok(Messages {
             path: Arc::clone(&self.path),
@@ -254,6 +278,7 @@ impl BagReader {
             report: ReadReport {
                 file_bytes: self.file_len,
                 complete: true,
+                unread_index_bytes,
                 ..ReadReport::default()
             },
             ended: false,
@@ -365,7 +390,47 @@ enum Source {
     },
     Linear {
         pending: VecDeque<BagMessage>,
+        /// The last intact chunk's messages as its message indexes must list them:
+        /// (channel, log time, record offset in the uncompressed chunk), in file order.
+        last_chunk: Option<Vec<(u16, u64, u64)>>,
     },
+}
+
+/// Checks a message-index record against the messages of the chunk before it.
+fn check_message_index(body: &[u8], chunk: &[(u16, u64, u64)]) -> Result<(), String> {
+    let rec =
+        mcap::parse_record(op::MESSAGE_INDEX, body).map_err(|e| format!("message index: {e}"))?;
+    let Record::MessageIndex(index) = rec else {
+        return Err("message index: not a message-index record".into());
+    };
+    let listed: Vec<(u64, u64)> = chunk
+        .iter()
+        .filter(|m| m.0 == index.channel_id)
+        .map(|m| (m.1, m.2))
+        .collect();
+    if index.records.len() != listed.len() {
+        return Err(format!(
+            "message index of channel {} lists {} messages, its chunk holds {}",
+            index.channel_id,
+            index.records.len(),
+            listed.len()
+        ));
+    }
+    let mut entries: Vec<(u64, u64)> = index
+        .records
+        .iter()
+        .map(|e| (e.log_time, e.offset))
+        .collect();
+    let mut want = listed;
+    entries.sort_unstable();
+    want.sort_unstable();
+    match entries.iter().zip(&want).position(|(a, b)| a != b) {
+        None => Ok(()),
+        Some(k) => Err(format!(
+            "message index of channel {}: entry (log time {}, offset {}) is no message of its chunk",
+            index.channel_id, entries[k].0, entries[k].1
+        )),
+    }
 }
 
 /// Schema fields kept for channels met while scanning.
@@ -426,7 +491,7 @@ impl Messages {
     fn damage(&mut self, err: BagError, skippable: bool) -> Option<Result<BagMessage, BagError>> {
         let d = Damage {
             offset: err.offset().unwrap_or(self.report.good_bytes),
-            reason: err.to_string(),
+            reason: err.detail(),
         };
         match self.mode {
             ReadMode::Strict => {
@@ -608,7 +673,10 @@ impl Messages {
                 }
                 Err(err) => {
                     let skippable = matches!(err, BagError::Corrupt { .. });
-                    self.report.complete = false;
+                    // A skipped chunk leaves the rest of the bag readable through the index.
+                    if !skippable {
+                        self.report.complete = false;
+                    }
                     if let Some(out) = self.damage(err, skippable) {
                         return Some(out);
                     }
@@ -649,7 +717,7 @@ impl Messages {
 
     fn next_linear(&mut self) -> Option<Result<BagMessage, BagError>> {
         loop {
-            if let Source::Linear { pending } = &mut self.source {
+            if let Source::Linear { pending, .. } = &mut self.source {
                 if let Some(m) = pending.pop_front() {
                     self.report.messages += 1;
                     return Some(Ok(m));
@@ -720,14 +788,31 @@ impl Messages {
                                     out.push(self.make(&ch, &c, i));
                                 }
                             }
-                            if let Source::Linear { pending } = &mut self.source {
+                            if let Source::Linear {
+                                pending,
+                                last_chunk,
+                            } = &mut self.source
+                            {
                                 pending.extend(out);
+                                *last_chunk = Some(
+                                    c.messages
+                                        .iter()
+                                        .map(|m| {
+                                            let record = (m.start - 9 - 22) as u64;
+                                            (m.header.channel_id, m.header.log_time, record)
+                                        })
+                                        .collect(),
+                                );
                             }
                         }
                         Err(e) => {
                             let err = self.scanner.corrupt(offset, e);
                             // The record's length was sane, so the next record starts at `end`.
                             self.report.good_bytes = end;
+                            if let Source::Linear { last_chunk, .. } = &mut self.source {
+                                // Its indexes cannot be checked against a chunk that is lost.
+                                *last_chunk = None;
+                            }
                             if let Some(out) = self.damage(err, true) {
                                 return Some(out);
                             }
@@ -783,7 +868,7 @@ impl Messages {
                             let id = c.messages[0].header.channel_id;
                             if let Some(ch) = self.channels.get(&id).cloned() {
                                 let m = self.make(&ch, &c, 0);
-                                if let Source::Linear { pending } = &mut self.source {
+                                if let Source::Linear { pending, .. } = &mut self.source {
                                     pending.push_back(m);
                                 }
                             }
@@ -807,6 +892,18 @@ impl Messages {
                     self.report.good_bytes = end;
                     self.report.complete = true;
                     self.ended = true;
+                }
+                op::MESSAGE_INDEX => {
+                    self.report.good_bytes = end;
+                    if let Source::Linear {
+                        last_chunk: Some(chunk),
+                        ..
+                    } = &self.source
+                    {
+                        if let Err(reason) = check_message_index(&body, chunk) {
+                            self.report.damaged_indexes.push(Damage { offset, reason });
+                        }
+                    }
                 }
                 _ => self.report.good_bytes = end,
             }

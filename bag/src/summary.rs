@@ -159,6 +159,8 @@ impl BagSummary {
                 "chunks": r.chunks,
                 "skipped_chunks": r.skipped_chunks.iter()
                     .map(|d| json!({"offset": d.offset, "reason": d.reason})).collect::<Vec<_>>(),
+                "damaged_indexes": r.damaged_indexes.iter()
+                    .map(|d| json!({"offset": d.offset, "reason": d.reason})).collect::<Vec<_>>(),
                 "stopped": r.stopped.as_ref().map(|d| json!({"offset": d.offset, "reason": d.reason})),
             })
         });
@@ -266,13 +268,20 @@ impl fmt::Display for BagSummary {
                     d.offset, d.reason
                 )?;
             }
+            for d in &r.damaged_indexes {
+                writeln!(
+                    f,
+                    "                   damaged message index at byte {} (messages intact): {}",
+                    d.offset, d.reason
+                )?;
+            }
             match &r.stopped {
                 Some(d) => writeln!(
                     f,
                     "                   stopped at byte {}: {}",
                     d.offset, d.reason
                 )?,
-                None if r.complete && r.skipped_chunks.is_empty() => {
+                None if r.is_clean() => {
                     writeln!(f, "                   bag is complete and undamaged")?
                 }
                 None => {}

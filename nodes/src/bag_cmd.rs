@@ -147,6 +147,12 @@ fn report_recovery(r: &phantom_bag::ReadReport) {
             d.offset, d.reason
         );
     }
+    for d in &r.damaged_indexes {
+        eprintln!(
+            "phantom: damaged message index at byte {} (messages intact): {}",
+            d.offset, d.reason
+        );
+    }
     if let Some(d) = &r.stopped {
         eprintln!(
             "phantom: recovered {} messages ({} of {} bytes); stopped at byte {}: {}",

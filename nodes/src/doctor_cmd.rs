@@ -194,7 +194,11 @@ fn load_node_config(mode: &str, args: &RosArgs, rows: &mut Vec<Row>) -> Option<N
             Some(c)
         }
         Err(e) => {
-            rows.push(row(check, Status::Fail, format!("{e:#}")));
+            rows.push(row(
+                check,
+                Status::Fail,
+                phantom::error_text::anyhow_chain(&e),
+            ));
             None
         }
     }

@@ -4,6 +4,7 @@
 //! `-p` overrides into the core's settings structs, and each executable wires subscriptions to
 //! core calls and core outputs to publishers.
 pub mod dds;
+pub mod error_text;
 pub mod grid_policy_node;
 pub mod install_layout;
 pub mod memory;

@@ -62,7 +62,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("phantom: error: {e:#}");
+            eprintln!("phantom: error: {}", phantom::error_text::anyhow_chain(&e));
             ExitCode::FAILURE
         }
     }

@@ -177,6 +177,9 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     for d in &outcome.damage {
         eprintln!("phantom: warning: {d}");
     }
+    for n in &outcome.unchecked {
+        eprintln!("phantom: note: {n}");
+    }
     let timing = Timing::of(&outcome);
     eprintln!(
         "phantom: replayed {:.2} s of bag ({} messages, {} ticks) in {:.3} s: {:.1}× real time; \

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
-use phantom_bag::{BagWriter, QosProfile, WriterSettings};
+use phantom_bag::{BagReader, BagWriter, QosProfile, WriterSettings};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::PointCloud2;
 use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist, Vector3};
@@ -323,9 +323,24 @@ fn a_truncated_bag_replays_up_to_the_damage_and_says_where() {
     // What was replayed before the damage still matches the recorded node.
     assert_eq!(r["agreement"]["identical"], r["agreement"]["pairs"]);
 
-    // Garbage in the middle of a chunk: that chunk is skipped, named, and the rest replays.
+    // Garbage in the middle of a chunk's compressed records (the bag's chunk index says where
+    // its chunks are): that chunk is skipped, named by its byte, and the rest replays.
+    let chunks = {
+        let reader = BagReader::open(&bag).expect("open");
+        let mut c: Vec<(u64, u64)> = reader
+            .mcap_summary()
+            .expect("finished bag")
+            .chunk_indexes
+            .iter()
+            .map(|c| (c.chunk_start_offset, c.chunk_length))
+            .collect();
+        c.sort_unstable();
+        c
+    };
+    assert!(chunks.len() >= 3, "{chunks:?}");
+    let (start, len) = chunks[chunks.len() / 2];
+    let mid = usize::try_from(start + len / 2).expect("offset");
     let mut bad = bytes.clone();
-    let mid = bad.len() / 2;
     for b in &mut bad[mid..mid + 64] {
         *b ^= 0x5a;
     }
@@ -339,11 +354,55 @@ fn a_truncated_bag_replays_up_to_the_damage_and_says_where() {
         &rep2,
         &[],
     ));
-    assert!(stderr.contains("byte"), "{stderr}");
-    assert!(!json(&rep2.join("report.json"))["damage"]
-        .as_array()
-        .expect("d")
-        .is_empty());
+    assert!(
+        stderr.contains(&format!("chunk at byte {start}")),
+        "{stderr}"
+    );
+    let r2 = json(&rep2.join("report.json"));
+    assert_eq!(r2["damage"].as_array().expect("d").len(), 1, "{r2:#}");
+    let ticks2 = r2["ticks"].as_u64().expect("ticks");
+    assert!(
+        ticks2 > 10 && ticks2 < 30,
+        "{ticks2} ticks with one of three chunks lost"
+    );
+
+    // Garbage in a message index (between chunks): the indexed read never needs it, so the
+    // replay is whole and identical, and it says which bytes it did not read; a verifying
+    // read names the damaged index.
+    let index_at = usize::try_from(start + len).expect("offset");
+    assert_eq!(bytes[index_at], 0x07, "a message index follows the chunk");
+    let mut bad = bytes.clone();
+    for b in &mut bad[index_at + 30..index_at + 46] {
+        *b ^= 0x5a;
+    }
+    let bad_index = dir.path().join("bad_index.mcap");
+    std::fs::write(&bad_index, &bad).expect("bad index");
+    let rep3 = dir.path().join("r3");
+    let stderr = ok(&replay(
+        &bad_index,
+        &models,
+        &dir.path().join("o3.mcap"),
+        &rep3,
+        &[],
+    ));
+    assert!(
+        stderr.contains("message-index records were not read"),
+        "{stderr}"
+    );
+    let r3 = json(&rep3.join("report.json"));
+    assert!(r3["damage"].as_array().expect("d").is_empty(), "{r3:#}");
+    assert_eq!(r3["agreement"]["identical"], 30, "{r3:#}");
+    assert_eq!(r3["unchecked"].as_array().expect("unchecked").len(), 1);
+    let info = std::process::Command::new(env!("CARGO_BIN_EXE_phantom"))
+        .args(["bag", "info", "--verify"])
+        .arg(&bad_index)
+        .output()
+        .expect("bag info");
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(
+        text.contains(&format!("damaged message index at byte {index_at}")),
+        "{text}"
+    );
 }
 
 #[test]

@@ -5,7 +5,7 @@ fn main() -> ExitCode {
     match phantom::record_node::run(std::env::args().skip(1).collect()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("record: error: {e:#}");
+            eprintln!("record: error: {}", phantom::error_text::anyhow_chain(&e));
             ExitCode::FAILURE
         }
     }

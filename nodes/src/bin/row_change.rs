@@ -9,7 +9,10 @@ fn main() -> ExitCode {
     ) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("row_change: error: {e:#}");
+            eprintln!(
+                "row_change: error: {}",
+                phantom::error_text::anyhow_chain(&e)
+            );
             ExitCode::FAILURE
         }
     }

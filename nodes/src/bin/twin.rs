@@ -5,7 +5,7 @@ fn main() -> ExitCode {
     match phantom::twin_node::run(std::env::args().skip(1).collect()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("twin: error: {e:#}");
+            eprintln!("twin: error: {}", phantom::error_text::anyhow_chain(&e));
             ExitCode::FAILURE
         }
     }

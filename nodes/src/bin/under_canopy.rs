@@ -9,7 +9,10 @@ fn main() -> ExitCode {
     ) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("under_canopy: error: {e:#}");
+            eprintln!(
+                "under_canopy: error: {}",
+                phantom::error_text::anyhow_chain(&e)
+            );
             ExitCode::FAILURE
         }
     }

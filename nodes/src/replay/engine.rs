@@ -183,6 +183,8 @@ pub struct ReplayOutcome {
     pub span_ns: Option<(u64, u64)>,
     /// Damage met, as a sentence (replay stopped or skipped there).
     pub damage: Vec<String>,
+    /// What the read passed over without checking (no data lost), as a sentence.
+    pub unchecked: Vec<String>,
     /// Wall time of the whole replay (all passes, writing the output bag), s.
     pub wall_s: f64,
 }
@@ -221,6 +223,12 @@ fn damage_text(r: &phantom_bag::ReadReport, what: &str) -> Vec<String> {
             )
         })
         .collect();
+    out.extend(r.damaged_indexes.iter().map(|d| {
+        format!(
+            "{what}: damaged message index at byte {} (its messages are intact): {}",
+            d.offset, d.reason
+        )
+    }));
     if let Some(d) = &r.stopped {
         out.push(format!(
             "{what}: stopped at byte {} of {} ({}); replayed the {} messages before it",
@@ -403,6 +411,7 @@ pub fn replay(
         messages_out: 0,
         span_ns: None,
         damage: Vec::new(),
+        unchecked: Vec::new(),
         wall_s: 0.0,
     };
     let fixed = source == TickSource::Fixed;
@@ -630,6 +639,13 @@ pub fn replay(
         }
     }
     outcome.damage = damage_text(stream.messages.report(), &bag.display().to_string());
+    outcome.unchecked = stream
+        .messages
+        .report()
+        .unread_note()
+        .map(|n| format!("{}: {n}", bag.display()))
+        .into_iter()
+        .collect();
     if let (true, Some(report)) = (outcome.damage.is_empty(), &damage_pass1) {
         outcome.damage = damage_text(report, &bag.display().to_string());
     }

@@ -144,7 +144,7 @@ pub fn run(bag: &FsPath, s: &PublishSettings, ros_argv: Vec<String>) -> Result<(
             }
             if let Some(p) = publishers.get(m.topic()) {
                 if let Err(e) = p(&m) {
-                    ros.log(LogLevel::Error, &format!("{e:#}"));
+                    ros.log(LogLevel::Error, &crate::error_text::anyhow_chain(&e));
                 }
                 played += 1;
             }

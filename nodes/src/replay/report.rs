@@ -142,6 +142,8 @@ pub struct Report {
     pub ticks: usize,
     /// Damage met in the input (empty for a sound bag).
     pub damage: Vec<String>,
+    /// What the read passed over without checking (no data lost there).
+    pub unchecked: Vec<String>,
     /// Agreement with the recorded commands, over the whole bag.
     pub agreement: Option<Agreement>,
     /// Per segment.
@@ -391,6 +393,7 @@ impl Report {
             messages_out: o.messages_out,
             ticks: o.ticks.len(),
             damage: o.damage.clone(),
+            unchecked: o.unchecked.clone(),
             agreement: agreement(&flat),
             segments,
             live_check,
