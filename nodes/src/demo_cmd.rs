@@ -236,17 +236,11 @@ pub fn run(a: DemoArgs) -> Result<()> {
                 cmd = TwinInput::new(cycle.cmd.v_m_s, cycle.cmd.omega_rad_s);
                 let twist = Twist::planar(cmd.v_m_s, cmd.omega_rad_s);
                 w.write("/cmd_vel", &twist, tick_ns, tick_ns)?;
-                let status = serde_json::json!({
-                    "t_ns": tick_ns,
-                    "grid_stamp_ns": cycle.grid_stamp_ns,
-                    "policy": cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]),
-                    "cmd": [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
-                    "safety": cycle.status.to_string(),
-                });
+                let status = phantom::pipeline::status::CycleStatus::of(&cycle, tick_ns, None);
                 w.write(
                     "/phantom/status",
                     &StringMsg {
-                        data: status.to_string(),
+                        data: status.to_json(),
                     },
                     tick_ns,
                     tick_ns,

@@ -25,6 +25,7 @@ use serde::Deserialize;
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use crate::pipeline::status::CycleStatus;
 use crate::{node_common, params, ros_args::RosArgs};
 
 /// Parameters of the grid-policy nodes (`under_canopy:` / `row_change:` in the params file).
@@ -282,16 +283,9 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
             layout: layout.clone(),
             data,
         });
-        let status = serde_json::json!({
-            "t_ns": now_ns,
-            "grid_stamp_ns": cycle.grid_stamp_ns,
-            "policy": cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]),
-            "cmd": [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
-            "safety": cycle.status.to_string(),
-            "compute_ms": compute_ms,
-        });
+        let status = CycleStatus::of(&cycle, now_ns, Some(compute_ms));
         let _ = status_pub.publish(StringMsg {
-            data: status.to_string(),
+            data: status.to_json(),
         });
         // The grid goes out after the command, off the latency path.
         publish_grid(&pipeline, &mut grid_msg);

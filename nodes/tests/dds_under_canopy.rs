@@ -49,7 +49,17 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .expect("start record");
-    let r = common::run_grid_node_peer(&dir, "under_canopy", 6, &params, domain, &prefix);
+    // The IMU arrives in bursts around the node's 0.1 s IMU timeout (see the peer), so the node
+    // and the recorder receive it at different enough times to disagree on staleness.
+    let r = common::run_grid_node_peer_with(
+        &dir,
+        "under_canopy",
+        6,
+        &params,
+        domain,
+        &prefix,
+        &[("PHANTOM_PEER_IMU_BURSTS", "1")],
+    );
     let _ = Command::new("kill")
         .args(["-INT", &recorder.id().to_string()])
         .status();
@@ -201,7 +211,25 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
         "{grid_mm} of {statuses} ticks saw another cloud in replay"
     );
     assert!(
-        cmd_mm <= 3 + statuses / 50,
+        cmd_mm <= 3,
         "{cmd_mm} of {statuses} replayed commands differ from the live ones: {lc}"
+    );
+    // Bit for bit once the rate limiter has the live history, bursts and all: the bursts put
+    // the IMU's age at the node's ticks on both sides of its timeout, so some ticks are zeroed
+    // live, and the replay must zero exactly those (it ages inputs by the node's receive
+    // times, recorded in each status, not by the recorder's).
+    assert_eq!(
+        lc["cmd_mismatches_after_sync"], 0,
+        "replay decided otherwise than the live node: {lc}"
+    );
+    let zeroed_live = r["statuses"]
+        .as_array()
+        .expect("statuses")
+        .iter()
+        .filter(|s| s[1] == "live" && s[2].as_str().is_some_and(|t| t.contains("imu is stale")))
+        .count();
+    assert!(
+        zeroed_live > 0,
+        "the IMU bursts never made the IMU stale at a live tick"
     );
 }

@@ -92,11 +92,21 @@ def main():
         msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
         return ns
 
+    # PHANTOM_PEER_IMU_BURSTS=1: in the warm-up and live phases the IMU arrives in bursts, as a
+    # USB IMU behind a busy driver does: samples (stamped when taken, every 10 ms) are held and
+    # then sent together after gaps around the node's 0.1 s IMU timeout, so whether a tick sees
+    # the IMU as stale depends on when exactly each receiver got the burst.
+    bursts = os.environ.get('PHANTOM_PEER_IMU_BURSTS') == '1'
+    burst_gaps = [0.06, 0.095, 0.105, 0.12, 0.08, 0.1, 0.11, 0.09]
+    held = []
+
     def run_phase(name, duration, cloud_kind, odom=True):
         phase[0] = name
         start = time.time()
         next_cloud = next_imu = next_odom = start
         k = 0
+        burst_k = 0
+        bursty = bursts and name in ('warmup', 'live')
         while time.time() - start < duration:
             now = time.time()
             if cloud_kind and now >= next_cloud:
@@ -120,8 +130,18 @@ def main():
                 stamp(m, now)
                 m.orientation.w = 1.0
                 m.linear_acceleration.z = 9.81
-                imu_pub.publish(m)
+                if bursty:
+                    held.append(m)
+                else:
+                    imu_pub.publish(m)
                 next_imu += 0.01
+            if held and (not bursty or now - (held[0].header.stamp.sec
+                                              + held[0].header.stamp.nanosec * 1e-9)
+                         >= burst_gaps[burst_k % len(burst_gaps)]):
+                for m in held:
+                    imu_pub.publish(m)
+                held.clear()
+                burst_k += 1
             if odom and now >= next_odom:
                 o = Odometry()
                 o.header.frame_id, o.child_frame_id = 'odom', 'base_link'

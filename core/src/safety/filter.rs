@@ -100,6 +100,12 @@ impl SafetyFilter {
         *s = Some(s.map_or(stamp_ns, |old| old.max(stamp_ns)));
     }
 
+    /// Sets the time `input` was last seen to exactly `stamp_ns` (a replay restores what the
+    /// live node had; [`Self::note_input`] keeps the newest instead).
+    pub fn restore_input(&mut self, input: SafetyInput, stamp_ns: u64) {
+        self.last_stamp_ns[input.index()] = Some(stamp_ns);
+    }
+
     /// `now_ns − last stamp` of `input`, ns (negative for a stamp in the future); `None`
     /// before the first one. For diagnostics.
     pub fn input_age_ns(&self, input: SafetyInput, now_ns: u64) -> Option<i128> {

@@ -109,6 +109,37 @@ pub enum PipelineError {
     Policy(#[from] PolicyError),
 }
 
+/// The latest message of one input the pipeline took: its header stamp and when it arrived.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct InputSeen {
+    /// Header stamp, ns (`None` for a message without one).
+    pub stamp_ns: Option<u64>,
+    /// When it arrived, ns (the node's clock live; the safety filter ages it from here).
+    pub recv_ns: u64,
+}
+
+/// The latest cloud, IMU and odometry the pipeline took (`None` before the first).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct InputsSeen {
+    /// The latest cloud that became a grid.
+    pub cloud: Option<InputSeen>,
+    /// The latest IMU sample that levels the grids.
+    pub imu: Option<InputSeen>,
+    /// The latest finite odometry pose.
+    pub odom: Option<InputSeen>,
+}
+
+impl InputsSeen {
+    /// The entry of `input`.
+    pub fn get(&self, input: SafetyInput) -> Option<InputSeen> {
+        match input {
+            SafetyInput::Cloud => self.cloud,
+            SafetyInput::Imu => self.imu,
+            SafetyInput::Odom => self.odom,
+        }
+    }
+}
+
 /// One control tick's result.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cycle {
@@ -120,6 +151,10 @@ pub struct Cycle {
     pub policy: Option<PolicyOutput>,
     /// Stamp (ns) of the cloud whose grid the policy saw.
     pub grid_stamp_ns: Option<u64>,
+    /// Stamp (ns) of the IMU sample that levelled that grid.
+    pub grid_imu_stamp_ns: Option<u64>,
+    /// The inputs the tick rested on.
+    pub inputs: InputsSeen,
 }
 
 /// The pipeline state.
@@ -133,6 +168,10 @@ pub struct GridPolicyPipeline {
     grid_len: usize,
     conditioned: bool,
     grid_stamp_ns: Option<u64>,
+    /// Stamp of the IMU sample behind `levelling`, and of the one that levelled the grid.
+    levelling_stamp_ns: Option<u64>,
+    grid_imu_stamp_ns: Option<u64>,
+    inputs: InputsSeen,
     last_cmd: VelocityCommand,
     /// Row change only: its route's settings, the latest pose, and the route once started.
     row_change: Option<RowChangeState>,
@@ -179,8 +218,40 @@ impl GridPolicyPipeline {
             grid_len,
             conditioned,
             grid_stamp_ns: None,
+            levelling_stamp_ns: None,
+            grid_imu_stamp_ns: None,
+            inputs: InputsSeen::default(),
             last_cmd: VelocityCommand::ZERO,
         })
+    }
+
+    /// The latest inputs taken, as the next tick will rest on them.
+    pub fn inputs_seen(&self) -> &InputsSeen {
+        &self.inputs
+    }
+
+    /// Stamp of the IMU sample whose orientation levels the next grid.
+    pub fn levelling_stamp_ns(&self) -> Option<u64> {
+        self.levelling_stamp_ns
+    }
+
+    /// Sets the inputs' receive times to what a recorded tick says the live node had, so the
+    /// safety filter ages them as it did live (replay: the recorder received them at other
+    /// times than the node).
+    pub fn restore_receive_times(&mut self, seen: &InputsSeen) {
+        for input in [SafetyInput::Cloud, SafetyInput::Imu, SafetyInput::Odom] {
+            if let Some(s) = seen.get(input) {
+                self.safety.restore_input(input, s.recv_ns);
+                let slot = match input {
+                    SafetyInput::Cloud => &mut self.inputs.cloud,
+                    SafetyInput::Imu => &mut self.inputs.imu,
+                    SafetyInput::Odom => &mut self.inputs.odom,
+                };
+                if let Some(mine) = slot {
+                    mine.recv_ns = s.recv_ns;
+                }
+            }
+        }
     }
 
     /// The control rate the model states, Hz.
@@ -206,6 +277,11 @@ impl GridPolicyPipeline {
             .build_from_cloud(cloud, &self.levelling, stamp_ns)?;
         grid.write_observation(&mut self.obs[..self.grid_len])?;
         self.grid_stamp_ns = Some(stamp_ns);
+        self.grid_imu_stamp_ns = self.levelling_stamp_ns;
+        self.inputs.cloud = Some(InputSeen {
+            stamp_ns: phantom_core::time::ns_from_time(&cloud.header.stamp),
+            recv_ns,
+        });
         self.safety.note_input(SafetyInput::Cloud, recv_ns);
         Ok(())
     }
@@ -213,6 +289,9 @@ impl GridPolicyPipeline {
     /// An IMU sample arrived: its orientation levels the next grids.
     pub fn on_imu(&mut self, imu: &Imu, recv_ns: u64) -> Result<(), PipelineError> {
         self.levelling = self.grid.levelling_from_imu(&imu.orientation)?;
+        let stamp_ns = phantom_core::time::ns_from_time(&imu.header.stamp);
+        self.levelling_stamp_ns = stamp_ns;
+        self.inputs.imu = Some(InputSeen { stamp_ns, recv_ns });
         self.safety.note_input(SafetyInput::Imu, recv_ns);
         Ok(())
     }
@@ -230,6 +309,8 @@ impl GridPolicyPipeline {
                 .get_or_insert_with(|| RowChangeRoute::from_start(&pose, &rc.settings))
                 .update(&pose);
         }
+        let stamp_ns = phantom_core::time::ns_from_time(&odom.header.stamp);
+        self.inputs.odom = Some(InputSeen { stamp_ns, recv_ns });
         self.safety.note_input(SafetyInput::Odom, recv_ns);
     }
 
@@ -289,6 +370,8 @@ impl GridPolicyPipeline {
                 status,
                 policy,
                 grid_stamp_ns: self.grid_stamp_ns,
+                grid_imu_stamp_ns: self.grid_imu_stamp_ns,
+                inputs: self.inputs,
             },
             error,
         )

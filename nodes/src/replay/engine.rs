@@ -31,7 +31,8 @@ use phantom_msgs::{
 
 use super::schedule::ScheduleSource;
 use crate::grid_policy_node::diag_layout;
-use crate::pipeline::grid_policy::GridPolicyPipeline;
+use crate::pipeline::grid_policy::{GridPolicyPipeline, InputsSeen};
+use crate::pipeline::status::CycleStatus;
 
 /// Prefix of the replay's own output topics, so they sit beside the recorded ones.
 pub const OUTPUT_PREFIX: &str = "/phantom/replay";
@@ -150,8 +151,12 @@ pub struct RecordedStatus {
     pub t_ns: u64,
     /// The cloud stamp the live policy saw.
     pub grid_stamp_ns: Option<u64>,
+    /// The stamp of the IMU sample that levelled that cloud's grid.
+    pub grid_imu_stamp_ns: Option<u64>,
     /// The live command.
     pub cmd: Option<[f64; 2]>,
+    /// The inputs the live tick rested on, when the node recorded them.
+    pub inputs: Option<InputsSeen>,
 }
 
 /// Everything a replay produced besides the output bag.
@@ -253,15 +258,13 @@ fn twist_of(m: &phantom_bag::BagMessage) -> Option<[f64; 2]> {
 }
 
 fn parse_status(m: &phantom_bag::BagMessage) -> Option<RecordedStatus> {
-    let s = m.decode::<StringMsg>().ok()?;
-    let v: serde_json::Value = serde_json::from_str(&s.data).ok()?;
-    let cmd = v["cmd"]
-        .as_array()
-        .and_then(|a| Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?]));
+    let s = CycleStatus::parse(&m.decode::<StringMsg>().ok()?.data)?;
     Some(RecordedStatus {
-        t_ns: v["t_ns"].as_u64()?,
-        grid_stamp_ns: v["grid_stamp_ns"].as_u64(),
-        cmd,
+        t_ns: s.t_ns,
+        grid_stamp_ns: s.grid_stamp_ns,
+        grid_imu_stamp_ns: s.grid_imu_stamp_ns,
+        cmd: Some(s.cmd),
+        inputs: s.inputs,
     })
 }
 
@@ -416,96 +419,18 @@ pub fn replay(
     };
     let fixed = source == TickSource::Fixed;
     let mut next_fixed: Option<u64> = None;
-    let mut fed_cloud_ns: Option<u64> = None;
 
     let layout = diag_layout(pipeline.latent().len().max(1));
-    let mut grid_msg = OccupancyGrid::default();
     let mut copied: BTreeMap<u16, phantom_bag::TopicId> = BTreeMap::new();
-    let inputs: BTreeSet<&str> = [
-        topics.cloud.as_str(),
-        topics.imu.as_str(),
-        topics.odom.as_str(),
-    ]
-    .into();
-
-    let tick_at = |t_ns: u64,
-                   pipeline: &mut GridPolicyPipeline,
-                   writer: &mut BagWriter,
-                   outcome: &mut ReplayOutcome|
-     -> Result<(), ReplayError> {
-        let t0 = Instant::now();
-        let (cycle, error) = pipeline.tick(t_ns);
-        outcome.compute_ns.push(t0.elapsed().as_nanos() as u64);
-        if let Some(e) = error {
-            outcome.tick_errors.push((t_ns, e.to_string()));
-        }
-        let age = |i| {
-            pipeline
-                .safety()
-                .input_age_ns(i, t_ns)
-                .map(|a| a as f64 * 1e-9)
-        };
-        let ages_s = [
-            age(SafetyInput::Cloud),
-            age(SafetyInput::Imu),
-            age(SafetyInput::Odom),
-        ];
-        let policy = cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]);
-        let twist = Twist::planar(cycle.cmd.v_m_s, cycle.cmd.omega_rad_s);
-        if settings.stamped_cmd_vel {
-            let header = Header {
-                stamp: Time::from_nanos(t_ns),
-                frame_id: settings.base_frame.clone(),
-            };
-            writer.write(&cmd_topic, &TwistStamped { header, twist }, t_ns, t_ns)?;
-        } else {
-            writer.write(&cmd_topic, &twist, t_ns, t_ns)?;
-        }
-        let f = |x: Option<f64>| x.map_or(f32::NAN, |a| a as f32);
-        // compute_ms is NaN here: wall-clock time in the bag would make replays differ.
-        let mut data = vec![
-            f32::NAN,
-            f(ages_s[0]),
-            f(ages_s[1]),
-            f(ages_s[2]),
-            policy.map_or(f32::NAN, |p| p[0]),
-            policy.map_or(f32::NAN, |p| p[1]),
-            cycle.cmd.v_m_s as f32,
-            cycle.cmd.omega_rad_s as f32,
-        ];
-        data.extend_from_slice(pipeline.latent());
-        let diag = Float32MultiArray {
-            layout: layout.clone(),
-            data,
-        };
-        writer.write(&diag_topic, &diag, t_ns, t_ns)?;
-        let status = serde_json::json!({
-            "t_ns": t_ns,
-            "grid_stamp_ns": cycle.grid_stamp_ns,
-            "policy": policy,
-            "cmd": [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
-            "safety": cycle.status.to_string(),
-            "compute_ms": null,
-        });
-        writer.write(
-            &status_topic,
-            &StringMsg {
-                data: status.to_string(),
-            },
-            t_ns,
-            t_ns,
-        )?;
-        outcome.messages_out += 3;
-        outcome.ticks.push(TickRecord {
-            t_ns,
-            cmd: [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
-            policy,
-            safety: cycle.status.to_string(),
-            zeroed: cycle.status.is_zeroed(),
-            grid_stamp_ns: cycle.grid_stamp_ns,
-            ages_s,
-        });
-        Ok(())
+    let mut feeder = Feeder::default();
+    let mut ctx = TickContext {
+        settings,
+        layout,
+        cmd_topic,
+        grid_topic,
+        diag_topic,
+        status_topic,
+        grid_msg: OccupancyGrid::default(),
     };
 
     let mut stream = Lookahead::new(reader.messages_tolerant(Filter::all())?, window_ns);
@@ -517,43 +442,7 @@ pub fn replay(
             None => (t, t),
             Some((a, b)) => (a.min(t), b.max(t)),
         });
-        // Ticks strictly before this message: at equal times inputs go first, as live.
-        if fixed {
-            while let Some(tick) = next_fixed.filter(|&k| k < t) {
-                tick_at(tick, pipeline, &mut writer, &mut outcome)?;
-                next_fixed = Some(tick + period_ns);
-            }
-        } else {
-            while let Some(tick) = recorded.pending.first().copied().filter(|&k| k < t) {
-                let saw = recorded.saw_cloud.get(&tick).copied().flatten();
-                if saw.is_some() && saw > fed_cloud_ns {
-                    // The live node already had a newer cloud: wait for it in the bag.
-                    break;
-                }
-                tick_at(tick, pipeline, &mut writer, &mut outcome)?;
-                recorded.pending.pop_first();
-            }
-        }
         let topic = m.topic();
-        let cloud = if topic == topics.cloud {
-            Some(m.decode::<PointCloud2>())
-        } else {
-            None
-        };
-        if let Some(Ok(c)) = &cloud {
-            // Ticks that saw an older cloud than this one run before it, even if the recorder
-            // logged this cloud before their tick time.
-            let stamp = phantom_core::time::ns_from_time(&c.header.stamp).unwrap_or(t);
-            while let Some(tick) = recorded.pending.first().copied().filter(|k| {
-                recorded
-                    .saw_cloud
-                    .get(k)
-                    .is_some_and(|saw| *saw < Some(stamp))
-            }) {
-                tick_at(tick, pipeline, &mut writer, &mut outcome)?;
-                recorded.pending.pop_first();
-            }
-        }
         if topic.starts_with(OUTPUT_PREFIX) {
             // The outputs of an earlier replay: ours replace them.
             continue;
@@ -569,75 +458,60 @@ pub fn replay(
         };
         writer.write_raw(id, m.data(), t, m.publish_time)?;
         outcome.messages_out += 1;
-        if !inputs.contains(topic) {
-            continue;
+        if let Some(k) = Slot::of(topic, topics) {
+            outcome
+                .input_times
+                .entry(topic.to_owned())
+                .or_default()
+                .push(t);
+            if fixed && next_fixed.is_none() {
+                next_fixed = Some(t + period_ns);
+            }
+            let queued = Queued::decode(&m, k);
+            if let Queued {
+                input: QueuedInput::Odom(Ok(odom)),
+                ..
+            } = &queued
+            {
+                let p = &odom.pose.pose.position;
+                outcome.trajectory.push((t, p.x, p.y));
+            }
+            feeder.push(k, queued);
         }
-        outcome
-            .input_times
-            .entry(topic.to_owned())
-            .or_default()
-            .push(t);
-        if fixed && next_fixed.is_none() {
-            next_fixed = Some(t + period_ns);
+        if fixed {
+            while let Some(tick) = next_fixed.filter(|&k| k < t) {
+                recorded.pending.insert(tick);
+                next_fixed = Some(tick + period_ns);
+            }
         }
-        let result = if let Some(cloud) = cloud {
-            match cloud {
-                Ok(cloud) => pipeline
-                    .on_cloud(&cloud, t)
-                    .map(|()| {
-                        fed_cloud_ns = Some(
-                            phantom_core::time::ns_from_time(&cloud.header.stamp).unwrap_or(t),
-                        );
-                    })
-                    .map_err(|e| e.to_string()),
-                Err(e) => Err(e.to_string()),
-            }
-            .map(|()| {
-                if settings.write_grid && pipeline.write_grid_msg(&mut grid_msg).is_ok() {
-                    grid_msg.header.frame_id.clone_from(&settings.base_frame);
-                    Some(())
-                } else {
-                    None
-                }
-            })
-        } else if topic == topics.imu {
-            match m.decode::<Imu>() {
-                Ok(imu) => pipeline.on_imu(&imu, t).map_err(|e| e.to_string()),
-                Err(e) => Err(e.to_string()),
-            }
-            .map(|()| None)
-        } else {
-            match m.decode::<Odometry>() {
-                Ok(odom) => {
-                    let p = &odom.pose.pose.position;
-                    outcome.trajectory.push((t, p.x, p.y));
-                    pipeline.on_odom(&odom, t);
-                    Ok(None)
-                }
-                Err(e) => Err(e.to_string()),
-            }
-        };
-        match result {
-            Ok(Some(())) => {
-                writer.write(&grid_topic, &grid_msg, t, t)?;
-                outcome.messages_out += 1;
-            }
-            Ok(None) => {}
-            Err(e) => outcome.input_errors.push((t, topic.to_owned(), e)),
-        }
+        feeder.read_to(t);
+        run_ready(
+            &mut recorded,
+            &mut feeder,
+            pipeline,
+            &mut writer,
+            &mut outcome,
+            &mut ctx,
+            None,
+        )?;
     }
     // Ticks up to the last message read (not past it: after damage there is no input).
     let last = outcome.span_ns.map_or(0, |s| s.1);
     if fixed {
         while let Some(tick) = next_fixed.filter(|&k| k <= last) {
-            tick_at(tick, pipeline, &mut writer, &mut outcome)?;
+            recorded.pending.insert(tick);
             next_fixed = Some(tick + period_ns);
         }
-    } else {
-        while let Some(tick) = recorded.pending.pop_first().filter(|&k| k <= last) {
-            tick_at(tick, pipeline, &mut writer, &mut outcome)?;
-        }
     }
+    run_ready(
+        &mut recorded,
+        &mut feeder,
+        pipeline,
+        &mut writer,
+        &mut outcome,
+        &mut ctx,
+        Some(last),
+    )?;
     outcome.damage = damage_text(stream.messages.report(), &bag.display().to_string());
     outcome.unchecked = stream
         .messages
@@ -654,6 +528,401 @@ pub fn replay(
     writer.finish()?;
     outcome.wall_s = started.elapsed().as_secs_f64();
     Ok(outcome)
+}
+
+/// What every replayed tick writes with: the output topics and the diagnostics layout.
+struct TickContext<'a> {
+    settings: &'a ReplaySettings,
+    layout: phantom_msgs::MultiArrayLayout,
+    cmd_topic: String,
+    grid_topic: String,
+    diag_topic: String,
+    status_topic: String,
+    grid_msg: OccupancyGrid,
+}
+
+/// Runs, in order, every pending tick whose inputs have all been read. `end` is set once the
+/// bag is read to its end (or its damage): then every tick up to `end` runs on what there is.
+fn run_ready(
+    recorded: &mut Recorded<'_>,
+    feeder: &mut Feeder,
+    pipeline: &mut GridPolicyPipeline,
+    writer: &mut BagWriter,
+    outcome: &mut ReplayOutcome,
+    ctx: &mut TickContext<'_>,
+    end: Option<u64>,
+) -> Result<(), ReplayError> {
+    while let Some(&tick) = recorded.pending.first() {
+        let status = recorded.status_at.get(&tick);
+        let targets = Targets::of(tick, status);
+        match end {
+            Some(last) if tick > last => break,
+            Some(_) => {}
+            None if !feeder.has_read(&targets, tick) => break,
+            None => {}
+        }
+        recorded.pending.pop_first();
+        feeder.feed_for(&targets, recorded, pipeline, writer, outcome, ctx)?;
+        if let Some(inputs) = status.and_then(|s| s.inputs.as_ref()) {
+            pipeline.restore_receive_times(inputs);
+        }
+        tick_at(tick, pipeline, writer, outcome, ctx)?;
+    }
+    if recorded.pending.is_empty() {
+        // No tick waits: inputs this far behind the reading can be fed in log-time order.
+        feeder.feed_stale(pipeline, writer, outcome, ctx)?;
+    }
+    Ok(())
+}
+
+fn tick_at(
+    t_ns: u64,
+    pipeline: &mut GridPolicyPipeline,
+    writer: &mut BagWriter,
+    outcome: &mut ReplayOutcome,
+    ctx: &TickContext<'_>,
+) -> Result<(), ReplayError> {
+    let settings = ctx.settings;
+    let t0 = Instant::now();
+    let (cycle, error) = pipeline.tick(t_ns);
+    outcome.compute_ns.push(t0.elapsed().as_nanos() as u64);
+    if let Some(e) = error {
+        outcome.tick_errors.push((t_ns, e.to_string()));
+    }
+    let age = |i| {
+        pipeline
+            .safety()
+            .input_age_ns(i, t_ns)
+            .map(|a| a as f64 * 1e-9)
+    };
+    let ages_s = [
+        age(SafetyInput::Cloud),
+        age(SafetyInput::Imu),
+        age(SafetyInput::Odom),
+    ];
+    let policy = cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]);
+    let twist = Twist::planar(cycle.cmd.v_m_s, cycle.cmd.omega_rad_s);
+    if settings.stamped_cmd_vel {
+        let header = Header {
+            stamp: Time::from_nanos(t_ns),
+            frame_id: settings.base_frame.clone(),
+        };
+        writer.write(&ctx.cmd_topic, &TwistStamped { header, twist }, t_ns, t_ns)?;
+    } else {
+        writer.write(&ctx.cmd_topic, &twist, t_ns, t_ns)?;
+    }
+    let f = |x: Option<f64>| x.map_or(f32::NAN, |a| a as f32);
+    // compute_ms is NaN here: wall-clock time in the bag would make replays differ.
+    let mut data = vec![
+        f32::NAN,
+        f(ages_s[0]),
+        f(ages_s[1]),
+        f(ages_s[2]),
+        policy.map_or(f32::NAN, |p| p[0]),
+        policy.map_or(f32::NAN, |p| p[1]),
+        cycle.cmd.v_m_s as f32,
+        cycle.cmd.omega_rad_s as f32,
+    ];
+    data.extend_from_slice(pipeline.latent());
+    let diag = Float32MultiArray {
+        layout: ctx.layout.clone(),
+        data,
+    };
+    writer.write(&ctx.diag_topic, &diag, t_ns, t_ns)?;
+    let status = CycleStatus::of(&cycle, t_ns, None);
+    writer.write(
+        &ctx.status_topic,
+        &StringMsg {
+            data: status.to_json(),
+        },
+        t_ns,
+        t_ns,
+    )?;
+    outcome.messages_out += 3;
+    outcome.ticks.push(TickRecord {
+        t_ns,
+        cmd: [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
+        policy,
+        safety: cycle.status.to_string(),
+        zeroed: cycle.status.is_zeroed(),
+        grid_stamp_ns: cycle.grid_stamp_ns,
+        ages_s,
+    });
+    Ok(())
+}
+
+/// The pipeline's three inputs, as queue slots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Slot {
+    Cloud = 0,
+    Imu = 1,
+    Odom = 2,
+}
+
+impl Slot {
+    const ALL: [Self; 3] = [Self::Cloud, Self::Imu, Self::Odom];
+
+    fn of(topic: &str, topics: &ReplayTopics) -> Option<Self> {
+        if topic == topics.cloud {
+            Some(Self::Cloud)
+        } else if topic == topics.imu {
+            Some(Self::Imu)
+        } else if topic == topics.odom {
+            Some(Self::Odom)
+        } else {
+            None
+        }
+    }
+}
+
+/// Up to which message of one input a tick's pipeline must have been fed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Target {
+    /// Through the message with this header stamp (what the live node had taken).
+    Stamp(u64),
+    /// Through every message logged at or before this time (no record of what the node had).
+    LogTime(u64),
+    /// None of them (the live node had taken none yet).
+    Nothing,
+}
+
+/// A tick's target per input.
+#[derive(Debug, Clone, Copy)]
+struct Targets([Target; 3]);
+
+impl Targets {
+    /// From the tick's recorded status: the stamps its decision rested on when the node wrote
+    /// them, else the grid's cloud stamp, else log time.
+    fn of(tick: u64, status: Option<&RecordedStatus>) -> Self {
+        let mut t = [Target::LogTime(tick); 3];
+        let Some(s) = status else { return Self(t) };
+        match &s.inputs {
+            Some(inputs) => {
+                for (slot, input) in Slot::ALL.iter().zip(SafetyInput::ALL) {
+                    t[*slot as usize] = match inputs.get(input) {
+                        None => Target::Nothing,
+                        Some(seen) => {
+                            usable(seen.stamp_ns).map_or(Target::LogTime(tick), Target::Stamp)
+                        }
+                    };
+                }
+            }
+            None => {
+                if let Some(g) = s.grid_stamp_ns {
+                    t[Slot::Cloud as usize] = Target::Stamp(g);
+                }
+            }
+        }
+        Self(t)
+    }
+}
+
+/// A stamp that identifies a message (zero is what a driver writes that sets none).
+fn usable(stamp: Option<u64>) -> Option<u64> {
+    stamp.filter(|&s| s > 0)
+}
+
+/// One input read from the bag, decoded, not yet fed.
+struct Queued {
+    log_time: u64,
+    stamp_ns: Option<u64>,
+    input: QueuedInput,
+}
+
+enum QueuedInput {
+    Cloud(Result<PointCloud2, String>),
+    Imu(Result<Imu, String>),
+    Odom(Result<Odometry, String>),
+}
+
+impl Queued {
+    fn decode(m: &phantom_bag::BagMessage, slot: Slot) -> Self {
+        let stamp = |h: &Header| usable(phantom_core::time::ns_from_time(&h.stamp));
+        let (stamp_ns, input) = match slot {
+            Slot::Cloud => {
+                let c = m.decode::<PointCloud2>().map_err(|e| e.to_string());
+                (
+                    c.as_ref().ok().and_then(|c| stamp(&c.header)),
+                    QueuedInput::Cloud(c),
+                )
+            }
+            Slot::Imu => {
+                let c = m.decode::<Imu>().map_err(|e| e.to_string());
+                (
+                    c.as_ref().ok().and_then(|c| stamp(&c.header)),
+                    QueuedInput::Imu(c),
+                )
+            }
+            Slot::Odom => {
+                let c = m.decode::<Odometry>().map_err(|e| e.to_string());
+                (
+                    c.as_ref().ok().and_then(|c| stamp(&c.header)),
+                    QueuedInput::Odom(c),
+                )
+            }
+        };
+        Self {
+            log_time: m.log_time,
+            stamp_ns,
+            input,
+        }
+    }
+
+    /// Whether a tick with `target` must have been fed this message.
+    fn wanted_by(&self, target: Target) -> bool {
+        match target {
+            Target::Stamp(s) => self.stamp_ns.map_or(self.log_time <= s, |m| m <= s),
+            Target::LogTime(t) => self.log_time <= t,
+            Target::Nothing => false,
+        }
+    }
+}
+
+/// The inputs read but not yet fed, per input, in bag order; fed to the pipeline when a
+/// tick needs them, so each tick sees what the live node had, not what the recorder had.
+#[derive(Default)]
+struct Feeder {
+    queues: [std::collections::VecDeque<Queued>; 3],
+    /// Highest stamp read per input.
+    read_stamp: [Option<u64>; 3],
+    /// Log time of the latest message read (any topic).
+    read_ns: u64,
+}
+
+impl Feeder {
+    fn push(&mut self, slot: Slot, q: Queued) {
+        let i = slot as usize;
+        if let Some(s) = q.stamp_ns {
+            self.read_stamp[i] = Some(self.read_stamp[i].map_or(s, |o| o.max(s)));
+        }
+        self.queues[i].push_back(q);
+    }
+
+    fn read_to(&mut self, log_time: u64) {
+        self.read_ns = self.read_ns.max(log_time);
+    }
+
+    /// Whether every input `targets` asks for has been read (or waiting is over: the reading
+    /// is [`LOOKAHEAD_NS`] past the tick, so a message the recorder missed cannot stall it).
+    fn has_read(&self, targets: &Targets, tick: u64) -> bool {
+        if self.read_ns > tick.saturating_add(LOOKAHEAD_NS) {
+            return true;
+        }
+        targets.0.iter().enumerate().all(|(i, t)| match *t {
+            Target::Stamp(s) => self.read_stamp[i].is_some_and(|r| r >= s),
+            Target::LogTime(t) => self.read_ns > t,
+            Target::Nothing => true,
+        })
+    }
+
+    /// Feeds what a tick with `targets` rests on: each cloud after the IMU sample that
+    /// levelled it live, then the rest of the IMU and the odometry.
+    fn feed_for(
+        &mut self,
+        targets: &Targets,
+        recorded: &Recorded<'_>,
+        pipeline: &mut GridPolicyPipeline,
+        writer: &mut BagWriter,
+        outcome: &mut ReplayOutcome,
+        ctx: &mut TickContext<'_>,
+    ) -> Result<(), ReplayError> {
+        let [cloud, imu, odom] = targets.0;
+        while self.queues[Slot::Cloud as usize]
+            .front()
+            .is_some_and(|q| q.wanted_by(cloud))
+        {
+            let Some(q) = self.queues[Slot::Cloud as usize].pop_front() else {
+                break;
+            };
+            let levelled_by = q
+                .stamp_ns
+                .and_then(|s| recorded.levelled_by.get(&s).copied())
+                .map_or(Target::LogTime(q.log_time), Target::Stamp);
+            self.feed_up_to(Slot::Imu, levelled_by, pipeline, writer, outcome, ctx)?;
+            feed_one(q, pipeline, writer, outcome, ctx)?;
+        }
+        self.feed_up_to(Slot::Imu, imu, pipeline, writer, outcome, ctx)?;
+        self.feed_up_to(Slot::Odom, odom, pipeline, writer, outcome, ctx)
+    }
+
+    fn feed_up_to(
+        &mut self,
+        slot: Slot,
+        target: Target,
+        pipeline: &mut GridPolicyPipeline,
+        writer: &mut BagWriter,
+        outcome: &mut ReplayOutcome,
+        ctx: &mut TickContext<'_>,
+    ) -> Result<(), ReplayError> {
+        let queue = &mut self.queues[slot as usize];
+        while queue.front().is_some_and(|q| q.wanted_by(target)) {
+            if let Some(q) = queue.pop_front() {
+                feed_one(q, pipeline, writer, outcome, ctx)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Feeds, in log-time order, the inputs read more than twice [`LOOKAHEAD_NS`] ago: no
+    /// tick can still want them unfed, and the queues stay small when no node was recorded.
+    fn feed_stale(
+        &mut self,
+        pipeline: &mut GridPolicyPipeline,
+        writer: &mut BagWriter,
+        outcome: &mut ReplayOutcome,
+        ctx: &mut TickContext<'_>,
+    ) -> Result<(), ReplayError> {
+        let limit = self.read_ns.saturating_sub(2 * LOOKAHEAD_NS);
+        loop {
+            let oldest = (0..3)
+                .filter_map(|i| self.queues[i].front().map(|q| (q.log_time, i)))
+                .filter(|(t, _)| *t < limit)
+                .min();
+            let Some((_, i)) = oldest else { return Ok(()) };
+            if let Some(q) = self.queues[i].pop_front() {
+                feed_one(q, pipeline, writer, outcome, ctx)?;
+            }
+        }
+    }
+}
+
+/// Feeds one input to the pipeline (received at its log time; a tick restores the live
+/// receive times when the recording has them) and writes the grid a cloud built.
+fn feed_one(
+    q: Queued,
+    pipeline: &mut GridPolicyPipeline,
+    writer: &mut BagWriter,
+    outcome: &mut ReplayOutcome,
+    ctx: &mut TickContext<'_>,
+) -> Result<(), ReplayError> {
+    let t = q.log_time;
+    let settings = ctx.settings;
+    let (topic, result) = match q.input {
+        QueuedInput::Cloud(cloud) => {
+            let r = cloud.and_then(|c| pipeline.on_cloud(&c, t).map_err(|e| e.to_string()));
+            if r.is_ok()
+                && settings.write_grid
+                && pipeline.write_grid_msg(&mut ctx.grid_msg).is_ok()
+            {
+                ctx.grid_msg
+                    .header
+                    .frame_id
+                    .clone_from(&settings.base_frame);
+                writer.write(&ctx.grid_topic, &ctx.grid_msg, t, t)?;
+                outcome.messages_out += 1;
+            }
+            (&settings.topics.cloud, r)
+        }
+        QueuedInput::Imu(imu) => (
+            &settings.topics.imu,
+            imu.and_then(|m| pipeline.on_imu(&m, t).map_err(|e| e.to_string())),
+        ),
+        QueuedInput::Odom(odom) => (&settings.topics.odom, odom.map(|m| pipeline.on_odom(&m, t))),
+    };
+    if let Err(e) = result {
+        outcome.input_errors.push((t, topic.clone(), e));
+    }
+    Ok(())
 }
 
 /// Which recorded messages give the tick times.
@@ -675,8 +944,10 @@ struct Recorded<'a> {
     statuses: Vec<RecordedStatus>,
     /// Tick times not replayed yet, ascending, no duplicates (a recorder may log one twice).
     pending: BTreeSet<u64>,
-    /// For a status schedule: the cloud stamp each live tick saw.
-    saw_cloud: std::collections::HashMap<u64, Option<u64>>,
+    /// For a status schedule: each live tick's status.
+    status_at: std::collections::HashMap<u64, RecordedStatus>,
+    /// Cloud stamp → stamp of the IMU sample that levelled its grid live.
+    levelled_by: std::collections::HashMap<u64, u64>,
 }
 
 impl<'a> Recorded<'a> {
@@ -688,7 +959,8 @@ impl<'a> Recorded<'a> {
             cmds: Vec::new(),
             statuses: Vec::new(),
             pending: BTreeSet::new(),
-            saw_cloud: std::collections::HashMap::new(),
+            status_at: std::collections::HashMap::new(),
+            levelled_by: std::collections::HashMap::new(),
         }
     }
 
@@ -706,12 +978,19 @@ impl<'a> Recorded<'a> {
         } else if m.topic() == self.topics.recorded_status {
             if let Some(s) = parse_status(m) {
                 if self.source == Some(TickSource::Status) {
-                    self.pending.insert(s.t_ns);
-                    self.saw_cloud.insert(s.t_ns, s.grid_stamp_ns);
+                    self.schedule(&s);
                 }
                 self.statuses.push(s);
             }
         }
+    }
+
+    fn schedule(&mut self, s: &RecordedStatus) {
+        self.pending.insert(s.t_ns);
+        if let (Some(cloud), Some(imu)) = (s.grid_stamp_ns, usable(s.grid_imu_stamp_ns)) {
+            self.levelled_by.insert(cloud, imu);
+        }
+        self.status_at.insert(s.t_ns, s.clone());
     }
 
     /// Ticks from now on come from `source`, starting with what was learned so far.
@@ -719,9 +998,9 @@ impl<'a> Recorded<'a> {
         self.source = Some(source);
         match source {
             TickSource::Status => {
-                for s in &self.statuses {
-                    self.pending.insert(s.t_ns);
-                    self.saw_cloud.insert(s.t_ns, s.grid_stamp_ns);
+                for s in std::mem::take(&mut self.statuses) {
+                    self.schedule(&s);
+                    self.statuses.push(s);
                 }
             }
             TickSource::CmdVel => self.pending.extend(self.cmds.iter().map(|c| c.0)),

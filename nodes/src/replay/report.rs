@@ -121,6 +121,11 @@ pub struct LiveCheck {
     pub grid_stamp_mismatches: usize,
     /// Ticks whose command differs bitwise from the live status's command.
     pub cmd_mismatches: usize,
+    /// Of those, the ones after the first tick whose command agreed: a recording that starts
+    /// while the node is already moving leaves the replay's rate limiter without the live
+    /// history for its first ticks; after one agreement the histories are the same, and any
+    /// further difference is the replay deciding otherwise than the node did.
+    pub cmd_mismatches_after_sync: usize,
 }
 
 /// `report.json`.
@@ -312,6 +317,8 @@ impl Report {
                 o.ticks.iter().map(|t| (t.t_ns, t)).collect();
             let mut grid = 0;
             let mut cmd = 0;
+            let mut after_sync = 0;
+            let mut synced = false;
             for st in &o.recorded_status {
                 let Some(t) = by_t.get(&st.t_ns) else {
                     continue;
@@ -321,11 +328,14 @@ impl Report {
                     c[0].to_bits() == t.cmd[0].to_bits() && c[1].to_bits() == t.cmd[1].to_bits()
                 });
                 cmd += usize::from(!same);
+                after_sync += usize::from(synced && !same);
+                synced |= same;
             }
             LiveCheck {
                 statuses: o.recorded_status.len(),
                 grid_stamp_mismatches: grid,
                 cmd_mismatches: cmd,
+                cmd_mismatches_after_sync: after_sync,
             }
         });
         let rep_v: Vec<f64> = o.ticks.iter().map(|t| t.cmd[0]).collect();

@@ -185,8 +185,23 @@ pub fn run_grid_node_peer(
     domain: u32,
     prefix: &Path,
 ) -> serde_json::Value {
+    run_grid_node_peer_with(dir, node, live_s, params, domain, prefix, &[])
+}
+
+/// As [`run_grid_node_peer`], with extra environment for the peer (e.g.
+/// `PHANTOM_PEER_IMU_BURSTS=1`).
+pub fn run_grid_node_peer_with(
+    dir: &Path,
+    node: &str,
+    live_s: u32,
+    params: &Path,
+    domain: u32,
+    prefix: &Path,
+    env: &[(&str, &str)],
+) -> serde_json::Value {
     let out = dir.join("peer.json");
     let status = std::process::Command::new(python())
+        .envs(env.iter().copied())
         .arg(repo().join("tests/python/dds_under_canopy_peer.py"))
         .arg(&out)
         .arg(dir)

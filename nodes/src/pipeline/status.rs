@@ -1,0 +1,65 @@
+//! `/phantom/status`: one JSON object per control tick, the same type for the live node, the
+//! demo and the replay's copy, so the replay reads back exactly what the node wrote.
+//!
+//! Besides the command, a status holds what the tick's decision rested on: the stamp and
+//! receive time of the latest cloud, IMU and odometry the pipeline had taken, and which IMU
+//! sample levelled the grid. A replay of a recording uses them to feed its pipeline the same
+//! messages and judge their ages by the node's receive times, not the recorder's, so bursty or
+//! jittery inputs replay bit for bit.
+use serde::{Deserialize, Serialize};
+
+use super::grid_policy::{Cycle, InputsSeen};
+
+/// One tick's status.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CycleStatus {
+    /// Tick time, ns (ROS time live, bag time in replay).
+    pub t_ns: u64,
+    /// Stamp of the cloud whose grid the policy saw.
+    pub grid_stamp_ns: Option<u64>,
+    /// Stamp of the IMU sample whose orientation levelled that grid.
+    #[serde(default)]
+    pub grid_imu_stamp_ns: Option<u64>,
+    /// The policy's (v, ω) before safety, when it ran.
+    #[serde(default)]
+    pub policy: Option<[f32; 2]>,
+    /// The command published (v m/s, ω rad/s).
+    pub cmd: [f64; 2],
+    /// The safety filter's verdict.
+    #[serde(default)]
+    pub safety: String,
+    /// Compute time of the tick, ms (live only: wall-clock time would make replays differ).
+    #[serde(default)]
+    pub compute_ms: Option<f64>,
+    /// The latest message of each input the tick's decision rested on (absent in recordings
+    /// made before the nodes wrote it).
+    #[serde(default)]
+    pub inputs: Option<InputsSeen>,
+}
+
+impl CycleStatus {
+    /// The status of `cycle`, ticked at `t_ns`.
+    pub fn of(cycle: &Cycle, t_ns: u64, compute_ms: Option<f64>) -> Self {
+        Self {
+            t_ns,
+            grid_stamp_ns: cycle.grid_stamp_ns,
+            grid_imu_stamp_ns: cycle.grid_imu_stamp_ns,
+            policy: cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]),
+            cmd: [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
+            safety: cycle.status.to_string(),
+            compute_ms,
+            inputs: Some(cycle.inputs),
+        }
+    }
+
+    /// As the JSON text the status topic carries.
+    pub fn to_json(&self) -> String {
+        // A struct of numbers, strings and options always serializes.
+        serde_json::to_string(self).unwrap_or_default()
+    }
+
+    /// Parses a status message's text; `None` for text that is not a status.
+    pub fn parse(text: &str) -> Option<Self> {
+        serde_json::from_str(text).ok()
+    }
+}
