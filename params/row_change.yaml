@@ -1,11 +1,10 @@
-# Parameters of `ros2 run phantom row_change` (ROS 2 params layout); the same keys as
-# under_canopy.yaml. Every key is optional (a key left out takes the node's default; the grid's
-# defaults are 0.05 m, 64 × 64, origin -1.6 m).
+# Parameters of `ros2 run phantom row_change` (ROS 2 params layout): the package's defaults,
+# read from share/phantom/params/ before any --params-file; the same keys as
+# under_canopy.yaml. Every key is optional; a file of yours overrides only the keys it names.
+# Variant, conditioning and the grid's geometry and bands come from the model's metadata.
 row_change:
   ros__parameters:
     model_dir: row_change_vq       # folder with encoder.onnx + decoder.onnx (under share/phantom/models if relative)
-    variant: vq-lpc                # lpc | vq-lpc | direct: must match the models' phantom.variant
-    conditioned: false
     stamped_cmd_vel: false
     base_frame: base_link
     publish_grid: true
@@ -18,14 +17,6 @@ row_change:
       exit_past_end_m: 0.5
       goal_inside_m: 1.0
       tolerance_m: 0.25
-    # The geometry `phantom train stage2 --task row-change` trains with; the loader refuses a
-    # model whose phantom.grid.* differs.
-    grid:
-      resolution_m: 0.125
-      cells_x: 24
-      cells_y: 24
-      origin_x_m: -1.5
-      origin_y_m: -1.5
     safety:
       max_v_m_s: 1.2
       max_omega_rad_s: 6.0

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, Context as _, Result};
 use clap::Args;
-use phantom::grid_policy_node::GridPolicyNodeParams;
+use phantom::grid_policy_node::configure;
 use phantom::node_common::load_policy;
 use phantom::pipeline::grid_policy::GridPolicyPipeline;
 use phantom::ros_args::RosArgs;
@@ -89,23 +89,20 @@ fn header(t_ns: u64, frame: &str) -> Header {
 /// Runs `phantom demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
     let node = a.task.node();
-    let params_name = a
-        .params
-        .clone()
-        .unwrap_or_else(|| format!("{}.yaml", node.name()));
-    let params_path = install_layout::resolve(&params_name, "params")
-        .ok_or_else(|| anyhow!("params file {params_name} not found"))?;
+    // The package's params for the node are layered in by `configure`, as for the node.
+    let params_files = match &a.params {
+        Some(name) => vec![install_layout::resolve(name, "params")
+            .ok_or_else(|| anyhow!("params file {name} not found"))?],
+        None => Vec::new(),
+    };
     let ros_args = RosArgs {
-        params_files: vec![params_path.clone()],
+        params_files: params_files.clone(),
         ..RosArgs::default()
     };
-    let mut p: GridPolicyNodeParams = params::load(node.name(), &ros_args)?;
-    if p.model_dir.is_empty() {
-        p.model_dir = node.name().to_owned();
-    }
-    if let Some(m) = &a.model {
-        p.model_dir = m.display().to_string();
-    }
+    let model = a.model.as_ref().map(|m| m.display().to_string());
+    let configured = configure(node.task(), node.name(), &ros_args, model.as_deref())?;
+    let mut p = configured.params;
+    p.model_dir = configured.model_dir.display().to_string();
     let field_settings = FieldSettings::default();
     if a.task == DemoTask::RowChange {
         // The operator measures the spacing and sets it; here it is the field's.
@@ -285,7 +282,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let report = a.out_dir.join("report");
     crate::replay_cmd::run(ReplayArgs::for_demo(
         bag,
-        params_path,
+        params_files.first().cloned(),
         a.model.clone(),
         a.out_dir.join("replay.mcap"),
         report.clone(),

@@ -17,9 +17,7 @@ use phantom_msgs::{Imu, Odometry, PointCloud2, RosMessage, Twist, TwistStamped};
 use phantom_policy::{Policy, PolicyConfig, Task};
 
 use phantom::dds::{sensor_qos, RosNode};
-use phantom::grid_policy_node::GridPolicyNodeParams;
 use phantom::record_node::RecordParams;
-use phantom::waypoint_node::WaypointNodeParams;
 use phantom::{install_layout, params, ros_args::RosArgs};
 
 /// Arguments of `phantom doctor`.
@@ -157,7 +155,7 @@ fn load_node_config(mode: &str, args: &RosArgs, rows: &mut Vec<Row>) -> Option<N
     let loaded: Result<NodeConfig> = (|| {
         Ok(match mode {
             "waypoint" => {
-                let p: WaypointNodeParams = params::load(mode, args)?;
+                let (p, _) = phantom::waypoint_node::configure(args)?;
                 let settings = p.pipeline();
                 NodeConfig {
                     model_dir: p.model_dir.clone(),
@@ -172,10 +170,11 @@ fn load_node_config(mode: &str, args: &RosArgs, rows: &mut Vec<Row>) -> Option<N
                 } else {
                     Task::UnderCanopy
                 };
-                let p: GridPolicyNodeParams = params::load(mode, args)?;
+                let c = phantom::grid_policy_node::configure(task, mode, args, None)?;
+                let p = c.params;
                 let settings = p.pipeline_settings();
                 NodeConfig {
-                    model_dir: p.model_dir.clone(),
+                    model_dir: c.model_dir.display().to_string(),
                     config: settings.policy_config(task)?,
                     safety: settings.safety_for(task),
                     stamped_cmd_vel: p.stamped_cmd_vel,

@@ -33,7 +33,8 @@ use crate::{node_common, params, ros_args::RosArgs};
 #[serde(default, deny_unknown_fields)]
 pub struct GridPolicyNodeParams {
     /// Folder with `encoder.onnx` and `decoder.onnx`; a relative path is looked up under the
-    /// install prefix's `share/phantom/models`.
+    /// install prefix's `share/phantom/models`. Empty: the task's bundled model
+    /// (`under_canopy`, `row_change_vq`).
     pub model_dir: String,
     /// Publish `geometry_msgs/TwistStamped` instead of `Twist` on `/cmd_vel`.
     pub stamped_cmd_vel: bool,
@@ -45,11 +46,12 @@ pub struct GridPolicyNodeParams {
     /// instead of on the model-rate timer. The safety filter still zeroes stale inputs on the
     /// timer.
     pub tick_on_cloud: bool,
-    /// Latent variant the models must be (`lpc`, `vq-lpc`, `direct`).
+    /// Latent variant the models must be (`lpc`, `vq-lpc`, `direct`). Unset: the model's.
     pub variant: String,
-    /// Whether the decoder takes the last action.
+    /// Whether the decoder takes the last action. Unset: the model's.
     pub conditioned: bool,
-    /// Occupancy grid.
+    /// Occupancy grid. Its size, resolution, origin and height bands are the model's unless
+    /// set (a set value must equal the model's).
     pub grid: GridSettings,
     /// Safety filter.
     pub safety: SafetySettings,
@@ -72,23 +74,59 @@ impl GridPolicyNodeParams {
         }
     }
 
-    fn defaults_for(task: Task) -> Self {
-        let model_dir = match task {
-            Task::RowChange => "row_change",
+    /// The bundled model a node of `task` runs when `model_dir` is empty.
+    pub fn bundled_model(task: Task) -> &'static str {
+        match task {
+            Task::RowChange => "row_change_vq",
             _ => "under_canopy",
-        };
-        Self {
-            model_dir: model_dir.into(),
-            ..Self::default()
         }
     }
+}
+
+/// What a grid-policy node runs with: its layered parameters with everything the model
+/// states about itself applied ([`crate::model_params`]), and the model folder.
+#[derive(Debug, Clone)]
+pub struct Configured {
+    /// The parameters.
+    pub params: GridPolicyNodeParams,
+    /// The model folder found.
+    pub model_dir: std::path::PathBuf,
+    /// The node's name.
+    pub node: String,
+}
+
+/// Loads a grid-policy node's parameters (`default_name`'s layers, module `params`), finds
+/// its model (`model_override` replaces `model_dir`, as the CLI's `--model` does) and takes
+/// from it what it states about itself.
+pub fn configure(
+    task: Task,
+    default_name: &str,
+    args: &RosArgs,
+    model_override: Option<&str>,
+) -> Result<Configured> {
+    let mut layered = params::load_layered::<GridPolicyNodeParams>(default_name, args)?;
+    if let Some(m) = model_override {
+        layered.settings.model_dir = m.to_owned();
+    }
+    if layered.settings.model_dir.is_empty() {
+        layered.settings.model_dir = GridPolicyNodeParams::bundled_model(task).to_owned();
+    }
+    let dir = node_common::find_model_dir(&layered.settings.model_dir)?;
+    let encoder = dir.join("encoder.onnx");
+    let contract = phantom_policy::read_contract(&encoder)?;
+    crate::model_params::adopt_grid_policy(&mut layered, &contract, &dir)?;
+    Ok(Configured {
+        params: layered.settings,
+        model_dir: dir,
+        node: layered.node,
+    })
 }
 
 impl Default for GridPolicyNodeParams {
     fn default() -> Self {
         let p = GridPolicySettings::default();
         Self {
-            model_dir: "under_canopy".into(),
+            model_dir: String::new(),
             stamped_cmd_vel: false,
             base_frame: "base_link".into(),
             publish_grid: true,
@@ -134,17 +172,14 @@ pub fn diag_layout(latent_len: usize) -> MultiArrayLayout {
 pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
     crate::memory::return_large_blocks_to_the_os();
     let args = RosArgs::parse(argv)?;
-    let node_name = args
-        .node_name
-        .clone()
-        .unwrap_or_else(|| default_name.to_owned());
-    let mut p: GridPolicyNodeParams = params::load(&node_name, &args)?;
-    if p.model_dir.is_empty() {
-        p.model_dir = GridPolicyNodeParams::defaults_for(task).model_dir;
-    }
+    let Configured {
+        params: p,
+        model_dir: dir,
+        node: node_name,
+    } = configure(task, default_name, &args, None)?;
     let settings = p.pipeline_settings();
     let config = settings.policy_config(task)?;
-    let (policy, dir) = node_common::load_policy(&p.model_dir, &config)?;
+    let (policy, dir) = node_common::load_policy(&dir.display().to_string(), &config)?;
     let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
     let rate_hz = f64::from(pipeline.control_rate_hz());
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {

@@ -23,6 +23,16 @@ pub fn share_dirs() -> Vec<PathBuf> {
     dirs
 }
 
+/// The package's own file `sub/name` (e.g. `params/under_canopy.yaml`) in the first share
+/// folder that has it. Unlike [`resolve`], never a file of that name in the working directory:
+/// this is the package's default, not the user's.
+pub fn package_file(sub: &str, name: &str) -> Option<PathBuf> {
+    share_dirs()
+        .into_iter()
+        .map(|d| d.join(sub).join(name))
+        .find(|c| c.is_file())
+}
+
 /// Resolves `path`: absolute or existing relative paths as they are, else `sub/path` under the
 /// first share folder that has it.
 pub fn resolve(path: &str, sub: &str) -> Option<PathBuf> {

@@ -8,6 +8,7 @@ pub mod error_text;
 pub mod grid_policy_node;
 pub mod install_layout;
 pub mod memory;
+pub mod model_params;
 pub mod nmpc_expert_node;
 pub mod node_common;
 pub mod params;

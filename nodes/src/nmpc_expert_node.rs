@@ -91,7 +91,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         .node_name
         .clone()
         .unwrap_or_else(|| "nmpc_expert".to_owned());
-    let p: NmpcNodeParams = params::load(&node_name, &args)?;
+    let p: NmpcNodeParams = params::load("nmpc_expert", &args)?;
     let mut expert_params = NmpcExpertParams {
         config: p.config.clone(),
         configs: p.configs.clone(),

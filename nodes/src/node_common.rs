@@ -74,16 +74,21 @@ pub fn load_policy(
     model_dir: &str,
     config: &phantom_policy::PolicyConfig,
 ) -> Result<(phantom_policy::Policy, std::path::PathBuf)> {
-    let dir = crate::install_layout::resolve(model_dir, "models").ok_or_else(|| {
-        anyhow!(
-            "model_dir {model_dir:?} not found (searched {:?})",
-            crate::install_layout::share_dirs()
-        )
-    })?;
+    let dir = find_model_dir(model_dir)?;
     let policy =
         phantom_policy::Policy::load(&dir.join("encoder.onnx"), &dir.join("decoder.onnx"), config)
             .with_context(|| format!("loading the models in {}", dir.display()))?;
     Ok((policy, dir))
+}
+
+/// The folder `model_dir` names: a path, or a folder under `share/phantom/models`.
+pub fn find_model_dir(model_dir: &str) -> Result<std::path::PathBuf> {
+    crate::install_layout::resolve(model_dir, "models").ok_or_else(|| {
+        anyhow!(
+            "model_dir {model_dir:?} not found (searched {:?})",
+            crate::install_layout::share_dirs()
+        )
+    })
 }
 
 /// A flag set by SIGINT or SIGTERM.

@@ -1,7 +1,10 @@
 //! ROS 2 parameter files (`node: ros__parameters: {...}`) into typed settings structs.
 //!
-//! Layering, lowest first: the struct's defaults, each `--params-file` in order (sections for
-//! `/**`, then the node's name with or without namespace), then each `-p name:=value`. Nested
+//! Layering, lowest first: the struct's defaults; the package's own file,
+//! `share/phantom/params/<node>.yaml` found through the install prefix (the executable's node
+//! name, so a node renamed with `-r __node:=x` still finds its defaults); each
+//! `--params-file` in order (sections for `/**`, then the node's name with or without
+//! namespace); then each `-p name:=value`. A layer sets only the names it holds. Nested
 //! maps are parameters with dotted names (`grid.resolution_m`), as ROS 2 flattens them; `-p`
 //! values are YAML scalars or lists, as rcl parses them. The merged tree is deserialized into
 //! the settings struct, whose `#[serde(deny_unknown_fields)]` turns a typo into an error that
@@ -17,12 +20,12 @@ use crate::ros_args::RosArgs;
 #[derive(Debug, thiserror::Error)]
 pub enum ParamsError {
     /// A file could not be read.
-    #[error("cannot read params file {path}: {source}")]
+    #[error("cannot read params file {path}: {error}")]
     Read {
         /// The file.
         path: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A file is not YAML or not in the ROS 2 layout.
     #[error("params file {path}: {detail}")]
@@ -52,9 +55,53 @@ pub enum ParamsError {
     },
 }
 
-/// Loads the settings of `node` from the ROS arguments.
-pub fn load<T: DeserializeOwned>(node: &str, args: &RosArgs) -> Result<T, ParamsError> {
+/// Settings loaded from their layers, and which parameter names the layers set.
+#[derive(Debug, Clone)]
+pub struct Layered<T> {
+    /// The settings.
+    pub settings: T,
+    /// The node's name (the executable's unless remapped).
+    pub node: String,
+    /// The package file that was layered under the user's, if one was found.
+    pub package_file: Option<PathBuf>,
+    tree: Value,
+}
+
+impl<T> Layered<T> {
+    /// Whether some layer (the package file, a params file, a `-p`) sets `dotted_name`
+    /// (`grid.resolution_m`); `false` means the compiled default stands.
+    pub fn is_set(&self, dotted_name: &str) -> bool {
+        let mut node = &self.tree;
+        for part in dotted_name.split('.') {
+            match node.get(part) {
+                Some(v) => node = v,
+                None => return false,
+            }
+        }
+        true
+    }
+}
+
+/// Loads the settings of the node whose executable is named `default_name` (its name unless
+/// `-r __node:=` renames it) from its layers (module docs).
+pub fn load<T: DeserializeOwned>(default_name: &str, args: &RosArgs) -> Result<T, ParamsError> {
+    Ok(load_layered(default_name, args)?.settings)
+}
+
+/// As [`load`], keeping which names were set.
+pub fn load_layered<T: DeserializeOwned>(
+    default_name: &str,
+    args: &RosArgs,
+) -> Result<Layered<T>, ParamsError> {
+    let node = args.node_name.as_deref().unwrap_or(default_name);
     let mut tree = Value::Mapping(Mapping::new());
+    let package_file =
+        crate::install_layout::package_file("params", &format!("{default_name}.yaml"));
+    if let Some(path) = &package_file {
+        for section in node_sections(path, default_name, None)? {
+            merge(&mut tree, section);
+        }
+    }
     for path in &args.params_files {
         for section in node_sections(path, node, args.namespace.as_deref())? {
             merge(&mut tree, section);
@@ -68,9 +115,15 @@ pub fn load<T: DeserializeOwned>(node: &str, args: &RosArgs) -> Result<T, Params
         })?;
         set_dotted(&mut tree, name, parsed);
     }
-    serde_norway::from_value(tree).map_err(|e| ParamsError::Settings {
+    let settings = serde_norway::from_value(tree.clone()).map_err(|e| ParamsError::Settings {
         node: node.to_owned(),
         detail: e.to_string(),
+    })?;
+    Ok(Layered {
+        settings,
+        node: node.to_owned(),
+        package_file,
+        tree,
     })
 }
 
@@ -80,9 +133,9 @@ fn node_sections(
     node: &str,
     namespace: Option<&str>,
 ) -> Result<Vec<Value>, ParamsError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ParamsError::Read {
+    let text = std::fs::read_to_string(path).map_err(|error| ParamsError::Read {
         path: path.to_owned(),
-        source,
+        error,
     })?;
     let syntax = |detail: String| ParamsError::Syntax {
         path: path.to_owned(),

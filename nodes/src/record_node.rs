@@ -150,7 +150,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         .node_name
         .clone()
         .unwrap_or_else(|| "record".to_owned());
-    let p: RecordParams = params::load(&node_name, &args)?;
+    let p: RecordParams = params::load("record", &args)?;
     let mut ros = RosNode::start(&node_name, &args)?;
     let start_ns = ros.now_ns();
     let path = PathBuf::from(p.output.replace("{stamp}", &start_ns.to_string()));

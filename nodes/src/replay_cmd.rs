@@ -4,9 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, Context, Result};
 use clap::{Args, ValueEnum};
-use phantom::grid_policy_node::GridPolicyNodeParams;
+use phantom::grid_policy_node::configure;
 use phantom::node_common::load_policy;
-use phantom::params;
 use phantom::pipeline::grid_policy::GridPolicyPipeline;
 use phantom::replay::engine::{self, ReplaySettings, ReplayTopics};
 use phantom::replay::plots;
@@ -97,7 +96,7 @@ impl ReplayArgs {
     /// The replay `phantom demo` runs on its own recording.
     pub fn for_demo(
         bag: PathBuf,
-        params: PathBuf,
+        params: Option<PathBuf>,
         model: Option<PathBuf>,
         out: PathBuf,
         report: PathBuf,
@@ -106,7 +105,7 @@ impl ReplayArgs {
         Self {
             bag,
             node: Some(node),
-            params: Some(params),
+            params,
             model,
             out: Some(out),
             report: Some(report),
@@ -142,15 +141,14 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         params_files: a.params.iter().cloned().collect(),
         ..RosArgs::default()
     };
-    let mut p: GridPolicyNodeParams = params::load(node, &ros_args)?;
-    if let Some(m) = &a.model {
-        p.model_dir = m.display().to_string();
-    }
-    if p.model_dir.is_empty() {
-        p.model_dir = node.to_owned();
-    }
+    let model = a.model.as_ref().map(|m| m.display().to_string());
+    let configured = configure(node_kind.task(), node, &ros_args, model.as_deref())?;
+    let p = configured.params;
     let settings = p.pipeline_settings();
-    let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node_kind.task())?)?;
+    let (policy, _) = load_policy(
+        &configured.model_dir.display().to_string(),
+        &settings.policy_config(node_kind.task())?,
+    )?;
     let mut pipeline = GridPolicyPipeline::new(&settings, node_kind.task(), policy)?;
     let replay_settings = ReplaySettings {
         node: node.to_owned(),

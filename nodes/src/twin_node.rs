@@ -22,7 +22,7 @@ const CMD_TIMEOUT_NS: u64 = 500_000_000;
 pub fn run(argv: Vec<String>) -> Result<()> {
     let args = RosArgs::parse(argv)?;
     let node_name = args.node_name.clone().unwrap_or_else(|| "twin".to_owned());
-    let p: TwinParams = params::load(&node_name, &args)?;
+    let p: TwinParams = params::load("twin", &args)?;
     let mut twin = Twin::new(&p).map_err(|e| anyhow!("twin params: {e}"))?;
     let mut ros = RosNode::start(&node_name, &args)?;
     let cmd_sub = ros.subscribe::<Twist>(&args.remap("/cmd_vel"), &reliable_qos(10))?;

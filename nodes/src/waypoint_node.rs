@@ -29,9 +29,9 @@ pub struct WaypointNodeParams {
     pub stamped_cmd_vel: bool,
     /// Safety filter (requires odometry by default).
     pub safety: phantom_core::safety::SafetySettings,
-    /// Latent variant the models must be (`lpc`, `vq-lpc`, `direct`).
+    /// Latent variant the models must be (`lpc`, `vq-lpc`, `direct`). Unset: the model's.
     pub variant: String,
-    /// Whether the decoder takes the last action.
+    /// Whether the decoder takes the last action. Unset: the model's.
     pub conditioned: bool,
     /// A waypoint counts as reached within this distance, m.
     pub tolerance_m: f64,
@@ -84,14 +84,26 @@ fn state_json(route: &RouteState) -> serde_json::Value {
     }
 }
 
+/// The waypoint node's parameters (its layers, module `params`) with the variant and
+/// conditioning of its model unless set, and the node's name.
+pub fn configure(args: &RosArgs) -> Result<(WaypointNodeParams, String)> {
+    let mut layered = params::load_layered::<WaypointNodeParams>("waypoint", args)?;
+    let dir = node_common::find_model_dir(&layered.settings.model_dir)?;
+    let contract = phantom_policy::read_contract(&dir.join("encoder.onnx"))?;
+    let (mut variant, mut conditioned) = (
+        layered.settings.variant.clone(),
+        layered.settings.conditioned,
+    );
+    crate::model_params::adopt_variant(&layered, &mut variant, &mut conditioned, &contract, &dir)?;
+    layered.settings.variant = variant;
+    layered.settings.conditioned = conditioned;
+    Ok((layered.settings, layered.node))
+}
+
 /// Runs `waypoint` until SIGINT/SIGTERM.
 pub fn run(argv: Vec<String>) -> Result<()> {
     let args = RosArgs::parse(argv)?;
-    let node_name = args
-        .node_name
-        .clone()
-        .unwrap_or_else(|| "waypoint".to_owned());
-    let p: WaypointNodeParams = params::load(&node_name, &args)?;
+    let (p, node_name) = configure(&args)?;
     let settings = p.pipeline();
     let config = settings.policy_config()?;
     let (policy, dir) = node_common::load_policy(&p.model_dir, &config)?;

@@ -43,6 +43,7 @@ fn waypoint_follows_a_path_then_a_goal_in_closed_loop() {
         action_scale: None,
         control_rate_hz: 10.0,
         grid: None,
+        grid_frame: None,
     };
     let dec = ModelContract {
         role: Role::Decoder,

@@ -106,6 +106,39 @@ impl GridGeometry {
     }
 }
 
+/// Where a grid model's grid lies and which heights its channels see: what a node must build
+/// besides the grid's size ([`GridGeometry`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridFrame {
+    /// x of the grid's corner in the levelled base_link frame, m.
+    pub origin_x_m: f64,
+    /// y of the grid's corner, m.
+    pub origin_y_m: f64,
+    /// Height band `[z_min, z_max)` of each channel, m.
+    pub height_bands_m: Vec<[f64; 2]>,
+}
+
+impl GridFrame {
+    /// The bands as the metadata writes them: `z0:z1,z0:z1,...`.
+    pub fn bands_text(&self) -> String {
+        self.height_bands_m
+            .iter()
+            .map(|[a, b]| format!("{a}:{b}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    fn parse_bands(text: &str) -> Option<Vec<[f64; 2]>> {
+        text.split(',')
+            .map(|band| {
+                let (a, b) = band.split_once(':')?;
+                let (a, b): (f64, f64) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
+                (a.is_finite() && b.is_finite() && a < b).then_some([a, b])
+            })
+            .collect()
+    }
+}
+
 /// What one model file states about itself. Fields a role does not carry are `None`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelContract {
@@ -133,6 +166,8 @@ pub struct ModelContract {
     pub control_rate_hz: f32,
     /// Grid geometry, when the observation contains a grid (encoder, policy).
     pub grid: Option<GridGeometry>,
+    /// The grid's origin and height bands (grid models written since these keys exist).
+    pub grid_frame: Option<GridFrame>,
 }
 
 fn parse<T: FromStr>(
@@ -195,6 +230,51 @@ fn parse_scale(map: &BTreeMap<String, String>) -> Result<Option<[f32; 2]>, Contr
         return Err(bad());
     }
     Ok(Some([s_v, s_w]))
+}
+
+fn parse_grid_frame(
+    map: &BTreeMap<String, String>,
+    role: Role,
+) -> Result<Option<GridFrame>, ContractError> {
+    let x = parse::<f64>(map, keys::GRID_ORIGIN_X_M, "a number of metres")?;
+    let y = parse::<f64>(map, keys::GRID_ORIGIN_Y_M, "a number of metres")?;
+    let bands = match map.get(keys::GRID_HEIGHT_BANDS_M) {
+        None => None,
+        Some(v) => Some(
+            GridFrame::parse_bands(v).ok_or_else(|| ContractError::BadValue {
+                key: keys::GRID_HEIGHT_BANDS_M,
+                value: v.clone(),
+                expected: "bands `z_min:z_max,...` in metres, each z_min < z_max".to_string(),
+            })?,
+        ),
+    };
+    match (x, y, bands) {
+        (None, None, None) => Ok(None),
+        (Some(origin_x_m), Some(origin_y_m), Some(height_bands_m)) => {
+            if !(origin_x_m.is_finite() && origin_y_m.is_finite()) {
+                return Err(ContractError::BadValue {
+                    key: keys::GRID_ORIGIN_X_M,
+                    value: format!("{origin_x_m}, {origin_y_m}"),
+                    expected: "finite metres".to_string(),
+                });
+            }
+            Ok(Some(GridFrame {
+                origin_x_m,
+                origin_y_m,
+                height_bands_m,
+            }))
+        }
+        (x, y, _) => Err(ContractError::MissingKey {
+            key: if x.is_none() {
+                keys::GRID_ORIGIN_X_M
+            } else if y.is_none() {
+                keys::GRID_ORIGIN_Y_M
+            } else {
+                keys::GRID_HEIGHT_BANDS_M
+            },
+            role,
+        }),
+    }
 }
 
 impl ModelContract {
@@ -276,6 +356,16 @@ impl ModelContract {
             }
         };
 
+        let grid_frame = parse_grid_frame(&map, role)?;
+        if let (Some(g), Some(f)) = (&grid, &grid_frame) {
+            if f.height_bands_m.len() != g.channels as usize {
+                return Err(ContractError::BadValue {
+                    key: keys::GRID_HEIGHT_BANDS_M,
+                    value: f.bands_text(),
+                    expected: format!("{} bands, one per grid channel", g.channels),
+                });
+            }
+        }
         let c = ModelContract {
             role,
             variant,
@@ -289,6 +379,7 @@ impl ModelContract {
             action_scale,
             control_rate_hz,
             grid,
+            grid_frame,
         };
         c.require_role_keys()?;
         Ok(c)
@@ -380,6 +471,11 @@ impl ModelContract {
             m.push((keys::GRID_CELLS_Y, g.cells_y.to_string()));
             m.push((keys::GRID_CHANNELS, g.channels.to_string()));
         }
+        if let Some(f) = &self.grid_frame {
+            m.push((keys::GRID_ORIGIN_X_M, f.origin_x_m.to_string()));
+            m.push((keys::GRID_ORIGIN_Y_M, f.origin_y_m.to_string()));
+            m.push((keys::GRID_HEIGHT_BANDS_M, f.bands_text()));
+        }
         m.sort_by(|a, b| a.0.cmp(b.0));
         m.into_iter().map(|(k, v)| (k.to_string(), v)).collect()
     }
@@ -403,6 +499,8 @@ pub struct PolicyConfig {
     pub obs_units: String,
     /// The node's occupancy-grid geometry, if its observation has a grid.
     pub grid: Option<GridGeometry>,
+    /// The node's grid origin and height bands; checked against a model that states them.
+    pub grid_frame: Option<GridFrame>,
     /// Required control rate, Hz; `None` accepts the model's.
     pub control_rate_hz: Option<f32>,
     /// Required action scale; `None` accepts the model's.
@@ -426,6 +524,7 @@ impl Default for PolicyConfig {
             obs_layout: "grid[3x64x64]".to_string(),
             obs_units: "grid:occupancy_0_1".to_string(),
             grid: Some(grid),
+            grid_frame: None,
             control_rate_hz: None,
             action_scale: None,
         }
@@ -512,6 +611,21 @@ impl PolicyConfig {
                     }
                 }
                 (m, g) => return Err(mismatch("phantom.grid", opt(&m), opt(&g))),
+            }
+            if let (Some(m), Some(g)) = (&c.grid_frame, &self.grid_frame) {
+                if m.origin_x_m != g.origin_x_m {
+                    return Err(mismatch(keys::GRID_ORIGIN_X_M, m.origin_x_m, g.origin_x_m));
+                }
+                if m.origin_y_m != g.origin_y_m {
+                    return Err(mismatch(keys::GRID_ORIGIN_Y_M, m.origin_y_m, g.origin_y_m));
+                }
+                if m.height_bands_m != g.height_bands_m {
+                    return Err(mismatch(
+                        keys::GRID_HEIGHT_BANDS_M,
+                        m.bands_text(),
+                        g.bands_text(),
+                    ));
+                }
             }
         }
         if let Some(rate) = self.control_rate_hz {

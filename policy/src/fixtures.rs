@@ -157,6 +157,7 @@ impl Fixture {
             action_scale: (variant == Variant::Direct).then_some(action_scale),
             control_rate_hz,
             grid: Some(grid),
+            grid_frame: None,
         };
         let decoder_contract = ModelContract {
             role: Role::Decoder,
@@ -171,6 +172,7 @@ impl Fixture {
             action_scale: Some(action_scale),
             control_rate_hz,
             grid: None,
+            grid_frame: None,
         };
         let config = PolicyConfig {
             task,
@@ -180,6 +182,7 @@ impl Fixture {
             obs_layout,
             obs_units,
             grid: Some(grid),
+            grid_frame: None,
             control_rate_hz: Some(control_rate_hz),
             action_scale: None,
         };

@@ -20,6 +20,7 @@
 //! | [`ACTION_SCALE`] | – | ✓ | ✓ | `s_v,s_omega`: (v, ω) = raw action ⊙ scale, in m/s and rad/s |
 //! | [`CONTROL_RATE_HZ`] | ✓ | ✓ | ✓ | rate the model was trained at |
 //! | [`GRID_RESOLUTION_M`], [`GRID_CELLS_X`], [`GRID_CELLS_Y`], [`GRID_CHANNELS`] | grid obs | – | grid obs | occupancy-grid geometry; all four or none |
+//! | [`GRID_ORIGIN_X_M`], [`GRID_ORIGIN_Y_M`], [`GRID_HEIGHT_BANDS_M`] | grid obs | – | grid obs | where the grid lies in the levelled base_link frame and the height band of each channel, `z0:z1,z0:z1,...` in metres; all three or none (files written before them have none, and the node's parameters then say) |
 //!
 //! The decoder carries no task: it is trained once in Stage I and frozen under every task's
 //! encoder, so a task key on it would be a lie for two of the three tasks.
@@ -58,6 +59,12 @@ pub const GRID_CELLS_X: &str = "phantom.grid.cells_x";
 pub const GRID_CELLS_Y: &str = "phantom.grid.cells_y";
 /// Grid channels (height bands).
 pub const GRID_CHANNELS: &str = "phantom.grid.channels";
+/// x of the grid's corner (outer edge of cell (0, 0)) in the levelled base_link frame, metres.
+pub const GRID_ORIGIN_X_M: &str = "phantom.grid.origin_x_m";
+/// y of the grid's corner, metres.
+pub const GRID_ORIGIN_Y_M: &str = "phantom.grid.origin_y_m";
+/// Height band `[z_min, z_max)` of each channel, in order: `z0:z1,z0:z1,...`, metres.
+pub const GRID_HEIGHT_BANDS_M: &str = "phantom.grid.height_bands_m";
 
 /// Tensor names: the I/O half of the contract. All float tensors are f32 with a leading batch
 /// dimension of 1 (a symbolic batch dimension in the file is fixed to 1 at load time).

@@ -31,8 +31,10 @@ pub mod observation;
 mod policy;
 mod runner;
 
-pub use contract::{check_pair, GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant};
+pub use contract::{
+    check_pair, GridFrame, GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant,
+};
 pub use error::{ContractError, PolicyError};
 pub use mlp::{Activation, Dense, Mlp, SplitMix64};
 pub use observation::ObservationSpec;
-pub use policy::{Policy, PolicyOutput};
+pub use policy::{read_contract, Policy, PolicyOutput};

@@ -73,6 +73,12 @@ fn first_non_finite(xs: &[f32]) -> Option<usize> {
     xs.iter().position(|v| !v.is_finite())
 }
 
+/// Reads what a model file states about itself (its `metadata_props`), without building it:
+/// a node takes the settings its model was trained with from here.
+pub fn read_contract(path: &Path) -> Result<ModelContract, PolicyError> {
+    Ok(ModelFile::read(path)?.contract)
+}
+
 impl Policy {
     /// Loads an encoder and a decoder file and checks both against `config` and each other.
     pub fn load(

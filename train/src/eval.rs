@@ -273,6 +273,7 @@ pub fn probe_config(task: Task, variant: Variant, conditioned: bool) -> PolicyCo
         obs_dim,
         obs_layout,
         obs_units,
+        grid_frame: grid.map(|_| crate::tasks::grid_frame(&training_grid())),
         grid,
         control_rate_hz: None,
         action_scale: None,

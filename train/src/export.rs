@@ -34,6 +34,13 @@ pub fn obs_contract(
     (spec.len, spec.layout, spec.units, grid)
 }
 
+/// The training grid's origin and bands, for a model whose grid is the training grid's size.
+fn training_frame_of(grid: Option<GridGeometry>) -> Option<phantom_policy::GridFrame> {
+    let training = crate::tasks::training_grid();
+    (grid == Some(crate::tasks::grid_geometry(&training)))
+        .then(|| crate::tasks::grid_frame(&training))
+}
+
 /// The decoder's contract.
 pub fn decoder_contract(c: &Controller) -> ModelContract {
     ModelContract {
@@ -49,6 +56,7 @@ pub fn decoder_contract(c: &Controller) -> ModelContract {
         action_scale: Some(c.action_scale),
         control_rate_hz: CONTROL_RATE_HZ,
         grid: None,
+        grid_frame: None,
     }
 }
 
@@ -76,6 +84,7 @@ pub fn encoder_contract(c: &Controller, task: Task, grid: Option<GridGeometry>) 
         codebook_size: (c.variant.contract() == Variant::VqLpc).then(|| c.codebook_size()),
         action_scale: None,
         control_rate_hz: CONTROL_RATE_HZ,
+        grid_frame: training_frame_of(grid),
         grid,
     }
 }
@@ -105,6 +114,7 @@ pub fn direct_contract(
         codebook_size: None,
         action_scale: Some(action_scale),
         control_rate_hz: CONTROL_RATE_HZ,
+        grid_frame: training_frame_of(grid),
         grid,
     }
 }

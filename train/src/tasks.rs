@@ -89,6 +89,15 @@ pub fn grid_geometry(g: &GridSettings) -> GridGeometry {
     }
 }
 
+/// Its contract origin and height bands.
+pub fn grid_frame(g: &GridSettings) -> phantom_policy::GridFrame {
+    phantom_policy::GridFrame {
+        origin_x_m: g.origin_x_m,
+        origin_y_m: g.origin_y_m,
+        height_bands_m: g.height_bands_m.clone(),
+    }
+}
+
 /// Length of [`Env::critic_extras`].
 pub const CRITIC_EXTRAS: usize = 5;
 

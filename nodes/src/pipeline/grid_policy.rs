@@ -92,6 +92,11 @@ impl GridPolicySettings {
             obs_layout: obs.layout,
             obs_units: obs.units,
             grid: Some(grid),
+            grid_frame: Some(phantom_policy::GridFrame {
+                origin_x_m: g.origin_x_m,
+                origin_y_m: g.origin_y_m,
+                height_bands_m: g.height_bands_m.clone(),
+            }),
             control_rate_hz: None,
             action_scale: None,
         })

@@ -73,6 +73,7 @@ impl WaypointPolicySettings {
             obs_layout: obs.layout,
             obs_units: obs.units,
             grid: None,
+            grid_frame: None,
             control_rate_hz: None,
             action_scale: None,
         })
