@@ -62,8 +62,10 @@ pub struct DemoArgs {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum DemoTask {
     /// Row following with the `under_canopy` node's pipeline.
+    #[value(alias = "under_canopy")]
     UnderCanopy,
     /// Row changes with the `row_change` node's pipeline.
+    #[value(alias = "row_change")]
     RowChange,
 }
 

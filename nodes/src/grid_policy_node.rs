@@ -293,7 +293,10 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
         if let Some(e) = error {
             errors.error(&ros, e.to_string(), now_ns);
         }
-        cmd_pub.publish(cycle.cmd, now_ns)?;
+        if let Err(e) = cmd_pub.publish(cycle.cmd, now_ns) {
+            // A slow reader backs up the reliable writer; drop this command, not the node.
+            errors.error(&ros, e.to_string(), now_ns);
+        }
         let age = |i| {
             pipeline
                 .safety()

@@ -12,7 +12,9 @@ use std::time::Duration;
 
 use anyhow::{anyhow, Context as _, Result};
 use phantom_bag::{BagWriter, WriterSettings};
-use phantom_core::expert::{NmpcExpert, NmpcExpertParams, NmpcSettings, RobotState};
+use phantom_core::expert::{
+    BrakeReason, NmpcExpert, NmpcExpertParams, NmpcSettings, NmpcStatus, RobotState,
+};
 use phantom_core::safety::{SafetyFilter, SafetyInput, SafetySettings, VelocityCommand};
 use phantom_core::twin::TwinParams;
 use phantom_msgs::{Imu, Odometry, Path, StringMsg, Twist};
@@ -131,6 +133,8 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         &p.base_frame,
     )?;
     let ref_pub = ros.publisher::<Path>(&args.remap(topics::REFERENCE), &reliable_qos(1))?;
+    let status_pub =
+        ros.publisher::<StringMsg>(&args.remap("/phantom/status"), &reliable_qos(10))?;
     let mut writer = if p.output.is_empty() {
         None
     } else {
@@ -194,6 +198,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let period_ns = (settings.dt_s * 1e9) as u64;
     let mut next_tick_ns = ros.now_ns() + period_ns;
     let mut state: Option<RobotState> = None;
+    let mut solve_failures = 0u64;
     while !term.load(Ordering::Relaxed) {
         let wait = Duration::from_nanos(next_tick_ns.saturating_sub(ros.now_ns()).min(50_000_000));
         if let Err(e) = poll.poll(&mut events, Some(wait)) {
@@ -239,15 +244,56 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             continue;
         }
         next_tick_ns = (next_tick_ns + period_ns).max(now + 1);
-        let proposed = match state {
+        let (proposed, solver) = match state {
             Some(s) => {
                 let out = expert.step(&s, now);
-                VelocityCommand::new(out.v_m_s, out.omega_rad_s)
+                (
+                    VelocityCommand::new(out.v_m_s, out.omega_rad_s),
+                    Some(out.status),
+                )
             }
-            None => VelocityCommand::ZERO,
+            None => (VelocityCommand::ZERO, None),
         };
-        let (cmd, _status) = safety.filter(proposed, now);
-        cmd_pub.publish(cmd, now)?;
+        match solver {
+            // A failed solve brakes: say so, with the solver's reason, where people look.
+            Some(
+                st @ NmpcStatus::Braking(BrakeReason::Solver(_) | BrakeReason::NonFiniteState),
+            ) => {
+                solve_failures += 1;
+                errors.warn(&ros, format!("{node_name}: {st}"), now);
+            }
+            Some(NmpcStatus::Braking(BrakeReason::NoReference)) => errors.warn(
+                &ros,
+                format!(
+                    "{node_name}: no waypoints yet (send a nav_msgs/Path on /phantom/waypoints)"
+                ),
+                now,
+            ),
+            Some(_) => {}
+            None => errors.warn(&ros, format!("{node_name}: no odometry yet"), now),
+        }
+        let (cmd, safety_status) = safety.filter(proposed, now);
+        if safety_status.is_zeroed() {
+            errors.warn(
+                &ros,
+                format!("{node_name}: command zeroed: {safety_status}"),
+                now,
+            );
+        }
+        let status = serde_json::json!({
+            "t_ns": now,
+            "cmd": [cmd.v_m_s, cmd.omega_rad_s],
+            "solver": solver.map(|s| s.to_string()),
+            "solve_failures": solve_failures,
+            "safety": safety_status.to_string(),
+        });
+        let _ = status_pub.publish(StringMsg {
+            data: status.to_string(),
+        });
+        if let Err(e) = cmd_pub.publish(cmd, now) {
+            // A slow reader backs up the reliable writer; drop this command, not the node.
+            errors.error(&ros, e.to_string(), now);
+        }
         if let Some(w) = writer.as_mut() {
             let twist = Twist::planar(cmd.v_m_s, cmd.omega_rad_s);
             w.write(topics::CMD_VEL, &twist, now, now)?;

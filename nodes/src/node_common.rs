@@ -57,13 +57,29 @@ impl CmdVelPublisher {
         }
     }
 
-    /// The shutdown sequence: a zero command, three times (a best-effort bridge may drop one).
+    /// The shutdown sequence: a zero command, three times (a best-effort bridge may drop one);
+    /// an error only when none of them could be sent.
     pub fn publish_zero(&self, ros: &RosNode) -> Result<()> {
+        let mut last_error = None;
+        let mut sent = 0;
         for _ in 0..3 {
-            self.publish(VelocityCommand::ZERO, ros.now_ns())?;
+            match self.publish(VelocityCommand::ZERO, ros.now_ns()) {
+                Ok(()) => sent += 1,
+                Err(e) => last_error = Some(e),
+            }
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
-        Ok(())
+        match last_error {
+            Some(e) if sent == 0 => Err(e.context("no zero command could be sent at shutdown")),
+            Some(e) => {
+                ros.log(
+                    LogLevel::Warn,
+                    &format!("{sent} of 3 zero commands sent: {e}"),
+                );
+                Ok(())
+            }
+            None => Ok(()),
+        }
     }
 }
 
@@ -101,20 +117,81 @@ pub fn shutdown_flag() -> Result<Arc<AtomicBool>> {
     Ok(term)
 }
 
-/// Logs an error at most once a second while it repeats (the same error at 10 Hz would flood
-/// `/rosout`).
+/// Logs each distinct message at most once a second while it repeats (the same error at
+/// 10 Hz would flood `/rosout`), saying how many repeats it held back.
 #[derive(Debug, Default)]
 pub struct ThrottledLog {
-    last: Option<(String, u64)>,
+    /// Message → (when last logged, repeats held back since).
+    seen: std::collections::HashMap<String, (u64, u64)>,
 }
 
 impl ThrottledLog {
-    /// Logs `msg` unless it was the last message and less than a second ago.
+    /// Logs `msg` as an error, throttled.
     pub fn error(&mut self, ros: &RosNode, msg: String, now_ns: u64) {
-        let repeat = matches!(&self.last, Some((m, t)) if *m == msg && now_ns < t + 1_000_000_000);
-        if !repeat {
-            ros.log(LogLevel::Error, &msg);
-            self.last = Some((msg, now_ns));
+        self.log(ros, LogLevel::Error, msg, now_ns);
+    }
+
+    /// Logs `msg` as a warning, throttled.
+    pub fn warn(&mut self, ros: &RosNode, msg: String, now_ns: u64) {
+        self.log(ros, LogLevel::Warn, msg, now_ns);
+    }
+
+    fn log(&mut self, ros: &RosNode, level: LogLevel, msg: String, now_ns: u64) {
+        const PERIOD_NS: u64 = 1_000_000_000;
+        if let Some(text) = self.admit(msg, now_ns, PERIOD_NS) {
+            ros.log(level, &text);
         }
+    }
+
+    /// The text to log for `msg` at `now_ns`, or `None` while it is throttled.
+    fn admit(&mut self, msg: String, now_ns: u64, period_ns: u64) -> Option<String> {
+        // Forget what has not repeated for a while, so the map stays small.
+        self.seen
+            .retain(|_, (t, _)| now_ns.saturating_sub(*t) < 10 * period_ns);
+        match self.seen.get_mut(&msg) {
+            Some((t, held)) if now_ns.saturating_sub(*t) < period_ns => {
+                *held += 1;
+                None
+            }
+            Some((t, held)) => {
+                let text = if *held > 0 {
+                    format!(
+                        "{msg} (and {held} times more in the last {:.1} s)",
+                        (now_ns - *t) as f64 * 1e-9
+                    )
+                } else {
+                    msg.clone()
+                };
+                *t = now_ns;
+                *held = 0;
+                Some(text)
+            }
+            None => {
+                self.seen.insert(msg.clone(), (now_ns, 0));
+                Some(msg)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ThrottledLog;
+
+    #[test]
+    fn a_repeating_message_is_logged_once_a_second_with_its_count() {
+        let mut log = ThrottledLog::default();
+        let s = 1_000_000_000;
+        assert_eq!(log.admit("a".into(), 0, s).as_deref(), Some("a"));
+        assert_eq!(
+            log.admit("b".into(), 1, s).as_deref(),
+            Some("b"),
+            "another message"
+        );
+        for k in 1..10 {
+            assert_eq!(log.admit("a".into(), k * s / 10, s), None);
+        }
+        let text = log.admit("a".into(), s, s).expect("a second later");
+        assert!(text.contains("9 times more"), "{text}");
     }
 }

@@ -19,8 +19,10 @@ use phantom_policy::Task;
 #[value(rename_all = "snake_case")]
 pub enum ReplayNode {
     /// Under-canopy row following (grid → encoder → decoder → safety).
+    #[value(alias = "under-canopy")]
     UnderCanopy,
     /// Row change (same pipeline, its own model).
+    #[value(alias = "row-change")]
     RowChange,
 }
 

@@ -183,7 +183,10 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         if let Some(e) = error {
             errors.error(&ros, e.to_string(), now_ns);
         }
-        cmd_pub.publish(cycle.cmd, now_ns)?;
+        if let Err(e) = cmd_pub.publish(cycle.cmd, now_ns) {
+            // A slow reader backs up the reliable writer; drop this command, not the node.
+            errors.error(&ros, e.to_string(), now_ns);
+        }
         if cycle.route == RouteState::Done && last_state != RouteState::Done {
             ros.log(LogLevel::Info, "route done");
         }

@@ -20,6 +20,8 @@ fn record_writes_what_an_rclpy_peer_publishes() {
     let mut record = Command::new(env!("CARGO_BIN_EXE_record"))
         .args(["--ros-args", "-p"])
         .arg(format!("output:={}", bag.display()))
+        // One file: the package's record.yaml splits every 5 min (then `run_0.mcap`, ...).
+        .args(["-p", "split_duration_s:=0.0"])
         .env("ROS_DOMAIN_ID", &domain)
         .stderr(Stdio::piped())
         .spawn()

@@ -37,7 +37,7 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
     std::fs::write(
         &record_params,
         format!(
-            "record:\n  ros__parameters:\n    output: {}\n    topics:\n      /livox/lidar: sensor_msgs/msg/PointCloud2\n      /bno055/imu: sensor_msgs/msg/Imu\n      /dlio/odom_node/odom: nav_msgs/msg/Odometry\n      /cmd_vel: geometry_msgs/msg/Twist\n      /phantom/status: std_msgs/msg/String\n",
+            "record:\n  ros__parameters:\n    output: {}\n    split_duration_s: 0.0\n    topics:\n      /livox/lidar: sensor_msgs/msg/PointCloud2\n      /bno055/imu: sensor_msgs/msg/Imu\n      /dlio/odom_node/odom: nav_msgs/msg/Odometry\n      /cmd_vel: geometry_msgs/msg/Twist\n      /phantom/status: std_msgs/msg/String\n",
             recording.display()
         ),
     )

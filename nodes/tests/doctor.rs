@@ -107,14 +107,14 @@ fn doctor_reports_a_model_contract_mismatch_by_field() {
         .expect("run doctor");
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(!out.status.success(), "{table}");
-    let (st, detail) = status_of(&table, "models");
+    // The models state their grid (64 × 64 cells); a parameter that sets another is refused
+    // with both values, as the node itself refuses it at start-up.
+    let (st, detail) = status_of(&table, "params under_canopy");
     assert_eq!(st, "FAIL", "{table}");
-    // The installed params/under_canopy.yaml (24 × 24 cells, the bundled model's grid) with
-    // cells_x overridden to 32: 32 × 24 × 3 bands = 2304 inputs; the models take 64 × 64 × 3.
     assert!(
-        detail.contains("contract mismatch on `phantom.obs.dim`")
-            && detail.contains("12288")
-            && detail.contains("2304"),
+        detail.contains("`grid.cells_x` is 32")
+            && detail.contains("trained with 64")
+            && detail.contains("phantom.grid.cells_x"),
         "{detail}"
     );
     // Nobody publishes on this domain: every required input is a FAIL, not a hang or a panic.

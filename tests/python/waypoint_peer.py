@@ -3,9 +3,12 @@
 /cmd_vel it receives (50 Hz) and publishes its pose as Odometry; the route arrives as a
 nav_msgs/Path on /phantom/waypoints, then a single PoseStamped on /goal_pose.
 
-argv: OUT_JSON EXE PARAMS. Records the trajectory, the commands and /phantom/status.
+argv: OUT_JSON EXE PARAMS (an empty PARAMS starts the node bare, as `ros2 run` does; the
+environment's PHANTOM_NODE_ARGS, space-separated, are added after `--ros-args`). Records the
+trajectory, the commands and /phantom/status.
 """
 import json
+import os
 import math
 import pathlib
 import signal
@@ -25,7 +28,9 @@ GOAL = (0.0, 0.0)
 
 def main():
     out, exe, params = pathlib.Path(sys.argv[1]), sys.argv[2], sys.argv[3]
-    proc = subprocess.Popen([exe, '--ros-args', '--params-file', params], stderr=open(out.with_suffix('.stderr'), 'w'))
+    extra = os.environ.get('PHANTOM_NODE_ARGS', '').split()
+    cmdline = [exe, '--ros-args'] + (['--params-file', params] if params else []) + extra
+    proc = subprocess.Popen(cmdline, stderr=open(out.with_suffix('.stderr'), 'w'))
     rclpy.init()
     node = rclpy.create_node('waypoint_robot')
     rel = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
@@ -77,7 +82,7 @@ def main():
                 p.poses.append(ps)
             path_pub.publish(p)
             sent_path = True
-        last = statuses[-1]['route']['state'] if statuses else None
+        last = statuses[-1].get('route', {}).get('state') if statuses else None
         if sent_path and not sent_goal and last == 'done' and 'route' not in phase_done:
             phase_done['route'] = now - t_start
             g = PoseStamped()

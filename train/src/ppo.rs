@@ -43,8 +43,10 @@ pub enum TaskArg {
     /// Waypoint following.
     Waypoint,
     /// Under-canopy row following.
+    #[value(alias = "under_canopy")]
     UnderCanopy,
     /// Row change.
+    #[value(alias = "row_change")]
     RowChange,
 }
 

@@ -1,0 +1,205 @@
+//! Every node started bare from an installed prefix, the way `ros2 run phantom <node>` starts
+//! it: no arguments, no params file. Each must find the package's params and its bundled
+//! models through the prefix and do its job against an rclpy peer on Fast DDS (own
+//! `ROS_DOMAIN_ID` per test).
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::{install, python, repo, TestDir};
+use serde_json::Value;
+
+fn domain(offset: u32) -> u32 {
+    100 + (std::process::id() + offset) % 100
+}
+
+fn commands_in<'a>(r: &'a Value, phase: &'a str) -> Vec<&'a Value> {
+    r["cmds"]
+        .as_array()
+        .expect("cmds")
+        .iter()
+        .filter(|c| c[3] == phase)
+        .collect()
+}
+
+/// The grid-policy node `node` drives from the peer's cloud, IMU and odometry with its bundled
+/// model, stops when they go silent and exits cleanly on SIGINT.
+fn grid_node_runs_bare(node: &str, offset: u32) {
+    let dir_guard = TestDir::new(&format!("bare-{node}"));
+    let dir = dir_guard.path().to_path_buf();
+    let prefix = dir.join("install");
+    install(&prefix);
+    let r = common::run_grid_node_peer(&dir, node, 4, Path::new(""), domain(offset), &prefix);
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    let model = format!(
+        "share/phantom/models/{}",
+        if node == "row_change" {
+            "row_change_vq"
+        } else {
+            "under_canopy"
+        }
+    );
+    assert!(
+        stderr.contains(&model),
+        "{node} did not load its bundled model:\n{stderr}"
+    );
+    let live = commands_in(&r, "live");
+    let window = r["live_window"].as_array().expect("window");
+    let live_s = window[1].as_f64().unwrap_or(0.0) - window[0].as_f64().unwrap_or(0.0);
+    assert!(
+        live.len() as f64 >= 0.9 * live_s * 10.0,
+        "{} commands in {live_s:.1} s at the model's 10 Hz; stderr:\n{stderr}",
+        live.len()
+    );
+    assert!(
+        live.iter().any(|c| c[1] != 0.0 || c[2] != 0.0),
+        "{node} never moved on the peer's inputs; stderr:\n{stderr}"
+    );
+    common::assert_zero_after(&commands_in(&r, "stale"), 0.3, "the cloud was stale");
+    assert_eq!(r["exit_code"], 0, "exit code; stderr:\n{stderr}");
+}
+
+#[test]
+fn under_canopy_runs_bare_with_its_bundled_model() {
+    grid_node_runs_bare("under_canopy", 0);
+}
+
+#[test]
+fn row_change_runs_bare_with_its_bundled_model() {
+    grid_node_runs_bare("row_change", 1);
+}
+
+/// `waypoint` bare, and `nmpc_expert -p config:=tight_tolerance` (a configuration only the
+/// package's params file defines), each follow the peer's Path (2, 0) → (2, 2) → (0, 2) around
+/// a unicycle robot in rclpy and pass within 0.35 m of `target`.
+fn follows_a_path_bare(node: &str, extra: &str, offset: u32, target: (f64, f64)) -> Value {
+    let dir_guard = TestDir::new(&format!("bare-{node}"));
+    let dir = dir_guard.path().to_path_buf();
+    let prefix = dir.join("install");
+    install(&prefix);
+    let out = dir.join("peer.json");
+    let status = Command::new(python())
+        .arg(repo().join("tests/python/waypoint_peer.py"))
+        .arg(&out)
+        .arg(prefix.join("lib/phantom").join(node))
+        .arg("")
+        .env("PHANTOM_NODE_ARGS", extra)
+        .env("ROS_DOMAIN_ID", domain(offset).to_string())
+        .env("AMENT_PREFIX_PATH", &prefix)
+        .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        .status()
+        .expect("peer");
+    assert!(status.success(), "the peer failed");
+    let r: Value = serde_json::from_slice(&std::fs::read(&out).expect("out")).expect("json");
+    let stderr = r["stderr"].as_str().unwrap_or_default().to_owned();
+    let traj = r["traj"].as_array().expect("traj");
+    assert!(
+        traj.iter().any(|t| t[4].as_f64().unwrap_or(0.0) != 0.0),
+        "{node} never commanded motion; stderr:\n{stderr}"
+    );
+    let closest = traj
+        .iter()
+        .map(|t| {
+            (t[1].as_f64().unwrap_or(0.0) - target.0).hypot(t[2].as_f64().unwrap_or(0.0) - target.1)
+        })
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        closest < 0.35,
+        "{node}: closest approach to {target:?} {closest:.2} m; stderr:\n{stderr}"
+    );
+    assert_eq!(r["exit_code"], 0, "exit code; stderr:\n{stderr}");
+    r
+}
+
+#[test]
+fn waypoint_runs_bare_and_follows_a_path() {
+    follows_a_path_bare("waypoint", "", 2, (2.0, 0.0));
+}
+
+#[test]
+fn nmpc_expert_runs_a_packaged_configuration_by_name() {
+    // The NMPC tracks the path as a reference trajectory with a 3 s preview, so it rounds the
+    // corners; its end is the last waypoint.
+    let r = follows_a_path_bare("nmpc_expert", "-p config:=tight_tolerance", 3, (0.0, 2.0));
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    assert!(stderr.contains("config tight_tolerance"), "{stderr}");
+    // It reports its solver on /phantom/status.
+    assert!(
+        r["statuses"]
+            .as_array()
+            .expect("statuses")
+            .iter()
+            .any(|s| s["solver"]
+                .as_str()
+                .is_some_and(|t| t.starts_with("solved"))),
+        "no solved status reported"
+    );
+}
+
+fn bare_peer(mode: &str, offset: u32) -> Value {
+    let dir_guard = TestDir::new(&format!("bare-{mode}"));
+    let dir = dir_guard.path().to_path_buf();
+    let prefix = dir.join("install");
+    install(&prefix);
+    let work = dir.join("work");
+    std::fs::create_dir_all(&work).expect("workdir");
+    let out = dir.join("peer.json");
+    let status = Command::new(python())
+        .arg(repo().join("tests/python/bare_nodes_peer.py"))
+        .arg(&out)
+        .arg(mode)
+        .arg(&work)
+        .env("ROS_DOMAIN_ID", domain(offset).to_string())
+        .env("AMENT_PREFIX_PATH", &prefix)
+        .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        .status()
+        .expect("peer");
+    assert!(status.success(), "the {mode} peer failed");
+    serde_json::from_slice(&std::fs::read(&out).expect("out")).expect("json")
+}
+
+#[test]
+fn record_runs_bare_and_writes_a_bag_the_python_readers_open() {
+    let r = bare_peer("record", 4);
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    assert_eq!(r["exit_code"], 0, "exit code; stderr:\n{stderr}");
+    assert!(
+        !r["files"].as_array().expect("files").is_empty(),
+        "no bag written; stderr:\n{stderr}"
+    );
+    for reader in ["mcap", "rosbags"] {
+        for topic in ["/bno055/imu", "/dlio/odom_node/odom", "/cmd_vel"] {
+            let got = r[reader][topic].as_u64().unwrap_or(0);
+            let sent = r["sent"][topic].as_u64().unwrap_or(0);
+            // Best-effort sensor topics may lose a sample; the reliable command may not.
+            let need = if topic == "/cmd_vel" {
+                sent
+            } else {
+                sent * 9 / 10
+            };
+            assert!(
+                got >= need,
+                "{reader} read {got} of {sent} on {topic}; stderr:\n{stderr}"
+            );
+        }
+    }
+}
+
+#[test]
+fn twin_runs_bare_and_publishes_odometry() {
+    let r = bare_peer("twin", 5);
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    let odom = r["odom"].as_array().expect("odom");
+    assert!(
+        odom.len() > 50,
+        "{} odometry messages; stderr:\n{stderr}",
+        odom.len()
+    );
+    let x = odom.last().and_then(|p| p[0].as_f64()).unwrap_or(0.0);
+    assert!(
+        x > 0.3,
+        "the twin moved {x:.2} m on 3 s at 0.4 m/s; stderr:\n{stderr}"
+    );
+    assert_eq!(r["exit_code"], 0, "exit code; stderr:\n{stderr}");
+}
