@@ -25,6 +25,7 @@ WANTED = {
     'sensor_msgs': ['PointField', 'PointCloud2', 'Imu'],
     'nav_msgs': ['Odometry', 'OccupancyGrid', 'MapMetaData', 'Path'],
     'rosgraph_msgs': ['Clock'],
+    'diagnostic_msgs': ['KeyValue', 'DiagnosticStatus', 'DiagnosticArray'],
 }
 LIVOX = ('livox_ros_driver2', ['CustomPoint', 'CustomMsg'])
 

@@ -23,6 +23,7 @@ pub use cdr::CdrError;
 pub use message::RosMessage;
 pub use point_cloud::{PointCloudError, PointCloudView};
 pub use types::builtin_interfaces::{Duration, Time};
+pub use types::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 pub use types::geometry_msgs::{
     Point, Pose, PoseStamped, PoseWithCovariance, Quaternion, Twist, TwistStamped,
     TwistWithCovariance, Vector3,

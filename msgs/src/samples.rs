@@ -8,8 +8,8 @@ use serde_json::Value;
 use crate::livox_cloud::{livox_cloud, LivoxPoint};
 use crate::message::RosMessage;
 use crate::types::{
-    builtin_interfaces::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*,
-    sensor_msgs::*, std_msgs::*,
+    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*,
+    rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
 };
 use crate::CdrError;
 
@@ -259,6 +259,28 @@ pub fn all() -> Result<Vec<Sample>, CdrError> {
             tag: 0x10,
             line: (k % 4) as u8,
         };
+        let kv = |k: u32| KeyValue {
+            key: ["", "compute_ms", "ünïcødé key"][k as usize % 3].to_owned(),
+            value: ["", "12.5", "odd"][(k as usize + 1) % 3].to_owned(),
+        };
+        out.push(sample(&kv(i))?);
+        let status = |k: u32| DiagnosticStatus {
+            level: [
+                DiagnosticStatus::OK,
+                DiagnosticStatus::WARN,
+                DiagnosticStatus::ERROR,
+                DiagnosticStatus::STALE,
+            ][k as usize % 4],
+            name: ["phantom: grid_policy", "", "imu"][k as usize % 3].to_owned(),
+            message: ["", "input stale: /bno055/imu", "ok"][k as usize % 3].to_owned(),
+            hardware_id: ["livox_mid360", "", "bno055 ü"][k as usize % 3].to_owned(),
+            values: (0..k).map(kv).collect(),
+        };
+        out.push(sample(&status(i))?);
+        out.push(sample(&DiagnosticArray {
+            header: header(i),
+            status: (0..[0, 2, 3][i as usize]).map(|k| status(k + i)).collect(),
+        })?);
         out.push(sample(&cp(i))?);
         out.push(sample(&CustomMsg {
             header: header(i),

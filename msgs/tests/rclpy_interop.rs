@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use phantom_msgs::types::{
-    builtin_interfaces::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*,
-    sensor_msgs::*, std_msgs::*,
+    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*,
+    rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
 };
 use phantom_msgs::{for_each_message_type, samples, RosMessage};
 use serde_json::{json, Value};

@@ -43,6 +43,8 @@ def scalar(typ, v):
         return math.nan if v is None else float(v)
     if typ == 'boolean':
         return bool(v)
+    if typ == 'octet':  # a `byte`: rclpy holds it as a 1-byte bytes, the JSON as a number
+        return bytes([int(v)])
     if typ in ('string', 'wstring') or typ.startswith('string<'):
         return v
     if '/' in typ:

@@ -42,6 +42,8 @@ def scalar(base, v):
         return math.nan if v is None else float(v)
     if base == 'boolean':
         return bool(v)
+    if base == 'octet':  # a `byte`: rclpy holds it as a 1-byte bytes, the JSON as a number
+        return bytes([int(v)])
     if base in INTS:
         return int(v)
     if base in ('string', 'wstring'):
@@ -69,9 +71,11 @@ def build(cls, value):
     return msg
 
 
-def plain(v):
+def plain(v, typ=None):
+    if typ == 'octet':  # a scalar `byte` field, a 1-byte bytes in rclpy
+        return v[0]
     if hasattr(v, 'get_fields_and_field_types'):
-        return {k: plain(getattr(v, k)) for k in v.get_fields_and_field_types()}
+        return {k: plain(getattr(v, k), t) for k, t in v.get_fields_and_field_types().items()}
     if hasattr(v, '__dataclass_fields__'):  # a rosbags message
         return {k: plain(getattr(v, k)) for k in v.__dataclass_fields__ if k != '__msgtype__'}
     if isinstance(v, (bytes, bytearray)):
