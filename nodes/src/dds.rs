@@ -110,9 +110,39 @@ pub fn bounded_qos(qos: &QosProfile) -> QosPolicies {
     }
 }
 
+/// A writer's policies: `qos` with a send window of [`WRITER_WINDOW`] samples.
+///
+/// In RustDDS a writer's `resource_limits.max_samples` is its reliable send window, the
+/// unacknowledged samples it may have in flight, and it inherits the topic's. With the
+/// reader-side limit of [`bounded_qos`] (the history depth, 10) a 10 Hz publisher stalls
+/// whenever a reader's acknowledgements lag a second (a loaded machine, a busy Wi-Fi link),
+/// and its writes fail with `WouldBlock`. The history depth still bounds what it keeps.
+pub fn writer_qos(qos: &QosProfile) -> QosPolicies {
+    QosPolicies::from(qos).modify_by(
+        &QosPolicyBuilder::new()
+            .resource_limits(ResourceLimits {
+                max_samples: WRITER_WINDOW,
+                max_instances: 1,
+                max_samples_per_instance: WRITER_WINDOW,
+            })
+            .build(),
+    )
+}
+
+/// Unacknowledged samples a writer may have in flight: 25 s of a 10 Hz topic, so a reader
+/// that stops acknowledging for a while back-pressures the writer (a bag replayed as reliable
+/// 520 KB clouds holds at most 130 MB) instead of growing it without bound.
+pub const WRITER_WINDOW: i32 = 256;
+
 impl RosNode {
     /// Starts node `default_name` (or `__node:=`), in `__ns:=` or `/`, on `ROS_DOMAIN_ID`.
     pub fn start(default_name: &str, args: &RosArgs) -> Result<Self> {
+        Self::start_with(default_name, args, NodeOptions::new().enable_rosout(true))
+    }
+
+    /// As [`RosNode::start`], with `options` (declared parameters and their validator:
+    /// [`crate::ros_params::node_options`]).
+    pub fn start_with(default_name: &str, args: &RosArgs, options: NodeOptions) -> Result<Self> {
         let domain_id = domain_id_from_env(std::env::var("ROS_DOMAIN_ID").ok().as_deref())
             .map_err(|e| anyhow!(e))?;
         let interfaces: Vec<LocalAddress> = netdev::get_interfaces()
@@ -143,7 +173,7 @@ impl RosNode {
         let node_name = NodeName::new(namespace, name)
             .map_err(|e| anyhow!("node name {namespace}/{name}: {e:?}"))?;
         let mut node = context
-            .new_node(node_name.clone(), NodeOptions::new().enable_rosout(true))
+            .new_node(node_name.clone(), options)
             .map_err(|e| anyhow!("creating node {name}: {e:?}"))?;
         let spinner = node.spinner().map_err(|e| anyhow!("node spinner: {e:?}"))?;
         let handle = std::thread::Builder::new()
@@ -172,6 +202,15 @@ impl RosNode {
         name: &str,
         qos: &QosProfile,
     ) -> Result<ros2_client::dds::rustdds::Topic> {
+        self.topic_with::<T>(name, &bounded_qos(qos))
+    }
+
+    /// A topic of message type `T` named `name` with DDS policies `policies`.
+    fn topic_with<T: RosMessage>(
+        &self,
+        name: &str,
+        policies: &QosPolicies,
+    ) -> Result<ros2_client::dds::rustdds::Topic> {
         let (package, type_name) = interfaces::split_type_name(T::TYPE_NAME)
             .ok_or_else(|| anyhow!("bad type name {}", T::TYPE_NAME))?;
         let topic_name = Name::parse(name).map_err(|e| anyhow!("topic name {name:?}: {e:?}"))?;
@@ -180,7 +219,7 @@ impl RosNode {
             .create_topic(
                 topic_name.to_dds_name("rt", &self.node_name, ""),
                 MessageTypeName::new(package, type_name).dds_msg_type(),
-                &bounded_qos(qos),
+                policies,
                 TopicKind::NoKey,
             )
             .map_err(|e| anyhow!("topic {name}: {e:?}"))
@@ -225,13 +264,13 @@ impl RosNode {
             .map_err(|e| anyhow!("subscribing to {name}: {e:?}"))
     }
 
-    /// A publisher on `name` (already remapped) with `qos`.
+    /// A publisher on `name` (already remapped) with `qos` (a writer's window: [`writer_qos`]).
     pub fn publisher<T: RosMessage>(
         &mut self,
         name: &str,
         qos: &QosProfile,
     ) -> Result<ros2_client::Publisher<T>> {
-        let topic = self.topic::<T>(name, qos)?;
+        let topic = self.topic_with::<T>(name, &writer_qos(qos))?;
         self.node
             .create_publisher::<T>(&topic, None)
             .map_err(|e| anyhow!("publishing on {name}: {e:?}"))

@@ -23,13 +23,15 @@ use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::diagnostics::{age_text, Diagnostics, Level};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use crate::pipeline::status::CycleStatus;
+use crate::ros_params::{self, ServedParams, SAFETY_RUNTIME};
 use crate::{node_common, params, ros_args::RosArgs};
 
 /// Parameters of the grid-policy nodes (`under_canopy:` / `row_change:` in the params file).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GridPolicyNodeParams {
     /// Folder with `encoder.onnx` and `decoder.onnx`; a relative path is looked up under the
@@ -186,13 +188,20 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
         return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
     }
 
-    let mut ros = RosNode::start(&node_name, &args)?;
+    let served = ServedParams {
+        runtime: SAFETY_RUNTIME,
+        validate: |p: &GridPolicyNodeParams| p.safety.validate().map_err(|e| e.to_string()),
+    };
+    let (options, mut live) = ros_params::node_options(&p, served);
+    let mut ros = RosNode::start_with(&node_name, &args, options)?;
+    let mut diagnostics = Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
     let sensor = sensor_qos();
     let reliable = reliable_qos(10);
     let (cloud_name, imu_name) = (args.remap("/livox/lidar"), args.remap("/bno055/imu"));
     let mut cloud_sub = ros.subscribe::<PointCloud2>(&cloud_name, &sensor)?;
     let mut imu_sub = ros.subscribe::<Imu>(&imu_name, &sensor)?;
-    let mut odom_sub = ros.subscribe::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor)?;
+    let odom_name = args.remap("/dlio/odom_node/odom");
+    let mut odom_sub = ros.subscribe::<Odometry>(&odom_name, &sensor)?;
     let cmd_name = args.remap("/cmd_vel");
     let cmd_pub = CmdVelPublisher::new(&mut ros, &cmd_name, p.stamped_cmd_vel, &p.base_frame)?;
     let grid_pub =
@@ -219,6 +228,7 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
     let mut next_tick_ns = ros.now_ns() + period_ns;
     let mut grid_msg = OccupancyGrid::default();
     let mut errors = ThrottledLog::default();
+    let mut policy_errors = 0u64;
     let layout = diag_layout(pipeline.latent().len().max(1));
     while !term.load(Ordering::Relaxed) {
         let mut cloud_ready = false;
@@ -233,6 +243,7 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
             match cloud_sub.take() {
                 Ok(Some((cloud, _))) => {
                     let recv_ns = ros.now_ns();
+                    diagnostics.count("cloud");
                     match pipeline.on_cloud(&cloud, recv_ns) {
                         Ok(()) => cloud_ready = true,
                         Err(e) => errors.error(&ros, format!("{}: {e}", cloud_name), recv_ns),
@@ -253,6 +264,7 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
             match imu_sub.take() {
                 Ok(Some((imu, _))) => {
                     let recv_ns = ros.now_ns();
+                    diagnostics.count("imu");
                     if let Err(e) = pipeline.on_imu(&imu, recv_ns) {
                         errors.error(&ros, format!("{}: {e}", imu_name), recv_ns);
                     }
@@ -270,12 +282,38 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
         }
         loop {
             match odom_sub.take() {
-                Ok(Some((odom, _))) => pipeline.on_odom(&odom, ros.now_ns()),
+                Ok(Some((odom, _))) => {
+                    diagnostics.count("odom");
+                    pipeline.on_odom(&odom, ros.now_ns());
+                }
                 Ok(None) => break,
-                Err(_) => break,
+                Err(e) => {
+                    errors.error(
+                        &ros,
+                        format!("{}: undecodable message: {e:?}", odom_name),
+                        ros.now_ns(),
+                    );
+                    break;
+                }
             }
         }
         let now_ns = ros.now_ns();
+        if let Some(changed) = live.changed() {
+            match pipeline.set_safety(&changed.pipeline_settings(), task) {
+                Ok(()) => ros.log(
+                    LogLevel::Info,
+                    &format!(
+                        "{node_name}: safety limits now v ≤ {} m/s, |ω| ≤ {} rad/s",
+                        changed.safety.max_v_m_s, changed.safety.max_omega_rad_s
+                    ),
+                ),
+                Err(e) => errors.error(
+                    &ros,
+                    format!("{node_name}: new safety settings: {e}"),
+                    now_ns,
+                ),
+            }
+        }
         let on_cloud = p.tick_on_cloud && cloud_ready;
         let publish_grid = |pipeline: &GridPolicyPipeline, grid_msg: &mut OccupancyGrid| {
             if cloud_ready && p.publish_grid && pipeline.write_grid_msg(grid_msg).is_ok() {
@@ -290,12 +328,52 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
         let started = Instant::now();
         let (cycle, error) = pipeline.tick(now_ns);
         let compute_ms = started.elapsed().as_secs_f64() * 1e3;
-        if let Some(e) = error {
+        diagnostics.count("tick");
+        diagnostics.compute_ms(compute_ms);
+        if let Some(e) = &error {
+            policy_errors += 1;
             errors.error(&ros, e.to_string(), now_ns);
+        }
+        if cycle.status.is_zeroed() {
+            errors.warn_as(
+                &ros,
+                "zeroed",
+                format!("{node_name}: command zeroed: {}", cycle.status),
+                now_ns,
+            );
         }
         if let Err(e) = cmd_pub.publish(cycle.cmd, now_ns) {
             // A slow reader backs up the reliable writer; drop this command, not the node.
             errors.error(&ros, e.to_string(), now_ns);
+        }
+        if diagnostics.due(now_ns) {
+            let safety = pipeline.safety();
+            let (level, message) = if policy_errors > 0 {
+                (Level::Error, format!("{policy_errors} policy steps failed"))
+            } else if cycle.status.is_zeroed() {
+                (Level::Warn, format!("holding still: {}", cycle.status))
+            } else {
+                (Level::Ok, "driving".to_owned())
+            };
+            let mut values = vec![
+                ("model_dir".to_owned(), dir.display().to_string()),
+                ("control_rate_hz".to_owned(), format!("{rate_hz}")),
+                ("safety".to_owned(), cycle.status.to_string()),
+                ("cmd_v_m_s".to_owned(), format!("{:.3}", cycle.cmd.v_m_s)),
+                (
+                    "cmd_omega_rad_s".to_owned(),
+                    format!("{:.3}", cycle.cmd.omega_rad_s),
+                ),
+                ("policy_errors".to_owned(), policy_errors.to_string()),
+            ];
+            for input in SafetyInput::ALL {
+                values.push((
+                    format!("{}_age_s", input.name()),
+                    age_text(safety.input_age_ns(input, now_ns)),
+                ));
+            }
+            diagnostics.publish(now_ns, level, message, values);
+            policy_errors = 0;
         }
         let age = |i| {
             pipeline

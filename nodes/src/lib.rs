@@ -4,6 +4,7 @@
 //! `-p` overrides into the core's settings structs, and each executable wires subscriptions to
 //! core calls and core outputs to publishers.
 pub mod dds;
+pub mod diagnostics;
 pub mod error_text;
 pub mod grid_policy_node;
 pub mod install_layout;
@@ -16,6 +17,7 @@ pub mod pipeline;
 pub mod record_node;
 pub mod replay;
 pub mod ros_args;
+pub mod ros_params;
 pub mod sim;
 pub mod sim_cmd;
 pub mod twin_node;

@@ -23,12 +23,14 @@ use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::diagnostics::{age_text, Diagnostics, Level};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
+use crate::ros_params::{self, ServedParams, SAFETY_RUNTIME};
 use crate::sim::record::{self, topics};
 use crate::{params, ros_args::RosArgs};
 
 /// Parameters of `nmpc_expert` (`params/nmpc_expert.yaml`).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct NmpcNodeParams {
     /// Which configuration drives.
@@ -121,7 +123,13 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         .ok_or_else(|| anyhow!("no configuration {}", p.config))?;
     let mut expert = NmpcExpert::new(&settings).map_err(|e| anyhow!("{e}"))?;
     let mut safety = SafetyFilter::new(p.safety.clone())?;
-    let mut ros = RosNode::start(&node_name, &args)?;
+    let served = ServedParams {
+        runtime: SAFETY_RUNTIME,
+        validate: |p: &NmpcNodeParams| p.safety.validate().map_err(|e| e.to_string()),
+    };
+    let (options, mut live) = ros_params::node_options(&p, served);
+    let mut ros = RosNode::start_with(&node_name, &args, options)?;
+    let mut diagnostics = Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
     let mut odom_sub = ros.subscribe::<Odometry>(&args.remap(topics::ODOM), &sensor_qos())?;
     let mut imu_sub = ros.subscribe::<Imu>(&args.remap(topics::IMU), &sensor_qos())?;
     let mut path_sub =
@@ -199,6 +207,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let mut next_tick_ns = ros.now_ns() + period_ns;
     let mut state: Option<RobotState> = None;
     let mut solve_failures = 0u64;
+    let mut failures_reported = 0u64;
     while !term.load(Ordering::Relaxed) {
         let wait = Duration::from_nanos(next_tick_ns.saturating_sub(ros.now_ns()).min(50_000_000));
         if let Err(e) = poll.poll(&mut events, Some(wait)) {
@@ -208,6 +217,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         }
         while let Ok(Some((odom, info))) = odom_sub.take() {
             let now = ros.now_ns();
+            diagnostics.count("odom");
             state = Some(robot_state(&odom));
             safety.note_input(SafetyInput::Odom, now);
             if let Some(w) = writer.as_mut() {
@@ -240,9 +250,22 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             }
         }
         let now = ros.now_ns();
+        if let Some(changed) = live.changed() {
+            match safety.set_settings(changed.safety.clone()) {
+                Ok(()) => ros.log(
+                    LogLevel::Info,
+                    &format!(
+                        "{node_name}: safety limits now v ≤ {} m/s, |ω| ≤ {} rad/s",
+                        changed.safety.max_v_m_s, changed.safety.max_omega_rad_s
+                    ),
+                ),
+                Err(e) => errors.error(&ros, format!("{node_name}: new safety settings: {e}"), now),
+            }
+        }
         if now < next_tick_ns {
             continue;
         }
+        diagnostics.count("tick");
         next_tick_ns = (next_tick_ns + period_ns).max(now + 1);
         let (proposed, solver) = match state {
             Some(s) => {
@@ -274,11 +297,38 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         }
         let (cmd, safety_status) = safety.filter(proposed, now);
         if safety_status.is_zeroed() {
-            errors.warn(
+            errors.warn_as(
                 &ros,
+                "zeroed",
                 format!("{node_name}: command zeroed: {safety_status}"),
                 now,
             );
+        }
+        if diagnostics.due(now) {
+            let failed = solve_failures - failures_reported;
+            failures_reported = solve_failures;
+            let solver_text = solver.map_or_else(|| "no odometry".to_owned(), |s| s.to_string());
+            let (level, message) = if failed > 0 {
+                (
+                    Level::Error,
+                    format!("{failed} solves failed in the last second: {solver_text}"),
+                )
+            } else if safety_status.is_zeroed() {
+                (Level::Warn, format!("holding still: {safety_status}"))
+            } else {
+                (Level::Ok, solver_text.clone())
+            };
+            let values = vec![
+                ("config".to_owned(), p.config.clone()),
+                ("solver".to_owned(), solver_text),
+                ("solve_failures".to_owned(), solve_failures.to_string()),
+                ("safety".to_owned(), safety_status.to_string()),
+                (
+                    "odom_age_s".to_owned(),
+                    age_text(safety.input_age_ns(SafetyInput::Odom, now)),
+                ),
+            ];
+            diagnostics.publish(now, level, message, values);
         }
         let status = serde_json::json!({
             "t_ns": now,

@@ -128,27 +128,33 @@ pub struct ThrottledLog {
 impl ThrottledLog {
     /// Logs `msg` as an error, throttled.
     pub fn error(&mut self, ros: &RosNode, msg: String, now_ns: u64) {
-        self.log(ros, LogLevel::Error, msg, now_ns);
+        self.log(ros, LogLevel::Error, msg.clone(), msg, now_ns);
     }
 
     /// Logs `msg` as a warning, throttled.
     pub fn warn(&mut self, ros: &RosNode, msg: String, now_ns: u64) {
-        self.log(ros, LogLevel::Warn, msg, now_ns);
+        self.log(ros, LogLevel::Warn, msg.clone(), msg, now_ns);
     }
 
-    fn log(&mut self, ros: &RosNode, level: LogLevel, msg: String, now_ns: u64) {
+    /// Logs `msg` as a warning, throttled as one message with every other of the same `key`
+    /// (a reason whose text carries a changing number, such as an input's age).
+    pub fn warn_as(&mut self, ros: &RosNode, key: &str, msg: String, now_ns: u64) {
+        self.log(ros, LogLevel::Warn, key.to_owned(), msg, now_ns);
+    }
+
+    fn log(&mut self, ros: &RosNode, level: LogLevel, key: String, msg: String, now_ns: u64) {
         const PERIOD_NS: u64 = 1_000_000_000;
-        if let Some(text) = self.admit(msg, now_ns, PERIOD_NS) {
+        if let Some(text) = self.admit(key, msg, now_ns, PERIOD_NS) {
             ros.log(level, &text);
         }
     }
 
-    /// The text to log for `msg` at `now_ns`, or `None` while it is throttled.
-    fn admit(&mut self, msg: String, now_ns: u64, period_ns: u64) -> Option<String> {
+    /// The text to log for `msg` (throttled by `key`) at `now_ns`, or `None` while throttled.
+    fn admit(&mut self, key: String, msg: String, now_ns: u64, period_ns: u64) -> Option<String> {
         // Forget what has not repeated for a while, so the map stays small.
         self.seen
             .retain(|_, (t, _)| now_ns.saturating_sub(*t) < 10 * period_ns);
-        match self.seen.get_mut(&msg) {
+        match self.seen.get_mut(&key) {
             Some((t, held)) if now_ns.saturating_sub(*t) < period_ns => {
                 *held += 1;
                 None
@@ -167,7 +173,7 @@ impl ThrottledLog {
                 Some(text)
             }
             None => {
-                self.seen.insert(msg.clone(), (now_ns, 0));
+                self.seen.insert(key, (now_ns, 0));
                 Some(msg)
             }
         }
@@ -182,16 +188,25 @@ mod tests {
     fn a_repeating_message_is_logged_once_a_second_with_its_count() {
         let mut log = ThrottledLog::default();
         let s = 1_000_000_000;
-        assert_eq!(log.admit("a".into(), 0, s).as_deref(), Some("a"));
-        assert_eq!(
-            log.admit("b".into(), 1, s).as_deref(),
-            Some("b"),
-            "another message"
-        );
+        let mut admit = |m: &str, t| log.admit(m.into(), m.into(), t, s);
+        assert_eq!(admit("a", 0).as_deref(), Some("a"));
+        assert_eq!(admit("b", 1).as_deref(), Some("b"), "another message");
         for k in 1..10 {
-            assert_eq!(log.admit("a".into(), k * s / 10, s), None);
+            assert_eq!(admit("a", k * s / 10), None);
         }
-        let text = log.admit("a".into(), s, s).expect("a second later");
+        let text = admit("a", s).expect("a second later");
         assert!(text.contains("9 times more"), "{text}");
+    }
+
+    #[test]
+    fn messages_of_one_key_are_throttled_together() {
+        let mut log = ThrottledLog::default();
+        let s = 1_000_000_000;
+        assert!(log
+            .admit("zeroed".into(), "imu is stale (0.106 s old)".into(), 0, s)
+            .is_some());
+        assert!(log
+            .admit("zeroed".into(), "imu is stale (0.113 s old)".into(), 1, s)
+            .is_none());
     }
 }

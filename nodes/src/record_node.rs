@@ -28,7 +28,7 @@ use crate::dds::RosNode;
 use crate::{params, ros_args::RosArgs};
 
 /// Parameters of `record`.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RecordParams {
     /// Output bag; `{stamp}` becomes the start time in ns.
@@ -151,7 +151,16 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         .clone()
         .unwrap_or_else(|| "record".to_owned());
     let p: RecordParams = params::load("record", &args)?;
-    let mut ros = RosNode::start(&node_name, &args)?;
+    // Served for `ros2 param list/get`; a recording's settings are fixed at its start.
+    let served = crate::ros_params::ServedParams {
+        runtime: &[],
+        validate: |_: &RecordParams| Ok(()),
+    };
+    let (options, _live) = crate::ros_params::node_options(&p, served);
+    // No `/diagnostics` from the recorder: publishing it from this loop stalled the recorder
+    // (every message of a run logged at one instant) whenever an rclpy/Fast DDS peer sent it
+    // 520 KB clouds (`dds_under_canopy`); not understood yet, so it reports through its log.
+    let mut ros = RosNode::start_with(&node_name, &args, options)?;
     let start_ns = ros.now_ns();
     let path = PathBuf::from(p.output.replace("{stamp}", &start_ns.to_string()));
     let settings = WriterSettings {
@@ -204,8 +213,13 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     ros.log(
         LogLevel::Info,
         &format!(
-            "recorded {total} messages to {}: {report:?}",
-            path.display()
+            "recorded {total} messages to {}",
+            report
+                .files
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     );
     Ok(())

@@ -24,7 +24,14 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let node_name = args.node_name.clone().unwrap_or_else(|| "twin".to_owned());
     let p: TwinParams = params::load("twin", &args)?;
     let mut twin = Twin::new(&p).map_err(|e| anyhow!("twin params: {e}"))?;
-    let mut ros = RosNode::start(&node_name, &args)?;
+    let served = crate::ros_params::ServedParams {
+        runtime: &[],
+        validate: |_: &TwinParams| Ok(()),
+    };
+    let (options, _live) = crate::ros_params::node_options(&p, served);
+    let mut ros = RosNode::start_with(&node_name, &args, options)?;
+    let mut diagnostics =
+        crate::diagnostics::Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
     let cmd_sub = ros.subscribe::<Twist>(&args.remap("/cmd_vel"), &reliable_qos(10))?;
     let odom_pub = ros.publisher::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?;
     let imu_pub = ros.publisher::<Imu>(&args.remap("/bno055/imu"), &sensor_qos())?;
@@ -60,6 +67,15 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             cmd
         };
         let s = twin.step(input, STEP_S);
+        diagnostics.count("step");
+        if diagnostics.due(now) {
+            diagnostics.publish(
+                now,
+                crate::diagnostics::Level::Ok,
+                "simulating".to_owned(),
+                vec![("effects".to_owned(), twin.effects().len().to_string())],
+            );
+        }
         let odom = crate::sim::sensors::odometry(&s, now);
         odom_pub
             .publish(odom)

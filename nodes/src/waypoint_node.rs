@@ -9,18 +9,21 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context as _, Result};
 use phantom_core::route::RouteState;
+use phantom_core::safety::SafetyInput;
 use phantom_msgs::{Odometry, Path, PoseStamped, StringMsg};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::diagnostics::{age_text, Diagnostics, Level};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::pipeline::waypoint_policy::{WaypointPolicyPipeline, WaypointPolicySettings};
+use crate::ros_params::{self, ServedParams};
 use crate::{node_common, params, ros_args::RosArgs};
 
 /// Parameters of `waypoint`.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WaypointNodeParams {
     /// Folder with `encoder.onnx` and `decoder.onnx` (relative: under share/phantom/models).
@@ -112,7 +115,32 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
         return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
     }
-    let mut ros = RosNode::start(&node_name, &args)?;
+    const RUNTIME: &[&str] = &[
+        "safety.max_v_m_s",
+        "safety.max_omega_rad_s",
+        "safety.max_accel_m_s2",
+        "safety.max_angular_accel_rad_s2",
+        "safety.max_rate_dt_s",
+        "safety.odom_timeout_s",
+        "tolerance_m",
+    ];
+    let served = ServedParams {
+        runtime: RUNTIME,
+        validate: |p: &WaypointNodeParams| {
+            p.safety.validate().map_err(|e| e.to_string())?;
+            if p.tolerance_m.is_finite() && p.tolerance_m > 0.0 {
+                Ok(())
+            } else {
+                Err(format!(
+                    "must be a positive distance, found {}",
+                    p.tolerance_m
+                ))
+            }
+        },
+    };
+    let (options, mut live) = ros_params::node_options(&p, served);
+    let mut ros = RosNode::start_with(&node_name, &args, options)?;
+    let mut diagnostics = Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
     let mut odom_sub =
         ros.subscribe::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?;
     let mut path_sub =
@@ -153,6 +181,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             }
         }
         while let Ok(Some((odom, _))) = odom_sub.take() {
+            diagnostics.count("odom");
             pipeline.on_odom(&odom, ros.now_ns());
         }
         while let Ok(Some((path, _))) = path_sub.take() {
@@ -174,14 +203,57 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             }
         }
         let now_ns = ros.now_ns();
+        if let Some(changed) = live.changed() {
+            match pipeline.set_runtime(&changed.pipeline()) {
+                Ok(()) => ros.log(
+                    LogLevel::Info,
+                    &format!(
+                        "{node_name}: now v ≤ {} m/s, |ω| ≤ {} rad/s, tolerance {} m",
+                        changed.safety.max_v_m_s,
+                        changed.safety.max_omega_rad_s,
+                        changed.tolerance_m
+                    ),
+                ),
+                Err(e) => errors.error(&ros, format!("{node_name}: new settings: {e}"), now_ns),
+            }
+        }
         if now_ns < next_tick_ns {
             continue;
         }
         let started = Instant::now();
         let (cycle, error) = pipeline.tick(now_ns);
         let compute_ms = started.elapsed().as_secs_f64() * 1e3;
-        if let Some(e) = error {
+        diagnostics.count("tick");
+        diagnostics.compute_ms(compute_ms);
+        if let Some(e) = &error {
             errors.error(&ros, e.to_string(), now_ns);
+        }
+        if cycle.status.is_zeroed() && cycle.route != RouteState::Idle {
+            errors.warn_as(
+                &ros,
+                "zeroed",
+                format!("{node_name}: command zeroed: {}", cycle.status),
+                now_ns,
+            );
+        }
+        if diagnostics.due(now_ns) {
+            let (level, message) = if error.is_some() {
+                (Level::Error, "policy step failed".to_owned())
+            } else if cycle.status.is_zeroed() && cycle.route != RouteState::Idle {
+                (Level::Warn, format!("holding still: {}", cycle.status))
+            } else {
+                (Level::Ok, state_json(&cycle.route).to_string())
+            };
+            let values = vec![
+                ("model_dir".to_owned(), dir.display().to_string()),
+                ("control_rate_hz".to_owned(), format!("{rate_hz}")),
+                ("safety".to_owned(), cycle.status.to_string()),
+                (
+                    "odom_age_s".to_owned(),
+                    age_text(pipeline.safety().input_age_ns(SafetyInput::Odom, now_ns)),
+                ),
+            ];
+            diagnostics.publish(now_ns, level, message, values);
         }
         if let Err(e) = cmd_pub.publish(cycle.cmd, now_ns) {
             // A slow reader backs up the reliable writer; drop this command, not the node.

@@ -203,3 +203,100 @@ fn twin_runs_bare_and_publishes_odometry() {
     );
     assert_eq!(r["exit_code"], 0, "exit code; stderr:\n{stderr}");
 }
+
+#[test]
+fn parameter_services_and_diagnostics_answer_rclpy() {
+    let r = bare_peer("under_canopy", 6);
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    // ListParameters: the node's real parameters, with the model's grid.
+    let names: Vec<&str> = r["names"]
+        .as_array()
+        .expect("names")
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    for n in [
+        "model_dir",
+        "grid.resolution_m",
+        "grid.height_bands_m",
+        "safety.max_v_m_s",
+        "safety.required_inputs",
+        "use_sim_time",
+    ] {
+        assert!(names.contains(&n), "ListParameters lacks {n}: {names:?}");
+    }
+    // GetParameters: the values it runs with (the grid from the bundled model).
+    let v = &r["values"];
+    assert_eq!(v["grid.resolution_m"], 0.125, "{v}");
+    assert_eq!(v["grid.cells_x"], 24, "{v}");
+    assert_eq!(v["model_dir"], "under_canopy", "{v}");
+    assert_eq!(v["safety.max_v_m_s"], 1.2, "{v}");
+    assert_eq!(
+        v["grid.height_bands_m"],
+        serde_json::json!([0.1, 0.4, 0.4, 0.8, 0.8, 1.5])
+    );
+    assert_eq!(
+        r["resolution_type"], 3,
+        "DescribeParameters: PARAMETER_DOUBLE"
+    );
+    // SetParameters: a safety limit takes effect while driving; the grid is refused, saying why.
+    assert_eq!(r["set_limit"]["successful"], true, "{}", r["set_limit"]);
+    assert_eq!(r["set_cells"]["successful"], false);
+    assert!(
+        r["set_cells"]["reason"]
+            .as_str()
+            .is_some_and(|t| t.contains("read at start-up")),
+        "{}",
+        r["set_cells"]
+    );
+    assert_eq!(r["after"], serde_json::json!([0.3, 24]));
+    let speeds = |k: &str| -> Vec<f64> {
+        r[k].as_array()
+            .expect("speeds")
+            .iter()
+            .filter_map(Value::as_f64)
+            .collect()
+    };
+    let (before, after) = (speeds("v_before"), speeds("v_after"));
+    assert!(
+        before.iter().any(|v| v.abs() > 0.3 + 1e-9),
+        "the bundled model never drove faster than 0.3 m/s before the change: {before:?}; stderr:\n{stderr}"
+    );
+    assert!(!after.is_empty(), "no commands after the change");
+    assert!(
+        after.iter().all(|v| v.abs() <= 0.3 + 1e-9),
+        "commands above the new limit: {after:?}"
+    );
+    // /diagnostics: the node's status, with input ages and rates.
+    let diags = r["diagnostics"].as_array().expect("diagnostics");
+    let mine: Vec<&Value> = diags
+        .iter()
+        .flat_map(|a| a.as_array().into_iter().flatten())
+        .filter(|s| s["name"] == "under_canopy")
+        .collect();
+    assert!(
+        mine.len() >= 2,
+        "{} statuses on /diagnostics; stderr:\n{stderr}",
+        mine.len()
+    );
+    let last = mine.last().expect("a status");
+    for key in [
+        "cloud_age_s",
+        "imu_age_s",
+        "tick_rate_hz",
+        "cloud_rate_hz",
+        "compute_ms_max",
+        "safety",
+    ] {
+        assert!(last["values"][key].is_string(), "no {key} in {last}");
+    }
+    let tick_hz: f64 = last["values"]["tick_rate_hz"]
+        .as_str()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(0.0);
+    assert!(
+        (8.0..=12.0).contains(&tick_hz),
+        "tick rate {tick_hz} Hz: {last}"
+    );
+    assert_eq!(r["exit_code"], 0, "exit code; stderr:\n{stderr}");
+}

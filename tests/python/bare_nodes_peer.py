@@ -6,6 +6,10 @@ argv: OUT_JSON MODE WORKDIR. MODE `record`: publishes IMU, odometry and cmd_vel 
 the recorder with SIGINT, then reads every bag it wrote in WORKDIR with the mcap +
 mcap-ros2-support reader and with rosbags; writes the per-topic counts each reader decoded.
 MODE `twin`: commands 0.4 m/s forward for 3 s and records the odometry the twin publishes.
+MODE `under_canopy`: the ROS tools users reach for, against the bare node driving on the
+peer's cloud and IMU: rcl_interfaces ListParameters, GetParameters, DescribeParameters and
+SetParameters (a safety limit, and a start-up-only grid size, which must be refused with the
+reason), the commands before and after the new limit, and `/diagnostics`.
 """
 import json
 import os
@@ -20,7 +24,10 @@ from ament_index_python.packages import get_package_prefix
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import Imu, PointCloud2
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from dds_under_canopy_peer import N_POINTS, cloud_bytes, livox_fields  # noqa: E402
 
 
 def stop(proc):
@@ -47,6 +54,94 @@ def read_bags(workdir):
                 r.deserialize(raw, conn.msgtype)
                 counts_rosbags[conn.topic] = counts_rosbags.get(conn.topic, 0) + 1
     return {'files': files, 'mcap': counts_mcap, 'rosbags': counts_rosbags}
+
+
+def call(node, srv_type, name, request, timeout=10.0):
+    client = node.create_client(srv_type, name)
+    if not client.wait_for_service(timeout_sec=30.0):
+        raise RuntimeError(f'no service {name}')
+    future = client.call_async(request)
+    deadline = time.time() + timeout
+    while not future.done() and time.time() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    if not future.done():
+        raise RuntimeError(f'{name}: no answer')
+    return future.result()
+
+
+def value_of(v):
+    from rcl_interfaces.msg import ParameterType as T
+    return {T.PARAMETER_BOOL: v.bool_value, T.PARAMETER_INTEGER: v.integer_value,
+            T.PARAMETER_DOUBLE: v.double_value, T.PARAMETER_STRING: v.string_value,
+            T.PARAMETER_DOUBLE_ARRAY: list(v.double_array_value),
+            T.PARAMETER_STRING_ARRAY: list(v.string_array_value)}.get(v.type)
+
+
+def params_and_diagnostics(node, proc, rel):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
+    base = '/under_canopy'
+    out = {}
+    diags, cmds = [], []
+    node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diags.append(
+        [{'name': s.name, 'level': int.from_bytes(s.level, 'little') if isinstance(s.level, bytes) else s.level,
+          'message': s.message, 'values': {kv.key: kv.value for kv in s.values}} for s in m.status]), rel)
+    node.create_subscription(Twist, '/cmd_vel', lambda m: cmds.append([time.time(), m.linear.x]), rel)
+    cloud_pub = node.create_publisher(PointCloud2, '/livox/lidar', qos_profile_sensor_data)
+    imu_pub = node.create_publisher(Imu, '/bno055/imu', qos_profile_sensor_data)
+    blob = cloud_bytes(0)
+
+    def drive(seconds):
+        start = next_cloud = next_imu = time.time()
+        while time.time() - start < seconds:
+            now = time.time()
+            ns = int(now * 1e9)
+            if now >= next_cloud:
+                c = PointCloud2(height=1, width=N_POINTS, is_bigendian=False, point_step=26,
+                                row_step=26 * N_POINTS, is_dense=True, fields=livox_fields())
+                c.header.frame_id = 'livox_frame'
+                c.header.stamp.sec, c.header.stamp.nanosec = ns // 10**9, ns % 10**9
+                c.data = blob
+                cloud_pub.publish(c)
+                next_cloud += 0.1
+            if now >= next_imu:
+                m = Imu()
+                m.header.stamp.sec, m.header.stamp.nanosec = ns // 10**9, ns % 10**9
+                m.orientation.w = 1.0
+                imu_pub.publish(m)
+                next_imu += 0.01
+            rclpy.spin_once(node, timeout_sec=0.002)
+
+    listed = call(node, ListParameters, f'{base}/list_parameters', ListParameters.Request())
+    out['names'] = sorted(listed.result.names)
+    names = ['grid.resolution_m', 'grid.cells_x', 'model_dir', 'safety.max_v_m_s', 'grid.height_bands_m']
+    got = call(node, GetParameters, f'{base}/get_parameters', GetParameters.Request(names=names))
+    out['values'] = {n: value_of(v) for n, v in zip(names, got.values)}
+    desc = call(node, DescribeParameters, f'{base}/describe_parameters',
+                DescribeParameters.Request(names=['grid.resolution_m']))
+    out['resolution_type'] = desc.descriptors[0].type if desc.descriptors else None
+    drive(2.0)
+    t_set = time.time()
+
+    def set_one(name, pv):
+        r = call(node, SetParameters, f'{base}/set_parameters',
+                 SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
+        return {'successful': r.results[0].successful, 'reason': r.results[0].reason}
+
+    out['set_limit'] = set_one('safety.max_v_m_s', ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                                  double_value=0.3))
+    out['set_cells'] = set_one('grid.cells_x', ParameterValue(type=ParameterType.PARAMETER_INTEGER,
+                                                              integer_value=32))
+    drive(2.0)
+    got = call(node, GetParameters, f'{base}/get_parameters',
+               GetParameters.Request(names=['safety.max_v_m_s', 'grid.cells_x']))
+    out['after'] = [value_of(v) for v in got.values]
+    # Commands before the new limit, and those from 0.5 s after it (the rate limiter ramps).
+    out['v_before'] = [v for t, v in cmds if t < t_set]
+    out['v_after'] = [v for t, v in cmds if t > t_set + 0.5]
+    out['diagnostics'] = diags
+    return out
 
 
 def main():
@@ -92,6 +187,9 @@ def main():
         result['exit_code'] = stop(proc)
         result['sent'] = sent
         result.update(read_bags(workdir))
+    elif mode == 'under_canopy':
+        result.update(params_and_diagnostics(node, proc, rel))
+        result['exit_code'] = stop(proc)
     else:
         odoms = []
         node.create_subscription(

@@ -92,6 +92,17 @@ impl SafetyFilter {
         &self.settings
     }
 
+    /// Runs with `settings` from now on (an operator changing a limit while driving), keeping
+    /// the last command and the inputs' times, so the rate limits ramp from where the robot
+    /// is. Refused, and the old settings kept, when they do not validate.
+    pub fn set_settings(&mut self, settings: SafetySettings) -> Result<(), SettingsError> {
+        let next = Self::new(settings)?;
+        self.settings = next.settings;
+        self.timeouts_ns = next.timeouts_ns;
+        self.required = next.required;
+        Ok(())
+    }
+
     /// Records that `input` arrived with stamp `stamp_ns` (its header stamp: the age that
     /// matters is the data's, not the delivery's). Keeps the newest stamp seen, so a late
     /// out-of-order message cannot make the input look older than it is.

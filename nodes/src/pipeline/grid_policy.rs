@@ -274,6 +274,15 @@ impl GridPolicyPipeline {
         &self.safety
     }
 
+    /// Changes the safety limits while running (the row change keeps requiring odometry).
+    pub fn set_safety(
+        &mut self,
+        settings: &GridPolicySettings,
+        task: Task,
+    ) -> Result<(), SettingsError> {
+        self.safety.set_settings(settings.safety_for(task))
+    }
+
     /// A cloud arrived at `recv_ns`: build the grid and the observation.
     pub fn on_cloud(&mut self, cloud: &PointCloud2, recv_ns: u64) -> Result<(), PipelineError> {
         let stamp_ns = phantom_core::time::ns_from_time(&cloud.header.stamp).unwrap_or(recv_ns);

@@ -145,6 +145,27 @@ impl WaypointPolicyPipeline {
         self.policy.control_rate_hz()
     }
 
+    /// Changes the safety limits and the waypoint tolerance while running.
+    pub fn set_runtime(&mut self, settings: &WaypointPolicySettings) -> Result<(), SettingsError> {
+        if !(settings.tolerance_m.is_finite() && settings.tolerance_m > 0.0) {
+            return Err(SettingsError::new(
+                "tolerance_m",
+                format!(
+                    "must be a positive distance, found {}",
+                    settings.tolerance_m
+                ),
+            ));
+        }
+        self.safety.set_settings(settings.safety.clone())?;
+        self.settings.tolerance_m = settings.tolerance_m;
+        Ok(())
+    }
+
+    /// The safety filter (input ages for diagnostics).
+    pub fn safety(&self) -> &SafetyFilter {
+        &self.safety
+    }
+
     /// The route being followed.
     pub fn route(&self) -> &Route {
         &self.route
