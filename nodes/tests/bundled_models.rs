@@ -88,3 +88,69 @@ fn every_bundled_model_loads_in_the_node_of_its_task_with_the_params_its_card_gi
         assert!(detail.contains(&format!("models/{dir}:")), "{detail}");
     }
 }
+
+#[test]
+fn model_dir_alone_switches_between_the_bundled_models_of_a_task() {
+    for (i, (mode, dir, variant, _)) in BUNDLED.into_iter().enumerate() {
+        let model_dir = format!("model_dir:={dir}");
+        let table = doctor_with(mode, &["--ros-args", "-p", &model_dir], 91 + i as u32);
+        assert_eq!(
+            status_of(&table, &format!("params {mode}")).0,
+            "OK",
+            "{table}"
+        );
+        let (st, detail) = status_of(&table, "models");
+        assert_eq!(st, "OK", "{dir} in {mode} with -p model_dir only:\n{table}");
+        let want = if variant == "lpc" { "Lpc" } else { "VqLpc" };
+        assert!(
+            detail.contains(&format!("models/{dir}:")) && detail.contains(want),
+            "{detail}"
+        );
+    }
+}
+
+#[test]
+fn a_parameter_that_contradicts_the_model_stops_the_node_naming_both_values() {
+    // The node itself, as `ros2 run` starts it: it refuses before it opens DDS.
+    let domain = 20 + (std::process::id() + 113) % 200;
+    for (exe, args, both) in [
+        (
+            env!("CARGO_BIN_EXE_under_canopy"),
+            vec!["--ros-args", "-p", "grid.resolution_m:=0.05"],
+            ["is 0.05", "trained with 0.125"],
+        ),
+        (
+            env!("CARGO_BIN_EXE_row_change"),
+            vec!["--ros-args", "-p", "variant:=lpc"],
+            ["is lpc", "trained with vq-lpc"],
+        ),
+        (
+            env!("CARGO_BIN_EXE_waypoint"),
+            vec![
+                "--ros-args",
+                "-p",
+                "model_dir:=waypoint_vq",
+                "-p",
+                "variant:=lpc",
+            ],
+            ["is lpc", "trained with vq-lpc"],
+        ),
+    ] {
+        let out = Command::new(exe)
+            .args(&args)
+            .env("ROS_DOMAIN_ID", domain.to_string())
+            .env_remove("AMENT_PREFIX_PATH")
+            .output()
+            .expect("run the node");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{exe} {args:?} started:\n{stderr}");
+        for text in both {
+            assert!(stderr.contains(text), "{exe} {args:?}: {stderr}");
+        }
+        assert_eq!(
+            stderr.matches("trained with").count(),
+            1,
+            "the cause is said once: {stderr}"
+        );
+    }
+}
