@@ -56,6 +56,20 @@ pub struct DemoArgs {
     /// Seed of the field.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The LiDAR emulation: `planes` (the training's three horizontal planes of 180 beams,
+    /// returns only) or `mid360` (a Livox Mid-360's field of view in 20,000 rays a scan, each
+    /// ray a point, a miss at the origin as the Livox driver publishes it).
+    #[arg(long, value_enum, default_value_t = DemoLidar::Planes)]
+    pub lidar: DemoLidar,
+}
+
+/// The demo's LiDAR emulation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DemoLidar {
+    /// `LidarSettings::default()`: the three planes Stage II trains on; returns only.
+    Planes,
+    /// `LidarSettings::mid360()`: full 20,000-point clouds.
+    Mid360,
 }
 
 /// The demo's task.
@@ -124,7 +138,11 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let mut twin = Twin::new(&twin_params).map_err(|e| anyhow!("twin: {e}"))?;
     let mut rng = Pcg64Mcg::seed_from_u64(a.seed);
     let field = Field::generate(&field_settings, &mut rng).map_err(|e| anyhow!("field: {e}"))?;
-    let lidar = LidarEmulator::new(LidarSettings::default()).map_err(|e| anyhow!("lidar: {e}"))?;
+    let lidar = LidarEmulator::new(match a.lidar {
+        DemoLidar::Planes => LidarSettings::default(),
+        DemoLidar::Mid360 => LidarSettings::mid360(),
+    })
+    .map_err(|e| anyhow!("lidar: {e}"))?;
     let footprint = Footprint::default();
 
     std::fs::create_dir_all(&a.out_dir)
@@ -208,14 +226,23 @@ pub fn run(a: DemoArgs) -> Result<()> {
             w.write("/dlio/odom_node/odom", &odom, t_ns, t_ns)?;
             pipeline.on_odom(&odom, t_ns);
             if k % period == 0 {
-                lidar.scan(field.index(), &pose, &mut rng, &mut ranges, &mut points);
+                match a.lidar {
+                    DemoLidar::Planes => {
+                        lidar.scan(field.index(), &pose, &mut rng, &mut ranges, &mut points)
+                    }
+                    DemoLidar::Mid360 => {
+                        lidar.scan_ranges(field.index(), &pose, &mut rng, &mut ranges);
+                        lidar.points_with_misses(&ranges, &mut points);
+                    }
+                }
                 let cloud_points: Vec<LivoxPoint> = points
                     .iter()
                     .map(|p| LivoxPoint {
                         x: p[0],
                         y: p[1],
                         z: p[2],
-                        intensity: 100.0,
+                        // Nothing reflected where there was no return.
+                        intensity: if *p == [0.0; 3] { 0.0 } else { 100.0 },
                         tag: 0,
                         line: 0,
                         timestamp: t_ns as f64,

@@ -87,6 +87,36 @@ impl Default for LidarSettings {
 }
 
 impl LidarSettings {
+    /// Livox Mid-360 rays per 10 Hz scan: its 200,000 points/s.
+    pub const MID360_RAYS: u32 = 20_000;
+
+    /// A Livox Mid-360 as far as this emulation can draw one: 360° by −7° to +52° of
+    /// elevation (the Mid-360's field of view) from 0.45 m above the ground, 40 m range (its
+    /// range at 10% reflectivity), 16 channels (the most here) evenly over the elevations
+    /// with 1,250 beams each: [`MID360_RAYS`](Self::MID360_RAYS) rays per scan. The scan
+    /// pattern is not the Mid-360's non-repetitive one. With
+    /// [`points_with_misses`](LidarEmulator::points_with_misses) every ray is a point, as the
+    /// Livox driver publishes every point of every packet (a ray without a return at the
+    /// origin).
+    pub fn mid360() -> Self {
+        const CHANNELS: u32 = 16;
+        let (lo, hi) = ((-7.0f64).to_radians(), 52.0f64.to_radians());
+        Self {
+            fov_rad: std::f64::consts::TAU,
+            beams_per_channel: Self::MID360_RAYS / CHANNELS,
+            channels: (0..CHANNELS)
+                .map(|i| LidarChannel {
+                    height_m: 0.45,
+                    elevation_rad: lo + (hi - lo) * f64::from(i) / f64::from(CHANNELS - 1),
+                })
+                .collect(),
+            lidar_height_m: 0.45,
+            max_range_m: 40.0,
+            range_noise_std_m: 0.01,
+            dropout_probability: 0.0,
+        }
+    }
+
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), SettingsError> {
         if !(self.fov_rad.is_finite()
@@ -275,6 +305,33 @@ impl LidarEmulator {
             }
         }
         points.truncate(n);
+    }
+
+    /// Like [`points_from_ranges`](Self::points_from_ranges), but every ray is a point (cleared
+    /// first): a ray without a return is `[0, 0, 0]`, as a Livox lidar reports it, so a scan
+    /// has `channels × beams_per_channel` points. The grid drops them (`BuildStats::zero`).
+    pub fn points_with_misses(&self, ranges: &[f32], points: &mut Vec<[f32; 3]>) {
+        let nb = self.beam_dirs.len();
+        points.clear();
+        for (c, ch) in self.settings.channels.iter().enumerate() {
+            let z0 = ch.height_m - self.settings.lidar_height_m;
+            let tan = self.tan_el[c];
+            let Some(rs) = ranges.get(c * nb..(c + 1) * nb) else {
+                break;
+            };
+            points.extend(self.beam_dirs.iter().zip(rs).map(|(&(bc, bs), &r)| {
+                if r.is_finite() {
+                    let r64 = f64::from(r);
+                    [
+                        (r64 * bc) as f32,
+                        (r64 * bs) as f32,
+                        (z0 + r64 * tan) as f32,
+                    ]
+                } else {
+                    [0.0; 3]
+                }
+            }));
+        }
     }
 
     /// One scan as lidar-frame points (cleared first); `ranges` is scratch space.

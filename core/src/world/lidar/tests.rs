@@ -513,3 +513,45 @@ fn zbuffer_edge_cases_match_brute_force() {
         }
     }
 }
+
+#[test]
+fn mid360_scans_have_a_point_per_ray_with_the_misses_at_the_origin() {
+    let s = LidarSettings::mid360();
+    assert_eq!(s.validate(), Ok(()));
+    assert_eq!(
+        s.channels.len() as u32 * s.beams_per_channel,
+        LidarSettings::MID360_RAYS
+    );
+    let el: Vec<f64> = s
+        .channels
+        .iter()
+        .map(|c| c.elevation_rad.to_degrees())
+        .collect();
+    assert!((el[0] + 7.0).abs() < 1e-9 && (el[el.len() - 1] - 52.0).abs() < 1e-9);
+    let field =
+        Field::generate(&FieldSettings::default(), &mut Pcg64Mcg::seed_from_u64(0)).expect("valid");
+    let lidar = LidarEmulator::new(s).expect("valid");
+    let pose = field.corridor_entry(0, -1.0);
+    let (mut rs, mut returns, mut all) = (Vec::new(), Vec::new(), Vec::new());
+    lidar.scan_ranges(
+        field.index(),
+        &pose,
+        &mut Pcg64Mcg::seed_from_u64(1),
+        &mut rs,
+    );
+    lidar.points_from_ranges(&rs, &mut returns);
+    lidar.points_with_misses(&rs, &mut all);
+    assert_eq!(all.len(), LidarSettings::MID360_RAYS as usize);
+    let hits: Vec<[f32; 3]> = all.iter().copied().filter(|p| *p != [0.0; 3]).collect();
+    assert_eq!(hits, returns, "the returns, in the same order");
+    assert!(returns.len() > 2_500, "{} returns", returns.len());
+    // The grid drops the misses as the Livox driver's "no return": the same grid either way.
+    let mut builder = GridBuilder::new(GridSettings::default()).expect("valid");
+    let a = builder
+        .build_from_points(returns.iter().copied(), &Levelling::NONE, 0)
+        .counts()
+        .to_vec();
+    let b = builder.build_from_points(all.iter().copied(), &Levelling::NONE, 0);
+    assert_eq!(a, b.counts());
+    assert_eq!(b.stats().zero, (all.len() - returns.len()) as u64);
+}
