@@ -74,24 +74,7 @@ fn row_change_runs_bare_with_its_bundled_model() {
 /// package's params file defines), each follow the peer's Path (2, 0) → (2, 2) → (0, 2) around
 /// a unicycle robot in rclpy and pass within 0.35 m of `target`.
 fn follows_a_path_bare(node: &str, extra: &str, offset: u32, target: (f64, f64)) -> Value {
-    let dir_guard = TestDir::new(&format!("bare-{node}"));
-    let dir = dir_guard.path().to_path_buf();
-    let prefix = dir.join("install");
-    install(&prefix);
-    let out = dir.join("peer.json");
-    let status = Command::new(python())
-        .arg(repo().join("tests/python/waypoint_peer.py"))
-        .arg(&out)
-        .arg(prefix.join("lib/phantom").join(node))
-        .arg("")
-        .env("PHANTOM_NODE_ARGS", extra)
-        .env("ROS_DOMAIN_ID", domain(offset).to_string())
-        .env("AMENT_PREFIX_PATH", &prefix)
-        .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-        .status()
-        .expect("peer");
-    assert!(status.success(), "the peer failed");
-    let r: Value = serde_json::from_slice(&std::fs::read(&out).expect("out")).expect("json");
+    let r = waypoint_peer(node, extra, offset, &[]);
     let stderr = r["stderr"].as_str().unwrap_or_default().to_owned();
     let traj = r["traj"].as_array().expect("traj");
     assert!(
@@ -110,6 +93,73 @@ fn follows_a_path_bare(node: &str, extra: &str, offset: u32, target: (f64, f64))
     );
     assert_eq!(r["exit_code"], 0, "exit code; stderr:\n{stderr}");
     r
+}
+
+/// Runs the unicycle peer of `tests/python/waypoint_peer.py` around `node`, started from an
+/// installed prefix with `extra` ROS arguments.
+fn waypoint_peer(node: &str, extra: &str, offset: u32, env: &[(&str, &str)]) -> Value {
+    let dir_guard = TestDir::new(&format!("bare-{node}-{offset}"));
+    let dir = dir_guard.path().to_path_buf();
+    let prefix = dir.join("install");
+    install(&prefix);
+    let out = dir.join("peer.json");
+    let status = Command::new(python())
+        .arg(repo().join("tests/python/waypoint_peer.py"))
+        .arg(&out)
+        .arg(prefix.join("lib/phantom").join(node))
+        .arg("")
+        .envs(env.iter().copied())
+        .env("PHANTOM_NODE_ARGS", extra)
+        .env("ROS_DOMAIN_ID", domain(offset).to_string())
+        .env("AMENT_PREFIX_PATH", &prefix)
+        .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        .status()
+        .expect("peer");
+    assert!(status.success(), "the peer failed");
+    serde_json::from_slice(&std::fs::read(&out).expect("out")).expect("json")
+}
+
+#[test]
+fn an_nmpc_whose_solves_fail_says_so_in_its_log_and_status() {
+    // A lag far shorter than the prediction step (what `phantom sysid` returned on a MuJoCo
+    // skid-steer: τ_ω = 0.0115 s) makes every solve of the shipped NMPC fail today; whatever it
+    // does, a failed solve must be logged with its reason and counted on /phantom/status.
+    let dir_guard = TestDir::new("bare-nmpc-twin");
+    let twin = dir_guard.path().join("twin.yaml");
+    std::fs::write(
+        &twin,
+        "twin:\n  ros__parameters:\n    first_order_lag:\n      tau_v_s: 0.023\n      tau_omega_s: 0.0115\n    omega_gain:\n      gain: 0.447\n",
+    )
+    .expect("twin file");
+    let extra = format!(
+        "-p model_from_twin:=true -p twin_params:={}",
+        twin.display()
+    );
+    let r = waypoint_peer("nmpc_expert", &extra, 7, &[("PHANTOM_PEER_SECONDS", "8")]);
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    let statuses = r["statuses"].as_array().expect("statuses");
+    let failures = statuses
+        .iter()
+        .filter_map(|s| s["solve_failures"].as_u64())
+        .max()
+        .unwrap_or(0);
+    let solved = statuses
+        .iter()
+        .filter(|s| {
+            s["solver"]
+                .as_str()
+                .is_some_and(|t| t.starts_with("solved"))
+        })
+        .count();
+    if failures > 0 {
+        assert!(
+            stderr.contains("braking: QP") || stderr.contains("braking: non-finite"),
+            "{failures} failed solves and no reason in the log:\n{stderr}"
+        );
+    } else {
+        assert!(solved > 0, "neither solved nor failed: {statuses:?}");
+    }
+    eprintln!("nmpc with tau_omega 0.0115 s: {solved} solved, {failures} failed");
 }
 
 #[test]

@@ -4,7 +4,8 @@
 nav_msgs/Path on /phantom/waypoints, then a single PoseStamped on /goal_pose.
 
 argv: OUT_JSON EXE PARAMS (an empty PARAMS starts the node bare, as `ros2 run` does; the
-environment's PHANTOM_NODE_ARGS, space-separated, are added after `--ros-args`). Records the
+environment's PHANTOM_NODE_ARGS, space-separated, are added after `--ros-args`;
+PHANTOM_PEER_SECONDS caps the run, default 40 s). Records the
 trajectory, the commands and /phantom/status.
 """
 import json
@@ -54,7 +55,8 @@ def main():
     t_start = time.time()
     t_next = t_start
     phase_done = {}
-    while time.time() - t_start < 40:
+    run_s = float(os.environ.get('PHANTOM_PEER_SECONDS', '40'))
+    while time.time() - t_start < run_s:
         now = time.time()
         if now < t_next:
             rclpy.spin_once(node, timeout_sec=t_next - now)
