@@ -1,10 +1,15 @@
 //! The replay loop: bag in, pipeline ticks on bag time, bag out.
 //!
-//! Every message is streamed in log-time order: each is copied raw to the output, sensor
-//! messages go into the pipeline with `recv_ns` = their log time (the recorder's receive time,
-//! the closest thing to the live node's), and every tick time before the message's log time is
-//! run first. The live tick times come from the recorded status and command topics (see
-//! [`super::schedule`]), which the replay must know a little before it reaches them:
+//! Every message is streamed in log-time order and copied raw to the output. Sensor messages
+//! wait in a queue per input; each tick is fed the messages it rests on, then run. The live
+//! tick times come from the recorded status and command topics (see [`super::schedule`]).
+//! A recorded status says what the live tick had (its latest cloud, IMU and odometry, by
+//! header stamp, and the IMU that levelled the grid): that tick gets exactly those, each cloud
+//! after the IMU sample that levelled it live, and the safety filter is given the node's
+//! receive times, so bursty or jittery inputs replay bit for bit. Without that record (a
+//! command schedule, a fixed rate, an older recording) a tick gets every input logged at or
+//! before its time, received at its log time (the recorder's receive time, the closest thing
+//! to the node's). The replay must know each recorded tick a little before its time:
 //!
 //! - A finished bag (with a summary) is read once. Its statistics say which of those topics
 //!   hold messages, so the schedule's source is known at the start, and the stream is read
