@@ -27,6 +27,9 @@ while [ $# -gt 1 ]; do
 done
 prefix=${1:?usage: deploy/install.sh [--from-target DIR | --target TRIPLE] PREFIX}
 executables=(phantom under_canopy row_change waypoint record nmpc_expert twin)
+# The workstation's training binary (`phantom train …`, `phantom eval …` run it): built and
+# installed on x86-64, never for the robot, whose package does not train.
+training=(phantom-train)
 target_dir=${CARGO_TARGET_DIR:-$repo/target}
 
 if [ -n "$target" ]; then
@@ -46,7 +49,7 @@ if [ -n "$target" ]; then
     from="$target_dir/$target/release"
   fi
 elif [ -z "$from" ]; then
-  (cd "$repo" && cargo build --release --locked -p phantom --bins)
+  (cd "$repo" && cargo build --release --locked -p phantom --bins -p phantom_train --bin phantom-train)
   from="$target_dir/release"
 fi
 
@@ -61,6 +64,16 @@ for exe in "${executables[@]}"; do
     continue
   fi
   install -m 0755 "$from/$exe" "$prefix/lib/phantom/$exe"
+done
+# Training: installed when it was built (always by this script's own host build; with
+# --from-target only if that folder has it).
+for exe in "${training[@]}"; do
+  rm -f "$prefix/lib/phantom/$exe"
+  if [ -z "$target" ] && [ -x "$from/$exe" ]; then
+    if [ -z "$linkable" ] || ! ln "$from/$exe" "$prefix/lib/phantom/$exe" 2>/dev/null; then
+      install -m 0755 "$from/$exe" "$prefix/lib/phantom/$exe"
+    fi
+  fi
 done
 ln -sf ../lib/phantom/phantom "$prefix/bin/phantom"
 # The ament index marker: an empty file named after the package.

@@ -5,6 +5,7 @@
 //! since the epoch of whatever clock the caller uses (ROS time live, the bag's time in replay,
 //! the step counter in the simulator), as `u64` named `*_ns`; durations in settings are seconds,
 //! named `*_s`.
+pub mod error_text;
 pub mod expert;
 pub mod grid;
 pub mod route;

@@ -19,16 +19,17 @@ use phantom::ros_args::RosArgs;
 use phantom::{install_layout, params};
 use phantom_bag::{BagWriter, QosProfile, WriterSettings};
 use phantom_core::twin::{Twin, TwinInput, TwinParams, TwinState};
+use phantom_core::world::row_change_path::{
+    row_change_path, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M, ROW_CHANGE_START_M,
+};
 use phantom_core::world::{Field, FieldSettings, Footprint, LidarEmulator, LidarSettings, Pose2};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist};
-use phantom_train::tasks::{
-    row_change_path, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M, ROW_CHANGE_START_M,
-};
+use phantom_policy::Task;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
-use crate::replay_cmd::{ReplayArgs, ReplayNode};
+use crate::replay_cmd::{grid_policy_node, ReplayArgs};
 
 /// Arguments of `phantom demo`.
 #[derive(Debug, Args)]
@@ -38,8 +39,8 @@ pub struct DemoArgs {
     pub out_dir: PathBuf,
     /// What to drive: `under-canopy` (down each row) or `row-change` (from each row's end
     /// into the next row on the left).
-    #[arg(long, value_enum, default_value_t = DemoTask::UnderCanopy)]
-    pub task: DemoTask,
+    #[arg(long, value_enum, default_value_t = Task::UnderCanopy)]
+    pub task: Task,
     /// Model folder (default: the bundled one of the task's node).
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -72,26 +73,6 @@ pub enum DemoLidar {
     Mid360,
 }
 
-/// The demo's task.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum DemoTask {
-    /// Row following with the `under_canopy` node's pipeline.
-    #[value(alias = "under_canopy")]
-    UnderCanopy,
-    /// Row changes with the `row_change` node's pipeline.
-    #[value(alias = "row_change")]
-    RowChange,
-}
-
-impl DemoTask {
-    fn node(self) -> ReplayNode {
-        match self {
-            Self::UnderCanopy => ReplayNode::UnderCanopy,
-            Self::RowChange => ReplayNode::RowChange,
-        }
-    }
-}
-
 const STEP_S: f64 = 0.02;
 const T0_NS: u64 = 1_700_000_000_000_000_000;
 
@@ -104,7 +85,9 @@ fn header(t_ns: u64, frame: &str) -> Header {
 
 /// Runs `phantom demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
-    let node = a.task.node();
+    let task = a.task;
+    // The grid tasks' nodes; the waypoint task is refused here.
+    let node = grid_policy_node(task)?;
     // The package's params for the node are layered in by `configure`, as for the node.
     let params_files = match &a.params {
         Some(name) => vec![install_layout::resolve(name, "params")
@@ -116,11 +99,11 @@ pub fn run(a: DemoArgs) -> Result<()> {
         ..RosArgs::default()
     };
     let model = a.model.as_ref().map(|m| m.display().to_string());
-    let configured = configure(node.task(), node.name(), &ros_args, model.as_deref())?;
+    let configured = configure(task, node, &ros_args, model.as_deref())?;
     let mut p = configured.params;
     p.model_dir = configured.model_dir.display().to_string();
     let field_settings = FieldSettings::default();
-    if a.task == DemoTask::RowChange {
+    if a.task == Task::RowChange {
         // The operator measures the spacing and sets it; here it is the field's.
         p.row_change.row_spacing_m = field_settings.row_spacing_m;
         p.row_change.row_end_ahead_m = ROW_CHANGE_START_M;
@@ -156,8 +139,8 @@ pub fn run(a: DemoArgs) -> Result<()> {
     w.add_topic::<StringMsg>("/phantom/status", &[QosProfile::reliable()])?;
 
     // One pipeline for the whole bag, as the node and its replay run it.
-    let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(node.task())?)?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, node.task(), policy)?;
+    let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(task)?)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
     let period = ((1.0 / f64::from(pipeline.control_rate_hz())) / STEP_S)
         .round()
         .max(1.0) as u64;
@@ -165,10 +148,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let mut t_ns = T0_NS;
     let mut outcomes = Vec::new();
     let rows = match a.task {
-        DemoTask::UnderCanopy => a.rows.unwrap_or(3).min(field.corridors()),
+        Task::UnderCanopy | Task::Waypoint => a.rows.unwrap_or(3).min(field.corridors()),
         // The route is fixed by the first odometry pose of the node's run, and the replay
         // runs the whole bag through one pipeline: one maneuver per bag, as on the robot.
-        DemoTask::RowChange => match a.rows {
+        Task::RowChange => match a.rows {
             None | Some(1) => 1,
             Some(n) => {
                 return Err(anyhow!(
@@ -181,13 +164,13 @@ pub fn run(a: DemoArgs) -> Result<()> {
     };
     for row in 0..rows {
         let (start, goal) = match a.task {
-            DemoTask::UnderCanopy => (
+            Task::UnderCanopy | Task::Waypoint => (
                 field.corridor_entry(row, 0.5),
                 field.end_of_row_goal(row, 0.3, 0.4),
             ),
             // The training task's maneuver: from the nominal path's start, 1 m before the row
             // end, to the goal inside the next row.
-            DemoTask::RowChange => (
+            Task::RowChange => (
                 row_change_path(&field, row).at(0.0),
                 field
                     .next_row_goal(
@@ -299,8 +282,8 @@ pub fn run(a: DemoArgs) -> Result<()> {
     w.finish()?;
     let goals = outcomes.iter().filter(|o| **o == "goal").count();
     let what = match a.task {
-        DemoTask::UnderCanopy => "reached the end of the row",
-        DemoTask::RowChange => "reached the next row",
+        Task::UnderCanopy | Task::Waypoint => "reached the end of the row",
+        Task::RowChange => "reached the next row",
     };
     println!(
         "drove {} rows in the twin: {goals} {what}; recorded {}",
@@ -315,7 +298,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         a.model.clone(),
         a.out_dir.join("replay.mcap"),
         report.clone(),
-        node,
+        task,
     ))?;
     println!(
         "look at: {} (open it in a browser), {} and {} (open them in Foxglove)",

@@ -1,25 +1,6 @@
-//! How the binaries print an error: its cause chain, each cause once.
-//!
-//! Many errors (ours and our dependencies') put their cause's text in their own message *and*
-//! return the cause from `source()`, so printing the chain verbatim says the same thing twice
-//! ("…: No such file or directory (os error 2): No such file or directory (os error 2)"). The
-//! chain is printed outermost first; a cause whose text the message so far already contains
-//! adds nothing and is left out.
-
-/// The error and its causes, joined by ": ", without repeats.
-pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = e.to_string();
-    let mut cause = e.source();
-    while let Some(c) = cause {
-        let part = c.to_string();
-        if !part.is_empty() && !text.contains(&part) {
-            text.push_str(": ");
-            text.push_str(&part);
-        }
-        cause = c.source();
-    }
-    text
-}
+//! How the binaries print an error: its cause chain, each cause once
+//! ([`phantom_core::error_text`]).
+pub use phantom_core::error_text::error_chain;
 
 /// [`error_chain`] of an `anyhow::Error` (its context layers and the error inside).
 pub fn anyhow_chain(e: &anyhow::Error) -> String {
@@ -31,22 +12,13 @@ mod tests {
     use super::*;
     use anyhow::Context as _;
 
-    #[derive(Debug, thiserror::Error)]
-    #[error("{path}: {source}")]
-    struct Repeats {
-        path: String,
-        source: std::io::Error,
-    }
-
     #[test]
-    fn a_cause_already_in_the_message_is_said_once() {
+    fn context_layers_that_repeat_their_cause_say_it_once() {
         let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file (os error 2)");
-        let e = Err::<(), _>(Repeats {
-            path: "missing.mcap".into(),
-            source: io,
-        })
-        .context("opening the bag")
-        .expect_err("error");
+        let e = Err::<(), _>(io)
+            .context("missing.mcap: No such file (os error 2)")
+            .context("opening the bag")
+            .expect_err("error");
         assert_eq!(
             anyhow_chain(&e),
             "opening the bag: missing.mcap: No such file (os error 2)"

@@ -37,13 +37,30 @@ enum Command {
     /// The main job on embedded defaults: drives the bundled under-canopy model in the twin down
     /// a few rows, records the run, replays it and writes the report.
     Demo(demo_cmd::DemoArgs),
-    /// Trains the method: Stage I controllers from demonstrations, Stage II PPO on a task.
-    #[command(subcommand)]
-    Train(train_cmd::TrainCommand),
-    /// Success and OOD-action rate of a model folder on held-out episodes in the twin.
-    Eval(phantom_train::eval::EvalArgs),
+    /// Trains the method (`stage1`, `stage2`): runs `phantom-train`, the workstation's
+    /// training binary (`phantom train --help` prints its help).
+    #[command(disable_help_flag = true)]
+    Train {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
+    /// Success and OOD-action rate of a model folder on held-out episodes in the twin: runs
+    /// `phantom-train eval` (`phantom eval --help` prints its options).
+    #[command(disable_help_flag = true)]
+    Eval {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
     /// Fits the twin to bags of cmd_vel + odometry, finds missing effects, reports before/after.
     Sysid(sysid_cmd::SysidArgs),
+}
+
+/// `phantom-train`'s exit status, or the error of not running it.
+fn passed_through(result: anyhow::Result<ExitCode>) -> ExitCode {
+    result.unwrap_or_else(|e| {
+        eprintln!("phantom: error: {}", phantom::error_text::anyhow_chain(&e));
+        ExitCode::FAILURE
+    })
 }
 
 fn main() -> ExitCode {
@@ -56,8 +73,8 @@ fn main() -> ExitCode {
         Command::Doctor(args) => doctor_cmd::run(args),
         Command::Sim(args) => phantom::sim_cmd::run(args),
         Command::Demo(args) => demo_cmd::run(args),
-        Command::Train(cmd) => train_cmd::run(cmd),
-        Command::Eval(args) => train_cmd::eval(args),
+        Command::Train { args } => return passed_through(train_cmd::run(None, &args)),
+        Command::Eval { args } => return passed_through(train_cmd::run(Some("eval"), &args)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

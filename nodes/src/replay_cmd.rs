@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{anyhow, Context, Result};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use phantom::grid_policy_node::configure;
 use phantom::node_common::load_policy;
 use phantom::pipeline::grid_policy::GridPolicyPipeline;
@@ -14,30 +14,14 @@ use phantom::ros_args::RosArgs;
 use phantom_bag::{ChunkCompression, WriterSettings};
 use phantom_policy::Task;
 
-/// Nodes whose pipeline can be replayed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-#[value(rename_all = "snake_case")]
-pub enum ReplayNode {
-    /// Under-canopy row following (grid → encoder → decoder → safety).
-    #[value(alias = "under-canopy")]
-    UnderCanopy,
-    /// Row change (same pipeline, its own model).
-    #[value(alias = "row-change")]
-    RowChange,
-}
-
-impl ReplayNode {
-    pub(crate) fn name(self) -> &'static str {
-        match self {
-            Self::UnderCanopy => "under_canopy",
-            Self::RowChange => "row_change",
-        }
-    }
-    pub(crate) fn task(self) -> Task {
-        match self {
-            Self::UnderCanopy => Task::UnderCanopy,
-            Self::RowChange => Task::RowChange,
-        }
+/// The grid-policy node of `task` (`under_canopy`, `row_change`): the nodes whose pipeline
+/// replays. The waypoint node's replay is not built; asking for it says so.
+pub(crate) fn grid_policy_node(task: Task) -> Result<&'static str> {
+    match task {
+        Task::UnderCanopy | Task::RowChange => Ok(task.as_str()),
+        Task::Waypoint => Err(anyhow!(
+            "demo and replay run the grid tasks' nodes, under_canopy and row_change; the waypoint node's replay is not built"
+        )),
     }
 }
 
@@ -50,9 +34,10 @@ impl ReplayNode {
 pub struct ReplayArgs {
     /// The MCAP bag to replay.
     pub bag: PathBuf,
-    /// Node whose pipeline runs (`waypoint` and `nmpc_expert` replay are not built yet).
+    /// Node whose pipeline runs: `under_canopy` or `row_change` (`waypoint` and `nmpc_expert`
+    /// replay are not built yet).
     #[arg(long, value_enum, required_unless_present = "publish")]
-    pub node: Option<ReplayNode>,
+    pub node: Option<Task>,
     /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -102,7 +87,7 @@ impl ReplayArgs {
         model: Option<PathBuf>,
         out: PathBuf,
         report: PathBuf,
-        node: ReplayNode,
+        node: Task,
     ) -> Self {
         Self {
             bag,
@@ -138,20 +123,20 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     if out == a.bag {
         return Err(anyhow!("--out is the input bag"));
     }
-    let node = node_kind.name();
+    let node = grid_policy_node(node_kind)?;
     let ros_args = RosArgs {
         params_files: a.params.iter().cloned().collect(),
         ..RosArgs::default()
     };
     let model = a.model.as_ref().map(|m| m.display().to_string());
-    let configured = configure(node_kind.task(), node, &ros_args, model.as_deref())?;
+    let configured = configure(node_kind, node, &ros_args, model.as_deref())?;
     let p = configured.params;
     let settings = p.pipeline_settings();
     let (policy, _) = load_policy(
         &configured.model_dir.display().to_string(),
-        &settings.policy_config(node_kind.task())?,
+        &settings.policy_config(node_kind)?,
     )?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, node_kind.task(), policy)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, node_kind, policy)?;
     let replay_settings = ReplaySettings {
         node: node.to_owned(),
         topics: ReplayTopics {

@@ -266,47 +266,22 @@ fn aarch64_binary_runs_under_qemu() {
     );
 }
 
-/// The Pi's build has no candle (its gemm-f16 needs `fullfp16`): `phantom train` there
-/// defaults to the native passes and refuses `--backend candle` with the reason, before it
-/// reads anything.
+/// The robot's package does not train: its `phantom train` and `phantom eval` say so and how
+/// to get training on a workstation, and fail.
 #[test]
-fn aarch64_train_runs_natively_and_refuses_candle() {
+fn aarch64_phantom_says_training_is_not_on_the_robot() {
     let Some(exe) = runnable_aarch64() else {
         return;
     };
-    let help = ok(
-        "train stage2 --help",
-        &qemu(&exe, &["train", "stage2", "--help"]),
-    );
-    // The option's own entry: from `--backend` to the next option.
-    let backend = help
-        .split("--backend")
-        .nth(1)
-        .and_then(|rest| rest.split("\n      --").next())
-        .expect("--backend in the help");
-    assert!(backend.contains("[default: native]"), "{backend}");
-    let out = std::env::temp_dir().join(format!("phantom-aarch64-candle-{}", std::process::id()));
-    let refused = qemu(
-        &exe,
-        &[
-            "train",
-            "stage2",
-            "--task",
-            "waypoint",
-            "--direct",
-            "--out",
-            out.to_str().unwrap_or_default(),
-            "--backend",
-            "candle",
-        ],
-    );
-    let _ = std::fs::remove_dir_all(&out);
-    let stderr = String::from_utf8_lossy(&refused.stderr);
-    assert!(!refused.status.success(), "--backend candle ran on aarch64");
-    assert!(
-        stderr.contains("candle is not in this build"),
-        "stderr: {stderr}"
-    );
+    for args in [&["train", "stage2", "--help"][..], &["eval", "--help"][..]] {
+        let out = qemu(&exe, args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded on the robot");
+        assert!(
+            stderr.contains("training is not installed here") && stderr.contains("phantom-train"),
+            "{args:?}: {stderr}"
+        );
+    }
 }
 
 #[test]

@@ -200,3 +200,42 @@ fn systemd_unit_and_sysctl_say_what_the_robot_needs() {
         }
     }
 }
+
+/// The robot's package is the robot's: none of training (nor candle, which it pulls in on
+/// x86-64) is in its dependency graph, so neither the robot's build nor its `phantom` links it.
+#[test]
+fn the_robots_package_does_not_depend_on_training() {
+    let out = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
+        .current_dir(repo())
+        .args([
+            "tree",
+            "-p",
+            "phantom",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+            "--locked",
+            "--offline",
+        ])
+        .output()
+        .expect("run cargo tree");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "cargo tree: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.lines().any(|l| l.starts_with("phantom_policy ")),
+        "{text}"
+    );
+    let training: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("phantom_train ") || l.starts_with("candle"))
+        .collect();
+    assert!(
+        training.is_empty(),
+        "the robot's package pulls in {training:?}"
+    );
+}

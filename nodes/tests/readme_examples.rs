@@ -1,7 +1,8 @@
 //! The README's examples on the bundled bags (`bags/`), run as the README writes them: each
 //! command below must be a line of the README's "Example bags" block, and runs through the
 //! built `phantom` from a scratch folder that sees the checkout's `bags/` (a symlink), so its
-//! relative outputs land there.
+//! relative outputs land there. The block's `phantom train` line runs `phantom-train`, so its
+//! test is the training crate's (train/tests/readme_examples.rs).
 mod common;
 
 use common::{repo, TestDir};
@@ -17,7 +18,6 @@ const BAG_INFO: &str = "phantom bag info bags/under_canopy.mcap";
 const REPLAY: &str = "phantom replay bags/under_canopy.mcap --node under_canopy --out replay.mcap --report replay_report";
 const SYSID: &str =
     "phantom sysid bags/sysid_grass.mcap --json sysid_report.json --out twin_calibrated.yaml";
-const STAGE1: &str = "phantom train stage1 --bags bags/nmpc_demo.mcap --out stage1_demo --epochs 1";
 
 /// The lines of the README's "Example bags" code block.
 fn readme_block() -> Vec<String> {
@@ -139,16 +139,4 @@ fn sysid_calibrates_a_twin_from_the_field_like_bag() {
         .and_then(|e| e["params"]["gain"].as_f64())
         .expect("a yaw gain");
     assert!(gain > 0.0 && gain < 0.9, "yaw gain {gain}");
-}
-
-#[test]
-fn stage1_trains_on_the_nmpc_demonstration() {
-    let (dir, _) = run("readme-stage1", STAGE1);
-    let out = dir.path().join("stage1_demo");
-    for f in ["decoder.onnx", "controller.json", "stage1_report.json"] {
-        assert!(out.join(f).exists(), "{f} missing");
-    }
-    let r = json(&out.join("stage1_report.json"));
-    assert!(r["samples"].as_u64().unwrap_or(0) > 100, "{r}");
-    assert_eq!(r["episodes"], 1, "{r}");
 }

@@ -34,14 +34,19 @@ pub enum Variant {
     Direct,
 }
 
-/// Stage II task.
+/// Stage II task: the one list of tasks the CLI (with the `clap` feature: `waypoint`,
+/// `under-canopy`, `row-change`, or the node names `under_canopy`, `row_change`), the nodes,
+/// replay, demo, training and evaluation share. Its node's name is [`Task::as_str`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Task {
     /// Waypoint following (waypoint in the robot frame).
     Waypoint,
     /// Under-canopy row following (occupancy grid).
+    #[cfg_attr(feature = "clap", value(alias = "under_canopy"))]
     UnderCanopy,
     /// Row change over canopy (occupancy grid).
+    #[cfg_attr(feature = "clap", value(alias = "row_change"))]
     RowChange,
 }
 

@@ -21,6 +21,7 @@
 //! the tests, benchmarks and training export use it. [`Mlp::forward`] is the plain-Rust
 //! reference forward pass.
 
+pub mod command_path;
 pub mod contract;
 pub mod error;
 pub mod export;
@@ -31,10 +32,11 @@ pub mod observation;
 mod policy;
 mod runner;
 
+pub use command_path::{CommandPath, CommandTick};
 pub use contract::{
     check_pair, GridFrame, GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant,
 };
 pub use error::{ContractError, PolicyError};
 pub use mlp::{Activation, Dense, Mlp, SplitMix64};
-pub use observation::ObservationSpec;
+pub use observation::{ObservationBuilder, ObservationSpec};
 pub use policy::{read_contract, Policy, PolicyOutput};

@@ -1,6 +1,8 @@
 //! What each task's encoder reads: the observation's length, layout and units, the values of
 //! the contract's `phantom.obs.*` keys. One definition for the trainer's export and the
 //! nodes' contract check, so the two cannot drift apart.
+use std::ops::Range;
+
 use crate::contract::{GridGeometry, Task};
 
 /// A task's observation as the contract states it.
@@ -14,29 +16,43 @@ pub struct ObservationSpec {
     pub units: String,
 }
 
+/// One part of an observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Part {
+    Grid,
+    Waypoint,
+    LastAction,
+}
+
+/// The parts of `task`'s observation in order, with their lengths: the one list
+/// [`ObservationSpec`] describes and [`ObservationBuilder`] fills.
+fn parts(task: Task, grid: &GridGeometry, conditioned: bool) -> Vec<(Part, usize)> {
+    let mut parts = match task {
+        Task::Waypoint => vec![(Part::Waypoint, 2)],
+        Task::UnderCanopy => vec![(Part::Grid, grid.len())],
+        Task::RowChange => vec![(Part::Grid, grid.len()), (Part::Waypoint, 2)],
+    };
+    if conditioned {
+        parts.push((Part::LastAction, 2));
+    }
+    parts
+}
+
 impl ObservationSpec {
     /// The observation of `task`: the waypoint in the robot frame (waypoint), the occupancy
     /// grid `grid` (under-canopy), the grid and the next waypoint of the row-change route in
     /// the robot frame (row change, `phantom_core::row_change_route`); then the last command
     /// when the decoder is conditioned. `grid` is ignored by the waypoint task.
     pub fn new(task: Task, grid: &GridGeometry, conditioned: bool) -> Self {
-        let mut parts: Vec<(String, usize, &str)> = match task {
-            Task::Waypoint => vec![("waypoint[2]".into(), 2, "waypoint:m")],
-            Task::UnderCanopy | Task::RowChange => {
-                let (c, x, y) = (grid.channels, grid.cells_x, grid.cells_y);
-                vec![(
-                    format!("grid[{c}x{x}x{y}]"),
-                    grid.len(),
-                    "grid:occupancy_0_1",
-                )]
-            }
-        };
-        if task == Task::RowChange {
-            parts.push(("waypoint[2]".into(), 2, "waypoint:m"));
-        }
-        if conditioned {
-            parts.push(("last_action[2]".into(), 2, "last_action:m_s|rad_s"));
-        }
+        let (c, x, y) = (grid.channels, grid.cells_x, grid.cells_y);
+        let parts: Vec<(String, usize, &str)> = parts(task, grid, conditioned)
+            .into_iter()
+            .map(|(part, len)| match part {
+                Part::Grid => (format!("grid[{c}x{x}x{y}]"), len, "grid:occupancy_0_1"),
+                Part::Waypoint => ("waypoint[2]".into(), len, "waypoint:m"),
+                Part::LastAction => ("last_action[2]".into(), len, "last_action:m_s|rad_s"),
+            })
+            .collect();
         let join = |f: &dyn Fn(&(String, usize, &str)) -> String| {
             parts.iter().map(f).collect::<Vec<_>>().join(",")
         };
@@ -45,6 +61,91 @@ impl ObservationSpec {
             layout: join(&|p| p.0.clone()),
             units: join(&|p| p.2.to_string()),
         }
+    }
+}
+
+/// A task's observation vector, filled part by part where [`ObservationSpec`] places each:
+/// the one builder of the nodes, replay, the demo, training and evaluation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObservationBuilder {
+    values: Vec<f32>,
+    grid: Range<usize>,
+    waypoint: Option<usize>,
+    last_action: Option<usize>,
+}
+
+impl ObservationBuilder {
+    /// An all-zero observation of `task` (grid geometry `grid`, ignored by the waypoint task).
+    pub fn new(task: Task, grid: &GridGeometry, conditioned: bool) -> Self {
+        let mut at = 0;
+        let mut b = Self {
+            values: Vec::new(),
+            grid: 0..0,
+            waypoint: None,
+            last_action: None,
+        };
+        for (part, len) in parts(task, grid, conditioned) {
+            match part {
+                Part::Grid => b.grid = at..at + len,
+                Part::Waypoint => b.waypoint = Some(at),
+                Part::LastAction => b.last_action = Some(at),
+            }
+            at += len;
+        }
+        b.values = vec![0.0; at];
+        b
+    }
+
+    /// The observation.
+    pub fn values(&self) -> &[f32] {
+        &self.values
+    }
+
+    /// Its length.
+    pub fn len(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Whether it has no values (never for a task's observation).
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+
+    /// The grid part, to write a grid into (empty for the waypoint task).
+    pub fn grid_mut(&mut self) -> &mut [f32] {
+        &mut self.values[self.grid.clone()]
+    }
+
+    /// Sets the waypoint in the robot frame (m); a task without one ignores it.
+    pub fn set_waypoint(&mut self, waypoint: [f32; 2]) {
+        if let Some(at) = self.waypoint {
+            self.values[at..at + 2].copy_from_slice(&waypoint);
+        }
+    }
+
+    /// Sets the last command (m/s, rad/s); an unconditioned observation ignores it.
+    pub fn set_last_action(&mut self, action: [f32; 2]) {
+        if let Some(at) = self.last_action {
+            self.values[at..at + 2].copy_from_slice(&action);
+        }
+    }
+
+    /// Whether the observation ends with the last command.
+    pub fn conditioned(&self) -> bool {
+        self.last_action.is_some()
+    }
+
+    /// The parts' index ranges in order (grid, waypoint, last action, those present), e.g. to
+    /// give each group of a network's inputs an equal share of its first layer.
+    pub fn part_ranges(&self) -> Vec<Range<usize>> {
+        let mut out: Vec<Range<usize>> = Vec::new();
+        if !self.grid.is_empty() {
+            out.push(self.grid.clone());
+        }
+        out.extend(self.waypoint.map(|at| at..at + 2));
+        out.extend(self.last_action.map(|at| at..at + 2));
+        out.sort_by_key(|r| r.start);
+        out
     }
 }
 
@@ -84,5 +185,35 @@ mod tests {
                 "grid:occupancy_0_1,waypoint:m,last_action:m_s|rad_s"
             )
         );
+    }
+
+    #[test]
+    fn the_builder_fills_the_parts_where_the_spec_places_them() {
+        for task in [Task::Waypoint, Task::UnderCanopy, Task::RowChange] {
+            for conditioned in [false, true] {
+                let spec = ObservationSpec::new(task, &GRID, conditioned);
+                let mut b = ObservationBuilder::new(task, &GRID, conditioned);
+                assert_eq!(b.len(), spec.len, "{task:?}");
+                b.grid_mut().fill(0.5);
+                b.set_waypoint([1.0, 2.0]);
+                b.set_last_action([3.0, 4.0]);
+                let v = b.values();
+                let grid = if task == Task::Waypoint {
+                    0
+                } else {
+                    GRID.len()
+                };
+                assert!(v[..grid].iter().all(|x| *x == 0.5));
+                let mut rest = v[grid..].to_vec();
+                if task != Task::UnderCanopy {
+                    assert_eq!(rest.drain(..2).collect::<Vec<_>>(), [1.0, 2.0]);
+                }
+                let want: &[f32] = if conditioned { &[3.0, 4.0] } else { &[] };
+                assert_eq!(rest, want, "{task:?} {conditioned}");
+                let ranges = b.part_ranges();
+                assert_eq!(ranges.len(), spec.layout.split(',').count());
+                assert_eq!(ranges.last().map(|r| r.end), Some(spec.len));
+            }
+        }
     }
 }

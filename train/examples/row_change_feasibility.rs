@@ -7,11 +7,10 @@
 //! `TRACE=1` prints the first episode step by step. `cargo run --release -p phantom_train
 //! --example row_change_feasibility -- [UMIN] [EPISODES] [V]`.
 use anyhow::{anyhow, Context as _};
+use phantom_core::world::row_change_path;
 use phantom_policy::{Policy, Task, Variant};
 use phantom_train::eval::probe_config;
-use phantom_train::tasks::{
-    row_change_path, training_grid, Env, CONTROL_DT_S, ROW_CHANGE_TIME_LIMIT_S,
-};
+use phantom_train::tasks::{training_grid, Env, CONTROL_DT_S, ROW_CHANGE_TIME_LIMIT_S};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
@@ -66,7 +65,7 @@ fn main() -> anyhow::Result<()> {
         let path = (0..field.corridors() - 1)
             .map(|k| row_change_path(&field, k))
             .min_by(|a, b| {
-                let d = |p: &phantom_train::tasks::RowChangePath| {
+                let d = |p: &phantom_core::world::RowChangePath| {
                     us.iter()
                         .filter(|u| **u <= 1.0)
                         .map(|&u| {

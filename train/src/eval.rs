@@ -19,7 +19,6 @@ use phantom_policy::{Policy, PolicyConfig, Task, Variant};
 use serde::{Deserialize, Serialize};
 
 use crate::controller::{knn_distance, Controller};
-use crate::ppo::TaskArg;
 use crate::tasks::{grid_geometry, training_grid, VecEnv};
 
 /// `phantom eval`: success and OOD rate of a model folder.
@@ -27,7 +26,7 @@ use crate::tasks::{grid_geometry, training_grid, VecEnv};
 pub struct EvalArgs {
     /// Task.
     #[arg(long, value_enum)]
-    pub task: TaskArg,
+    pub task: Task,
     /// Model folder (encoder.onnx + decoder.onnx, or policy.onnx).
     #[arg(long)]
     pub model: PathBuf,
@@ -113,7 +112,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     if !args.json {
         println!("eval args: {args:?}");
     }
-    let task = args.task.task();
+    let task = args.task;
     let direct = args.model.join("policy.onnx").exists();
     let support: Option<Support> = std::fs::read_to_string(args.model.join("ood_support.json"))
         .ok()

@@ -36,37 +36,12 @@ use crate::controller::{Controller, Variant};
 use crate::nn::{clip_grad_norm, Act, Adam, Backend, Net, Tape};
 use crate::tasks::{grid_geometry, training_grid, VecEnv};
 
-/// Task name on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TaskArg {
-    /// Waypoint following.
-    Waypoint,
-    /// Under-canopy row following.
-    #[value(alias = "under_canopy")]
-    UnderCanopy,
-    /// Row change.
-    #[value(alias = "row_change")]
-    RowChange,
-}
-
-impl TaskArg {
-    /// The contract's task.
-    pub fn task(self) -> Task {
-        match self {
-            TaskArg::Waypoint => Task::Waypoint,
-            TaskArg::UnderCanopy => Task::UnderCanopy,
-            TaskArg::RowChange => Task::RowChange,
-        }
-    }
-}
-
 /// `phantom train stage2`: PPO on a task with a frozen Stage I controller (or direct).
 #[derive(Debug, Clone, Parser)]
 pub struct Stage2Args {
     /// Task.
     #[arg(long, value_enum)]
-    pub task: TaskArg,
+    pub task: Task,
     /// Stage I output folder (controller.json + decoder.onnx); omit with --direct.
     #[arg(long)]
     pub controller: Option<PathBuf>,
@@ -413,7 +388,7 @@ pub fn run_until(
         Some(c) => c.action_scale,
         None => [args.direct_scale[0], args.direct_scale[1]],
     };
-    let task = args.task.task();
+    let task = args.task;
     let (n_env, n_steps) = (args.num_envs, args.num_steps);
     let batch = n_env * n_steps;
     let mb = batch / args.num_minibatches;
@@ -921,7 +896,7 @@ fn export_agent(
 ) -> anyhow::Result<()> {
     let (mean, std) = agent.norm();
     let actor = agent.actor.with_input_normalization(&mean, &std);
-    let task = args.task.task();
+    let task = args.task;
     let grid = (task != Task::Waypoint).then(|| grid_geometry(&training_grid()));
     match controller {
         Some(c) => {

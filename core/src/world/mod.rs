@@ -12,6 +12,7 @@ mod footprint;
 mod goal;
 mod index;
 mod lidar;
+pub mod row_change_path;
 
 pub use circle::Circle;
 pub use field::{Field, FieldSettings, ObstacleSettings, Pose2};
@@ -19,3 +20,4 @@ pub use footprint::Footprint;
 pub use goal::GoalRegion;
 pub use index::{CircleColumns, CircleIndex};
 pub use lidar::{LidarChannel, LidarEmulator, LidarSettings, MAX_LIDAR_CHANNELS};
+pub use row_change_path::{row_change_path, RowChangePath};
