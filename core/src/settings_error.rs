@@ -33,6 +33,18 @@ pub(crate) fn positive_finite(field: &str, value: f64) -> Result<(), SettingsErr
     }
 }
 
+/// Checks that `value` is finite and not negative.
+pub(crate) fn nonnegative_finite(field: &str, value: f64) -> Result<(), SettingsError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(SettingsError::new(
+            field,
+            format!("must be finite and >= 0, found {value}"),
+        ))
+    }
+}
+
 /// Checks that `value` is finite.
 pub(crate) fn finite(field: &str, value: f64) -> Result<(), SettingsError> {
     if value.is_finite() {

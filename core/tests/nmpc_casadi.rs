@@ -147,8 +147,8 @@ fn converged_sqp_reaches_ipopt_optimum_and_rti_tracks_like_ipopt() {
         }));
     }
 
-    // Closed loop: RTI (the expert as deployed) on three paths, plant = the model with finer
-    // RK4 steps.
+    // Closed loop: RTI (the expert as deployed) on three paths, plant = the model with a
+    // finer position quadrature.
     let plant_substeps = 4;
     let model = LagModel::new(settings.model.clone());
     let paths: [(Vec<[f64; 2]>, [f64; 5]); 3] = [

@@ -1,7 +1,7 @@
 """The NMPC's optimal control problem rebuilt with CasADi, as an independent peer of
 phantom_core::expert (core/src/expert/mod.rs states the OCP).
 
-Same model (unicycle + first-order input lag, RK4 with the same substeps), cost, constraints,
+Same model (unicycle + first-order input lag, exact lag and the same quadrature), cost, constraints,
 horizon and multiple-shooting discretization, solved by CasADi's solvers. Problems and
 solutions are exchanged with the Rust side as JSON.
 
@@ -22,24 +22,55 @@ import casadi as ca
 import numpy as np
 
 
+def _moments(r):
+    """m_k(r) = integral of s^k e^(-r s) over [0, 1], k = 0, 1, 2 (r = inf gives 0), by
+    numerical quadrature (independent of the closed forms on the Rust side)."""
+    if math.isinf(r):
+        return [0.0, 0.0, 0.0]
+    # Gauss-Legendre on [0, 1], 40 nodes: exact to rounding for these smooth integrands.
+    nodes, weights = np.polynomial.legendre.leggauss(40)
+    s_ = 0.5 * (nodes + 1.0)
+    w_ = 0.5 * weights
+    return [float(np.sum(w_ * s_**k * np.exp(-r * s_))) for k in range(3)]
+
+
 def model_step(s, x, u):
-    """F(x, u): `integrator_substeps` RK4 steps over dt (works on casadi or numpy values)."""
+    """F(x, u) over dt (works on casadi or numpy values): the command map (gain, bias,
+    asymmetry, speed slip), then `integrator_substeps` substeps of the exact first-order lag
+    and heading, the position by Simpson's rule with the exponential part of v integrated
+    against the quadratic interpolant of cos/sin(theta) (core/src/expert/model.rs)."""
     m = s["model"]
+    assert m.get("delay_s", 0.0) == 0.0, "the CasADi peer has no transport delay"
     tv, tw, g = m["tau_v_s"], m["tau_omega_s"], m["omega_gain"]
-    cos, sin = (ca.cos, ca.sin) if isinstance(x, (ca.MX, ca.SX)) else (np.cos, np.sin)
-
-    def f(x):
-        return [x[3] * cos(x[2]), x[3] * sin(x[2]), x[4], (u[0] - x[3]) / tv, (g * u[1] - x[4]) / tw]
-
+    bias, asym, slip = m.get("yaw_bias_rad_s", 0.0), m.get("omega_per_v_rad_m", 0.0), m.get("speed_slip_s_m", 0.0)
+    sym = isinstance(x, (ca.MX, ca.SX)) or isinstance(u, (ca.MX, ca.SX))
+    cos, sin, fabs = (ca.cos, ca.sin, ca.fabs) if sym else (np.cos, np.sin, np.abs)
+    av = u[0] * (1.0 - slip * fabs(u[0]))
+    aw = g * u[1] + bias + asym * u[0]
     n = s["integrator_substeps"]
     h = s["dt_s"] / n
+
+    def decay(t, tau):
+        return math.exp(-t / tau) if tau > 0 else 0.0
+
+    def phi(t, tau):
+        # tau (1 - e^(-t/tau)), by quadrature of e^(-s/tau) over [0, t].
+        return t * _moments(t / tau)[0] if tau > 0 else 0.0
+
+    m0, m1, m2 = _moments(h / tv if tv > 0 else math.inf)
+    mu = [2 * m2 - 3 * m1 + m0, 4 * (m1 - m2), 2 * m2 - m1]
+    simpson = [1 / 6, 4 / 6, 1 / 6]
     x = [x[i] for i in range(5)]
     for _ in range(n):
-        k1 = f(x)
-        k2 = f([x[i] + 0.5 * h * k1[i] for i in range(5)])
-        k3 = f([x[i] + 0.5 * h * k2[i] for i in range(5)])
-        k4 = f([x[i] + h * k3[i] for i in range(5)])
-        x = [x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(5)]
+        dv0, dw0 = x[3] - av, x[4] - aw
+        px, py = x[0], x[1]
+        th = None
+        for i, t in enumerate([0.0, 0.5 * h, h]):
+            th = x[2] + aw * t + dw0 * phi(t, tw)
+            w = h * (av * simpson[i] + dv0 * mu[i])
+            px = px + w * cos(th)
+            py = py + w * sin(th)
+        x = [px, py, th, av + dv0 * decay(h, tv), aw + dw0 * decay(h, tw)]
     return x
 
 
@@ -184,7 +215,7 @@ def lateral_error(waypoints, x, y):
 def closed_loop(data):
     """IPOPT to convergence every step, with the Rust expert's reference handling, warm start
     (shifted previous solution) and output limiting; the plant is the model with
-    `plant_substeps` RK4 steps."""
+    `plant_substeps` substeps."""
     s = data["settings"]
     n = s["horizon"]
     solve = build(s, "ipopt")

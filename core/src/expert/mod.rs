@@ -3,10 +3,13 @@
 //!
 //! # The NMPC's optimal control problem
 //!
-//! State `x = (x, y, θ, v, ω)`, input `u = (v_cmd, ω_cmd)`, model [`model`] (unicycle with a
-//! first-order lag per input), discretized by multiple shooting: `x_{k+1} = F(x_k, u_k)` with
-//! `F` = `integrator_substeps` RK4 steps over `dt_s`. Given the measured state `x̂`, the last
-//! command `u₋₁` and the reference samples `r_k = (x_k^r, y_k^r, θ_k^r, v_k^r)`, k = 0..N:
+//! State `x = (x, y, θ, v, ω)`, input `u = (v_cmd, ω_cmd)`, model [`model`] (unicycle behind a
+//! command map — yaw-rate gain, yaw bias, left/right asymmetry, speed slip — and a first-order
+//! lag per axis), discretized by multiple shooting: `x_{k+1} = F(x_k, u_k)` with `F` the exact
+//! lag and heading and a position quadrature of `integrator_substeps` substeps over `dt_s`.
+//! Under a transport delay `F` takes the inputs sent `delay_s` earlier, the first ones already
+//! sent ([`ocp`]). Given the measured state `x̂`, the last command `u₋₁` and the reference
+//! samples `r_k = (x_k^r, y_k^r, θ_k^r, v_k^r)`, k = 0..N:
 //!
 //! ```text
 //! min  Σ_{k=0}^{N−1} [ w_pos ‖p_k − p_k^r‖² + w_θ (θ_k − θ_k^r)² + w_v (v_k − v_k^r)²

@@ -1,22 +1,38 @@
-//! The NMPC's prediction model: unicycle kinematics with a first-order lag on each input.
+//! The NMPC's prediction model: unicycle kinematics behind the actuator effects `phantom sysid`
+//! identifies that a smooth prediction can express.
 //!
-//! State `x = (x_m, y_m, θ_rad, v_m_s, ω_rad_s)`, input `u = (v_cmd, ω_cmd)`:
+//! State `x = (x_m, y_m, θ_rad, v_m_s, ω_rad_s)`, input `u = (v_cmd, ω_cmd)`. The command
+//! reaches the actuators `delay_s` after it was sent and is turned into the target `a`:
 //!
 //! ```text
+//! a_v = v_cmd (1 − k_s |v_cmd|)                 speed slip
+//! a_ω = g ω_cmd + b + k_a v_cmd                 yaw-rate gain, yaw bias, left/right asymmetry
+//! v̇ = (a_v − v) / τ_v     ω̇ = (a_ω − ω) / τ_ω   first-order lag (τ = 0: the state is a)
 //! ẋ = v cos θ    ẏ = v sin θ    θ̇ = ω
-//! v̇ = (v_cmd − v) / τ_v          ω̇ = (g_ω ω_cmd − ω) / τ_ω
 //! ```
 //!
-//! discretized with `substeps` classic RK4 steps over `dt` (input held constant). The Jacobian
-//! of the discrete map is propagated through the RK4 stages (forward sensitivities), so it is
-//! the exact derivative of the map the OCP uses, not a finite difference.
+//! # Discretization
 //!
-//! These are the twin's kinematics and actuator lag. The parameters are the NMPC's own, or
-//! the twin's ([`LagModelParams::from_twin`], `model_from_twin` in `params/nmpc_expert.yaml`)
-//! so that a robot calibrated with `phantom sysid` is also predicted with what was measured.
+//! The target is held over each of `substeps` equal substeps of length h (a shooting interval
+//! the delay splits is two segments, each with its own held command: [`LagModel::interval`]).
+//! Within a substep the lag is solved exactly, `v(t) = a_v + (v₀ − a_v) e^{−t/τ_v}`, and so
+//! is the heading, `θ(t) = θ₀ + a_ω t + (ω₀ − a_ω) τ_ω (1 − e^{−t/τ_ω})`. Only the position
+//! needs a quadrature: `x(h) = x₀ + ∫ v(t) cos θ(t) dt` with `cos θ` interpolated by the
+//! quadratic through t = 0, h/2, h and the product with the exponential integrated exactly
+//! (an exponentially fitted Simpson rule: Simpson's for a constant v, exact for a constant θ).
+//! Every factor is an exponential of −h/τ ≤ 0, so the map is stable for any τ ≥ 0 — an
+//! explicit Runge-Kutta on `v̇ = (a − v)/τ` diverges once h/τ passes ≈ 2.8, which is what the
+//! τ_ω of 0.0115 s that sysid measured on a skid-steer did with RK4 at h = 0.1 s — and
+//! continuous as τ → 0. Its Jacobian is the exact derivative of this map (closed form), not a
+//! finite difference.
+//!
+//! The parameters are the NMPC's own, or the twin's ([`LagModelParams::from_twin`],
+//! `model_from_twin` in `params/nmpc_expert.yaml`) so that a robot calibrated with `phantom
+//! sysid` is also predicted with what was measured. The twin's limits become the QP's bounds
+//! ([`super::NmpcSettings::with_twin`]).
 use serde::{Deserialize, Serialize};
 
-use crate::settings_error::{positive_finite, SettingsError};
+use crate::settings_error::{finite, nonnegative_finite, positive_finite, SettingsError};
 
 /// Number of states: x, y, θ, v, ω.
 pub const NX: usize = 5;
@@ -28,19 +44,29 @@ pub type State = [f64; NX];
 pub type Input = [f64; NU];
 /// Jacobian of the discrete map with respect to `(x, u)`, row-major: `J[i][j] = ∂x⁺_i/∂(x,u)_j`.
 pub type Jacobian = [[f64; NX + NU]; NX];
+/// Jacobian of a delayed interval with respect to `(x, u_new, u_old)` ([`LagModel::interval`]).
+pub type IntervalJacobian = [[f64; NX + 2 * NU]; NX];
 
-/// Parameters of the lag model.
+/// Parameters of the prediction model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LagModelParams {
-    /// Time constant of the linear-velocity response, s. Default 0.25 (skid-steer rovers
-    /// answer a velocity step in tenths of a second).
+    /// Time constant of the linear-velocity response, s, ≥ 0 (0: the speed is its target at
+    /// once). Default 0.25 (skid-steer rovers answer a velocity step in tenths of a second).
     pub tau_v_s: f64,
-    /// Time constant of the yaw-rate response, s. Default 0.15.
+    /// Time constant of the yaw-rate response, s, ≥ 0. Default 0.15.
     pub tau_omega_s: f64,
     /// Steady-state yaw rate per commanded yaw rate, 1. Default 1.0 (skid-steer robots measure
     /// 1/1.1 to 1/1.9; the twin's sysid value belongs here).
     pub omega_gain: f64,
+    /// Yaw rate the robot turns at under a straight command, rad/s, + = left. Default 0.
+    pub yaw_bias_rad_s: f64,
+    /// Left/right asymmetry: yaw rate per commanded forward speed, rad/m. Default 0.
+    pub omega_per_v_rad_m: f64,
+    /// Speed slip: fraction of the forward target lost per m/s, s/m, |k| ≤ 1. Default 0.
+    pub speed_slip_s_m: f64,
+    /// Transport delay from the command to the actuators, s, in [0, 2]. Default 0.
+    pub delay_s: f64,
 }
 
 impl Default for LagModelParams {
@@ -49,56 +75,153 @@ impl Default for LagModelParams {
             tau_v_s: 0.25,
             tau_omega_s: 0.15,
             omega_gain: 1.0,
+            yaw_bias_rad_s: 0.0,
+            omega_per_v_rad_m: 0.0,
+            speed_slip_s_m: 0.0,
+            delay_s: 0.0,
         }
     }
 }
 
-/// A lag the twin does not model (its τ is 0, or `first_order_lag` is not in its chain) is
-/// predicted with this τ: an answer within one twin step, still a well-posed ODE.
-pub const IDEAL_AXIS_TAU_S: f64 = 0.01;
-
 impl LagModelParams {
-    /// The twin's actuator lag and yaw-rate gain, where its effect chain has them (an effect
-    /// left out of the chain is ideal: τ → [`IDEAL_AXIS_TAU_S`], gain 1). Effects the lag model
-    /// cannot express (slip, delay, limits) stay the NMPC's to absorb through feedback.
+    /// The twin's actuator effects that the model expresses, composed in the twin's chain
+    /// order (a gain listed after a bias scales the bias too). An effect left out of the chain
+    /// is ideal: τ 0, gain 1, no bias, asymmetry, slip or delay. The twin's limits are the
+    /// QP's business ([`super::NmpcSettings::with_twin`]); a deadband (not differentiable at
+    /// the zero command the QP linearizes around), lateral and wheel slip and external forces
+    /// are not predicted: feedback absorbs them.
     pub fn from_twin(twin: &crate::twin::TwinParams) -> Self {
         use crate::twin::EffectName;
-        let has = |e: EffectName| twin.effects.contains(&e);
-        let tau = |t: f64| {
-            if has(EffectName::FirstOrderLag) && t > 0.0 {
-                t
-            } else {
-                IDEAL_AXIS_TAU_S
-            }
+        let mut m = Self {
+            tau_v_s: 0.0,
+            tau_omega_s: 0.0,
+            omega_gain: 1.0,
+            yaw_bias_rad_s: 0.0,
+            omega_per_v_rad_m: 0.0,
+            speed_slip_s_m: 0.0,
+            delay_s: 0.0,
         };
-        Self {
-            tau_v_s: tau(twin.first_order_lag.tau_v_s),
-            tau_omega_s: tau(twin.first_order_lag.tau_omega_s),
-            omega_gain: if has(EffectName::OmegaGain) {
-                twin.omega_gain.gain
-            } else {
-                1.0
-            },
+        for e in &twin.effects {
+            match e {
+                EffectName::FirstOrderLag => {
+                    m.tau_v_s = twin.first_order_lag.tau_v_s;
+                    m.tau_omega_s = twin.first_order_lag.tau_omega_s;
+                }
+                EffectName::OmegaGain => {
+                    let g = twin.omega_gain.gain;
+                    m.omega_gain *= g;
+                    m.yaw_bias_rad_s *= g;
+                    m.omega_per_v_rad_m *= g;
+                }
+                EffectName::YawBias => m.yaw_bias_rad_s += twin.yaw_bias.bias_rad_s,
+                EffectName::LrAsymmetry => {
+                    m.omega_per_v_rad_m += twin.lr_asymmetry.omega_per_v_rad_m;
+                }
+                EffectName::SpeedSlip => m.speed_slip_s_m = twin.speed_slip.k_s_m,
+                EffectName::TransportDelay => m.delay_s = twin.transport_delay.delay_s,
+                _ => {}
+            }
         }
+        m
     }
 
     /// Checks every field; the error names the first bad one (relative to this struct).
     pub fn validate(&self) -> Result<(), SettingsError> {
-        positive_finite("tau_v_s", self.tau_v_s)?;
-        positive_finite("tau_omega_s", self.tau_omega_s)?;
+        nonnegative_finite("tau_v_s", self.tau_v_s)?;
+        nonnegative_finite("tau_omega_s", self.tau_omega_s)?;
         positive_finite("omega_gain", self.omega_gain)?;
+        finite("yaw_bias_rad_s", self.yaw_bias_rad_s)?;
+        finite("omega_per_v_rad_m", self.omega_per_v_rad_m)?;
+        if !(self.speed_slip_s_m.is_finite() && self.speed_slip_s_m.abs() <= 1.0) {
+            return Err(SettingsError::new(
+                "speed_slip_s_m",
+                format!("must be in [-1, 1], found {}", self.speed_slip_s_m),
+            ));
+        }
+        if !(self.delay_s.is_finite() && (0.0..=2.0).contains(&self.delay_s)) {
+            return Err(SettingsError::new(
+                "delay_s",
+                format!("must be in [0, 2], found {}", self.delay_s),
+            ));
+        }
         Ok(())
+    }
+
+    /// The delay in shooting intervals of `dt_s`: whole intervals and the fraction of the next
+    /// one (in [0, 1); a fraction within 1e-9 of an interval boundary is taken as on it, so a
+    /// delay of exactly one interval does not split intervals into a zero-length segment).
+    pub fn delay_intervals(&self, dt_s: f64) -> (usize, f64) {
+        let d = self.delay_s / dt_s;
+        let whole = (d + 1e-9).floor();
+        let frac = d - whole;
+        (whole as usize, if frac > 1e-9 { frac } else { 0.0 })
     }
 }
 
-/// The lag model with its discretization.
+/// `m_k(r) = ∫₀¹ s^k e^{−r s} ds` for k = 0, 1, 2 (r = ∞ gives 0). The upward recursion
+/// `m_k = (k m_{k−1} − e^{−r}) / r` cancels for small r, where the series is used instead.
+fn exp_moments(r: f64) -> [f64; 3] {
+    if r.is_infinite() {
+        return [0.0; 3];
+    }
+    if r < 2.0 {
+        // Σ_j (−r)^j / (j! (k + j + 1)); the 30th term is below 2^30/30! ≈ 4e-24.
+        let mut m = [0.0; 3];
+        let mut term = 1.0; // (−r)^j / j!
+        for j in 0..30 {
+            for (k, mk) in m.iter_mut().enumerate() {
+                *mk += term / (k + j + 1) as f64;
+            }
+            term *= -r / (j + 1) as f64;
+        }
+        m
+    } else {
+        let e = (-r).exp();
+        let m0 = (1.0 - e) / r;
+        let m1 = (m0 - e) / r;
+        let m2 = (2.0 * m1 - e) / r;
+        [m0, m1, m2]
+    }
+}
+
+/// The exact lag over a time `t` with time constant `tau`: the decay `e^{−t/τ}` and the
+/// integral of the decaying part, `τ (1 − e^{−t/τ})` (both 0 for τ = 0).
+fn lag_factors(t: f64, tau: f64) -> (f64, f64) {
+    if tau > 0.0 {
+        let r = t / tau;
+        ((-r).exp(), t * exp_moments(r)[0])
+    } else {
+        (0.0, 0.0)
+    }
+}
+
+/// One substep's quadrature data for a lag with time constant `tau` over `h`: the weights
+/// `∫₀ʰ L_i(t) dt / h` (Simpson's) and `∫₀ʰ e^{−t/τ} L_i(t) dt / h` of the quadratic Lagrange
+/// basis on t = 0, h/2, h.
+struct Quadrature {
+    mu: [f64; 3],
+}
+
+const SIMPSON: [f64; 3] = [1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0];
+
+impl Quadrature {
+    fn new(h: f64, tau: f64) -> Self {
+        let r = if tau > 0.0 { h / tau } else { f64::INFINITY };
+        let [m0, m1, m2] = exp_moments(r);
+        Self {
+            mu: [2.0 * m2 - 3.0 * m1 + m0, 4.0 * (m1 - m2), 2.0 * m2 - m1],
+        }
+    }
+}
+
+/// The prediction model with its discretization.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LagModel {
     params: LagModelParams,
 }
 
 impl LagModel {
-    /// A model with `params` (validate them first; a non-positive τ gives non-finite states).
+    /// A model with `params` (validate them first).
     pub fn new(params: LagModelParams) -> Self {
         Self { params }
     }
@@ -108,51 +231,73 @@ impl LagModel {
         &self.params
     }
 
-    /// The continuous-time vector field `f(x, u)`.
-    pub fn derivative(&self, x: &State, u: &Input) -> State {
+    /// The actuator target for command `u` and its Jacobian `∂a/∂u`.
+    pub fn target(&self, u: &Input) -> (Input, [[f64; NU]; NU]) {
         let p = &self.params;
-        let (s, c) = x[2].sin_cos();
-        [
-            x[3] * c,
-            x[3] * s,
-            x[4],
-            (u[0] - x[3]) / p.tau_v_s,
-            (p.omega_gain * u[1] - x[4]) / p.tau_omega_s,
-        ]
+        let a = [
+            u[0] * (1.0 - p.speed_slip_s_m * u[0].abs()),
+            p.omega_gain * u[1] + p.yaw_bias_rad_s + p.omega_per_v_rad_m * u[0],
+        ];
+        let da = [
+            [1.0 - 2.0 * p.speed_slip_s_m * u[0].abs(), 0.0],
+            [p.omega_per_v_rad_m, p.omega_gain],
+        ];
+        (a, da)
     }
 
-    /// `∂f/∂(x, u)` at `(x, ·)` (f is affine in u, so u does not enter).
-    fn derivative_jacobian(&self, x: &State) -> Jacobian {
+    /// One substep of length `h` toward target `a`: the new state and its Jacobian with
+    /// respect to `(x, a)`.
+    fn substep(&self, x: &State, a: &Input, h: f64) -> (State, Jacobian) {
         let p = &self.params;
-        let (s, c) = x[2].sin_cos();
+        let (ev, _) = lag_factors(h, p.tau_v_s);
+        let qv = Quadrature::new(h, p.tau_v_s);
+        let (dv0, dw0) = (x[3] - a[0], x[4] - a[1]);
         let mut j = [[0.0; NX + NU]; NX];
-        j[0][2] = -x[3] * s;
-        j[0][3] = c;
-        j[1][2] = x[3] * c;
-        j[1][3] = s;
-        j[2][4] = 1.0;
-        j[3][3] = -1.0 / p.tau_v_s;
-        j[3][5] = 1.0 / p.tau_v_s;
-        j[4][4] = -1.0 / p.tau_omega_s;
-        j[4][6] = p.omega_gain / p.tau_omega_s;
-        j
-    }
-
-    /// `x(t + dt)` from `x(t)` under constant `u`, by `substeps` RK4 steps.
-    pub fn step(&self, x: &State, u: &Input, dt_s: f64, substeps: usize) -> State {
-        let n = substeps.max(1);
-        let h = dt_s / n as f64;
-        let mut x = *x;
-        for _ in 0..n {
-            let k1 = self.derivative(&x, u);
-            let k2 = self.derivative(&axpy(&x, 0.5 * h, &k1), u);
-            let k3 = self.derivative(&axpy(&x, 0.5 * h, &k2), u);
-            let k4 = self.derivative(&axpy(&x, h, &k3), u);
-            for i in 0..NX {
-                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        let (mut px, mut py) = (x[0], x[1]);
+        j[0][0] = 1.0;
+        j[1][1] = 1.0;
+        let mut theta_h = x[2];
+        let mut phi_h = 0.0;
+        for (i, t) in [0.0, 0.5 * h, h].into_iter().enumerate() {
+            let (_, phi) = lag_factors(t, p.tau_omega_s);
+            let theta = x[2] + a[1] * t + dw0 * phi;
+            let (s, c) = theta.sin_cos();
+            // W = ∫ v L_i: linear in v₀ and a_v.
+            let w = h * (a[0] * SIMPSON[i] + dv0 * qv.mu[i]);
+            let (dw_dv0, dw_dav) = (h * qv.mu[i], h * (SIMPSON[i] - qv.mu[i]));
+            // ∂θ_i / ∂(θ₀, ω₀, a_ω).
+            let dth = [1.0, phi, t - phi];
+            px += w * c;
+            py += w * s;
+            for (col, d) in [(2, dth[0]), (4, dth[1]), (NX + 1, dth[2])] {
+                j[0][col] -= w * s * d;
+                j[1][col] += w * c * d;
+            }
+            j[0][3] += dw_dv0 * c;
+            j[1][3] += dw_dv0 * s;
+            j[0][NX] += dw_dav * c;
+            j[1][NX] += dw_dav * s;
+            if i == 2 {
+                theta_h = theta;
+                phi_h = phi;
             }
         }
-        x
+        let (ew, _) = lag_factors(h, p.tau_omega_s);
+        j[2][2] = 1.0;
+        j[2][4] = phi_h;
+        j[2][NX + 1] = h - phi_h;
+        j[3][3] = ev;
+        j[3][NX] = 1.0 - ev;
+        j[4][4] = ew;
+        j[4][NX + 1] = 1.0 - ew;
+        let next = [px, py, theta_h, a[0] + dv0 * ev, a[1] + dw0 * ew];
+        (next, j)
+    }
+
+    /// `x(t + dt)` from `x(t)` under the command `u` held from t (no delay: the command acts at
+    /// once), by `substeps` substeps.
+    pub fn step(&self, x: &State, u: &Input, dt_s: f64, substeps: usize) -> State {
+        self.step_with_jacobian(x, u, dt_s, substeps).0
     }
 
     /// [`Self::step`] and its exact Jacobian with respect to `(x, u)`.
@@ -165,86 +310,167 @@ impl LagModel {
     ) -> (State, Jacobian) {
         let n = substeps.max(1);
         let h = dt_s / n as f64;
+        let (a, da) = self.target(u);
         let mut x = *x;
-        // S = ∂x/∂(x₀, u), starting at [I | 0].
+        // S = ∂x/∂(x₀, a), starting at [I | 0]; the chain rule through each substep.
         let mut s = [[0.0; NX + NU]; NX];
         for (i, row) in s.iter_mut().enumerate() {
             row[i] = 1.0;
         }
         for _ in 0..n {
-            // Stage i: kᵢ = f(xᵢ, u), ∂kᵢ = Jf(xᵢ)·[Sᵢ; 0 I] with Sᵢ = ∂xᵢ.
-            let stage = |xi: &State, si: &Jacobian| -> (State, Jacobian) {
-                let k = self.derivative(xi, u);
-                let jf = self.derivative_jacobian(xi);
-                let mut dk = [[0.0; NX + NU]; NX];
-                for r in 0..NX {
-                    for c in 0..NX + NU {
-                        let mut acc = if c >= NX { jf[r][c] } else { 0.0 };
-                        for m in 0..NX {
-                            acc += jf[r][m] * si[m][c];
-                        }
-                        dk[r][c] = acc;
-                    }
-                }
-                (k, dk)
-            };
-            let (k1, d1) = stage(&x, &s);
-            let (k2, d2) = stage(&axpy(&x, 0.5 * h, &k1), &maxpy(&s, 0.5 * h, &d1));
-            let (k3, d3) = stage(&axpy(&x, 0.5 * h, &k2), &maxpy(&s, 0.5 * h, &d2));
-            let (k4, d4) = stage(&axpy(&x, h, &k3), &maxpy(&s, h, &d3));
-            for i in 0..NX {
-                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            let (next, j) = self.substep(&x, &a, h);
+            let mut ns = [[0.0; NX + NU]; NX];
+            for r in 0..NX {
                 for c in 0..NX + NU {
-                    s[i][c] += h / 6.0 * (d1[i][c] + 2.0 * d2[i][c] + 2.0 * d3[i][c] + d4[i][c]);
+                    let mut acc = if c >= NX { j[r][c] } else { 0.0 };
+                    for m in 0..NX {
+                        acc += j[r][m] * s[m][c];
+                    }
+                    ns[r][c] = acc;
                 }
             }
+            x = next;
+            s = ns;
+        }
+        // ∂/∂u = ∂/∂a · ∂a/∂u.
+        for row in s.iter_mut() {
+            let (sa, sw) = (row[NX], row[NX + 1]);
+            row[NX] = sa * da[0][0] + sw * da[1][0];
+            row[NX + 1] = sa * da[0][1] + sw * da[1][1];
         }
         (x, s)
     }
-}
 
-fn axpy(x: &State, a: f64, y: &State) -> State {
-    std::array::from_fn(|i| x[i] + a * y[i])
-}
-
-fn maxpy(x: &Jacobian, a: f64, y: &Jacobian) -> Jacobian {
-    std::array::from_fn(|i| std::array::from_fn(|j| x[i][j] + a * y[i][j]))
+    /// One shooting interval of `dt_s` under a transport delay: the older command `u_old`
+    /// drives its first `lead_s` (the part of the delay not a whole number of intervals), `u_new`
+    /// the rest; each part gets its share of `substeps` (at least one). Returns the state and
+    /// the Jacobian with respect to `(x, u_new, u_old)` (the `u_old` columns are 0 when
+    /// `lead_s` is 0).
+    pub fn interval(
+        &self,
+        x: &State,
+        u_new: &Input,
+        u_old: &Input,
+        lead_s: f64,
+        dt_s: f64,
+        substeps: usize,
+    ) -> (State, IntervalJacobian) {
+        let share = |len: f64| ((substeps as f64 * len / dt_s).ceil() as usize).max(1);
+        let mut out = [[0.0; NX + 2 * NU]; NX];
+        if lead_s <= 0.0 {
+            let (x1, j) = self.step_with_jacobian(x, u_new, dt_s, substeps);
+            for (o, r) in out.iter_mut().zip(&j) {
+                o[..NX + NU].copy_from_slice(r);
+            }
+            return (x1, out);
+        }
+        let rest = dt_s - lead_s;
+        let (xm, j1) = self.step_with_jacobian(x, u_old, lead_s, share(lead_s));
+        let (x1, j2) = self.step_with_jacobian(&xm, u_new, rest, share(rest));
+        // ∂x₁/∂(x, u_old) = ∂x₁/∂x_m · ∂x_m/∂(x, u_old); u_new acts only in the second part.
+        for (o, r2) in out.iter_mut().zip(&j2) {
+            o[NX..NX + NU].copy_from_slice(&r2[NX..]);
+            for c in 0..NX + NU {
+                let acc: f64 = j1.iter().zip(r2).map(|(r1, a)| a * r1[c]).sum();
+                o[if c < NX { c } else { c + NU }] = acc;
+            }
+        }
+        (x1, out)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn jacobian_matches_central_differences() {
-        let m = LagModel::new(LagModelParams {
-            omega_gain: 0.8,
-            ..LagModelParams::default()
-        });
-        let x = [0.3, -1.0, 0.7, 0.5, -0.4];
-        let u = [0.9, 1.2];
-        let (_, j) = m.step_with_jacobian(&x, &u, 0.2, 2);
+    /// Central differences of `f` against the Jacobian `j` (columns: the perturbed vector).
+    fn check_jacobian<const C: usize>(
+        f: impl Fn(&[f64; C]) -> State,
+        at: &[f64; C],
+        j: &[[f64; C]; NX],
+        tol: f64,
+    ) {
         let eps = 1e-6;
-        for c in 0..NX + NU {
-            let (mut xp, mut up, mut xm, mut um) = (x, u, x, u);
-            if c < NX {
-                xp[c] += eps;
-                xm[c] -= eps;
-            } else {
-                up[c - NX] += eps;
-                um[c - NX] -= eps;
-            }
-            let fp = m.step(&xp, &up, 0.2, 2);
-            let fm = m.step(&xm, &um, 0.2, 2);
+        for c in 0..C {
+            let (mut p, mut m) = (*at, *at);
+            p[c] += eps;
+            m[c] -= eps;
+            let (fp, fm) = (f(&p), f(&m));
             for r in 0..NX {
                 let fd = (fp[r] - fm[r]) / (2.0 * eps);
                 assert!(
-                    (fd - j[r][c]).abs() < 1e-7,
+                    (fd - j[r][c]).abs() < tol,
                     "J[{r}][{c}] {} vs {fd}",
                     j[r][c]
                 );
             }
         }
+    }
+
+    fn split(z: &[f64; NX + NU]) -> (State, Input) {
+        (
+            std::array::from_fn(|i| z[i]),
+            std::array::from_fn(|i| z[NX + i]),
+        )
+    }
+
+    #[test]
+    fn jacobian_matches_central_differences() {
+        let models = [
+            LagModelParams {
+                omega_gain: 0.8,
+                ..LagModelParams::default()
+            },
+            // Every effect, a stiff yaw lag (h/τ ≈ 8.7) and an ideal speed axis.
+            LagModelParams {
+                tau_v_s: 0.0,
+                tau_omega_s: 0.0115,
+                omega_gain: 0.447,
+                yaw_bias_rad_s: 0.05,
+                omega_per_v_rad_m: -0.2,
+                speed_slip_s_m: 0.15,
+                delay_s: 0.0,
+            },
+            // A lag much longer than the step (the series branch of the moments).
+            LagModelParams {
+                tau_v_s: 3.0,
+                tau_omega_s: 0.5,
+                ..LagModelParams::default()
+            },
+        ];
+        for p in models {
+            let m = LagModel::new(p);
+            let z = [0.3, -1.0, 0.7, 0.5, -0.4, 0.9, 1.2];
+            let (x, u) = split(&z);
+            let (_, j) = m.step_with_jacobian(&x, &u, 0.2, 2);
+            let f = |z: &[f64; NX + NU]| {
+                let (x, u) = split(z);
+                m.step(&x, &u, 0.2, 2)
+            };
+            check_jacobian(f, &z, &j, 1e-7);
+        }
+    }
+
+    #[test]
+    fn delayed_interval_jacobian_matches_central_differences() {
+        let m = LagModel::new(LagModelParams {
+            tau_omega_s: 0.05,
+            omega_per_v_rad_m: 0.3,
+            ..LagModelParams::default()
+        });
+        let z = [0.3, -1.0, 0.7, 0.5, -0.4, 0.9, 1.2, 0.2, -0.6];
+        let at = |z: &[f64; NX + 2 * NU]| {
+            let x: State = std::array::from_fn(|i| z[i]);
+            let (un, uo) = ([z[5], z[6]], [z[7], z[8]]);
+            m.interval(&x, &un, &uo, 0.07, 0.2, 2)
+        };
+        let (_, j) = at(&z);
+        check_jacobian(|z| at(z).0, &z, &j, 1e-7);
+        // No lead: the older command has no effect, the map is the plain step.
+        let x: State = std::array::from_fn(|i| z[i]);
+        let (x1, j0) = m.interval(&x, &[0.9, 1.2], &[5.0, 5.0], 0.0, 0.2, 2);
+        assert_eq!(x1, m.step(&x, &[0.9, 1.2], 0.2, 2));
+        assert!(j0.iter().all(|r| r[NX + NU..] == [0.0; NU]));
     }
 
     #[test]
@@ -260,5 +486,141 @@ mod tests {
             "x = {}",
             x[0]
         );
+    }
+
+    #[test]
+    fn a_lag_far_shorter_than_the_step_is_stable_and_exact() {
+        // The lag sysid measured on a MuJoCo skid-steer; RK4 with h = 0.1 s diverged on it.
+        let p = LagModelParams {
+            tau_v_s: 0.023,
+            tau_omega_s: 0.0115,
+            omega_gain: 0.447,
+            ..LagModelParams::default()
+        };
+        let m = LagModel::new(p.clone());
+        let mut x = [0.0, 0.0, 0.0, 0.0, 2.0];
+        let mut prev_w = x[4];
+        for k in 1..=20 {
+            x = m.step(&x, &[0.5, 1.0], 0.2, 2);
+            // Monotone toward the target, never past it.
+            assert!(x[4] <= prev_w && x[4] >= 0.447 - 1e-12, "step {k}: {x:?}");
+            prev_w = x[4];
+            // The exact solution at t = 0.2 k.
+            let t = 0.2 * k as f64;
+            let v = 0.5 * (1.0 - (-t / 0.023f64).exp());
+            let w = 0.447 + (2.0 - 0.447) * (-t / 0.0115f64).exp();
+            assert!((x[3] - v).abs() < 1e-12 && (x[4] - w).abs() < 1e-12);
+            let th = 0.447 * t + (2.0 - 0.447) * 0.0115 * (1.0 - (-t / 0.0115f64).exp());
+            assert!((x[2] - th).abs() < 1e-12, "θ {} vs {th}", x[2]);
+        }
+        // τ → 0 is continuous: a τ of 1e-9 s predicts what τ = 0 does.
+        let ideal = LagModel::new(LagModelParams {
+            tau_v_s: 0.0,
+            tau_omega_s: 0.0,
+            ..p.clone()
+        });
+        let tiny = LagModel::new(LagModelParams {
+            tau_v_s: 1e-9,
+            tau_omega_s: 1e-9,
+            ..p
+        });
+        let x0 = [0.0, 0.0, 0.3, 0.2, -1.0];
+        let (a, b) = (
+            ideal.step(&x0, &[0.6, 1.0], 0.2, 2),
+            tiny.step(&x0, &[0.6, 1.0], 0.2, 2),
+        );
+        assert!(
+            a.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-8),
+            "{a:?} vs {b:?}"
+        );
+    }
+
+    #[test]
+    fn an_ideal_actuator_drives_the_exact_arc() {
+        let m = LagModel::new(LagModelParams {
+            tau_v_s: 0.0,
+            tau_omega_s: 0.0,
+            ..LagModelParams::default()
+        });
+        let (v, w, th0) = (0.6, 0.8, 0.3);
+        let mut x = [1.0, -2.0, th0, 0.0, 0.0];
+        for _ in 0..25 {
+            x = m.step(&x, &[v, w], 0.2, 2);
+        }
+        let t = 5.0;
+        let ex = 1.0 + v / w * ((th0 + w * t).sin() - th0.sin());
+        let ey = -2.0 - v / w * ((th0 + w * t).cos() - th0.cos());
+        // Simpson's rule on a 0.1 s substep: error ∝ (ω h)⁴.
+        assert!(
+            (x[0] - ex).abs() < 1e-5 && (x[1] - ey).abs() < 1e-5,
+            "{x:?}"
+        );
+        assert!((x[2] - (th0 + w * t)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_command_map_composes_the_twins_effects_in_chain_order() {
+        use crate::twin::{EffectName, TwinParams};
+        let mut twin = TwinParams {
+            effects: vec![
+                EffectName::TransportDelay,
+                EffectName::YawBias,
+                EffectName::OmegaGain,
+                EffectName::LrAsymmetry,
+                EffectName::SpeedSlip,
+                EffectName::Deadband,
+            ],
+            ..TwinParams::default()
+        };
+        twin.transport_delay.delay_s = 0.13;
+        twin.yaw_bias.bias_rad_s = 0.1;
+        twin.omega_gain.gain = 0.5;
+        twin.lr_asymmetry.omega_per_v_rad_m = 0.2;
+        twin.speed_slip.k_s_m = 0.1;
+        let p = LagModelParams::from_twin(&twin);
+        // The gain comes after the bias, so it scales it; no lag in the chain: τ = 0.
+        assert_eq!((p.tau_v_s, p.tau_omega_s), (0.0, 0.0));
+        assert_eq!((p.omega_gain, p.yaw_bias_rad_s), (0.5, 0.05));
+        assert_eq!(
+            (p.omega_per_v_rad_m, p.speed_slip_s_m, p.delay_s),
+            (0.2, 0.1, 0.13)
+        );
+        assert_eq!(p.validate(), Ok(()));
+        // The model's target is the twin's command stage (the deadband is 0 wide here).
+        let u = [0.8, -0.7];
+        let (a, _) = LagModel::new(p).target(&u);
+        let mut effects = twin.build_effects().expect("valid");
+        let s = crate::twin::TwinState::default();
+        let mut t = crate::twin::TwinInput::new(u[0], u[1]);
+        for e in &mut effects {
+            t = crate::twin::TwinEffect::command(e, t, &s, 0.02);
+        }
+        // The delay line answers with the first command at once (it has no older one).
+        assert!((a[0] - t.v_m_s).abs() < 1e-12 && (a[1] - t.omega_rad_s).abs() < 1e-12);
+    }
+
+    #[test]
+    fn delay_intervals_split_whole_and_fractional_parts() {
+        let p = |d: f64| LagModelParams {
+            delay_s: d,
+            ..LagModelParams::default()
+        };
+        assert_eq!(p(0.0).delay_intervals(0.2), (0, 0.0));
+        assert_eq!(p(0.2).delay_intervals(0.2), (1, 0.0));
+        assert_eq!(p(0.6).delay_intervals(0.2), (3, 0.0));
+        let (n, f) = p(0.3).delay_intervals(0.2);
+        assert!(n == 1 && (f - 0.5).abs() < 1e-12);
+        let (n, f) = p(0.1).delay_intervals(0.2);
+        assert!(n == 0 && (f - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn moments_agree_across_the_series_boundary() {
+        let (a, b) = (exp_moments(2.0 - 1e-12), exp_moments(2.0));
+        assert!(
+            a.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-12),
+            "{a:?} {b:?}"
+        );
+        assert_eq!(exp_moments(0.0), [1.0, 0.5, 1.0 / 3.0]);
     }
 }

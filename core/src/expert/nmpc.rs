@@ -75,7 +75,10 @@ pub struct NmpcExpert {
     cursor: usize,
     window: Vec<RefPoint>,
     guess: Option<Trajectory>,
-    last_u: Input,
+    /// The commands this expert gave, newest first: the previous one bounds the next one's
+    /// rate, and under a transport delay the robot is still executing the older ones
+    /// ([`Ocp::delay_steps`] + 1 of them; at rest before the first step).
+    sent: Vec<Input>,
     last_t_ns: Option<u64>,
 }
 
@@ -83,15 +86,29 @@ impl NmpcExpert {
     /// An expert with `settings`, no waypoints yet (it brakes until it has some).
     pub fn new(settings: &NmpcSettings) -> Result<Self, NmpcError> {
         settings.validate()?;
+        let ocp = Ocp::new(settings)?;
+        let sent = vec![[0.0; 2]; ocp.delay_steps() + 1];
         Ok(Self {
-            ocp: Ocp::new(settings)?,
+            ocp,
             path: None,
             cursor: 0,
             window: Vec::with_capacity(settings.horizon + 1),
             guess: None,
-            last_u: [0.0; 2],
+            sent,
             last_t_ns: None,
         })
+    }
+
+    /// The previous command.
+    fn last_u(&self) -> Input {
+        self.sent[0]
+    }
+
+    /// Records `u` as given and returns it.
+    fn send(&mut self, u: Input) -> Input {
+        self.sent.rotate_right(1);
+        self.sent[0] = u;
+        u
     }
 
     /// The settings.
@@ -169,15 +186,15 @@ impl NmpcExpert {
             SqpMode::Rti => (1, 0.0),
             SqpMode::Converge => (s.converge_max_iterations, s.converge_step_tolerance),
         };
-        let outcome = self
-            .ocp
-            .solve(&x0, &self.last_u, &self.window, &mut traj, iterations, tol);
+        let outcome =
+            self.ocp
+                .solve_delayed(&x0, &self.sent, &self.window, &mut traj, iterations, tol);
         if let Some(f) = outcome.failure {
             return self.brake(BrakeReason::Solver(f));
         }
         // The QP honours the bounds to its tolerance; clamp so the output does exactly.
         let u = self.limit(traj.u[0]);
-        self.last_u = u;
+        self.send(u);
         self.guess = Some(traj);
         NmpcOutput {
             v_m_s: u[0],
@@ -190,11 +207,12 @@ impl NmpcExpert {
     fn limit(&self, u: Input) -> Input {
         let s = self.ocp.settings();
         let (dv, dw) = (s.dv_max_m_s(), s.domega_max_rad_s());
+        let last = self.last_u();
         let v = u[0]
-            .clamp(self.last_u[0] - dv, self.last_u[0] + dv)
+            .clamp(last[0] - dv, last[0] + dv)
             .clamp(s.v_min_m_s, s.v_max_m_s);
         let w = u[1]
-            .clamp(self.last_u[1] - dw, self.last_u[1] + dw)
+            .clamp(last[1] - dw, last[1] + dw)
             .clamp(-s.omega_max_rad_s, s.omega_max_rad_s);
         [v, w]
     }
@@ -209,11 +227,11 @@ impl NmpcExpert {
                 u.signum() * (u.abs() - du).max(0.0)
             }
         };
-        let u = [
-            toward_zero(self.last_u[0], s.dv_max_m_s()),
-            toward_zero(self.last_u[1], s.domega_max_rad_s()),
-        ];
-        self.last_u = u;
+        let last = self.last_u();
+        let u = self.send([
+            toward_zero(last[0], s.dv_max_m_s()),
+            toward_zero(last[1], s.domega_max_rad_s()),
+        ]);
         self.guess = None;
         NmpcOutput {
             v_m_s: u[0],
@@ -228,6 +246,7 @@ mod tests {
     use super::*;
     use crate::expert::model::LagModel;
     use crate::expert::ocp::ocp_cost;
+    use crate::expert::reference::ReferencePath;
     use crate::expert::status::QpFailure;
 
     const DT_NS: u64 = 200_000_000;
@@ -339,6 +358,43 @@ mod tests {
             NmpcStatus::Braking(BrakeReason::Solver(QpFailure::MaxTime))
         );
         assert_eq!((o.v_m_s, o.omega_rad_s), (0.0, 0.0));
+    }
+
+    #[test]
+    fn under_a_delay_the_first_intervals_run_the_commands_already_sent() {
+        // 0.3 s at dt 0.2 s: interval k runs u_{k−2} for 0.1 s, then u_{k−1}.
+        let s = NmpcSettings {
+            model: crate::expert::LagModelParams {
+                delay_s: 0.3,
+                ..crate::expert::LagModelParams::default()
+            },
+            qp_time_limit_s: 10.0,
+            ..NmpcSettings::default()
+        };
+        let mut ocp = Ocp::new(&s).expect("qp");
+        assert_eq!(ocp.delay_steps(), 1);
+        let path = ReferencePath::from_waypoints(
+            &[[0.0, 0.0], [3.0, 1.0]],
+            s.reference_spacing_m(),
+            s.v_ref_m_s,
+        )
+        .expect("path");
+        let mut window = Vec::new();
+        path.window(0, s.horizon + 1, 0.0, &mut window);
+        let x0 = [0.0, 0.1, 0.0, 0.3, 0.0];
+        let past = [[0.4, 0.2], [0.3, -0.1]];
+        let mut traj = Trajectory::from_reference(&x0, &window);
+        let out = ocp.solve_delayed(&x0, &past, &window, &mut traj, 50, 1e-9);
+        assert!(out.failure.is_none() && out.converged, "{out:?}");
+        let m = LagModel::new(s.model.clone());
+        let (x1, _) = m.interval(&x0, &past[0], &past[1], 0.1, s.dt_s, 2);
+        let (x2, _) = m.interval(&x1, &traj.u[0], &past[0], 0.1, s.dt_s, 2);
+        for (got, want) in [(traj.x[1], x1), (traj.x[2], x2)] {
+            assert!(
+                got.iter().zip(&want).all(|(a, b)| (a - b).abs() < 1e-6),
+                "{got:?} vs {want:?}"
+            );
+        }
     }
 
     #[test]

@@ -5,9 +5,15 @@
 //! The cost (module docs of [`super`]) is quadratic in `z`, so `P` is constant and only `q`
 //! (the reference) changes; linearizing the dynamics at `z̄` gives the rows
 //! `x_{k+1} − A_k x_k − B_k u_k = F(x̄_k, ū_k) − A_k x̄_k − B_k ū_k`, so `A`'s Jacobian entries
-//! and `b` change every iteration, always in the same sparsity pattern (all 35 entries of each
-//! `[A_k B_k]` are stored, zero or not). Presolve is off (it would drop rows and change the
+//! and `b` change every iteration, always in the same sparsity pattern (every entry of each
+//! `[A_k B_k]` is stored, zero or not). Presolve is off (it would drop rows and change the
 //! pattern, and then clarabel refuses updates).
+//!
+//! A transport delay `d = (n_d + f)·dt` ([`super::LagModelParams::delay_intervals`]) shifts the
+//! inputs: interval k is driven by `u_{k−n_d−1}` for its first `f·dt` and by `u_{k−n_d}` after
+//! ([`LagModel::interval`]), so `B_k` has two blocks. An input with a negative index was sent
+//! before this step (the caller's `past`, newest first): a constant, folded into `b`. The
+//! last `n_d` inputs act beyond the horizon; only their cost and rate rows hold them.
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SupportedConeT, ZeroConeT,
@@ -20,6 +26,8 @@ use super::status::{QpFailure, SqpOutcome};
 
 /// Variables per stage (x and u).
 const NZ_STAGE: usize = NX + NU;
+/// Columns of an interval's Jacobian: x, the newer input, the older one (a delay's lead).
+const NZ_INTERVAL: usize = NX + 2 * NU;
 
 /// A state and input trajectory over the horizon: `x` has N + 1 entries, `u` has N.
 #[derive(Debug, Clone, PartialEq)]
@@ -102,8 +110,14 @@ pub struct Ocp {
     solver: DefaultSolver<f64>,
     /// A's values, in the solver's CSC order.
     a_nz: Vec<f64>,
-    /// For stage k, row r, column c of `[A_k B_k]`: index into `a_nz` (k·35 + r·7 + c).
-    jac_slot: Vec<usize>,
+    /// For stage k, row r, column c of `[A_k B_k^new B_k^old]`: index into `a_nz`
+    /// (k·45 + r·9 + c), or `None` where that input is a constant (sent before this step, or no
+    /// lead).
+    jac_slot: Vec<Option<usize>>,
+    /// Whole intervals of transport delay, n_d.
+    delay_steps: usize,
+    /// The part of an interval the older input drives, f·dt, s.
+    lead_s: f64,
     q: Vec<f64>,
     b: Vec<f64>,
     z: Vec<f64>,
@@ -124,6 +138,25 @@ fn xi(k: usize) -> usize {
 }
 fn ui(k: usize) -> usize {
     NZ_STAGE * k + NX
+}
+
+/// The inputs driving interval k under a delay of `delay_steps` whole intervals: the index of
+/// the newer and of the older one (negative: sent before this step; the older is used only
+/// with a lead).
+fn interval_inputs(k: usize, delay_steps: usize) -> (isize, isize) {
+    let new = k as isize - delay_steps as isize;
+    (new, new - 1)
+}
+
+/// The input with index `j` of the plan `u`, or for `j < 0` the command sent `−j` steps ago
+/// (`past` newest first; the oldest known stands in for older ones, rest before any).
+fn input_at(u: &[Input], past: &[Input], j: isize) -> Input {
+    if j >= 0 {
+        u[j as usize]
+    } else {
+        let i = (-j - 1) as usize;
+        past.get(i).or(past.last()).copied().unwrap_or([0.0; NU])
+    }
 }
 
 /// Why the QP could not be built (a bug, or settings that slipped past `validate`).
@@ -167,6 +200,8 @@ impl Ocp {
         let s = settings.clone();
         let n = s.horizon;
         let model = LagModel::new(s.model.clone());
+        let (delay_steps, frac) = s.model.delay_intervals(s.dt_s);
+        let lead_s = frac * s.dt_s;
         let nz = NZ_STAGE * n + NX;
         let n_eq = NX * (n + 1);
         let m = n_eq + 8 * n;
@@ -175,7 +210,7 @@ impl Ocp {
 
         // A triplets; the dynamics Jacobian entries remember their triplet index.
         let (mut ar, mut ac, mut av) = (Vec::new(), Vec::new(), Vec::new());
-        let mut jac_trip = vec![0usize; n * NX * NZ_STAGE];
+        let mut jac_trip = vec![None; n * NX * NZ_INTERVAL];
         let mut push = |r: usize, c: usize, v: f64| {
             ar.push(r);
             ac.push(c);
@@ -186,12 +221,19 @@ impl Ocp {
             push(i, xi(0) + i, 1.0);
         }
         for k in 0..n {
+            let (new, old) = interval_inputs(k, delay_steps);
             for r in 0..NX {
                 push(NX + NX * k + r, xi(k + 1) + r, 1.0);
-                for c in 0..NZ_STAGE {
-                    let col = if c < NX { xi(k) + c } else { ui(k) + c - NX };
-                    jac_trip[k * NX * NZ_STAGE + r * NZ_STAGE + c] =
-                        push(NX + NX * k + r, col, 0.0);
+                for c in 0..NZ_INTERVAL {
+                    let col = if c < NX {
+                        Some(xi(k) + c)
+                    } else if c < NX + NU {
+                        (new >= 0).then(|| ui(new as usize) + c - NX)
+                    } else {
+                        (old >= 0 && lead_s > 0.0).then(|| ui(old as usize) + c - NX - NU)
+                    };
+                    jac_trip[k * NX * NZ_INTERVAL + r * NZ_INTERVAL + c] =
+                        col.map(|col| push(NX + NX * k + r, col, 0.0));
                 }
             }
             for j in 0..NU {
@@ -206,7 +248,7 @@ impl Ocp {
             }
         }
         let (a, slot) = csc(m, nz, &ar, &ac, &av);
-        let jac_slot: Vec<usize> = jac_trip.iter().map(|&t| slot[t]).collect();
+        let jac_slot: Vec<Option<usize>> = jac_trip.iter().map(|t| t.map(|t| slot[t])).collect();
 
         // P (upper triangle): ½zᵀPz carries every squared term of the cost.
         let (mut pr, mut pc, mut pv) = (Vec::new(), Vec::new(), Vec::new());
@@ -271,11 +313,20 @@ impl Ocp {
         // give it a representative linearization (moving and turning) rather than zeros.
         let x_rep = [0.0, 0.0, 0.7, s.v_ref_m_s, 0.5];
         let u_rep = [s.v_ref_m_s, 0.5];
-        let (_, jac) = model.step_with_jacobian(&x_rep, &u_rep, s.dt_s, s.integrator_substeps);
+        let (_, jac) = model.interval(
+            &x_rep,
+            &u_rep,
+            &u_rep,
+            lead_s,
+            s.dt_s,
+            s.integrator_substeps,
+        );
         for k in 0..n {
             for r in 0..NX {
-                for c in 0..NZ_STAGE {
-                    ocp_a.nzval[jac_slot[k * NX * NZ_STAGE + r * NZ_STAGE + c]] = -jac[r][c];
+                for c in 0..NZ_INTERVAL {
+                    if let Some(i) = jac_slot[k * NX * NZ_INTERVAL + r * NZ_INTERVAL + c] {
+                        ocp_a.nzval[i] = -jac[r][c];
+                    }
                 }
             }
         }
@@ -294,6 +345,8 @@ impl Ocp {
             n,
             solver,
             jac_slot,
+            delay_steps,
+            lead_s,
             q,
             b,
             z: vec![0.0; nz],
@@ -303,6 +356,12 @@ impl Ocp {
     /// The horizon N.
     pub fn horizon(&self) -> usize {
         self.n
+    }
+
+    /// Whole control periods between a command and its effect (the delay's integer part);
+    /// [`Self::solve_delayed`] reads this many commands sent before, plus one.
+    pub fn delay_steps(&self) -> usize {
+        self.delay_steps
     }
 
     /// The prediction model.
@@ -330,6 +389,24 @@ impl Ocp {
         max_iterations: usize,
         tolerance: f64,
     ) -> SqpOutcome {
+        let past = std::slice::from_ref(u_prev);
+        self.solve_delayed(x0, past, reference, traj, max_iterations, tolerance)
+    }
+
+    /// [`Self::solve`] with the commands sent before this step, newest first (`past[0]` is the
+    /// previous command, whose rate rows bound `u₀`): under a transport delay the first
+    /// intervals are driven by them. Fewer than [`Self::delay_steps`] + 1 of them: the oldest
+    /// stands in for the older ones; none: the robot was at rest.
+    pub fn solve_delayed(
+        &mut self,
+        x0: &State,
+        past: &[Input],
+        reference: &[RefPoint],
+        traj: &mut Trajectory,
+        max_iterations: usize,
+        tolerance: f64,
+    ) -> SqpOutcome {
+        let u_prev = past.first().copied().unwrap_or([0.0; NU]);
         let n = self.n;
         assert_eq!(reference.len(), n + 1, "reference must have N + 1 samples");
         assert!(
@@ -366,7 +443,7 @@ impl Ocp {
         }
         for _ in 0..max_iterations.max(1) {
             out.sqp_iterations += 1;
-            if let Err(f) = self.linearize(traj) {
+            if let Err(f) = self.linearize(traj, past) {
                 out.failure = Some(f);
                 return out;
             }
@@ -440,20 +517,38 @@ impl Ocp {
         self.q[ui(0) + 1] -= 2.0 * s.w_domega_cmd * u_prev[1];
     }
 
-    /// Writes `[A_k B_k]` and `b`'s dynamics rows for a linearization at `traj`.
-    fn linearize(&mut self, traj: &Trajectory) -> Result<(), QpFailure> {
+    /// Writes `[A_k B_k]` and `b`'s dynamics rows for a linearization at `traj` (inputs sent
+    /// before this step taken from `past`).
+    fn linearize(&mut self, traj: &Trajectory, past: &[Input]) -> Result<(), QpFailure> {
         let s = &self.settings;
         for k in 0..self.n {
-            let (xk, uk) = (&traj.x[k], &traj.u[k]);
-            let (f, jac) = self
-                .model
-                .step_with_jacobian(xk, uk, s.dt_s, s.integrator_substeps);
+            let (new, old) = interval_inputs(k, self.delay_steps);
+            let xk = &traj.x[k];
+            let (u_new, u_old) = (input_at(&traj.u, past, new), input_at(&traj.u, past, old));
+            let (f, jac) = self.model.interval(
+                xk,
+                &u_new,
+                &u_old,
+                self.lead_s,
+                s.dt_s,
+                s.integrator_substeps,
+            );
             for r in 0..NX {
                 let mut c_r = f[r];
-                for c in 0..NZ_STAGE {
-                    let zc = if c < NX { xk[c] } else { uk[c - NX] };
+                for c in 0..NZ_INTERVAL {
+                    // A constant input's effect is all in F; only variables get a column.
+                    let Some(i) = self.jac_slot[k * NX * NZ_INTERVAL + r * NZ_INTERVAL + c] else {
+                        continue;
+                    };
+                    let zc = if c < NX {
+                        xk[c]
+                    } else if c < NX + NU {
+                        u_new[c - NX]
+                    } else {
+                        u_old[c - NX - NU]
+                    };
                     c_r -= jac[r][c] * zc;
-                    self.a_nz[self.jac_slot[k * NX * NZ_STAGE + r * NZ_STAGE + c]] = -jac[r][c];
+                    self.a_nz[i] = -jac[r][c];
                 }
                 if !c_r.is_finite() {
                     return Err(QpFailure::NonFinite);

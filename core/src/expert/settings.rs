@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::model::LagModelParams;
-use crate::settings_error::{finite, positive_finite, SettingsError};
+use crate::settings_error::{finite, nonnegative_finite, positive_finite, SettingsError};
 
 /// How many SQP iterations a control step runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -26,7 +26,8 @@ pub struct NmpcSettings {
     pub dt_s: f64,
     /// Number of shooting intervals N. Default 15.
     pub horizon: usize,
-    /// RK4 steps per shooting interval. Default 2.
+    /// Substeps per shooting interval of the prediction's position quadrature (the lag and
+    /// heading are exact at any step, see [`super::model`]). Default 2.
     pub integrator_substeps: usize,
     /// Cruise speed of the reference path, m/s; also its sample spacing `v_ref·dt`. Default 0.6.
     pub v_ref_m_s: f64,
@@ -120,17 +121,6 @@ impl Default for NmpcSettings {
 
 /// Horizons longer than this are refused (the QP grows linearly; 200 × 0.2 s is 40 s ahead).
 const MAX_HORIZON: usize = 200;
-
-fn nonnegative_finite(field: &str, value: f64) -> Result<(), SettingsError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(SettingsError::new(
-            field,
-            format!("must be finite and >= 0, found {value}"),
-        ))
-    }
-}
 
 fn count(field: &str, value: usize, max: usize) -> Result<(), SettingsError> {
     if (1..=max).contains(&value) {
@@ -232,6 +222,42 @@ impl NmpcSettings {
     pub fn reference_spacing_m(&self) -> f64 {
         self.v_ref_m_s * self.dt_s
     }
+
+    /// These settings calibrated with a twin (what `phantom sysid` writes): the prediction
+    /// model from its effects ([`LagModelParams::from_twin`]: lag, delay, gain, bias,
+    /// asymmetry, speed slip), and its limits as the QP's constraints, never looser than
+    /// these settings' own. A `velocity_limit` bounds the command (its ω bound divided by the
+    /// yaw-rate gain ahead of it in the chain, the limit being on the target); an
+    /// `acceleration_limit`, which bounds how fast the robot's velocities change, bounds the
+    /// command's rate (its α divided by the whole chain's gain), so the plan stays one the
+    /// robot can follow. `v_ref_m_s` is lowered to a lowered `v_max_m_s`.
+    pub fn with_twin(&self, twin: &crate::twin::TwinParams) -> Self {
+        use crate::twin::EffectName;
+        let mut s = self.clone();
+        s.model = LagModelParams::from_twin(twin);
+        let mut gain = 1.0;
+        for e in &twin.effects {
+            match e {
+                EffectName::OmegaGain => gain *= twin.omega_gain.gain,
+                EffectName::VelocityLimit => {
+                    let l = &twin.velocity_limit;
+                    s.v_max_m_s = s.v_max_m_s.min(l.v_max_m_s);
+                    s.v_min_m_s = s.v_min_m_s.max(l.v_min_m_s).min(0.0);
+                    s.omega_max_rad_s = s.omega_max_rad_s.min(l.omega_max_rad_s / gain);
+                }
+                EffectName::AccelerationLimit => {
+                    let l = &twin.acceleration_limit;
+                    s.max_accel_m_s2 = s.max_accel_m_s2.min(l.a_max_m_s2);
+                    s.max_angular_accel_rad_s2 = s
+                        .max_angular_accel_rad_s2
+                        .min(l.alpha_max_rad_s2 / s.model.omega_gain);
+                }
+                _ => {}
+            }
+        }
+        s.v_ref_m_s = s.v_ref_m_s.min(s.v_max_m_s);
+        s
+    }
 }
 
 /// The `nmpc_expert` node's `ros__parameters` as far as the expert is concerned: named
@@ -244,9 +270,10 @@ pub struct NmpcExpertParams {
     pub config: String,
     /// Named configurations; a missing field takes its [`NmpcSettings`] default.
     pub configs: BTreeMap<String, NmpcSettings>,
-    /// Predict with the twin's lag and yaw-rate gain (`params/twin.yaml`, what `phantom sysid`
-    /// calibrates) instead of each configuration's own `model`. Default false: the bundled
-    /// models were trained on demonstrations with the configurations' own models.
+    /// Predict with the twin's effects and constrain with its limits (`params/twin.yaml`, what
+    /// `phantom sysid` calibrates; [`NmpcSettings::with_twin`]) instead of each
+    /// configuration's own `model` and bounds. Default false: the bundled models were trained
+    /// on demonstrations with the configurations' own models.
     pub model_from_twin: bool,
 }
 
@@ -283,12 +310,12 @@ impl NmpcExpertParams {
         Ok(())
     }
 
-    /// With `model_from_twin`, gives every configuration the twin's prediction model.
+    /// With `model_from_twin`, calibrates every configuration with the twin
+    /// ([`NmpcSettings::with_twin`]).
     pub fn apply_twin(&mut self, twin: &crate::twin::TwinParams) {
         if self.model_from_twin {
-            let model = super::model::LagModelParams::from_twin(twin);
             for s in self.configs.values_mut() {
-                s.model = model.clone();
+                *s = s.with_twin(twin);
             }
         }
     }
@@ -329,9 +356,11 @@ mod tests {
         assert_eq!(bad(|s| s.v_ref_m_s = 2.0), Err("v_ref_m_s".into()));
         assert_eq!(bad(|s| s.w_heading = f64::NAN), Err("w_heading".into()));
         assert_eq!(
-            bad(|s| s.model.tau_omega_s = 0.0),
+            bad(|s| s.model.tau_omega_s = -0.01),
             Err("model.tau_omega_s".into())
         );
+        assert_eq!(bad(|s| s.model.tau_omega_s = 0.0), Ok(()));
+        assert_eq!(bad(|s| s.model.delay_s = 2.5), Err("model.delay_s".into()));
         let mut p = NmpcExpertParams {
             config: "nope".into(),
             ..NmpcExpertParams::default()
@@ -352,11 +381,15 @@ mod tests {
     }
 
     #[test]
-    fn model_from_twin_takes_the_twins_lag_and_gain_for_every_configuration() {
+    fn model_from_twin_takes_the_twins_effects_and_limits_for_every_configuration() {
         let mut twin = crate::twin::TwinParams::default();
         twin.first_order_lag.tau_v_s = 0.31;
         twin.first_order_lag.tau_omega_s = 0.0;
         twin.omega_gain.gain = 0.62;
+        twin.velocity_limit.v_max_m_s = 0.5;
+        twin.velocity_limit.omega_max_rad_s = 2.0;
+        twin.acceleration_limit.a_max_m_s2 = 0.8;
+        twin.acceleration_limit.alpha_max_rad_s2 = 3.1;
         let mut p = NmpcExpertParams::default();
         p.configs.insert("fast".into(), NmpcSettings::default());
         let own = p.clone();
@@ -366,15 +399,28 @@ mod tests {
         p.apply_twin(&twin);
         for s in p.configs.values() {
             assert_eq!(s.model.tau_v_s, 0.31);
-            // τ = 0 is an ideal axis in the twin; the NMPC needs a positive τ.
-            assert_eq!(s.model.tau_omega_s, super::super::model::IDEAL_AXIS_TAU_S);
+            // τ = 0 is an ideal axis in the twin, and the exact lag takes it as is.
+            assert_eq!(s.model.tau_omega_s, 0.0);
             assert_eq!(s.model.omega_gain, 0.62);
+            // The twin's limits bound the command: the velocity limit comes before the gain in
+            // the default chain, so it is on the command itself.
+            assert_eq!(
+                (s.v_max_m_s, s.v_ref_m_s, s.omega_max_rad_s),
+                (0.5, 0.5, 2.0)
+            );
+            assert_eq!(s.max_accel_m_s2, 0.8);
+            assert!((s.max_angular_accel_rad_s2 - 3.1 / 0.62).abs() < 1e-12);
         }
         assert!(p.validate().is_ok());
+        // Looser twin limits leave the configuration's own.
+        let loose = crate::twin::TwinParams::default();
+        let s = NmpcSettings::default().with_twin(&loose);
+        assert_eq!((s.v_max_m_s, s.omega_max_rad_s), (1.2, 6.0));
+        assert_eq!((s.max_accel_m_s2, s.max_angular_accel_rad_s2), (1.5, 8.0));
         // Effects not in the chain are ideal.
         twin.effects.clear();
         let m = super::super::model::LagModelParams::from_twin(&twin);
         assert_eq!(m.omega_gain, 1.0);
-        assert_eq!(m.tau_v_s, super::super::model::IDEAL_AXIS_TAU_S);
+        assert_eq!((m.tau_v_s, m.tau_omega_s, m.delay_s), (0.0, 0.0, 0.0));
     }
 }
