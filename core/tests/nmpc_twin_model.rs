@@ -3,6 +3,7 @@
 //! τ_ω 0.2 s, where the NMPC's default model assumes 1.0 and 0.15 s) along the same curved
 //! paths. Measured: RMS distance to the path and the time to the goal.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
+mod nmpc_common;
 use std::collections::BTreeMap;
 
 use phantom_core::expert::{NmpcExpert, NmpcExpertParams, RobotState};
@@ -20,19 +21,6 @@ fn load<T: serde::de::DeserializeOwned>(file: &str, node: &str) -> T {
     let text = std::fs::read_to_string(&path).expect("params file");
     let mut nodes: BTreeMap<String, Node<T>> = serde_norway::from_str(&text).expect("parses");
     nodes.remove(node).expect("node").params
-}
-
-/// Distance from `p` to the polyline `path`.
-fn distance(path: &[[f64; 2]], p: [f64; 2]) -> f64 {
-    path.windows(2)
-        .map(|w| {
-            let (a, b) = (w[0], w[1]);
-            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-            let t =
-                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
-            (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 /// Drives the twin with the selected configuration; returns (RMS path distance m, seconds).
@@ -56,7 +44,7 @@ fn drive(params: &NmpcExpertParams, twin_params: &TwinParams, path: &[[f64; 2]])
         };
         for _ in 0..substeps {
             let s = twin.step(cmd, dt / substeps as f64);
-            sq += distance(path, [s.x_m, s.y_m]).powi(2);
+            sq += nmpc_common::distance(path, [s.x_m, s.y_m]).powi(2);
             n += 1;
         }
     }
