@@ -4,9 +4,10 @@
 nmpc_expert:
   ros__parameters:
     config: baseline
-    # true: predict with params/twin.yaml's lag (first_order_lag) and yaw-rate gain (omega_gain),
-    # e.g. after `phantom sysid`, instead of each configuration's own `model`. The bundled
-    # models were trained on demonstrations recorded with false.
+    # true: predict with params/twin.yaml's effects, e.g. after `phantom sysid` (first_order_lag,
+    # transport_delay, omega_gain, yaw_bias, lr_asymmetry, speed_slip), and bound the commands by
+    # its velocity_limit and acceleration_limit, instead of each configuration's own `model`. The
+    # bundled models were trained on demonstrations recorded with false.
     model_from_twin: false
     configs:
       # The TerraSentia reference MPC: dt 0.2 s, horizon 15, v_ref 0.6 m/s.

@@ -1,4 +1,4 @@
-//! The NMPC predicting with the twin's own lag and yaw-rate gain (`model_from_twin`) against
+//! The NMPC predicting with the twin's own model (`model_from_twin`) against
 //! its configuration's model, both driving the twin of `params/twin.yaml` (yaw-rate gain 0.7,
 //! τ_ω 0.2 s, where the NMPC's default model assumes 1.0 and 0.15 s) along the same curved
 //! paths. Measured: RMS distance to the path and the time to the goal.

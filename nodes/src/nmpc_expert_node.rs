@@ -37,8 +37,9 @@ pub struct NmpcNodeParams {
     pub config: String,
     /// Named configurations.
     pub configs: BTreeMap<String, NmpcSettings>,
-    /// Predict with the twin's lag and yaw-rate gain (from `twin_params`) instead of the
-    /// configurations' own `model` (see `NmpcExpertParams::model_from_twin`).
+    /// Predict with the twin's effects (from `twin_params`: lag, delay, yaw-rate gain, yaw
+    /// bias, asymmetry, speed slip) and bound the commands by its limits, instead of the
+    /// configurations' own `model` (see `NmpcSettings::with_twin`).
     pub model_from_twin: bool,
     /// Twin parameters file for `model_from_twin` (a path, or a file under
     /// `share/phantom/params`). Default `twin.yaml`.
@@ -203,6 +204,28 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             p.config, settings.dt_s, settings.horizon, ros.domain_id
         ),
     );
+    if p.model_from_twin {
+        // Say what was taken from the twin: a calibration that does not reach the
+        // prediction is the failure issue 18 found.
+        let m = &settings.model;
+        ros.log(
+            LogLevel::Info,
+            &format!(
+                "nmpc_expert: model from {}: tau_v {} s, tau_omega {} s, omega gain {}, yaw bias {} rad/s, asymmetry {} rad/m, speed slip {} s/m, delay {} s; v in [{}, {}] m/s, |omega| <= {} rad/s",
+                p.twin_params,
+                m.tau_v_s,
+                m.tau_omega_s,
+                m.omega_gain,
+                m.yaw_bias_rad_s,
+                m.omega_per_v_rad_m,
+                m.speed_slip_s_m,
+                m.delay_s,
+                settings.v_min_m_s,
+                settings.v_max_m_s,
+                settings.omega_max_rad_s
+            ),
+        );
+    }
     let period_ns = (settings.dt_s * 1e9) as u64;
     let mut next_tick_ns = ros.now_ns() + period_ns;
     let mut state: Option<RobotState> = None;

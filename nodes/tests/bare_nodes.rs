@@ -119,24 +119,8 @@ fn waypoint_peer(node: &str, extra: &str, offset: u32, env: &[(&str, &str)]) -> 
     serde_json::from_slice(&std::fs::read(&out).expect("out")).expect("json")
 }
 
-#[test]
-fn an_nmpc_whose_solves_fail_says_so_in_its_log_and_status() {
-    // A lag far shorter than the prediction step (what `phantom sysid` returned on a MuJoCo
-    // skid-steer: τ_ω = 0.0115 s) makes every solve of the shipped NMPC fail today; whatever it
-    // does, a failed solve must be logged with its reason and counted on /phantom/status.
-    let dir_guard = TestDir::new("bare-nmpc-twin");
-    let twin = dir_guard.path().join("twin.yaml");
-    std::fs::write(
-        &twin,
-        "twin:\n  ros__parameters:\n    first_order_lag:\n      tau_v_s: 0.023\n      tau_omega_s: 0.0115\n    omega_gain:\n      gain: 0.447\n",
-    )
-    .expect("twin file");
-    let extra = format!(
-        "-p model_from_twin:=true -p twin_params:={}",
-        twin.display()
-    );
-    let r = waypoint_peer("nmpc_expert", &extra, 7, &[("PHANTOM_PEER_SECONDS", "8")]);
-    let stderr = r["stderr"].as_str().unwrap_or_default();
+/// Solves that succeeded and the largest failure count on /phantom/status.
+fn solver_counts(r: &Value) -> (usize, u64) {
     let statuses = r["statuses"].as_array().expect("statuses");
     let failures = statuses
         .iter()
@@ -151,15 +135,66 @@ fn an_nmpc_whose_solves_fail_says_so_in_its_log_and_status() {
                 .is_some_and(|t| t.starts_with("solved"))
         })
         .count();
-    if failures > 0 {
-        assert!(
-            stderr.contains("braking: QP") || stderr.contains("braking: non-finite"),
-            "{failures} failed solves and no reason in the log:\n{stderr}"
-        );
-    } else {
-        assert!(solved > 0, "neither solved nor failed: {statuses:?}");
-    }
+    (solved, failures)
+}
+
+#[test]
+fn an_nmpc_whose_solves_fail_says_so_in_its_log_and_status() {
+    // A QP time limit no solve can meet (1 ns) makes every solve fail. Whatever the cause (in
+    // issue 18 a prediction that diverged), a failed solve brakes, and it must be logged with
+    // its reason and counted on /phantom/status, not leave the robot stopped in silence.
+    let r = waypoint_peer(
+        "nmpc_expert",
+        "-p configs.baseline.qp_time_limit_s:=0.000000001",
+        7,
+        &[("PHANTOM_PEER_SECONDS", "8")],
+    );
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    let (solved, failures) = solver_counts(&r);
+    assert!(
+        failures > 0,
+        "no failure counted ({solved} solved):\n{stderr}"
+    );
+    assert!(
+        stderr.contains("braking: QP time limit"),
+        "{failures} failed solves and no reason in the log:\n{stderr}"
+    );
+    eprintln!("nmpc with a 1 ns QP time limit: {solved} solved, {failures} failed");
+}
+
+#[test]
+fn an_nmpc_calibrated_with_the_sysid_lag_of_issue_18_solves() {
+    // What `phantom sysid` returned on a MuJoCo skid-steer (τ_ω = 0.0115 s, far shorter than
+    // the prediction step): with the RK4 prediction every solve failed (0 of 38) and the node
+    // braked to zero; the exact lag solves it.
+    let dir_guard = TestDir::new("bare-nmpc-twin");
+    let twin = dir_guard.path().join("twin.yaml");
+    std::fs::write(
+        &twin,
+        "twin:\n  ros__parameters:\n    first_order_lag:\n      tau_v_s: 0.023\n      tau_omega_s: 0.0115\n    omega_gain:\n      gain: 0.447\n",
+    )
+    .expect("twin file");
+    let extra = format!(
+        "-p model_from_twin:=true -p twin_params:={}",
+        twin.display()
+    );
+    let r = waypoint_peer("nmpc_expert", &extra, 8, &[("PHANTOM_PEER_SECONDS", "8")]);
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    let (solved, failures) = solver_counts(&r);
     eprintln!("nmpc with tau_omega 0.0115 s: {solved} solved, {failures} failed");
+    // A solve may still miss its 0.1 s wall-clock limit on a loaded machine (a debug build
+    // on shared cores); the model itself must not make them fail.
+    assert!(
+        solved > 0 && (failures as usize) < solved,
+        "{solved} solved, {failures} failed:\n{stderr}"
+    );
+    let moving = r["statuses"]
+        .as_array()
+        .expect("statuses")
+        .iter()
+        .filter_map(|s| s["cmd"][0].as_f64())
+        .any(|v| v > 0.05);
+    assert!(moving, "never commanded motion:\n{stderr}");
 }
 
 #[test]
