@@ -50,6 +50,11 @@ impl CommandPath {
         })
     }
 
+    /// The observation's parts.
+    pub fn observation_builder(&self) -> &ObservationBuilder {
+        &self.observation
+    }
+
     /// The observation's parts, to write the grid and the waypoint into.
     pub fn observation_mut(&mut self) -> &mut ObservationBuilder {
         &mut self.observation

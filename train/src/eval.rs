@@ -167,9 +167,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
         e.spawn_along_path = args.spawn_along_path;
+        e.set_conditioned(conditioned);
     });
     let d = envs.obs_dim;
-    let mut last = vec![[0.0f32; 2]; args.num_envs];
     let (mut eps, mut succ, mut ood, mut cmds) = (0usize, 0usize, 0usize, 0usize);
     let (mut collisions, mut timeouts) = (0usize, 0usize);
     let mut commanded: Vec<[f32; 2]> = Vec::new();
@@ -179,11 +179,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     while done_per_env.iter().any(|n| *n < per_env) {
         let mut actions = vec![[0.0f32; 2]; args.num_envs];
         for i in 0..args.num_envs {
-            let mut obs = envs.obs[i * d..(i + 1) * d].to_vec();
-            if conditioned {
-                obs.extend(last[i]);
-            }
-            let out = policy.step(&obs, last[i])?;
+            // The env's observation is the nodes' (`CommandPath`): with the last command
+            // already in it when the decoder is conditioned.
+            let obs = &envs.obs[i * d..(i + 1) * d];
+            let out = policy.step(obs, envs.envs[i].last_action())?;
             let mut a = [out.v_m_s, out.omega_rad_s];
             if direct {
                 // The node's safety limits clamp a direct policy to its action range.
@@ -203,11 +202,6 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         }
         let outs = envs.step(&actions);
         for i in 0..args.num_envs {
-            last[i] = if outs[i].done {
-                [0.0; 2]
-            } else {
-                outs[i].commanded
-            };
             if outs[i].done && done_per_env[i] < per_env {
                 done_per_env[i] += 1;
                 eps += 1;

@@ -400,9 +400,11 @@ pub fn run_until(
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
         set_curriculum_spawns(e, args, progress_min);
+        e.set_conditioned(conditioned);
     };
     let mut envs = VecEnv::new(task, n_env, args.seed, |e| configure(e, progress_min));
-    let obs_dim = envs.obs_dim + if conditioned { 2 } else { 0 };
+    // The nodes' observation (`CommandPath`), the last command in it when conditioned.
+    let obs_dim = envs.obs_dim;
     let out_dim = match &space {
         Space::Gaussian { dim, .. } => *dim,
         Space::Categorical { controller } => controller.codebook_size(),
@@ -435,13 +437,7 @@ pub fn run_until(
     // action): each group starts with an equal share of the first layer.
     let grid_len = envs.envs[0].grid_observation_len();
     if grid_len > 0 && obs_dim > grid_len {
-        let mut groups = vec![0..grid_len];
-        if envs.obs_dim > grid_len {
-            groups.push(grid_len..envs.obs_dim);
-        }
-        if conditioned {
-            groups.push(envs.obs_dim..obs_dim);
-        }
+        let mut groups = envs.envs[0].observation_builder().part_ranges();
         actor.balance_input_groups(&groups);
         if ext_dim > 0 {
             groups.push(obs_dim..obs_dim + ext_dim);
@@ -516,7 +512,6 @@ pub fn run_until(
     let mut b_done = vec![0.0f32; batch];
     let mut b_val = vec![0.0f32; batch];
     let mut b_ext = vec![0.0f32; batch * ext_dim];
-    let mut last_action = vec![[0.0f32; 2]; n_env]; // physical
     let mut next_done = vec![0.0f32; n_env];
     let pb = ProgressBar::new(iterations as u64);
     pb.set_style(ProgressStyle::with_template(
@@ -538,16 +533,9 @@ pub fn run_until(
         let (mut it_coll, mut it_timeout) = (0usize, 0usize);
         for step in 0..n_steps {
             let row0 = step * n_env;
-            // Raw observation of every env (+ last action).
-            for i in 0..n_env {
-                let dst = &mut b_obs[(row0 + i) * obs_dim..(row0 + i + 1) * obs_dim];
-                dst[..envs.obs_dim]
-                    .copy_from_slice(&envs.obs[i * envs.obs_dim..(i + 1) * envs.obs_dim]);
-                if conditioned {
-                    dst[envs.obs_dim..].copy_from_slice(&last_action[i]);
-                }
-                b_done[row0 + i] = next_done[i];
-            }
+            // Raw observation of every env.
+            b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].copy_from_slice(&envs.obs);
+            b_done[row0..row0 + n_env].copy_from_slice(&next_done);
             let mut x = b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].to_vec();
             normalize(&mut x);
             if ext_dim > 0 {
@@ -563,7 +551,8 @@ pub fn run_until(
             for i in 0..n_env {
                 let hd = &head[i * out_dim..(i + 1) * out_dim];
                 b_val[row0 + i] = values[i];
-                let a_prev_raw = [last_action[i][0] / scale[0], last_action[i][1] / scale[1]];
+                let last = envs.envs[i].last_action();
+                let a_prev_raw = [last[0] / scale[0], last[1] / scale[1]];
                 let raw = match &space {
                     Space::Gaussian { dim, controller } => {
                         let mut z = vec![0.0f32; *dim];
@@ -601,11 +590,6 @@ pub fn run_until(
             for i in 0..n_env {
                 b_rew[row0 + i] = outs[i].reward;
                 next_done[i] = if outs[i].done { 1.0 } else { 0.0 };
-                last_action[i] = if outs[i].done {
-                    [0.0; 2]
-                } else {
-                    outs[i].commanded
-                };
                 ret_sum += f64::from(outs[i].reward);
                 if outs[i].done {
                     episodes += 1;
@@ -621,15 +605,7 @@ pub fn run_until(
             }
         }
         // Bootstrap value and GAE.
-        let mut x = vec![0.0f32; n_env * obs_dim];
-        for i in 0..n_env {
-            let dst = &mut x[i * obs_dim..(i + 1) * obs_dim];
-            dst[..envs.obs_dim]
-                .copy_from_slice(&envs.obs[i * envs.obs_dim..(i + 1) * envs.obs_dim]);
-            if conditioned {
-                dst[envs.obs_dim..].copy_from_slice(&last_action[i]);
-            }
-        }
+        let mut x = envs.obs.clone();
         normalize(&mut x);
         let next_ext = if ext_dim > 0 {
             envs.critic_extras()

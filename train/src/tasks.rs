@@ -32,7 +32,7 @@ use phantom_core::expert::{RowChange, RowChangeSettings};
 use phantom_core::grid::{GridBuilder, GridSettings, Levelling};
 use phantom_core::route::{Pose2 as RoutePose, Route};
 use phantom_core::row_change_route::{RowChangeRoute, RowChangeRouteSettings};
-use phantom_core::safety::{SafetyFilter, SafetySettings, VelocityCommand};
+use phantom_core::safety::{SafetySettings, VelocityCommand};
 use phantom_core::twin::{EffectName, Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::row_change_path::{
     ROW_CHANGE_EXIT_M, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M, ROW_CHANGE_START_M,
@@ -42,7 +42,7 @@ use phantom_core::world::{
     Pose2, RowChangePath,
 };
 use phantom_core::SettingsError;
-use phantom_policy::{GridGeometry, Task};
+use phantom_policy::{CommandPath, GridGeometry, ObservationBuilder, Task};
 use rand::RngExt;
 use rand_pcg::Pcg64;
 
@@ -109,9 +109,9 @@ pub struct StepOut {
     pub collided: bool,
     /// Episode over by its time limit, or by a waypoint not reached in time.
     pub timed_out: bool,
-    /// The (v [m/s], ω [rad/s]) the twin was given: the action after the node's safety filter
-    /// where the task runs it (row change). A conditioned decoder's `last_action` is this, as
-    /// in the node, which feeds back the command it published, not the policy's proposal.
+    /// The (v [m/s], ω [rad/s]) the twin was given: the action after the node's safety
+    /// filter. A conditioned decoder's `last_action` is this, as in the node, which feeds back
+    /// the command it published, not the policy's proposal.
     pub commanded: [f32; 2],
 }
 
@@ -129,9 +129,10 @@ pub struct Env {
     goal: GoalRegion,
     /// Row change: the route the `row_change` node would build (observation `waypoint[2]`).
     row_change_route: RowChangeRoute,
-    /// Row change: the node's safety filter between the policy and the twin (see
-    /// [`node_command_limits`]); reset with each episode.
-    command_limits: Option<SafetyFilter>,
+    /// The nodes' command path: the observation (grid, route waypoint, last command) and the
+    /// safety filter between the policy and the twin (see [`node_safety_settings`]); reset
+    /// with each episode.
+    path: CommandPath,
     time_limit_s: f64,
     lidar: LidarEmulator,
     grid: GridBuilder,
@@ -197,7 +198,8 @@ impl Env {
                 &RoutePose::default(),
                 &RowChangeRouteSettings::default(),
             ),
-            command_limits: (task == Task::RowChange).then(node_command_limits),
+            path: CommandPath::new(task, &grid_geometry(grid), false, node_safety_settings())
+                .expect("the nodes' default safety settings are valid"),
             time_limit_s: 0.0,
             lidar,
             grid: GridBuilder::new(grid.clone()).expect("training grid settings are valid"),
@@ -241,6 +243,12 @@ impl Env {
         }
     }
 
+    /// The last scan, lidar-frame points (grid tasks): what the current observation's grid
+    /// was built from.
+    pub fn points(&self) -> &[[f32; 3]] {
+        &self.points
+    }
+
     /// The grid tasks' field of the current episode.
     pub fn field(&self) -> Option<&Field> {
         self.field.as_ref()
@@ -256,11 +264,26 @@ impl Env {
 
     /// Observation length.
     pub fn obs_dim(&self) -> usize {
-        match self.task {
-            Task::Waypoint => 2,
-            Task::UnderCanopy => self.grid.grid().observation_len(),
-            Task::RowChange => self.grid.grid().observation_len() + 2,
-        }
+        self.path.observation_builder().len()
+    }
+
+    /// Whether the observation ends with the last command (a conditioned decoder's, or a
+    /// policy given it anyway). Set before the first reset.
+    pub fn set_conditioned(&mut self, conditioned: bool) {
+        let grid = grid_geometry(self.grid.settings());
+        self.path = CommandPath::new(self.task, &grid, conditioned, node_safety_settings())
+            .expect("the nodes' default safety settings are valid");
+    }
+
+    /// The observation's parts (their index ranges, e.g. for input groups).
+    pub fn observation_builder(&self) -> &ObservationBuilder {
+        self.path.observation_builder()
+    }
+
+    /// The last command the twin was given in this episode (zero at its start): a
+    /// conditioned decoder's `last_action`.
+    pub fn last_action(&self) -> [f32; 2] {
+        self.path.last_action()
     }
 
     /// The robot's pose in the world.
@@ -276,9 +299,7 @@ impl Env {
     /// Starts a new randomized episode and writes the first observation.
     pub fn reset(&mut self, rng: &mut Pcg64, obs: &mut [f32]) {
         self.twin = randomized_twin(rng);
-        if let Some(f) = &mut self.command_limits {
-            *f = node_command_limits();
-        }
+        self.path.reset();
         self.t_s = 0.0;
         self.since_waypoint_s = 0.0;
         match self.task {
@@ -399,7 +420,7 @@ impl Env {
                     yaw_rad: pose.theta_rad,
                 };
                 let o = self.route.observation(&p).unwrap_or([0.0; 2]);
-                obs[..2].copy_from_slice(&o);
+                self.path.observation_mut().set_waypoint(o);
             }
             _ => {
                 let field = self.field.as_ref().expect("reset first");
@@ -415,34 +436,31 @@ impl Env {
                     &Levelling::NONE,
                     (self.t_s * 1e9) as u64,
                 );
-                let n = g.observation_len();
-                g.write_observation(&mut obs[..n])
-                    .expect("obs has the grid's length");
+                g.write_observation(self.path.observation_mut().grid_mut())
+                    .expect("the observation has the grid's length");
                 if self.task == Task::RowChange {
-                    obs[n..n + 2]
-                        .copy_from_slice(&self.row_change_route.observation(&route_pose(pose)));
+                    let w = self.row_change_route.observation(&route_pose(pose));
+                    self.path.observation_mut().set_waypoint(w);
                 }
             }
         }
+        obs.copy_from_slice(self.path.observation());
     }
 
     /// Applies (v [m/s], ω [rad/s]) for one control period and writes the next observation
     /// (of the new episode when this one ended).
     pub fn step(&mut self, action: [f32; 2], rng: &mut Pcg64, obs: &mut [f32]) -> StepOut {
-        let mut cmd = TwinInput {
-            v_m_s: f64::from(action[0]),
-            omega_rad_s: f64::from(action[1]),
+        let (limited, _) = self.path.command(
+            Some(VelocityCommand::new(
+                f64::from(action[0]),
+                f64::from(action[1]),
+            )),
+            (self.t_s * 1e9).round() as u64,
+        );
+        let cmd = TwinInput {
+            v_m_s: limited.v_m_s,
+            omega_rad_s: limited.omega_rad_s,
         };
-        if let Some(f) = &mut self.command_limits {
-            let (limited, _) = f.filter(
-                VelocityCommand::new(cmd.v_m_s, cmd.omega_rad_s),
-                (self.t_s * 1e9).round() as u64,
-            );
-            cmd = TwinInput {
-                v_m_s: limited.v_m_s,
-                omega_rad_s: limited.omega_rad_s,
-            };
-        }
         let substeps = (CONTROL_DT_S / TWIN_DT_S).round() as usize;
         let mut collided = false;
         for _ in 0..substeps {
@@ -550,19 +568,17 @@ impl Env {
     }
 }
 
-/// The row-change node's safety filter as the twin task runs it: the default limits of
-/// `params/row_change.yaml` (|v| ≤ 1.2 m/s, |ω| ≤ 6 rad/s, 1.5 m/s², 8 rad/s²) and no input
-/// checks (the twin's inputs are never stale). The row change trains and evaluates with it in
-/// the loop, so the twin gets what the robot would: the first row-change model, trained
-/// without it, chattered (70 % of its commands at |ω| > 0.62 rad/s, speeds spread over
-/// −0.2 to 1.1 m/s) and, with the node's rate limits applied in `phantom demo --task
-/// row-change`, completed 36 of 60 maneuvers against 0.96 in `phantom eval`.
-fn node_command_limits() -> SafetyFilter {
-    SafetyFilter::new(SafetySettings {
+/// The nodes' safety filter as the twin tasks run it: the default limits of the nodes'
+/// params files (|v| ≤ 1.2 m/s, |ω| ≤ 6 rad/s, 1.5 m/s², 8 rad/s²) and no input checks (the
+/// twin's inputs are never stale). Every task trains and evaluates with it in the loop, so the
+/// twin gets what the robot would: the first row-change model, trained without it, chattered
+/// (70 % of its commands at |ω| > 0.62 rad/s) and completed 36 of 60 maneuvers with the node's
+/// rate limits applied against 0.96 without.
+pub fn node_safety_settings() -> SafetySettings {
+    SafetySettings {
         required_inputs: Vec::new(),
         ..SafetySettings::default()
-    })
-    .expect("the default safety settings are valid")
+    }
 }
 
 /// The odometry-frame pose type of `phantom_core::route`.
@@ -711,12 +727,15 @@ mod tests {
             out.commanded,
             next.commanded
         );
-        // The under-canopy task has no such filter (its bundled models were trained without).
+        // Every task drives through the same filter: the under-canopy one too.
         let mut rng = Pcg64::seed_from_u64(77);
         let mut uc = Env::new(Task::UnderCanopy, &training_grid(), &mut rng);
         let mut obs = vec![0.0; uc.obs_dim()];
         uc.reset(&mut rng, &mut obs);
-        assert!(uc.command_limits.is_none() && env.command_limits.is_some());
+        let first = uc.step([1.2, 6.0], &mut rng, &mut obs);
+        let second = uc.step([1.2, 6.0], &mut rng, &mut obs);
+        let dv = second.commanded[0] - first.commanded[0];
+        assert!((dv - 0.15).abs() < 1e-5, "{first:?} → {second:?}");
     }
 
     #[test]

@@ -20,7 +20,8 @@ use phantom_core::safety::{
 use phantom_core::SettingsError;
 use phantom_msgs::{Imu, OccupancyGrid, Odometry, PointCloud2};
 use phantom_policy::{
-    GridGeometry, ObservationSpec, Policy, PolicyConfig, PolicyError, PolicyOutput, Task, Variant,
+    CommandPath, GridGeometry, ObservationSpec, Policy, PolicyConfig, PolicyError, PolicyOutput,
+    Task, Variant,
 };
 
 /// Settings of the grid-policy pipeline.
@@ -63,6 +64,17 @@ impl GridPolicySettings {
         safety
     }
 
+    /// The grid's geometry as a model contract states it.
+    pub fn grid_geometry(&self) -> GridGeometry {
+        let g = &self.grid;
+        GridGeometry {
+            resolution_m: g.resolution_m as f32,
+            cells_x: g.cells_x,
+            cells_y: g.cells_y,
+            channels: u32::try_from(g.height_bands_m.len()).unwrap_or(u32::MAX),
+        }
+    }
+
     /// The model contract this configuration implies, for `task`.
     pub fn policy_config(&self, task: Task) -> Result<PolicyConfig, SettingsError> {
         let variant = match self.variant.as_str() {
@@ -77,12 +89,7 @@ impl GridPolicySettings {
             }
         };
         let g = &self.grid;
-        let grid = GridGeometry {
-            resolution_m: g.resolution_m as f32,
-            cells_x: g.cells_x,
-            cells_y: g.cells_y,
-            channels: u32::try_from(g.height_bands_m.len()).unwrap_or(u32::MAX),
-        };
+        let grid = self.grid_geometry();
         let obs = ObservationSpec::new(task, &grid, self.conditioned);
         Ok(PolicyConfig {
             task,
@@ -167,17 +174,14 @@ pub struct Cycle {
 pub struct GridPolicyPipeline {
     grid: GridBuilder,
     policy: Policy,
-    safety: SafetyFilter,
+    /// Observation, safety filter and last command: the path training and evaluation share.
+    path: CommandPath,
     levelling: Levelling,
-    obs: Vec<f32>,
-    grid_len: usize,
-    conditioned: bool,
     grid_stamp_ns: Option<u64>,
     /// Stamp of the IMU sample behind `levelling`, and of the one that levelled the grid.
     levelling_stamp_ns: Option<u64>,
     grid_imu_stamp_ns: Option<u64>,
     inputs: InputsSeen,
-    last_cmd: VelocityCommand,
     /// Row change only: its route's settings, the latest pose, and the route once started.
     row_change: Option<RowChangeState>,
 }
@@ -197,8 +201,6 @@ impl GridPolicyPipeline {
         policy: Policy,
     ) -> Result<Self, SettingsError> {
         let grid = GridBuilder::new(settings.grid.clone())?;
-        let grid_len = grid.grid().observation_len();
-        let conditioned = settings.conditioned;
         let row_change = if task == Task::RowChange {
             settings
                 .row_change
@@ -212,22 +214,27 @@ impl GridPolicyPipeline {
         } else {
             None
         };
-        let hint_len = if row_change.is_some() { 2 } else { 0 };
         Ok(Self {
-            safety: SafetyFilter::new(settings.safety_for(task))?,
-            obs: vec![0.0; grid_len + hint_len + if conditioned { 2 } else { 0 }],
+            path: CommandPath::new(
+                task,
+                &settings.grid_geometry(),
+                settings.conditioned,
+                settings.safety_for(task),
+            )?,
             row_change,
             grid,
             policy,
             levelling: Levelling::NONE,
-            grid_len,
-            conditioned,
             grid_stamp_ns: None,
             levelling_stamp_ns: None,
             grid_imu_stamp_ns: None,
             inputs: InputsSeen::default(),
-            last_cmd: VelocityCommand::ZERO,
         })
+    }
+
+    /// The policy's observation as the last tick saw it (grid, route waypoint, last command).
+    pub fn observation(&self) -> &[f32] {
+        self.path.observation_builder().values()
     }
 
     /// The latest inputs taken, as the next tick will rest on them.
@@ -246,7 +253,7 @@ impl GridPolicyPipeline {
     pub fn restore_receive_times(&mut self, seen: &InputsSeen) {
         for input in [SafetyInput::Cloud, SafetyInput::Imu, SafetyInput::Odom] {
             if let Some(s) = seen.get(input) {
-                self.safety.restore_input(input, s.recv_ns);
+                self.path.safety_mut().restore_input(input, s.recv_ns);
                 let slot = match input {
                     SafetyInput::Cloud => &mut self.inputs.cloud,
                     SafetyInput::Imu => &mut self.inputs.imu,
@@ -271,7 +278,7 @@ impl GridPolicyPipeline {
 
     /// Input ages for diagnostics.
     pub fn safety(&self) -> &SafetyFilter {
-        &self.safety
+        self.path.safety()
     }
 
     /// Changes the safety limits while running (the row change keeps requiring odometry).
@@ -280,7 +287,9 @@ impl GridPolicyPipeline {
         settings: &GridPolicySettings,
         task: Task,
     ) -> Result<(), SettingsError> {
-        self.safety.set_settings(settings.safety_for(task))
+        self.path
+            .safety_mut()
+            .set_settings(settings.safety_for(task))
     }
 
     /// A cloud arrived at `recv_ns`: build the grid and the observation.
@@ -289,14 +298,16 @@ impl GridPolicyPipeline {
         let grid = self
             .grid
             .build_from_cloud(cloud, &self.levelling, stamp_ns)?;
-        grid.write_observation(&mut self.obs[..self.grid_len])?;
+        grid.write_observation(self.path.observation_mut().grid_mut())?;
         self.grid_stamp_ns = Some(stamp_ns);
         self.grid_imu_stamp_ns = self.levelling_stamp_ns;
         self.inputs.cloud = Some(InputSeen {
             stamp_ns: phantom_core::time::ns_from_time(&cloud.header.stamp),
             recv_ns,
         });
-        self.safety.note_input(SafetyInput::Cloud, recv_ns);
+        self.path
+            .safety_mut()
+            .note_input(SafetyInput::Cloud, recv_ns);
         Ok(())
     }
 
@@ -306,7 +317,7 @@ impl GridPolicyPipeline {
         let stamp_ns = phantom_core::time::ns_from_time(&imu.header.stamp);
         self.levelling_stamp_ns = stamp_ns;
         self.inputs.imu = Some(InputSeen { stamp_ns, recv_ns });
-        self.safety.note_input(SafetyInput::Imu, recv_ns);
+        self.path.safety_mut().note_input(SafetyInput::Imu, recv_ns);
         Ok(())
     }
 
@@ -325,7 +336,9 @@ impl GridPolicyPipeline {
         }
         let stamp_ns = phantom_core::time::ns_from_time(&odom.header.stamp);
         self.inputs.odom = Some(InputSeen { stamp_ns, recv_ns });
-        self.safety.note_input(SafetyInput::Odom, recv_ns);
+        self.path
+            .safety_mut()
+            .note_input(SafetyInput::Odom, recv_ns);
     }
 
     /// Row change: the route, once the first pose has fixed it.
@@ -349,52 +362,28 @@ impl GridPolicyPipeline {
 
     /// One control tick at `now_ns`. A policy failure becomes a zero command (and the error).
     pub fn tick(&mut self, now_ns: u64) -> (Cycle, Option<PipelineError>) {
-        let mut error = None;
-        let mut policy = None;
         let hint = self.route_observation();
         let ready = self.grid_stamp_ns.is_some() && (self.row_change.is_none() || hint.is_some());
-        let proposed = if ready {
-            let last = [self.last_cmd.v_m_s as f32, self.last_cmd.omega_rad_s as f32];
-            let mut at = self.grid_len;
-            if let Some(h) = hint {
-                self.obs[at..at + 2].copy_from_slice(&h);
-                at += 2;
-            }
-            if self.conditioned {
-                self.obs[at..at + 2].copy_from_slice(&last);
-            }
-            match self.policy.step(&self.obs, last) {
-                Ok(out) => {
-                    policy = Some(out);
-                    VelocityCommand::new(f64::from(out.v_m_s), f64::from(out.omega_rad_s))
-                }
-                Err(e) => {
-                    error = Some(PipelineError::Policy(e));
-                    VelocityCommand::ZERO
-                }
-            }
-        } else {
-            VelocityCommand::ZERO
-        };
-        let (cmd, status) = self.safety.filter(proposed, now_ns);
-        self.last_cmd = cmd;
+        if let Some(h) = hint {
+            self.path.observation_mut().set_waypoint(h);
+        }
+        let (tick, error) = self.path.tick(&mut self.policy, ready, now_ns);
         (
             Cycle {
-                cmd,
-                status,
-                policy,
+                cmd: tick.cmd,
+                status: tick.status,
+                policy: tick.policy,
                 grid_stamp_ns: self.grid_stamp_ns,
                 grid_imu_stamp_ns: self.grid_imu_stamp_ns,
                 inputs: self.inputs,
             },
-            error,
+            error.map(PipelineError::Policy),
         )
     }
 
     /// The zero command for shutdown (latches the safety filter).
     pub fn stop(&mut self) -> VelocityCommand {
-        self.last_cmd = self.safety.stop();
-        self.last_cmd
+        self.path.stop()
     }
 }
 

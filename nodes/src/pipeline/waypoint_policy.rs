@@ -13,7 +13,8 @@ use phantom_core::safety::{
 use phantom_core::SettingsError;
 use phantom_msgs::{Odometry, Path, PoseStamped};
 use phantom_policy::{
-    GridGeometry, ObservationSpec, Policy, PolicyConfig, PolicyError, PolicyOutput, Task, Variant,
+    CommandPath, GridGeometry, ObservationSpec, Policy, PolicyConfig, PolicyError, PolicyOutput,
+    Task, Variant,
 };
 
 /// Settings of the waypoint pipeline.
@@ -119,24 +120,26 @@ pub struct WaypointCycle {
 pub struct WaypointPolicyPipeline {
     settings: WaypointPolicySettings,
     policy: Policy,
-    safety: SafetyFilter,
+    /// Observation, safety filter and last command: the path training and evaluation share.
+    path: CommandPath,
     route: Route,
     pose: Option<Pose2>,
-    obs: Vec<f32>,
-    last_cmd: VelocityCommand,
 }
 
 impl WaypointPolicyPipeline {
     /// Builds the pipeline around a loaded, contract-checked policy.
     pub fn new(settings: &WaypointPolicySettings, policy: Policy) -> Result<Self, SettingsError> {
         Ok(Self {
-            safety: SafetyFilter::new(settings.safety.clone())?,
-            obs: vec![0.0; if settings.conditioned { 4 } else { 2 }],
+            path: CommandPath::new(
+                Task::Waypoint,
+                &GridGeometry::NONE,
+                settings.conditioned,
+                settings.safety.clone(),
+            )?,
             settings: settings.clone(),
             policy,
             route: Route::default(),
             pose: None,
-            last_cmd: VelocityCommand::ZERO,
         })
     }
 
@@ -156,14 +159,16 @@ impl WaypointPolicyPipeline {
                 ),
             ));
         }
-        self.safety.set_settings(settings.safety.clone())?;
+        self.path
+            .safety_mut()
+            .set_settings(settings.safety.clone())?;
         self.settings.tolerance_m = settings.tolerance_m;
         Ok(())
     }
 
     /// The safety filter (input ages for diagnostics).
     pub fn safety(&self) -> &SafetyFilter {
-        &self.safety
+        self.path.safety()
     }
 
     /// The route being followed.
@@ -176,7 +181,9 @@ impl WaypointPolicyPipeline {
         let p = super::planar_pose(&odom.pose.pose);
         if p.x_m.is_finite() && p.y_m.is_finite() && p.yaw_rad.is_finite() {
             self.pose = Some(p);
-            self.safety.note_input(SafetyInput::Odom, recv_ns);
+            self.path
+                .safety_mut()
+                .note_input(SafetyInput::Odom, recv_ns);
         }
     }
 
@@ -224,48 +231,27 @@ impl WaypointPolicyPipeline {
 
     /// One control tick at `now_ns`.
     pub fn tick(&mut self, now_ns: u64) -> (WaypointCycle, Option<WaypointError>) {
-        let mut error = None;
-        let mut policy = None;
         let route = self
             .pose
             .map_or(RouteState::Idle, |p| self.route.update(&p));
         let target = self.pose.and_then(|p| self.route.observation(&p));
-        let proposed = match target {
-            Some(w) => {
-                let last = [self.last_cmd.v_m_s as f32, self.last_cmd.omega_rad_s as f32];
-                self.obs[..2].copy_from_slice(&w);
-                if self.settings.conditioned {
-                    self.obs[2..4].copy_from_slice(&last);
-                }
-                match self.policy.step(&self.obs, last) {
-                    Ok(out) => {
-                        policy = Some(out);
-                        VelocityCommand::new(f64::from(out.v_m_s), f64::from(out.omega_rad_s))
-                    }
-                    Err(e) => {
-                        error = Some(WaypointError::Policy(e));
-                        VelocityCommand::ZERO
-                    }
-                }
-            }
-            None => VelocityCommand::ZERO,
-        };
-        let (cmd, status) = self.safety.filter(proposed, now_ns);
-        self.last_cmd = cmd;
+        if let Some(w) = target {
+            self.path.observation_mut().set_waypoint(w);
+        }
+        let (tick, error) = self.path.tick(&mut self.policy, target.is_some(), now_ns);
         (
             WaypointCycle {
-                cmd,
-                status,
-                policy,
+                cmd: tick.cmd,
+                status: tick.status,
+                policy: tick.policy,
                 route,
             },
-            error,
+            error.map(WaypointError::Policy),
         )
     }
 
     /// The zero command for shutdown (latches the safety filter).
     pub fn stop(&mut self) -> VelocityCommand {
-        self.last_cmd = self.safety.stop();
-        self.last_cmd
+        self.path.stop()
     }
 }
