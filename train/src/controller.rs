@@ -151,3 +151,27 @@ pub fn ood_threshold(support: &[[f32; 2]], scale: [f32; 2]) -> f32 {
         .copied()
         .unwrap_or(0.0)
 }
+
+/// The OOD support shipped in a model folder.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Support {
+    /// Axis scale (s_v, s_ω).
+    pub action_scale: [f32; 2],
+    /// Expert actions, physical units.
+    pub expert_actions: Vec<[f32; 2]>,
+    /// k-NN distance threshold.
+    pub threshold: f32,
+}
+
+/// Writes `ood_support.json` from a controller.
+pub fn write_support(c: &Controller, dir: &Path) -> std::io::Result<()> {
+    let s = Support {
+        action_scale: c.action_scale,
+        expert_actions: c.expert_actions.clone(),
+        threshold: c.ood_threshold,
+    };
+    std::fs::write(
+        dir.join("ood_support.json"),
+        serde_json::to_string(&s).map_err(std::io::Error::other)?,
+    )
+}

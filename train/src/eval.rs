@@ -12,13 +12,13 @@
 //!   turns), needs no assumed shape, and the 99th percentile makes ~1 % of the experts' own
 //!   actions the reference level — so "≤ 1 %" reads as "as in-support as the experts".
 //! - action histograms of the policy and of the experts (v and ω, 20 bins each).
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::Parser;
 use phantom_policy::{Policy, PolicyConfig, Task, Variant};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-use crate::controller::{knn_distance, Controller};
+use crate::controller::{knn_distance, Support};
 use crate::tasks::{grid_geometry, training_grid, VecEnv};
 
 /// `phantom eval`: success and OOD rate of a model folder.
@@ -55,30 +55,6 @@ pub struct EvalArgs {
     /// Write action histograms (policy vs experts) to this JSON file.
     #[arg(long)]
     pub histograms: Option<PathBuf>,
-}
-
-/// The OOD support shipped in a model folder.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Support {
-    /// Axis scale (s_v, s_ω).
-    pub action_scale: [f32; 2],
-    /// Expert actions, physical units.
-    pub expert_actions: Vec<[f32; 2]>,
-    /// k-NN distance threshold.
-    pub threshold: f32,
-}
-
-/// Writes `ood_support.json` from a controller.
-pub fn write_support(c: &Controller, dir: &Path) -> std::io::Result<()> {
-    let s = Support {
-        action_scale: c.action_scale,
-        expert_actions: c.expert_actions.clone(),
-        threshold: c.ood_threshold,
-    };
-    std::fs::write(
-        dir.join("ood_support.json"),
-        serde_json::to_string(&s).map_err(std::io::Error::other)?,
-    )
 }
 
 /// Evaluation result.

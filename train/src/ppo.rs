@@ -882,7 +882,7 @@ fn export_agent(
                 &args.out.join("encoder.onnx"),
             )?;
             crate::export::write_decoder(c, &args.out.join("decoder.onnx"))?;
-            crate::eval::write_support(c, &args.out)?;
+            crate::controller::write_support(c, &args.out)?;
         }
         None => {
             crate::export::write_direct(
@@ -891,7 +891,7 @@ fn export_agent(
                 &args.out.join("policy.onnx"),
             )?;
             if let Some(dir) = &args.controller {
-                crate::eval::write_support(
+                crate::controller::write_support(
                     &Controller::load(&dir.join("controller.json"))?,
                     &args.out,
                 )?;
