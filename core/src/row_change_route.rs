@@ -2,16 +2,16 @@
 //! the maneuver starts, and the row-change observation's `waypoint[2]`: the next of them in
 //! the robot frame.
 //!
-//! Why the policy needs it: the occupancy grid alone does not say where in the headland the
-//! robot is once the rows are behind it. Memoryless grid policies spawned along the maneuver
-//! learned its end but never the turn (measured, README "Row change, diagnosed"); with only
-//! the goal point added they steered at it, across the row end, or circled away. The
-//! row-change expert itself dead-reckons from its start pose. So the route is what the expert
-//! would drive — out past the row end, a half circle of radius `row_spacing_m / 2` over the
-//! headland, into the neighbour row on the left — and the policy, from the grid, drives it
-//! around the actual row ends. Training and the `row_change` node build it the same way: the
-//! odometry pose at the maneuver's start, then each pose advances it. Odometry drift, a start
-//! off the centre line or early/late, and a wrong `row_spacing_m` are training noise.
+//! Why the policy needs it: the occupancy grid alone does not say where in the headland the robot
+//! is once the rows are behind it. Memoryless grid policies spawned along the maneuver learned its
+//! end but never the turn (measured: `docs/experiments.md`, "Row change, diagnosed"); with only the
+//! goal point added they steered at it, across the row end, or circled away. The row-change expert
+//! itself dead-reckons from its start pose. So the route is what the expert would drive — out past
+//! the row end, a half circle of radius `row_spacing_m / 2` over the headland, into the neighbour
+//! row on the left — and the policy, from the grid, drives it around the actual row ends. Training
+//! and the `row_change` node build it the same way: the odometry pose at the maneuver's start, then
+//! each pose advances it. Odometry drift, a start off the centre line or early/late, and a wrong
+//! `row_spacing_m` are training noise.
 use crate::route::Pose2;
 use crate::SettingsError;
 

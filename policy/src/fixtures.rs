@@ -1,5 +1,5 @@
-//! Models with known (seeded random) weights for tests and benchmarks, until trained models
-//! exist, and the plain-Rust reference pipeline they are checked against.
+//! Models with known (seeded random) weights for tests and benchmarks, and the plain-Rust
+//! reference pipeline they are checked against.
 
 use crate::contract::{GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant};
 use crate::export;

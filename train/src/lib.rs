@@ -1,11 +1,9 @@
-//! Phantom's learning pipeline. So far: the vectorized twin simulator with the thesis' domain
-//! randomization ([`VecSim`], [`DomainRandomization`]); Stage I imitation and Stage II PPO
-//! build on it (see the open training issue).
-//!
-//! Training (issue 6), one file per algorithm: [`dataset`] (demonstration bags), [`stage1`]
-//! (LPC / VQ-LPC, losses (1) and (2); [`stage1_twin`] its rollouts in the twin), [`ppo`] (Stage II and the direct baseline), [`tasks`]
-//! (the three tasks in the twin with their sparse rewards), [`eval`] (success and OOD rate
-//! through the deployed runtime), [`export`] (ONNX + contract), on the hand-written [`nn`].
+//! Phantom's learning pipeline: the vectorized twin simulator with the thesis' domain
+//! randomization ([`VecSim`], [`DomainRandomization`]), and on it, one file per algorithm:
+//! [`dataset`] (demonstration bags), [`stage1`] (LPC / VQ-LPC, losses (1) and (2);
+//! [`stage1_twin`] its rollouts in the twin), [`ppo`] (Stage II and the direct baseline),
+//! [`tasks`] (the three tasks in the twin with their sparse rewards), [`eval`] (success and OOD
+//! rate through the deployed runtime), [`export`] (ONNX + contract), on the networks of [`nn`].
 pub mod controller;
 pub mod dataset;
 mod domain_randomization;

@@ -11,7 +11,7 @@
 //!   1.3 %, the posterior's σ well below 1 on the used dimensions). Exploring at the prior's
 //!   scale, PPO finds the decoder's extrapolated actions (driving faster than any expert pays
 //!   on the waypoint reward) and the mean follows: 41.8 % OOD at σ₀ = 1, 0 % at σ₀ = 0.37
-//!   (README, Training);
+//!   (`docs/experiments.md`);
 //! - the encoder (actor) sees the task observation, + the last action (m/s, rad/s) for
 //!   conditioned decoders; observations normalised by running mean/variance (frozen within an
 //!   iteration), baked into the exported encoder's first layer;

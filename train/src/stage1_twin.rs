@@ -10,7 +10,7 @@
 //! the frame whatever the agent's pose, not a correction, so a start offset is a perturbation
 //! the label never answers; kept within a few times the expert's own closed-loop tracking error
 //! (the NMPC tracks its route to 0.02–0.04 m RMS in the twin) it varies the start without
-//! teaching the encoder to ignore the reference. Measured (README "Training", seeds 1–3):
+//! teaching the encoder to ignore the reference. Measured (`docs/experiments.md`, seeds 1–3):
 //! ±0.2 m / ±0.2 rad instead drove 62/47/46% of the held-out references vs 52/41/45% — no clear
 //! difference, so the smaller default stays.
 //!

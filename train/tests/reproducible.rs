@@ -137,6 +137,6 @@ fn lpc_head_starts_at_the_posterior_scale() {
     );
     assert!(
         (ppo::LPC_INIT_LOG_STD + 1.0).abs() < 1e-6,
-        "the README's σ₀ = e^−1"
+        "the model cards' σ₀ = e^−1"
     );
 }
