@@ -33,6 +33,10 @@ pub struct EvalArgs {
     /// Held-out episodes.
     #[arg(long, default_value_t = 200)]
     pub episodes: usize,
+    /// Twin params file to evaluate in (e.g. `phantom sysid --out`'s); default: the default
+    /// twin, which the package's `params/twin.yaml` holds.
+    #[arg(long)]
+    pub twin: Option<PathBuf>,
     /// Seed of the held-out episodes (training uses small seeds).
     #[arg(long, default_value_t = 1_000_003)]
     pub seed: u64,
@@ -139,11 +143,13 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             &cfg,
         )?
     };
+    let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
     let mut envs = VecEnv::new(task, args.num_envs, args.seed, |e| {
         e.obstacles = args.obstacles;
         e.row_length_m = args.row_length_m;
         e.spawn_along_path = args.spawn_along_path;
         e.set_conditioned(conditioned);
+        e.set_twin_params(&twin);
     });
     let d = envs.obs_dim;
     let (mut eps, mut succ, mut ood, mut cmds) = (0usize, 0usize, 0usize, 0usize);

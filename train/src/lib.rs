@@ -23,6 +23,7 @@ mod resume;
 pub mod stage1;
 pub mod stage1_twin;
 pub mod tasks;
+pub mod twin_file;
 mod vec_sim;
 
 pub use domain_randomization::{DomainRandomization, EnvDraw};

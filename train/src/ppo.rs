@@ -48,6 +48,11 @@ pub struct Stage2Args {
     /// Direct PPO baseline: no decoder, the policy outputs (v, ω).
     #[arg(long, default_value_t = false)]
     pub direct: bool,
+    /// Twin params file to train in (e.g. `phantom sysid --out`'s, calibrated from field
+    /// bags); default: the default twin, which the package's `params/twin.yaml` holds. The
+    /// episodes' domain randomisation is drawn on top of it.
+    #[arg(long)]
+    pub twin: Option<PathBuf>,
     /// Action scale (s_v, s_ω) of the direct baseline.
     #[arg(long, num_args = 2, default_values_t = [1.2f32, 3.0])]
     pub direct_scale: Vec<f32>,
@@ -394,6 +399,7 @@ pub fn run_until(
     let mb = batch / args.num_minibatches;
     let iterations = args.total_timesteps / batch;
     let mut progress_min = args.spawn_curriculum.clamp(0.0, 0.95);
+    let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
     let configure = |e: &mut crate::tasks::Env, progress_min: f64| {
         e.w_a = args.w_a;
         e.route_waypoint_reward = args.route_waypoint_reward;
@@ -401,6 +407,7 @@ pub fn run_until(
         e.row_length_m = args.row_length_m;
         set_curriculum_spawns(e, args, progress_min);
         e.set_conditioned(conditioned);
+        e.set_twin_params(&twin);
     };
     let mut envs = VecEnv::new(task, n_env, args.seed, |e| configure(e, progress_min));
     // The nodes' observation (`CommandPath`), the last command in it when conditioned.

@@ -53,6 +53,10 @@ pub struct Stage1Args {
     /// Demonstration bags (from `phantom sim` or a field `nmpc_expert` recording).
     #[arg(long, num_args = 1.., required = true)]
     pub bags: Vec<PathBuf>,
+    /// `--mode twin`: twin params file to roll out in (e.g. `phantom sysid --out`'s);
+    /// default: the default twin, which the package's `params/twin.yaml` holds.
+    #[arg(long)]
+    pub twin: Option<PathBuf>,
     /// Output folder: decoder.onnx, controller.json, checkpoint.json, metrics.jsonl.
     #[arg(long)]
     pub out: PathBuf,

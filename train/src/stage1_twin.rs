@@ -32,7 +32,7 @@ use std::io::Write;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use phantom_core::grid::GridSettings;
-use phantom_core::twin::{TwinInput, TwinParams};
+use phantom_core::twin::TwinInput;
 use phantom_core::world::{FieldSettings, LidarSettings};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -130,7 +130,7 @@ impl<'a> Rollout<'a> {
         episodes: &'a [ExpertEpisode],
         args: &Stage1Args,
     ) -> anyhow::Result<Self> {
-        let twin = TwinParams::default();
+        let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
         let sim = VecSim::new(
             VecSimSettings {
                 envs,

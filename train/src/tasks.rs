@@ -119,6 +119,8 @@ pub struct StepOut {
 #[derive(Debug)]
 pub struct Env {
     task: Task,
+    /// The twin the episodes randomise (see [`Env::set_twin_params`]).
+    twin_params: TwinParams,
     twin: Twin,
     t_s: f64,
     /// Waypoint task.
@@ -160,16 +162,21 @@ pub struct Env {
     pub spawn_progress_max: f64,
 }
 
-fn randomized_twin(rng: &mut Pcg64) -> Twin {
-    let mut p = TwinParams::default();
-    p.effects.push(EffectName::WheelSlip);
-    p.effects.push(EffectName::ExternalForce);
+/// `base` (the default twin, or a calibrated one) with this episode's wheel slip and constant
+/// force drawn on top.
+fn randomized_twin(base: &TwinParams, rng: &mut Pcg64) -> Twin {
+    let mut p = base.clone();
+    for effect in [EffectName::WheelSlip, EffectName::ExternalForce] {
+        if !p.effects.contains(&effect) {
+            p.effects.push(effect);
+        }
+    }
     p.wheel_slip.v_efficiency = rng.random_range(0.85..1.0);
     p.wheel_slip.omega_efficiency = rng.random_range(0.8..1.0);
     p.external_force.force_x_n = rng.random_range(-3.0..3.0);
     p.external_force.force_y_n = rng.random_range(-3.0..3.0);
     Twin::new(&p).unwrap_or_else(|_| {
-        Twin::new(&TwinParams::default()).expect("default twin params are valid")
+        Twin::new(base).expect("the base twin params were validated when loaded")
     })
 }
 
@@ -184,7 +191,8 @@ impl Env {
         .expect("default lidar settings are valid");
         Self {
             task,
-            twin: randomized_twin(rng),
+            twin: randomized_twin(&TwinParams::default(), rng),
+            twin_params: TwinParams::default(),
             t_s: 0.0,
             route: Route::default(),
             since_waypoint_s: 0.0,
@@ -267,6 +275,12 @@ impl Env {
         self.path.observation_builder().len()
     }
 
+    /// The twin the next episodes randomise (default: `TwinParams::default()`; a calibrated
+    /// one from `--twin`, `crate::twin_file`). Its effects must be valid.
+    pub fn set_twin_params(&mut self, params: &TwinParams) {
+        self.twin_params = params.clone();
+    }
+
     /// Whether the observation ends with the last command (a conditioned decoder's, or a
     /// policy given it anyway). Set before the first reset.
     pub fn set_conditioned(&mut self, conditioned: bool) {
@@ -298,7 +312,7 @@ impl Env {
 
     /// Starts a new randomized episode and writes the first observation.
     pub fn reset(&mut self, rng: &mut Pcg64, obs: &mut [f32]) {
-        self.twin = randomized_twin(rng);
+        self.twin = randomized_twin(&self.twin_params, rng);
         self.path.reset();
         self.t_s = 0.0;
         self.since_waypoint_s = 0.0;
@@ -736,6 +750,31 @@ mod tests {
         let second = uc.step([1.2, 6.0], &mut rng, &mut obs);
         let dv = second.commanded[0] - first.commanded[0];
         assert!((dv - 0.15).abs() < 1e-5, "{first:?} → {second:?}");
+    }
+
+    #[test]
+    fn episodes_drive_the_twin_they_are_given() {
+        // The same spawn and commands in the default twin (ω gain 0.7) and a calibrated one
+        // (0.35): the calibrated robot turns about half as far.
+        let turned = |gain: Option<f64>| {
+            let mut rng = Pcg64::seed_from_u64(5);
+            let mut env = Env::new(Task::Waypoint, &training_grid(), &mut rng);
+            if let Some(g) = gain {
+                let mut p = TwinParams::default();
+                p.omega_gain.gain = g;
+                env.set_twin_params(&p);
+            }
+            let mut obs = vec![0.0; env.obs_dim()];
+            env.reset(&mut rng, &mut obs);
+            let th0 = env.twin_state().theta_rad;
+            for _ in 0..10 {
+                env.step([0.0, 1.0], &mut rng, &mut obs);
+            }
+            env.twin_state().theta_rad - th0
+        };
+        let (default, calibrated) = (turned(None), turned(Some(0.35)));
+        let ratio = calibrated / default;
+        assert!((0.4..0.6).contains(&ratio), "{default} vs {calibrated}");
     }
 
     #[test]
