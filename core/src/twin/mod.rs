@@ -32,9 +32,11 @@ pub mod effects;
 mod model;
 mod params;
 mod state;
+mod uncertainty;
 
 pub use effect::TwinEffect;
 pub use effects::{Effect, EffectName};
 pub use model::{step_state, Twin, TwinSnapshot};
 pub use params::TwinParams;
 pub use state::{BodyVelocity, Rate, TwinInput, TwinState};
+pub use uncertainty::Uncertainty;

@@ -22,8 +22,8 @@ pub(super) fn default_effects() -> Vec<EffectName> {
 }
 
 impl TwinParams {
-    /// Checks every field of the effects in use; the error names the first bad one, e.g.
-    /// `first_order_lag.tau_v_s`.
+    /// Checks every field of the effects in use, and the `uncertainty` ranges; the error names
+    /// the first bad one, e.g. `first_order_lag.tau_v_s` or `uncertainty.omega_gain.gain`.
     pub fn validate(&self) -> Result<(), SettingsError> {
         positive_finite("dt_s", self.dt_s)?;
         for (i, name) in self.effects.iter().enumerate() {
@@ -35,7 +35,7 @@ impl TwinParams {
             }
             self.effect(*name).validate(self.dt_s)?;
         }
-        Ok(())
+        super::uncertainty::check(&self.uncertainty, |n| self.effect(n), self.dt_s)
     }
 
     /// The effect chain in list order, after [`validate`](Self::validate).
@@ -102,5 +102,60 @@ mod tests {
         );
         // An effect not in use is not checked.
         assert_eq!(bad(|p| p.wheel_slip.v_efficiency = -3.0), Ok(()));
+    }
+
+    /// The `uncertainty:` section is optional, round-trips through YAML, and is checked like
+    /// the rest: an unknown effect or field, a reversed range, one that leaves out the value,
+    /// and a bound the effect would refuse are errors naming `uncertainty.<effect>.<field>`.
+    #[test]
+    fn uncertainty_round_trips_and_is_checked() {
+        let mut p = TwinParams::default();
+        p.uncertainty
+            .insert(EffectName::OmegaGain, "gain", [0.43, 0.71]);
+        p.uncertainty
+            .insert(EffectName::FirstOrderLag, "tau_omega_s", [0.15, 0.3]);
+        assert_eq!(p.validate(), Ok(()));
+        let yaml = serde_norway::to_string(&p).expect("serialises");
+        assert!(
+            yaml.contains("uncertainty:\n  omega_gain:\n    gain:"),
+            "{yaml}"
+        );
+        let back: TwinParams = serde_norway::from_str(&yaml).expect("parses");
+        assert_eq!(back, p);
+        let plain = serde_norway::to_string(&TwinParams::default()).expect("serialises");
+        assert!(!plain.contains("uncertainty"), "{plain}");
+
+        let parse = |text: &str| serde_norway::from_str::<TwinParams>(text);
+        assert!(parse("uncertainty: {warp_drive: {gain: [0, 1]}}").is_err());
+        assert!(parse("uncertainty: {omega_gain: {gain: [0.5]}}").is_err());
+        let field = |text: &str| {
+            parse(text)
+                .expect("parses")
+                .validate()
+                .map_err(|e| (e.field, e.reason))
+        };
+        let gian = field("uncertainty: {omega_gain: {gian: [0.5, 0.8]}}").expect_err("typo");
+        assert_eq!(gian.0, "uncertainty.omega_gain.gian");
+        assert!(
+            gian.1
+                .contains("no numeric parameter `gian` (it has: gain)"),
+            "{}",
+            gian.1
+        );
+        let reversed =
+            field("uncertainty: {omega_gain: {gain: [0.8, 0.5]}}").expect_err("reversed");
+        assert!(reversed.1.contains("lo <= hi"), "{}", reversed.1);
+        let outside = field("uncertainty: {omega_gain: {gain: [0.3, 0.5]}}").expect_err("outside");
+        assert!(
+            outside.1.contains("does not contain omega_gain.gain = 0.7"),
+            "{}",
+            outside.1
+        );
+        let invalid = field("uncertainty: {omega_gain: {gain: [-0.1, 0.8]}}").expect_err("< 0");
+        assert!(
+            invalid.1.starts_with("lo bound -0.1: must be in (0, 2]"),
+            "{}",
+            invalid.1
+        );
     }
 }

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::effect::TwinEffect;
 use super::state::{BodyVelocity, Rate, TwinInput, TwinState};
+use super::uncertainty::Uncertainty;
 use crate::settings_error::SettingsError;
 
 macro_rules! registry {
@@ -15,7 +16,9 @@ macro_rules! registry {
         $(mod $module; pub use $module::$Type;)*
 
         /// The name of an effect, as listed in `effects:` (its module name, snake_case).
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+        #[derive(
+            Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+        )]
         #[serde(rename_all = "snake_case")]
         pub enum EffectName {
             $(#[doc = concat!("[`", stringify!($Type), "`]")] $Type,)*
@@ -84,6 +87,10 @@ macro_rules! registry {
             /// Default: `[velocity_limit, omega_gain, yaw_bias, first_order_lag,
             /// acceleration_limit]`.
             pub effects: Vec<EffectName>,
+            /// Range of each identified parameter (`effect: {field: [lo, hi]}`), written by
+            /// sysid, read by domain randomization. Default empty (not written).
+            #[serde(skip_serializing_if = "Uncertainty::is_empty")]
+            pub uncertainty: Uncertainty,
             $(
                 #[doc = concat!("Parameters of `", stringify!($module), "` (used when listed in `effects`).")]
                 pub $module: $Type,
@@ -95,6 +102,7 @@ macro_rules! registry {
                 Self {
                     dt_s: super::params::DEFAULT_DT_S,
                     effects: super::params::default_effects(),
+                    uncertainty: Uncertainty::default(),
                     $($module: $Type::default(),)*
                 }
             }
