@@ -20,4 +20,22 @@ pub enum SysidError {
         "no usable {0} windows (is the data long enough and moving? see block_s, fit_window_s)"
     )]
     NoWindows(&'static str),
+    /// Too few fit windows to resample (bootstrap) or to fit one recording alone.
+    #[error(
+        "{}{windows} moving fit window(s) of {window_s} s: a bootstrap interval needs >= 2 \
+         (record longer, shorten fit_window_s, or set bootstrap_resamples: 0 for no intervals)",
+        in_recording(*.recording)
+    )]
+    TooFewBlocks {
+        /// The recording fitted alone, if it was one.
+        recording: Option<usize>,
+        /// Fit windows it has.
+        windows: usize,
+        /// Their length, s.
+        window_s: f64,
+    },
+}
+
+fn in_recording(r: Option<usize>) -> String {
+    r.map(|r| format!("recording {r}: ")).unwrap_or_default()
 }

@@ -1,7 +1,7 @@
 //! Fitting the parameters of some effects, and evaluating a model on the validation set.
 use crate::twin::{Effect, TwinParams};
 
-use super::candidates::Candidate;
+use super::candidates::{self, Candidate};
 use super::data::Dataset;
 use super::lm::{self, Bound, LmResult};
 use super::report::ErrorSummary;
@@ -12,6 +12,19 @@ use super::stats::count;
 /// box, which lies inside the effect's valid range).
 pub fn effects_of(p: &TwinParams) -> Vec<Effect> {
     p.effects.iter().map(|n| p.effect(*n)).collect()
+}
+
+/// The candidates whose parameters `p`'s chain fits (its effects that have one).
+pub fn free_of(p: &TwinParams) -> Vec<&'static dyn Candidate> {
+    p.effects
+        .iter()
+        .filter_map(|e| candidates::for_effect(*e))
+        .collect()
+}
+
+/// The values of `free`'s parameters in `p`, in order.
+pub fn theta_of(p: &TwinParams, free: &[&'static dyn Candidate]) -> Vec<f64> {
+    free.iter().flat_map(|c| c.get(p)).collect()
 }
 
 /// Per-channel residual RMS over `windows`, floored at `floor`.
@@ -41,12 +54,37 @@ pub fn fit(
     sigma: [f64; 3],
     iterations: usize,
 ) -> (TwinParams, LmResult) {
-    let mut theta0 = vec![];
-    let mut bounds: Vec<Bound> = vec![];
-    for c in free {
-        theta0.extend(c.get(p));
-        bounds.extend(c.params(p.dt_s).iter().map(|q| q.bound));
-    }
+    let ones = vec![1.0; windows.fit.len()];
+    fit_weighted(
+        ds,
+        &windows.fit,
+        &ones,
+        windows.warmup,
+        p,
+        free,
+        sigma,
+        iterations,
+    )
+}
+
+/// As [`fit`] on `fit` windows, window `i` counted `weight[i]` times (its residuals scaled by
+/// `√weight[i]`: a bootstrap resample without simulating a window twice).
+#[allow(clippy::too_many_arguments)]
+pub fn fit_weighted(
+    ds: &Dataset,
+    fit: &[Window],
+    weight: &[f64],
+    warmup: usize,
+    p: &TwinParams,
+    free: &[&'static dyn Candidate],
+    sigma: [f64; 3],
+    iterations: usize,
+) -> (TwinParams, LmResult) {
+    let theta0 = theta_of(p, free);
+    let bounds: Vec<Bound> = free
+        .iter()
+        .flat_map(|c| c.params(p.dt_s).into_iter().map(|q| q.bound))
+        .collect();
     let with = |theta: &[f64]| {
         let mut q = p.clone();
         let mut i = 0;
@@ -57,11 +95,14 @@ pub fn fit(
         }
         q
     };
+    let scale: Vec<f64> = weight.iter().map(|w| w.sqrt()).collect();
     let res = |theta: &[f64]| -> Vec<f64> {
-        let r = residuals(ds, &effects_of(&with(theta)), &windows.fit, windows.warmup);
+        let r = residuals(ds, &effects_of(&with(theta)), fit, warmup);
         let mut out = Vec::new();
         for (c, segs) in r.iter().enumerate() {
-            out.extend(segs.iter().flatten().map(|e| e / sigma[c]));
+            for (seg, k) in segs.iter().zip(&scale) {
+                out.extend(seg.iter().map(|e| k * e / sigma[c]));
+            }
         }
         out
     };

@@ -29,6 +29,10 @@
 //! `min_delta_ic` is added, everything is refitted, and this repeats until the validation
 //! residual is white ([`stats`]: autocorrelation within ±1.96/√N, Ljung–Box p ≥ `alpha`, no
 //! cross-correlation with the input signals) or nothing improves.
+//!
+//! **Uncertainty** ([`uncertainty`]): a 95 % interval per fitted parameter by a block bootstrap
+//! over the fit windows; with several recordings, each refitted alone, and the range spanning
+//! them all for the twin file's `uncertainty:` section.
 pub mod candidates;
 pub mod data;
 pub mod diagnose;
@@ -40,9 +44,11 @@ pub mod search;
 pub mod settings;
 pub mod simulate;
 pub mod stats;
+pub mod uncertainty;
 
 pub use data::{CmdSample, Dataset, GyroSample, OdomSample, Recording};
 pub use error::SysidError;
-pub use report::{Effect as ReportEffect, ErrorSummary, Report, Unexplained};
+pub use report::{BagFit, Effect as ReportEffect, ErrorSummary, Report, Unexplained};
 pub use search::{identify, Outcome};
 pub use settings::SysidSettings;
+pub use uncertainty::{per_recording, spanning, Estimate, ParamEstimate, RecordingFit};

@@ -1,9 +1,14 @@
 //! The report, serialised exactly as `phantom sysid --json` writes it:
 //! `{"effects":[{"name","params","evidence"}],"error_before":{"v_rmse","w_rmse","pose_err"},
-//! "error_after":{..},"residual_white":bool,"unexplained":[..]}`.
+//! "error_after":{..},"residual_white":bool,"unexplained":[..]}`; each effect also has
+//! `"uncertainty":{param:{"value","ci95":[lo,hi],"method","resamples"}}` when intervals were
+//! computed, and a fit of each recording alone adds `"per_bag":[{"recording","bag","effects":
+//! {name:{param:{..}}}}]`.
 use std::collections::BTreeMap;
 
 use serde::Serialize;
+
+use super::uncertainty::{ByEffect, Estimate};
 
 /// Validation errors of one model.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
@@ -44,6 +49,21 @@ pub struct Effect {
     pub params: BTreeMap<String, f64>,
     /// The evidence.
     pub evidence: Evidence,
+    /// Each parameter's value and 95 % interval, by the same names as `params`.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub uncertainty: BTreeMap<String, Estimate>,
+}
+
+/// One recording (bag) fitted alone with the identified effects.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BagFit {
+    /// Index of the recording in the input (the order of the bags on the command line).
+    pub recording: usize,
+    /// The bag's name, when the caller gives one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bag: Option<String>,
+    /// `effect: {param: estimate}`.
+    pub effects: ByEffect,
 }
 
 /// Structure left in the validation residual.
@@ -89,4 +109,7 @@ pub struct Report {
     pub residual_white: bool,
     /// What the final model does not explain.
     pub unexplained: Vec<Unexplained>,
+    /// Each recording fitted alone (empty unless asked for).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub per_bag: Vec<BagFit>,
 }

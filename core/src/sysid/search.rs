@@ -8,10 +8,11 @@ use super::candidates::{self, Candidate};
 use super::data::{Dataset, Recording};
 use super::diagnose::diagnose;
 use super::error::SysidError;
-use super::fit::{channel_sigma, fit, Evaluation};
+use super::fit::{channel_sigma, fit, free_of, Evaluation};
 use super::report::{Effect, Evidence, Report};
 use super::settings::{Criterion, SysidSettings};
 use super::simulate::Windows;
+use super::uncertainty::{bootstrap, ParamEstimate};
 
 /// Everything a run produced.
 #[derive(Debug, Clone)]
@@ -26,13 +27,8 @@ pub struct Outcome {
     pub dataset: Dataset,
     /// Its fit and validation windows.
     pub windows: Windows,
-}
-
-fn free_of(p: &TwinParams) -> Vec<&'static dyn Candidate> {
-    p.effects
-        .iter()
-        .filter_map(|e| candidates::for_effect(*e))
-        .collect()
+    /// Every fitted parameter of the final chain, with its interval.
+    pub estimates: Vec<ParamEstimate>,
 }
 
 fn n_params(p: &TwinParams) -> usize {
@@ -127,19 +123,19 @@ pub fn identify(
             name: cand.name().to_string(),
             params: BTreeMap::new(),
             evidence,
+            uncertainty: BTreeMap::new(),
         });
         params = p;
         current = e;
     }
-    // Report the final values of every effect found.
+    // Report the final values of every effect found, and how sure they are.
+    let estimates = bootstrap(&ds, &windows, &params, s, None)?;
     for f in &mut found {
-        if let Some(c) = candidates::by_name(&f.name) {
-            let names = c.params(params.dt_s);
-            f.params = names
-                .iter()
-                .map(|q| q.name.to_string())
-                .zip(c.get(&params))
-                .collect();
+        for e in estimates.iter().filter(|e| e.candidate == f.name) {
+            f.params.insert(e.param.to_string(), e.estimate.value);
+            if e.estimate.ci95.is_some() {
+                f.uncertainty.insert(e.param.to_string(), e.estimate);
+            }
         }
     }
     let unexplained = diagnose(&ds, &windows.validation, &current.residuals, s);
@@ -149,6 +145,7 @@ pub fn identify(
         error_after: current.summary,
         residual_white: unexplained.is_empty(),
         unexplained,
+        per_bag: vec![],
     };
     Ok(Outcome {
         report,
@@ -156,5 +153,6 @@ pub fn identify(
         initial: initial.clone(),
         dataset: ds,
         windows,
+        estimates,
     })
 }

@@ -64,6 +64,15 @@ pub struct SysidSettings {
     pub sigma_floor: f64,
     /// Use an IMU's gyro z for ω when the recording has one. Default true.
     pub use_gyro: bool,
+    /// Block-bootstrap resamples of the fit windows behind each parameter's 95 % interval;
+    /// 0 = no intervals. Default 40 (the 2.5/97.5 % percentiles are then the 2nd and 39th of
+    /// 40 sorted refits; together with the identification about 1.5× its time alone).
+    pub bootstrap_resamples: usize,
+    /// Levenberg–Marquardt iterations of each bootstrap refit (it starts at the estimate, so
+    /// few are needed). Default 6.
+    pub bootstrap_iterations: usize,
+    /// Seed of the bootstrap's resampling. Default 0.
+    pub bootstrap_seed: u64,
 }
 
 impl Default for SysidSettings {
@@ -91,6 +100,9 @@ impl Default for SysidSettings {
             min_report_rho: 0.2,
             sigma_floor: 1e-3,
             use_gyro: true,
+            bootstrap_resamples: 40,
+            bootstrap_iterations: 6,
+            bootstrap_seed: 0,
         }
     }
 }
@@ -117,6 +129,12 @@ impl SysidSettings {
         }
         if !(self.alpha > 0.0 && self.alpha < 1.0) {
             return Err(SettingsError::new("alpha", "must be in (0, 1)"));
+        }
+        if self.bootstrap_resamples > 0 && self.bootstrap_iterations == 0 {
+            return Err(SettingsError::new(
+                "bootstrap_iterations",
+                "must be >= 1 when bootstrap_resamples > 0",
+            ));
         }
         if self.max_lag == 0 {
             return Err(SettingsError::new("max_lag", "must be >= 1"));
