@@ -38,7 +38,12 @@ fn heading_dependent_pull_is_reported_as_unexplained() {
         effects: vec![EffectName::OmegaGain],
         ..TwinParams::default()
     };
-    let out = identify(&[rec], &start, &SysidSettings::default()).expect("identifies");
+    // What is found is the point here; the intervals have their own tests.
+    let no_intervals = SysidSettings {
+        bootstrap_resamples: 0,
+        ..SysidSettings::default()
+    };
+    let out = identify(&[rec], &start, &no_intervals).expect("identifies");
     let r = &out.report;
     let json = serde_json::to_string_pretty(r).expect("serialises");
     eprintln!("{json}");

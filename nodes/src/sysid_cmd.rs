@@ -7,8 +7,10 @@ use clap::Args;
 use phantom_bag::{BagReader, Filter};
 use phantom_core::sysid::fit::effects_of;
 use phantom_core::sysid::simulate::{simulate, Window};
+use phantom_core::sysid::uncertainty::by_effect;
 use phantom_core::sysid::{
-    identify, CmdSample, GyroSample, OdomSample, Outcome, Recording, SysidSettings,
+    identify, per_recording, spanning, BagFit, CmdSample, GyroSample, OdomSample, Outcome,
+    Recording, SysidError, SysidSettings,
 };
 use phantom_core::twin::TwinParams;
 use phantom_msgs::{Imu, Odometry, Twist, TwistStamped};
@@ -43,6 +45,14 @@ pub struct SysidArgs {
     /// IMU topic (default: the first Imu topic, if any).
     #[arg(long)]
     pub imu_topic: Option<String>,
+    /// Also fit each bag alone with the identified effects: the report lists each bag's values
+    /// and intervals, and the twin file's `uncertainty:` ranges span them all (several
+    /// terrains: a randomization that covers every one).
+    #[arg(long)]
+    pub per_bag: bool,
+    /// Bootstrap resamples behind each 95 % interval (0: no intervals).
+    #[arg(long, default_value_t = SysidSettings::default().bootstrap_resamples)]
+    pub bootstrap: usize,
 }
 
 fn stamp_ns(sec: i32, nanosec: u32, fallback: u64) -> u64 {
@@ -152,7 +162,37 @@ pub fn run(a: SysidArgs) -> Result<()> {
         .iter()
         .map(|b| read_bag(b, &a))
         .collect::<Result<Vec<_>>>()?;
-    let out = identify(&recs, &initial, &SysidSettings::default())?;
+    let settings = SysidSettings {
+        bootstrap_resamples: a.bootstrap,
+        ..SysidSettings::default()
+    };
+    // The core names the setting; on this command line it is a flag.
+    let hint = |e: SysidError| match e {
+        SysidError::TooFewBlocks { .. } => anyhow::anyhow!("{e} [`--bootstrap 0` here]"),
+        e => e.into(),
+    };
+    let mut out = identify(&recs, &initial, &settings).map_err(hint)?;
+    let fits = if a.per_bag {
+        per_recording(&out, &settings)
+            .map_err(hint)
+            .with_context(|| {
+                let bags: Vec<String> = (a.bags.iter().enumerate())
+                    .map(|(i, b)| format!("recording {i} = {}", b.display()))
+                    .collect();
+                format!("fitting each bag alone (--per-bag; {})", bags.join(", "))
+            })?
+    } else {
+        vec![]
+    };
+    out.report.per_bag = fits
+        .iter()
+        .map(|f| BagFit {
+            recording: f.recording,
+            bag: a.bags.get(f.recording).map(|b| b.display().to_string()),
+            effects: by_effect(&f.estimates),
+        })
+        .collect();
+    out.params.uncertainty = spanning(&out.estimates, &fits);
     let r = &out.report;
     for e in &r.effects {
         eprintln!(
@@ -164,6 +204,30 @@ pub fn run(a: SysidArgs) -> Result<()> {
             e.evidence.error_before.pose_err,
             e.evidence.error_after.pose_err
         );
+    }
+    for e in &out.estimates {
+        if let Some([lo, hi]) = e.estimate.ci95 {
+            eprintln!(
+                "{}.{}: {:.4}, 95 % [{lo:.4}, {hi:.4}] (block bootstrap, {} resamples)",
+                e.candidate, e.param, e.estimate.value, settings.bootstrap_resamples
+            );
+        }
+    }
+    for (f, b) in fits.iter().zip(&r.per_bag) {
+        for e in &f.estimates {
+            let ci = e
+                .estimate
+                .ci95
+                .map(|[lo, hi]| format!(", 95 % [{lo:.4}, {hi:.4}]"))
+                .unwrap_or_default();
+            eprintln!(
+                "bag {} alone: {}.{} {:.4}{ci}",
+                b.bag.as_deref().unwrap_or("?"),
+                e.candidate,
+                e.param,
+                e.estimate.value
+            );
+        }
     }
     eprintln!(
         "validation: v RMSE {:.4} → {:.4} m/s, ω RMSE {:.4} → {:.4} rad/s, pose error at 2 s {:.3} → {:.3} m; residual white: {}",
@@ -183,8 +247,13 @@ pub fn run(a: SysidArgs) -> Result<()> {
                 ros_parameters: &out.params,
             },
         })?;
+        let ranges = match (settings.bootstrap_resamples, a.per_bag) {
+            (0, false) => String::new(),
+            (n, false) => format!("\n# uncertainty: 95 % intervals (block bootstrap over the fit windows, {n} resamples)."),
+            (n, true) => format!("\n# uncertainty: ranges spanning the joint fit and each bag fitted alone, with their 95 %\n# intervals (block bootstrap over the fit windows, {n} resamples); values are the joint fit's."),
+        };
         let text = format!(
-            "# Twin parameters calibrated by `phantom sysid` from {} bag(s); read by the twin, the\n# simulator and training (phantom_core::twin::TwinParams).\n{body}",
+            "# Twin parameters calibrated by `phantom sysid` from {} bag(s); read by the twin, the\n# simulator and training (phantom_core::twin::TwinParams).{ranges}\n{body}",
             a.bags.len()
         );
         std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;

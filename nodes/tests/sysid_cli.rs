@@ -1,14 +1,14 @@
 //! `phantom sysid` end to end: a bag recorded from a twin with a skid-steer's yaw gain, an
 //! actuator lag and a pull to one side (plus odometry noise, dropped messages, timestamp
 //! jitter, a long stop) is fitted starting from the ideal unicycle; the JSON report has exactly
-//! the documented shape, the effects are found, the 2 s pose error drops ≥ 3×, the params file
+//! the documented shape, the effects are found with their 95 % intervals, the 2 s pose error drops ≥ 3×, the params file
 //! loads as `TwinParams`, and the plot is written.
-use std::process::Command;
+mod common;
 
+use common::{report_effect, sysid_report};
 use phantom_bag::{BagWriter, WriterSettings};
 use phantom_core::twin::{EffectName, Twin, TwinInput, TwinParams};
 use phantom_msgs::{Header, Odometry, Point, Pose, Quaternion, Time, Twist, Vector3};
-use serde_json::Value;
 
 /// Deterministic noise without a dependency: xorshift64* and a sum of uniforms (≈ normal).
 struct Noise(u64);
@@ -140,22 +140,16 @@ fn sysid_cli_finds_the_effects_and_writes_report_params_and_plot() {
         dir.join("twin.yaml"),
         dir.join("trajectories.png"),
     );
-    let out = Command::new(env!("CARGO_BIN_EXE_phantom"))
-        .arg("sysid")
-        .arg(&bag)
-        .arg("--json")
-        .arg(&json)
-        .arg("--out")
-        .arg(&yaml)
-        .arg("--plot")
-        .arg(&png)
-        .output()
-        .expect("run phantom");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    eprintln!("{stderr}");
-    assert!(out.status.success(), "{stderr}");
-    let r: Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("report")).expect("json");
+    let (r, stderr) = sysid_report(
+        &[
+            bag.as_os_str(),
+            "--out".as_ref(),
+            yaml.as_os_str(),
+            "--plot".as_ref(),
+            png.as_os_str(),
+        ],
+        &json,
+    );
     let keys: Vec<&str> = r
         .as_object()
         .expect("object")
@@ -196,12 +190,25 @@ fn sysid_cli_finds_the_effects_and_writes_report_params_and_plot() {
     for want in ["yaw_gain", "first_order_lag", "yaw_bias"] {
         assert!(names.contains(&want), "{want} not found in {names:?}");
     }
-    let gain = r["effects"]
-        .as_array()
-        .and_then(|a| a.iter().find(|e| e["name"] == "yaw_gain"))
+    let gain = report_effect(&r, "yaw_gain")
         .and_then(|e| e["params"]["gain"].as_f64())
         .expect("gain");
     assert!((gain - 0.7).abs() < 0.07, "gain {gain}");
+    // Every parameter found has its 95 % interval, and the twin file the same range.
+    for e in r["effects"].as_array().expect("effects") {
+        for (k, v) in e["params"].as_object().expect("params") {
+            let u = &e["uncertainty"][k];
+            let (lo, hi) = (u["ci95"][0].as_f64(), u["ci95"][1].as_f64());
+            assert!(
+                u["value"] == *v && lo <= v.as_f64() && v.as_f64() <= hi,
+                "{}.{k}: {u}",
+                e["name"]
+            );
+            assert_eq!(u["method"], "block_bootstrap");
+        }
+    }
+    let gain_ci = &report_effect(&r, "yaw_gain").expect("yaw_gain")["uncertainty"]["gain"]["ci95"];
+    eprintln!("yaw gain {gain}, 95 % {gain_ci} (true 0.7)");
     for k in ["v_rmse", "w_rmse", "pose_err"] {
         assert!(
             r["error_before"][k].is_f64() && r["error_after"][k].is_f64(),
@@ -219,6 +226,15 @@ fn sysid_cli_finds_the_effects_and_writes_report_params_and_plot() {
         serde_norway::from_value(doc["twin"]["ros__parameters"].clone()).expect("TwinParams");
     assert_eq!(p.validate(), Ok(()));
     assert!(p.effects.contains(&EffectName::OmegaGain) && (p.omega_gain.gain - gain).abs() < 1e-12);
+    let [lo, hi] = p
+        .uncertainty
+        .get(EffectName::OmegaGain, "gain")
+        .expect("uncertainty.omega_gain.gain");
+    let ci = |i: usize| gain_ci[i].as_f64().expect("f64");
+    assert!(
+        (lo - ci(0)).abs() < 1e-12 && (hi - ci(1)).abs() < 1e-12,
+        "[{lo}, {hi}]"
+    );
     if !stderr.contains("plot skipped") {
         let bytes = std::fs::read(&png).expect("png");
         assert_eq!(&bytes[1..4], b"PNG");

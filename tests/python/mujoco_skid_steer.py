@@ -10,7 +10,10 @@ argv[1]: the .mcap to write; argv[2] (optional): seed. Prints a JSON summary.
 --field: as the robot records it: odometry on /dlio/odom_node/odom, an IMU on /bno055/imu
 (sensor_msgs/Imu, 100 Hz: MuJoCo's gyro and accelerometer on the chassis, the free joint's
 orientation), rosbag2's QoS metadata on each channel. --duration S: seconds to drive (default
-60). Schemas carry the rosbag2 concatenated definitions (rosbags' Jazzy typestore), so viewers
+60). --terrain grass|asphalt|granular: the ground's contact (default grass, the flat plane of
+friction 0.9 that bags/sysid_grass.mcap was recorded on; asphalt grips harder and stiffer, so
+the robot skids less readily and turns slower; granular is soft and slippery and turns more
+readily). Schemas carry the rosbag2 concatenated definitions (rosbags' Jazzy typestore), so viewers
 such as Foxglove decode the bag.
 """
 import argparse
@@ -27,10 +30,17 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import Imu
 
 R, TRACK, HALF_BASE = 0.097, 0.40, 0.17
-XML = f"""
+# Contact of every geom (MuJoCo takes the larger friction of the two geoms, so wheels and
+# ground share it): sliding/torsional/rolling friction and, for soft ground, solver softness.
+TERRAINS = {
+    "grass": 'friction="0.9 0.02 0.001"',
+    "asphalt": 'friction="1.1 0.02 0.001" solref="0.005 1"',
+    "granular": 'friction="0.5 0.02 0.001" solref="0.04 1" solimp="0.3 0.9 0.02"',
+}
+XML_TEMPLATE = f"""
 <mujoco>
   <option timestep="0.002" integrator="implicitfast"/>
-  <default><geom friction="0.9 0.02 0.001" condim="3"/></default>
+  <default><geom TERRAIN condim="3"/></default>
   <worldbody>
     <geom name="floor" type="plane" size="50 50 0.1"/>
     <body name="chassis" pos="0 0 {R + 0.02}">
@@ -57,6 +67,14 @@ XML = f"""
 """
 
 
+def xml(terrain):
+    """The model on `terrain` (a key of TERRAINS)."""
+    return XML_TEMPLATE.replace("TERRAIN", TERRAINS[terrain])
+
+
+XML = xml("grass")
+
+
 def offered_qos(reliability):
     """rosbag2 Jazzy's `offered_qos_profiles` channel metadata for one publisher."""
     never = "    sec: 9223372036\n    nsec: 854775807\n"
@@ -76,10 +94,11 @@ def main():
     ap.add_argument("seed", nargs="?", type=int, default=1)
     ap.add_argument("--field", action="store_true")
     ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--terrain", choices=sorted(TERRAINS), default="grass")
     args = ap.parse_args()
     out = args.out
     rng = np.random.default_rng(args.seed)
-    model = mujoco.MjModel.from_xml_string(XML)
+    model = mujoco.MjModel.from_xml_string(xml(args.terrain))
     data = mujoco.MjData(model)
     gyro, accel = (model.sensor(n).adr[0] for n in ("gyro", "accel"))
     odom_topic = "/dlio/odom_node/odom" if args.field else "/odom"

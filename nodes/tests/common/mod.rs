@@ -34,6 +34,31 @@ pub fn install(prefix: &Path) {
     assert!(status.success(), "deploy/install.sh failed");
 }
 
+/// Runs `phantom sysid ARGS --json <json>` (printing its log), asserts that it succeeded and
+/// returns the report and the log.
+pub fn sysid_report<S: AsRef<std::ffi::OsStr>>(
+    args: &[S],
+    json: &Path,
+) -> (serde_json::Value, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_phantom"))
+        .arg("sysid")
+        .args(args)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .expect("run phantom");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{stderr}");
+    assert!(out.status.success(), "{stderr}");
+    let r = serde_json::from_str(&std::fs::read_to_string(json).expect("report")).expect("json");
+    (r, stderr.into_owned())
+}
+
+/// The entry of effect `name` in a sysid report's `effects`.
+pub fn report_effect<'a>(r: &'a serde_json::Value, name: &str) -> Option<&'a serde_json::Value> {
+    r["effects"].as_array()?.iter().find(|e| e["name"] == name)
+}
+
 /// In a `phantom doctor` table: the status column of the row whose check is `check`, and its
 /// detail.
 pub fn status_of<'a>(table: &'a str, check: &str) -> (&'a str, &'a str) {
