@@ -249,8 +249,15 @@ pub fn run(a: SysidArgs) -> Result<()> {
         })?;
         let ranges = match (settings.bootstrap_resamples, a.per_bag) {
             (0, false) => String::new(),
-            (n, false) => format!("\n# uncertainty: 95 % intervals (block bootstrap over the fit windows, {n} resamples)."),
-            (n, true) => format!("\n# uncertainty: ranges spanning the joint fit and each bag fitted alone, with their 95 %\n# intervals (block bootstrap over the fit windows, {n} resamples); values are the joint fit's."),
+            (n, false) => format!(
+                "\n# uncertainty: 95 % intervals (block bootstrap over the fit windows, {n} \
+                 resamples)."
+            ),
+            (n, true) => format!(
+                "\n# uncertainty: ranges spanning the joint fit and each bag fitted alone, with \
+                 their 95 %\n# intervals (block bootstrap over the fit windows, {n} resamples); \
+                 values are the joint fit's."
+            ),
         };
         let text = format!(
             "# Twin parameters calibrated by `phantom sysid` from {} bag(s); read by the twin, the\n# simulator and training (phantom_core::twin::TwinParams).{ranges}\n{body}",

@@ -1,8 +1,9 @@
 //! `phantom sysid` end to end: a bag recorded from a twin with a skid-steer's yaw gain, an
 //! actuator lag and a pull to one side (plus odometry noise, dropped messages, timestamp
 //! jitter, a long stop) is fitted starting from the ideal unicycle; the JSON report has exactly
-//! the documented shape, the effects are found with their 95 % intervals, the 2 s pose error drops ≥ 3×, the params file
-//! loads as `TwinParams`, and the plot is written.
+//! the documented shape, the effects are found with their 95 % intervals, the 2 s pose error
+//! drops ≥ 3×, the params file loads as `TwinParams` with the same intervals, and the plot is
+//! written.
 mod common;
 
 use common::{report_effect, sysid_report};
