@@ -162,10 +162,17 @@ pub struct Env {
     pub spawn_progress_max: f64,
 }
 
-/// `base` (the default twin, or a calibrated one) with this episode's wheel slip and constant
-/// force drawn on top.
+/// `base` (the default twin, or a calibrated one) with this episode's draw: each parameter
+/// that has an `uncertainty` range (what `phantom sysid` could not pin down, or the span of
+/// several terrains) uniformly within it, then the wheel slip and constant force on top.
 fn randomized_twin(base: &TwinParams, rng: &mut Pcg64) -> Twin {
-    let mut p = base.clone();
+    let mut p = base.drawn_within_uncertainty(|[lo, hi]| {
+        if lo < hi {
+            rng.random_range(lo..hi)
+        } else {
+            lo
+        }
+    });
     for effect in [EffectName::WheelSlip, EffectName::ExternalForce] {
         if !p.effects.contains(&effect) {
             p.effects.push(effect);
@@ -775,6 +782,35 @@ mod tests {
         let (default, calibrated) = (turned(None), turned(Some(0.35)));
         let ratio = calibrated / default;
         assert!((0.4..0.6).contains(&ratio), "{default} vs {calibrated}");
+    }
+
+    #[test]
+    fn episodes_draw_the_identified_parameters_within_their_intervals() {
+        // A calibrated twin whose yaw gain sysid bounds to [0.2, 0.7]: each episode draws its
+        // own, so the same commands turn the robot by amounts spanning that range.
+        let mut p = TwinParams::default();
+        p.omega_gain.gain = 0.45;
+        p.uncertainty
+            .insert(EffectName::OmegaGain, "gain", [0.2, 0.7]);
+        p.validate().expect("valid");
+        let mut rng = Pcg64::seed_from_u64(8);
+        let mut env = Env::new(Task::Waypoint, &training_grid(), &mut rng);
+        env.set_twin_params(&p);
+        let mut obs = vec![0.0; env.obs_dim()];
+        let turns: Vec<f64> = (0..16)
+            .map(|_| {
+                env.reset(&mut rng, &mut obs);
+                let th0 = env.twin_state().theta_rad;
+                for _ in 0..5 {
+                    env.step([0.0, 1.0], &mut rng, &mut obs);
+                }
+                env.twin_state().theta_rad - th0
+            })
+            .collect();
+        let (lo, hi) = turns
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), t| (a.min(*t), b.max(*t)));
+        assert!(hi > 1.8 * lo, "turns {turns:?}");
     }
 
     #[test]

@@ -108,6 +108,21 @@ mod tests {
     /// the rest: an unknown effect or field, a reversed range, one that leaves out the value,
     /// and a bound the effect would refuse are errors naming `uncertainty.<effect>.<field>`.
     #[test]
+    fn a_draw_sets_only_the_parameters_with_ranges() {
+        let mut p = TwinParams::default();
+        assert_eq!(p.drawn_within_uncertainty(|_| unreachable!("no ranges")), p);
+        p.uncertainty
+            .insert(EffectName::FirstOrderLag, "tau_omega_s", [0.1, 0.3]);
+        let d = p.drawn_within_uncertainty(|[lo, hi]| 0.5 * (lo + hi) + 0.05);
+        assert_eq!(d.first_order_lag.tau_omega_s, 0.25);
+        assert_eq!(d.first_order_lag.tau_v_s, p.first_order_lag.tau_v_s);
+        assert_eq!(
+            (d.omega_gain, d.uncertainty.clone()),
+            (p.omega_gain, p.uncertainty.clone())
+        );
+    }
+
+    #[test]
     fn uncertainty_round_trips_and_is_checked() {
         let mut p = TwinParams::default();
         p.uncertainty

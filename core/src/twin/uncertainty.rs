@@ -40,6 +40,29 @@ impl Uncertainty {
     }
 }
 
+impl super::TwinParams {
+    /// These parameters with each one that has an `uncertainty` range set to `draw(range)`
+    /// (domain randomization over what the identification could not pin down; `draw` should
+    /// return a value in the range). The ranges themselves are kept. Without ranges, `draw` is
+    /// never called and the twin is this one.
+    pub fn drawn_within_uncertainty(&self, mut draw: impl FnMut([f64; 2]) -> f64) -> Self {
+        if self.uncertainty.is_empty() {
+            return self.clone();
+        }
+        let Ok(mut doc) = serde_json::to_value(self) else {
+            return self.clone();
+        };
+        for (name, ranges) in &self.uncertainty.0 {
+            for (field, &range) in ranges {
+                if let Some(slot) = doc.get_mut(name.as_str()).and_then(|e| e.get_mut(field)) {
+                    *slot = serde_json::Value::from(draw(range));
+                }
+            }
+        }
+        serde_json::from_value(doc).unwrap_or_else(|_| self.clone())
+    }
+}
+
 /// The parameters inside an effect serialised as JSON (the `Effect` enum is externally
 /// tagged: `{"OmegaGain": {"gain": 0.7}}`).
 fn inner(
