@@ -145,12 +145,8 @@ pub fn run(a: SysidArgs) -> Result<()> {
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let doc: serde_norway::Value = serde_norway::from_str(&text)?;
-            let section = doc
-                .get("twin")
-                .and_then(|t| t.get("ros__parameters"))
-                .with_context(|| format!("{}: no twin.ros__parameters", p.display()))?;
-            serde_norway::from_value(section.clone())?
+            TwinParams::from_params_file(&text)
+                .with_context(|| format!("twin params {}", p.display()))?
         }
         None => TwinParams {
             effects: vec![],

@@ -19,14 +19,7 @@ pub fn load_or_default(path: Option<&Path>) -> anyhow::Result<TwinParams> {
 
 /// Parses a twin params file (`twin: ros__parameters: {...}`) and checks it.
 pub fn parse(text: &str) -> anyhow::Result<TwinParams> {
-    let doc: serde_norway::Value = serde_norway::from_str(text).context("not YAML")?;
-    let section = doc
-        .get("twin")
-        .and_then(|t| t.get("ros__parameters"))
-        .context("no `twin: ros__parameters:` section")?;
-    let params: TwinParams = serde_norway::from_value(section.clone())?;
-    params.validate()?;
-    Ok(params)
+    Ok(TwinParams::from_params_file(text)?)
 }
 
 #[cfg(test)]

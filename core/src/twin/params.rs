@@ -22,6 +22,23 @@ pub(super) fn default_effects() -> Vec<EffectName> {
 }
 
 impl TwinParams {
+    /// Parses a twin params file's text (`twin: ros__parameters: {...}`, as the package's
+    /// `params/twin.yaml` and `phantom sysid --out` write it) and checks it. The caller reads
+    /// the file.
+    pub fn from_params_file(text: &str) -> Result<Self, SettingsError> {
+        let bad = |reason: String| SettingsError::new("twin.ros__parameters", reason);
+        let doc: serde_norway::Value =
+            serde_norway::from_str(text).map_err(|e| bad(format!("not YAML: {e}")))?;
+        let section = doc
+            .get("twin")
+            .and_then(|t| t.get("ros__parameters"))
+            .ok_or_else(|| bad("no `twin: ros__parameters:` section".into()))?;
+        let params: Self =
+            serde_norway::from_value(section.clone()).map_err(|e| bad(e.to_string()))?;
+        params.validate()?;
+        Ok(params)
+    }
+
     /// Checks every field of the effects in use, and the `uncertainty` ranges; the error names
     /// the first bad one, e.g. `first_order_lag.tau_v_s` or `uncertainty.omega_gain.gain`.
     pub fn validate(&self) -> Result<(), SettingsError> {
