@@ -19,6 +19,12 @@ impl SettingsError {
             reason: reason.into(),
         }
     }
+
+    /// The same error for a field of the settings section `section` (its path prefixed).
+    pub fn within(mut self, section: &str) -> Self {
+        self.field = format!("{section}.{}", self.field);
+        self
+    }
 }
 
 /// Checks that `value` is finite and strictly positive.

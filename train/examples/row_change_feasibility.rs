@@ -53,9 +53,11 @@ fn main() -> anyhow::Result<()> {
     for seed in 0..n {
         let mut rng = Pcg64::seed_from_u64(100 + seed);
         let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
-        env.spawn_along_path = if umin > 0.0 { 1.0 } else { 0.0 };
-        env.spawn_progress_min = umin;
-        env.spawn_progress_max = (umin + 0.3).min(1.0);
+        env.spawn = phantom_train::tasks::SpawnWindow {
+            along_path: if umin > 0.0 { 1.0 } else { 0.0 },
+            progress_min: umin,
+            progress_max: (umin + 0.3).min(1.0),
+        };
         let mut obs = vec![0.0; env.obs_dim()];
         env.reset(&mut rng, &mut obs);
         let field = env.field().context("a grid task has a field")?.clone();

@@ -40,8 +40,8 @@ fn main() -> anyhow::Result<()> {
     };
     let (along, progress_min) = (env_f64("ALONG")?, env_f64("UMIN")?);
     let mut envs = VecEnv::new(Task::RowChange, 1, 1_000_003, |e| {
-        e.spawn_along_path = along;
-        e.spawn_progress_min = progress_min;
+        e.spawn.along_path = along;
+        e.spawn.progress_min = progress_min;
     });
     let d = envs.obs_dim;
     let mut last = [0.0f32; 2];

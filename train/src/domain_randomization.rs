@@ -96,6 +96,33 @@ fn uniform<R: Rng + ?Sized>(rng: &mut R, [lo, hi]: [f64; 2]) -> f64 {
     lo + (hi - lo) * rng.random::<f64>()
 }
 
+/// Checks each `(name, [lo, hi], min, max)`: finite, `min <= lo <= hi <= max`; the error names
+/// the first that is not.
+pub(crate) fn check_ranges(ranges: &[(&str, [f64; 2], f64, f64)]) -> Result<(), SettingsError> {
+    for &(name, [lo, hi], min, max) in ranges {
+        if !(lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max) {
+            return Err(SettingsError::new(
+                name,
+                format!("must be [min, max] with {min} <= min <= max <= {max}, found [{lo}, {hi}]"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks each `(name, value, min, max)`: finite and within `[min, max]`.
+pub(crate) fn check_scalars(values: &[(&str, f64, f64, f64)]) -> Result<(), SettingsError> {
+    for &(name, v, min, max) in values {
+        if !(v.is_finite() && (min..=max).contains(&v)) {
+            return Err(SettingsError::new(
+                name,
+                format!("must be in [{min}, {max}], found {v}"),
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl DomainRandomization {
     /// Checks every range; the error names the first bad field.
     pub fn validate(&self) -> Result<(), SettingsError> {
@@ -128,34 +155,17 @@ impl DomainRandomization {
             ("row_curvature_per_m", self.row_curvature_per_m, -1.0, 1.0),
             ("obstacle_diameter_m", self.obstacle_diameter_m, 0.0, 5.0),
         ];
-        for (name, [lo, hi], min, max) in ranges {
-            if !(lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max) {
-                return Err(SettingsError::new(
-                    name,
-                    format!(
-                        "must be [min, max] with {min} <= min <= max <= {max}, found [{lo}, {hi}]"
-                    ),
-                ));
-            }
-        }
-        for (name, k) in [
-            ("slip_v_per_friction", self.slip_v_per_friction),
-            ("slip_omega_per_friction", self.slip_omega_per_friction),
-        ] {
-            if !(k.is_finite() && (0.0..=0.9).contains(&k)) {
-                return Err(SettingsError::new(
-                    name,
-                    format!("must be in [0, 0.9], found {k}"),
-                ));
-            }
-        }
-        if !(self.impulse_rate_hz.is_finite() && self.impulse_rate_hz >= 0.0) {
-            return Err(SettingsError::new(
-                "impulse_rate_hz",
-                format!("must be finite and >= 0, found {}", self.impulse_rate_hz),
-            ));
-        }
-        Ok(())
+        check_ranges(&ranges)?;
+        check_scalars(&[
+            ("slip_v_per_friction", self.slip_v_per_friction, 0.0, 0.9),
+            (
+                "slip_omega_per_friction",
+                self.slip_omega_per_friction,
+                0.0,
+                0.9,
+            ),
+            ("impulse_rate_hz", self.impulse_rate_hz, 0.0, 1e6),
+        ])
     }
 
     /// Draws one environment's episode parameters.

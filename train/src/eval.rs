@@ -19,7 +19,7 @@ use phantom_policy::{Policy, PolicyConfig, Task, Variant};
 use serde::Serialize;
 
 use crate::controller::{knn_distance, Support};
-use crate::tasks::{grid_geometry, training_grid, VecEnv};
+use crate::tasks::{grid_geometry, training_grid, SpawnWindow, TaskSettingsArgs, VecEnv};
 
 /// `phantom eval`: success and OOD rate of a model folder.
 #[derive(Debug, Clone, Parser)]
@@ -43,12 +43,9 @@ pub struct EvalArgs {
     /// Parallel environments.
     #[arg(long, default_value_t = 8)]
     pub num_envs: usize,
-    /// Obstacles per under-canopy field.
-    #[arg(long, default_value_t = 0)]
-    pub obstacles: u32,
-    /// Row length of the grid tasks, m.
-    #[arg(long, default_value_t = 6.0)]
-    pub row_length_m: f64,
+    /// Task params file, field size, threads.
+    #[command(flatten)]
+    pub task_settings: TaskSettingsArgs,
     /// Row change: share of episodes spawned along the nominal maneuver, as in training
     /// (default 0: every episode is the full maneuver).
     #[arg(long, default_value_t = 0.0)]
@@ -144,13 +141,18 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         )?
     };
     let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
+    let task_settings = args.task_settings.settings()?;
+    task_settings.validate()?;
     let mut envs = VecEnv::new(task, args.num_envs, args.seed, |e| {
-        e.obstacles = args.obstacles;
-        e.row_length_m = args.row_length_m;
-        e.spawn_along_path = args.spawn_along_path;
+        e.set_settings(&task_settings);
+        e.spawn = SpawnWindow {
+            along_path: args.spawn_along_path,
+            ..SpawnWindow::default()
+        };
         e.set_conditioned(conditioned);
         e.set_twin_params(&twin);
-    });
+    })
+    .with_threads(args.task_settings.threads());
     let d = envs.obs_dim;
     let (mut eps, mut succ, mut ood, mut cmds) = (0usize, 0usize, 0usize, 0usize);
     let (mut collisions, mut timeouts) = (0usize, 0usize);

@@ -34,7 +34,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::controller::{Controller, Variant};
 use crate::nn::{clip_grad_norm, Act, Adam, Backend, Net, Tape};
-use crate::tasks::{grid_geometry, training_grid, VecEnv};
+use crate::tasks::{
+    grid_geometry, training_grid, RewardTerm, SpawnWindow, TaskSettings, TaskSettingsArgs, VecEnv,
+};
 
 /// `phantom train stage2`: PPO on a task with a frozen Stage I controller (or direct).
 #[derive(Debug, Clone, Parser)]
@@ -121,9 +123,10 @@ pub struct Stage2Args {
     #[arg(long, allow_hyphen_values = true)]
     pub init_log_std: Option<f32>,
     /// Row change: reward for each waypoint of the maneuver's route reached before the goal
-    /// (eq. (4)'s sparse r^g on the route). 0 = eq. (6): the goal alone.
-    #[arg(long, default_value_t = 0.0)]
-    pub route_waypoint_reward: f32,
+    /// (eq. (4)'s sparse r^g on the route; 0 = eq. (6), the goal alone). Overrides the task
+    /// params' `rewards.route_waypoint`.
+    #[arg(long)]
+    pub route_waypoint_reward: Option<f32>,
     /// Start the actor from another Stage II model's actor (`DIR/actor.json`, trained on the
     /// same frozen decoder, `DIR/decoder.onnx` byte for byte): its inputs become this task's
     /// last ones, the others start ignored (zero weights), and the observation normalisation
@@ -148,17 +151,15 @@ pub struct Stage2Args {
     /// uninterrupted run's twin.
     #[arg(long, default_value_t = false)]
     pub resume: bool,
-    /// Dense reversing penalty w_a of the row-change reward (6).
-    #[arg(long, default_value_t = 0.0)]
-    pub w_a: f32,
-    /// Obstacles per under-canopy field.
-    #[arg(long, default_value_t = 0)]
-    pub obstacles: u32,
-    /// Row length of the grid tasks, m.
-    #[arg(long, default_value_t = 6.0)]
-    pub row_length_m: f64,
+    /// Task params file, field size, threads.
+    #[command(flatten)]
+    pub task_settings: TaskSettingsArgs,
+    /// Dense reversing penalty w_a of the row-change reward (6): overrides the task params'
+    /// `rewards.reversing` with −w_a.
+    #[arg(long)]
+    pub w_a: Option<f32>,
     /// Row change: share of training episodes spawned at a random point of the nominal
-    /// maneuver instead of its start (`tasks::Env::spawn_along_path`; eval uses 0).
+    /// maneuver instead of its start (`tasks::SpawnWindow::along_path`; eval uses 0).
     #[arg(long, default_value_t = 1.0)]
     pub spawn_along_path: f64,
     /// Row change: reverse curriculum over the spawn progress (Florensa et al. 2017). Spawns
@@ -202,14 +203,32 @@ fn next_progress_min(progress_min: f64, success_rate: f64, promote_at: f64) -> f
 /// Sets a curriculum stage's spawns: along the path from `progress_min` over the window, or
 /// (`progress_min` = 0) the `--spawn-along-path` mix over the whole maneuver.
 fn set_curriculum_spawns(e: &mut crate::tasks::Env, args: &Stage2Args, progress_min: f64) {
-    if progress_min > 0.0 {
-        e.spawn_along_path = 1.0;
-        e.spawn_progress_min = progress_min;
-        e.spawn_progress_max = (progress_min + args.curriculum_window).min(1.0);
+    e.spawn = if progress_min > 0.0 {
+        SpawnWindow {
+            along_path: 1.0,
+            progress_min,
+            progress_max: (progress_min + args.curriculum_window).min(1.0),
+        }
     } else {
-        e.spawn_along_path = args.spawn_along_path;
-        e.spawn_progress_min = 0.0;
-        e.spawn_progress_max = 1.0;
+        SpawnWindow {
+            along_path: args.spawn_along_path,
+            ..SpawnWindow::default()
+        }
+    };
+}
+
+impl Stage2Args {
+    /// The task settings: `--task-params` (or the defaults) with the flags that override it.
+    pub fn task_settings(&self) -> anyhow::Result<TaskSettings> {
+        let mut s = self.task_settings.settings()?;
+        if let Some(w_a) = self.w_a {
+            s.rewards.reversing = -w_a;
+        }
+        if let Some(r) = self.route_waypoint_reward {
+            s.rewards.route_waypoint = r;
+        }
+        s.validate()?;
+        Ok(s)
     }
 }
 
@@ -310,14 +329,18 @@ pub struct Stage2Checkpoint {
     pub counters: [usize; 3],
 }
 
-/// `args` as a checkpoint records them: all but `--resume` and `--out` (a run's folder may be
-/// moved before it resumes).
+/// `args` as a checkpoint records them: all but `--resume`, `--out` (a run's folder may be
+/// moved before it resumes) and `--threads` (the rollouts do not depend on it).
 fn checkpoint_settings(args: &Stage2Args) -> String {
     format!(
         "{:?}",
         Stage2Args {
             resume: false,
             out: PathBuf::new(),
+            task_settings: TaskSettingsArgs {
+                threads: None,
+                ..args.task_settings.clone()
+            },
             ..args.clone()
         }
     )
@@ -400,16 +423,16 @@ pub fn run_until(
     let iterations = args.total_timesteps / batch;
     let mut progress_min = args.spawn_curriculum.clamp(0.0, 0.95);
     let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
+    let task_settings = args.task_settings()?;
+    let threads = args.task_settings.threads();
     let configure = |e: &mut crate::tasks::Env, progress_min: f64| {
-        e.w_a = args.w_a;
-        e.route_waypoint_reward = args.route_waypoint_reward;
-        e.obstacles = args.obstacles;
-        e.row_length_m = args.row_length_m;
+        e.set_settings(&task_settings);
         set_curriculum_spawns(e, args, progress_min);
         e.set_conditioned(conditioned);
         e.set_twin_params(&twin);
     };
-    let mut envs = VecEnv::new(task, n_env, args.seed, |e| configure(e, progress_min));
+    let mut envs =
+        VecEnv::new(task, n_env, args.seed, |e| configure(e, progress_min)).with_threads(threads);
     // The nodes' observation (`CommandPath`), the last command in it when conditioned.
     let obs_dim = envs.obs_dim;
     let out_dim = match &space {
@@ -500,7 +523,7 @@ pub fn run_until(
         [episodes, episodes_recent, successes_recent] = c.counters;
         let seed = resumed_env_seed(args.seed, first_iteration);
         rng = Pcg64::seed_from_u64(seed);
-        envs = VecEnv::new(task, n_env, seed, |e| configure(e, progress_min));
+        envs = VecEnv::new(task, n_env, seed, |e| configure(e, progress_min)).with_threads(threads);
         println!("stage2: resuming at iteration {first_iteration} of {iterations}");
     }
     agent.actor.backend = args.backend;
@@ -537,6 +560,8 @@ pub fn run_until(
                 .for_each(|(j, v)| *v = (*v - mean[j % obs_dim]) / std[j % obs_dim])
         };
         let (mut it_succ, mut it_eps, mut ret_sum) = (0usize, 0usize, 0.0f64);
+        let mut term_sums = [0.0f64; RewardTerm::ALL.len()];
+        let (rollout_start, mut env_step_s) = (std::time::Instant::now(), 0.0f64);
         let (mut it_coll, mut it_timeout) = (0usize, 0usize);
         for step in 0..n_steps {
             let row0 = step * n_env;
@@ -593,8 +618,13 @@ pub fn run_until(
                 };
                 actions[i] = [raw[0] * scale[0], raw[1] * scale[1]];
             }
+            let env_start = std::time::Instant::now();
             let outs = envs.step(&actions);
+            env_step_s += env_start.elapsed().as_secs_f64();
             for i in 0..n_env {
+                for (sum, term) in term_sums.iter_mut().zip(RewardTerm::ALL) {
+                    *sum += f64::from(outs[i].rewards.of(term));
+                }
                 b_rew[row0 + i] = outs[i].reward;
                 next_done[i] = if outs[i].done { 1.0 } else { 0.0 };
                 ret_sum += f64::from(outs[i].reward);
@@ -611,6 +641,7 @@ pub fn run_until(
                 }
             }
         }
+        let rollout_s = rollout_start.elapsed().as_secs_f64();
         // Bootstrap value and GAE.
         let mut x = envs.obs.clone();
         normalize(&mut x);
@@ -772,7 +803,7 @@ pub fn run_until(
                 set_curriculum_spawns(e, args, progress_min);
             }
         }
-        let line = serde_json::json!({
+        let mut line = serde_json::json!({
             "iteration": it, "global_step": (it + 1) * batch,
             "charts/success_rate": sr, "charts/episodes": it_eps,
             "charts/collision_rate": share(it_coll), "charts/timeout_rate": share(it_timeout),
@@ -780,7 +811,12 @@ pub fn run_until(
             "charts/learning_rate": opt_a.lr, "charts/spawn_progress_min": progress_min,
             "losses/policy_loss": pg_sum / nm, "losses/value_loss": v_sum / nm,
             "losses/entropy": ent_sum / nm, "losses/approx_kl": kl_sum / nm, "losses/clipfrac": cf_sum / nm,
+            "perf/rollout_env_steps_per_s": batch as f64 / rollout_s.max(1e-9),
+            "perf/env_step_share": env_step_s / rollout_s.max(1e-9),
         });
+        for (term, sum) in RewardTerm::ALL.into_iter().zip(term_sums) {
+            line[format!("rewards/{}", term.name())] = (sum / batch as f64).into();
+        }
         writeln!(metrics, "{line}")?;
         pb.set_message(format!("success {sr:.2} eps {it_eps}"));
         pb.inc(1);
@@ -998,14 +1034,14 @@ mod tests {
         let mut e =
             crate::tasks::Env::new(Task::RowChange, &crate::tasks::training_grid(), &mut rng);
         set_curriculum_spawns(&mut e, &args, 0.6);
-        assert_eq!((e.spawn_along_path, e.spawn_progress_min), (1.0, 0.6));
-        assert!((e.spawn_progress_max - 0.9).abs() < 1e-12);
+        assert_eq!((e.spawn.along_path, e.spawn.progress_min), (1.0, 0.6));
+        assert!((e.spawn.progress_max - 0.9).abs() < 1e-12);
         set_curriculum_spawns(&mut e, &args, 0.0);
         assert_eq!(
             (
-                e.spawn_along_path,
-                e.spawn_progress_min,
-                e.spawn_progress_max
+                e.spawn.along_path,
+                e.spawn.progress_min,
+                e.spawn.progress_max
             ),
             (0.5, 0.0, 1.0)
         );

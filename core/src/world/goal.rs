@@ -1,7 +1,7 @@
 //! Goal regions: where an episode succeeds (the end of a row, the entry of the next one).
 
 /// A disk on the ground.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct GoalRegion {
     /// World x of the centre, m.
     pub x_m: f64,

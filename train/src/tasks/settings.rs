@@ -1,0 +1,246 @@
+//! What a Stage II task params file holds (`phantom train stage2 --task-params FILE`, `phantom
+//! eval --task-params FILE`): the reward weights, the episodes' domain randomization (thesis
+//! §2.3) and the fields' size. The defaults are what the bundled models were trained and are
+//! evaluated with; `train/params/stage2_task.yaml` writes them out, a test checks it.
+use std::path::Path;
+
+use anyhow::Context as _;
+use phantom_core::SettingsError;
+use rand::RngExt;
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use super::rewards::RewardWeights;
+use crate::domain_randomization::{check_ranges, check_scalars};
+
+/// Ranges `[min, max]` drawn uniformly per episode (min = max: a constant, no draw).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeRandomization {
+    /// Wheel-slip efficiency of forward speed, η_v. Default [0.85, 1.0].
+    pub v_efficiency: [f64; 2],
+    /// Wheel-slip efficiency of yaw rate, η_ω. Default [0.8, 1.0].
+    pub omega_efficiency: [f64; 2],
+    /// Constant external force along the world's x, N. Default [−3, 3].
+    pub force_x_n: [f64; 2],
+    /// Constant external force along the world's y, N. Default [−3, 3].
+    pub force_y_n: [f64; 2],
+    /// Probability of a sudden yaw-rate kick per control step (10 Hz). Default 0.01.
+    pub impulse_probability: f64,
+    /// The kick added to the yaw rate, rad/s. Default [−0.5, 0.5].
+    pub impulse_yaw_rate_rad_s: [f64; 2],
+    /// LiDAR range noise standard deviation, m (grid tasks). Default 0.02.
+    pub lidar_noise_std_m: f64,
+    /// LiDAR dropout probability (grid tasks). Default 0.05.
+    pub lidar_dropout: f64,
+    /// Field origin offset in x and in y, m. Default [−2, 2].
+    pub field_offset_m: [f64; 2],
+    /// Row heading in the world, rad. Default [−3.14, 3.14].
+    pub row_heading_rad: [f64; 2],
+    /// Row spacing, m. Default [0.70, 0.82].
+    pub row_spacing_m: [f64; 2],
+    /// Row curvature, 1/m. Default [−0.02, 0.02].
+    pub row_curvature_per_m: [f64; 2],
+    /// Obstacle diameter, m (drawn per obstacle by the field). Default [0.05, 0.15].
+    pub obstacle_diameter_m: [f64; 2],
+    /// Obstacles' largest offset from a corridor's centre line, m. Default 0.25.
+    pub obstacle_lateral_offset_m: f64,
+}
+
+impl Default for EpisodeRandomization {
+    fn default() -> Self {
+        Self {
+            v_efficiency: [0.85, 1.0],
+            omega_efficiency: [0.8, 1.0],
+            force_x_n: [-3.0, 3.0],
+            force_y_n: [-3.0, 3.0],
+            impulse_probability: 0.01,
+            impulse_yaw_rate_rad_s: [-0.5, 0.5],
+            lidar_noise_std_m: 0.02,
+            lidar_dropout: 0.05,
+            field_offset_m: [-2.0, 2.0],
+            row_heading_rad: [-3.14, 3.14],
+            row_spacing_m: [0.70, 0.82],
+            row_curvature_per_m: [-0.02, 0.02],
+            obstacle_diameter_m: [0.05, 0.15],
+            obstacle_lateral_offset_m: 0.25,
+        }
+    }
+}
+
+/// A uniform draw from `[lo, hi]`; `lo` itself, without a draw, when the range is one value.
+pub(crate) fn draw(rng: &mut Pcg64, [lo, hi]: [f64; 2]) -> f64 {
+    if lo < hi {
+        rng.random_range(lo..hi)
+    } else {
+        lo
+    }
+}
+
+impl EpisodeRandomization {
+    /// Checks every range; the error names the first bad field.
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        let pi = std::f64::consts::PI;
+        let ranges = [
+            ("v_efficiency", self.v_efficiency, 0.0, 2.0),
+            ("omega_efficiency", self.omega_efficiency, 0.0, 2.0),
+            ("force_x_n", self.force_x_n, -1e3, 1e3),
+            ("force_y_n", self.force_y_n, -1e3, 1e3),
+            (
+                "impulse_yaw_rate_rad_s",
+                self.impulse_yaw_rate_rad_s,
+                -10.0,
+                10.0,
+            ),
+            ("field_offset_m", self.field_offset_m, -1e3, 1e3),
+            ("row_heading_rad", self.row_heading_rad, -pi, pi),
+            ("row_spacing_m", self.row_spacing_m, 0.4, 3.0),
+            ("row_curvature_per_m", self.row_curvature_per_m, -1.0, 1.0),
+            ("obstacle_diameter_m", self.obstacle_diameter_m, 0.0, 1.0),
+        ];
+        check_ranges(&ranges)?;
+        check_scalars(&[
+            ("impulse_probability", self.impulse_probability, 0.0, 1.0),
+            ("lidar_noise_std_m", self.lidar_noise_std_m, 0.0, 1.0),
+            ("lidar_dropout", self.lidar_dropout, 0.0, 0.99),
+            (
+                "obstacle_lateral_offset_m",
+                self.obstacle_lateral_offset_m,
+                0.0,
+                1.0,
+            ),
+        ])
+    }
+}
+
+/// A Stage II task's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskSettings {
+    /// Reward weights.
+    pub rewards: RewardWeights,
+    /// Domain randomization per episode.
+    pub randomization: EpisodeRandomization,
+    /// Obstacles per under-canopy field. Default 0.
+    pub obstacles: u32,
+    /// Row length of the grid tasks' fields, m. Default 6.
+    pub row_length_m: f64,
+}
+
+impl Default for TaskSettings {
+    fn default() -> Self {
+        Self {
+            rewards: RewardWeights::default(),
+            randomization: EpisodeRandomization::default(),
+            obstacles: 0,
+            row_length_m: 6.0,
+        }
+    }
+}
+
+impl TaskSettings {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        self.rewards.validate().map_err(|e| e.within("rewards"))?;
+        self.randomization
+            .validate()
+            .map_err(|e| e.within("randomization"))?;
+        if !(self.row_length_m.is_finite() && (1.0..=200.0).contains(&self.row_length_m)) {
+            return Err(SettingsError::new(
+                "row_length_m",
+                format!("must be in [1, 200] m, found {}", self.row_length_m),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Parses a task params file (YAML, every key optional) and checks it.
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
+        let s: Self = serde_norway::from_str(text)?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// The settings of `--task-params FILE`, or the defaults without one.
+    pub fn load_or_default(path: Option<&Path>) -> anyhow::Result<Self> {
+        let Some(path) = path else {
+            return Ok(Self::default());
+        };
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("task params {}", path.display()))
+    }
+}
+
+/// The task settings on the command line, shared by `stage2` and `eval`: a params file and
+/// the flags that override it.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct TaskSettingsArgs {
+    /// Task params file: reward weights, domain randomization, field size
+    /// (`tasks::TaskSettings`; the defaults, which the bundled models were trained and are
+    /// evaluated with: `train/params/stage2_task.yaml`).
+    #[arg(long)]
+    pub task_params: Option<std::path::PathBuf>,
+    /// Obstacles per under-canopy field (overrides the task params' `obstacles`).
+    #[arg(long)]
+    pub obstacles: Option<u32>,
+    /// Row length of the grid tasks, m (overrides the task params' `row_length_m`).
+    #[arg(long)]
+    pub row_length_m: Option<f64>,
+    /// Threads stepping the environments (default: the machine's cores); the rollouts do not
+    /// depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+impl TaskSettingsArgs {
+    /// The params file (or the defaults) with the flags' overrides, not yet validated.
+    pub fn settings(&self) -> anyhow::Result<TaskSettings> {
+        let mut s = TaskSettings::load_or_default(self.task_params.as_deref())?;
+        if let Some(n) = self.obstacles {
+            s.obstacles = n;
+        }
+        if let Some(l) = self.row_length_m {
+            s.row_length_m = l;
+        }
+        Ok(s)
+    }
+
+    /// Threads stepping the environments.
+    pub fn threads(&self) -> usize {
+        self.threads.unwrap_or_else(super::default_threads)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_package_file_is_the_default_and_bad_files_say_why() {
+        let shipped = include_str!("../../params/stage2_task.yaml");
+        assert_eq!(
+            TaskSettings::parse(shipped).expect("train/params/stage2_task.yaml"),
+            TaskSettings::default()
+        );
+        let p = TaskSettings::parse(
+            "rewards:\n  reversing: -0.01\nrandomization:\n  lidar_dropout: 0.1\n",
+        )
+        .expect("partial file");
+        assert_eq!(p.rewards.reversing, -0.01);
+        assert_eq!(p.randomization.lidar_dropout, 0.1);
+        assert_eq!(p.randomization.v_efficiency, [0.85, 1.0]);
+        for (text, says) in [
+            ("rewardz: {}\n", "rewardz"),
+            (
+                "randomization:\n  row_spacing_m: [0.9, 0.8]\n",
+                "row_spacing_m",
+            ),
+            ("randomization:\n  lidar_dropout: 1.5\n", "lidar_dropout"),
+            ("row_length_m: 0\n", "row_length_m"),
+        ] {
+            let e = format!("{:#}", TaskSettings::parse(text).expect_err(text));
+            assert!(e.contains(says), "{text}: {e}");
+        }
+    }
+}
