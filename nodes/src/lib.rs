@@ -20,5 +20,6 @@ pub mod ros_args;
 pub mod ros_params;
 pub mod sim;
 pub mod sim_cmd;
+pub mod sysid_cmd;
 pub mod twin_node;
 pub mod waypoint_node;

@@ -8,7 +8,6 @@ mod demo_cmd;
 mod doctor_cmd;
 mod replay_cmd;
 mod self_check;
-mod sysid_cmd;
 mod train_cmd;
 
 /// Phantom: under-canopy navigation for small agricultural rovers.
@@ -52,7 +51,7 @@ enum Command {
         args: Vec<std::ffi::OsString>,
     },
     /// Fits the twin to bags of cmd_vel + odometry, finds missing effects, reports before/after.
-    Sysid(sysid_cmd::SysidArgs),
+    Sysid(phantom::sysid_cmd::SysidArgs),
 }
 
 /// `phantom-train`'s exit status, or the error of not running it.
@@ -69,7 +68,7 @@ fn main() -> ExitCode {
         Command::Bag(cmd) => bag_cmd::run(cmd),
         Command::Replay(args) => replay_cmd::run(args),
         Command::SelfCheck => self_check::run(),
-        Command::Sysid(args) => sysid_cmd::run(args),
+        Command::Sysid(args) => phantom::sysid_cmd::run(args),
         Command::Doctor(args) => doctor_cmd::run(args),
         Command::Sim(args) => phantom::sim_cmd::run(args),
         Command::Demo(args) => demo_cmd::run(args),

@@ -39,6 +39,11 @@ pub struct SimArgs {
     /// Twin params file (ROS 2 layout, `twin:`).
     #[arg(long, default_value = "params/twin.yaml")]
     pub twin_params: String,
+    /// The NMPC predicts with the twin's effects and is bounded by its limits, as
+    /// `model_from_twin: true` in the NMPC params: the expert of a twin calibrated by `phantom
+    /// sysid`, whose demonstrations then suit that robot.
+    #[arg(long, default_value_t = false)]
+    pub model_from_twin: bool,
     /// Time limit per episode, s.
     #[arg(long, default_value_t = 90.0)]
     pub max_episode_s: f64,
@@ -62,6 +67,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         match a.expert.as_str() {
             "nmpc" => {
                 let mut p: NmpcExpertParams = load("nmpc_expert", &a.nmpc_params)?;
+                p.model_from_twin |= a.model_from_twin;
                 p.apply_twin(&twin_params);
                 p.validate().map_err(|e| anyhow!("nmpc params: {e}"))?;
                 let names: Vec<String> = match &a.config {
