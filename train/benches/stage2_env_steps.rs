@@ -1,5 +1,5 @@
-//! Stage II throughput on the grid tasks, the environments stepped on one thread (the
-//! sequential stepping Stage II had) and on every core, in one run: rollout env-steps/s (policy
+//! Stage II throughput on the grid tasks, the environments stepped on one thread and on every
+//! core, in one run: rollout env-steps/s (policy
 //! and value passes plus the environments' steps, the PPO update excluded: what the
 //! simulator's threading can change) and the ratio; and whole-run env-steps/s (with the
 //! update). The two runs of a task must log the same numbers but their timings: the threads
@@ -114,7 +114,7 @@ fn main() {
     let cores = argv
         .get(1)
         .copied()
-        .unwrap_or_else(phantom_train::tasks::default_threads)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
         .max(1);
     let root = tempfile::tempdir().expect("tempdir");
     let ctrl = root.path().join("ctrl");

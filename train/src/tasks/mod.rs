@@ -490,14 +490,18 @@ pub struct VecEnv {
     threads: usize,
 }
 
-/// Worker threads by default: the machine's cores.
+/// Threads stepping the environments by default: 1. A Stage II iteration on the grid tasks
+/// spends ≈ 7 % of its time in the rollout and ≈ 16 % of that in the environments, the rest in
+/// the networks, whose passes already use every core: a second stepping thread made the
+/// rollouts 0.65× as fast on 2 cores (`cargo bench -p phantom_train --bench
+/// stage2_env_steps`). More threads pay where there are more cores than the networks use.
 pub fn default_threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+    1
 }
 
 impl VecEnv {
     /// `n` environments of `task`, seeded from `seed`, configured by `configure` before their
-    /// first episode, stepped over [`default_threads`].
+    /// first episode, stepped on [`default_threads`].
     pub fn new(task: Task, n: usize, seed: u64, configure: impl Fn(&mut Env)) -> Self {
         use rand::SeedableRng;
         let grid = training_grid();

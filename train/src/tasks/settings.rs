@@ -187,8 +187,8 @@ pub struct TaskSettingsArgs {
     /// Row length of the grid tasks, m (overrides the task params' `row_length_m`).
     #[arg(long)]
     pub row_length_m: Option<f64>,
-    /// Threads stepping the environments (default: the machine's cores); the rollouts do not
-    /// depend on it.
+    /// Threads stepping the environments (default 1: the networks' passes, not the
+    /// environments, take a Stage II iteration's time); the rollouts do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
 }
