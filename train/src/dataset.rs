@@ -16,7 +16,7 @@
 //!
 //! Each episode is also kept whole ([`ExpertEpisode`]: poses at the odometry rate, commands at
 //! the expert's control rate) for Stage I in the twin, which builds the same input from the
-//! agent's own state ([`crate::stage1_twin`]).
+//! agent's own state ([`crate::stage1::twin`]).
 use std::path::Path;
 
 use phantom_bag::{BagReader, Filter};

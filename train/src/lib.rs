@@ -1,7 +1,7 @@
 //! Phantom's learning pipeline: the vectorized twin simulator with the thesis' domain
 //! randomization ([`VecSim`], [`DomainRandomization`]), and on it, one file per algorithm:
 //! [`dataset`] (demonstration bags), [`stage1`] (LPC / VQ-LPC, losses (1) and (2);
-//! [`stage1_twin`] its rollouts in the twin), [`ppo`] (Stage II and the direct baseline),
+//! [`stage1::twin`] its rollouts in the twin), [`ppo`] (Stage II and the direct baseline),
 //! [`tasks`] (the three tasks in the twin with their sparse rewards), [`eval`] (success and OOD
 //! rate through the deployed runtime), [`export`] (ONNX + contract), on the networks of [`nn`].
 pub mod controller;
@@ -21,7 +21,6 @@ mod nn_candle;
 pub mod ppo;
 mod resume;
 pub mod stage1;
-pub mod stage1_twin;
 pub mod tasks;
 pub mod twin_file;
 mod vec_sim;

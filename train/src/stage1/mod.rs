@@ -23,6 +23,7 @@
 //! samples, and closed-loop imitation: the encoder + decoder driving the twin with DR on its
 //! reference). The Stage II OOD metric checks, as the thesis does, that no dataset aggregation
 //! is needed.
+pub mod twin;
 use std::path::PathBuf;
 
 use anyhow::Context as _;
@@ -202,7 +203,7 @@ pub struct Stage1Report {
     /// Mode.
     pub mode: Stage1Mode,
     /// Closed-loop imitation on the held-out episodes (with `--holdout-every`).
-    pub closed_loop: Option<crate::stage1_twin::ClosedLoop>,
+    pub closed_loop: Option<twin::ClosedLoop>,
     /// Wall time, s.
     pub wall_s: f64,
 }
@@ -440,7 +441,7 @@ pub(crate) struct Stage1Checkpoint {
     /// The run's RNG as the next epoch finds it.
     pub(crate) rng: Pcg64,
     /// Twin mode: the agents, their simulators and the running counters.
-    pub(crate) twin: Option<crate::stage1_twin::TwinCheckpoint>,
+    pub(crate) twin: Option<twin::TwinCheckpoint>,
 }
 
 /// `args` as a checkpoint records them: all but `--resume` and `--out` (a run's folder may be
@@ -693,14 +694,14 @@ pub fn run_on_until(
             let episodes: Vec<usize> = (0..ds.expert_episodes.len())
                 .filter(|e| !held_out(*e))
                 .collect();
-            let data = crate::stage1_twin::TrainData {
+            let data = twin::TrainData {
                 inputs: &inputs,
                 targets: &targets,
                 prevs: &prevs,
                 train: &train,
                 val: &val,
             };
-            let trained = crate::stage1_twin::train(
+            let trained = twin::train(
                 &mut m,
                 &mut tr,
                 args,
@@ -724,8 +725,7 @@ pub fn run_on_until(
         let episodes: Vec<usize> = (0..ds.expert_episodes.len())
             .filter(|e| held_out(*e))
             .collect();
-        let r =
-            crate::stage1_twin::closed_loop(&m, args, &ds.expert_episodes, &episodes, &scaling)?;
+        let r = twin::closed_loop(&m, args, &ds.expert_episodes, &episodes, &scaling)?;
         println!("stage1 closed loop: {}", serde_json::to_string(&r)?);
         Some(r)
     } else {

@@ -38,12 +38,12 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use crate::controller::Variant;
-use crate::dataset::{ExpertEpisode, FUTURE_HORIZONS_S, INPUT_DIM, PAST_ACTIONS};
-use crate::stage1::{
+use super::{
     decoder_input, nearest, validate, Checkpoints, Model, Scaling, Stage1Args, Stage1Checkpoint,
     Trainer, CHECKPOINT_EVERY,
 };
+use crate::controller::Variant;
+use crate::dataset::{ExpertEpisode, FUTURE_HORIZONS_S, INPUT_DIM, PAST_ACTIONS};
 use crate::vec_sim::VecSimState;
 use crate::{DomainRandomization, VecSim, VecSimSettings};
 
@@ -608,7 +608,7 @@ pub(crate) fn closed_loop(
 
 /// The weaving demonstrations the Stage I tests share with `train/tests/stage1_resume.rs`.
 #[cfg(test)]
-#[path = "../tests/common/weave.rs"]
+#[path = "../../tests/common/weave.rs"]
 mod weave;
 
 #[cfg(test)]
