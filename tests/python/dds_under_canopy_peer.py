@@ -37,6 +37,17 @@ def livox_fields(with_z=True):
     return [PointField(name=n, offset=o, datatype=d, count=1) for n, o, d in f if with_z or n != 'z']
 
 
+def stop_node(proc, timeout_s=10):
+    """SIGINT, as Ctrl-C or `ros2 launch` stop a node; its exit code, or 'timeout' (then
+    killed) when it does not exit within `timeout_s`."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return 'timeout'
+
+
 def cloud_bytes(k):
     """Deterministic cloud content number k: points scattered around the robot, some in rows."""
     rng = np.random.default_rng(1000 + k)
@@ -174,12 +185,7 @@ def main():
         run_phase('recovered', 1.5, 'good')
     phase[0] = 'shutdown'
     result['alive_before_sigint'] = node_proc.poll() is None
-    node_proc.send_signal(signal.SIGINT)
-    try:
-        result['exit_code'] = node_proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        node_proc.kill()
-        result['exit_code'] = 'timeout'
+    result['exit_code'] = stop_node(node_proc)
     end = time.time() + 0.5
     while time.time() < end:
         rclpy.spin_once(node, timeout_sec=0.02)
