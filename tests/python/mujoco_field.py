@@ -20,7 +20,8 @@ command older than 0.5 s stops the wheels (the base's watchdog).
 
 Scenarios (one per run):
   --route: waypoints in odom, sent as nav_msgs/Path on /phantom/waypoints (the robot's position
-    first, then the waypoints left); a waypoint counts as reached when the chassis centre comes
+    first, then the waypoints left; again twice a second until the node confirms it on
+    /phantom/reference or /phantom/status, and no clock runs before); a waypoint counts as reached when the chassis centre comes
     within --tolerance of it, in order; one not reached within its time limit (4 s + its leg
     / 0.3 m/s), or skipped because a later one was reached first, is missed, and the route
     left is sent again. Random routes: --waypoints N --spacing LO HI --max-turn RAD --seed S.
@@ -40,6 +41,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -52,7 +54,8 @@ from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import Imu, PointCloud2, PointField
+from sensor_msgs.msg import Imu, PointCloud2
+from std_msgs.msg import String
 
 from dds_under_canopy_peer import livox_fields, stop_node
 from mujoco_rover import (CHASSIS_Z, LEAF_GROUP, ROBOT_GROUP, TERRAINS, BagOut, body_twist,
@@ -299,6 +302,15 @@ def main():
     node_proc, log_path = None, args.node_log or ((args.json or "/tmp/mujoco_field") + ".node.log")
     rclpy.init()
     node = rclpy.create_node("mujoco_field")
+    # Someone else on this ROS_DOMAIN_ID (another test, a robot) would drive or feed our node.
+    busy_until = time.monotonic() + 1.0
+    while time.monotonic() < busy_until:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    busy = [t for t in ("/cmd_vel", "/livox/lidar", "/dlio/odom_node/odom", "/bno055/imu")
+            if node.count_publishers(t) > 0]
+    if busy:
+        result["error"] = f"domain busy: {', '.join(busy)} already published on this ROS_DOMAIN_ID"
+        return finish(args, result, node, None, log_path)
     if args.node:
         node_proc = subprocess.Popen([args.node, "--ros-args"] + node_args,
                                      stdout=subprocess.DEVNULL, stderr=open(log_path, "w"))
@@ -321,6 +333,23 @@ def main():
     sim_t = [0.0]
     node.create_subscription(Twist, "/cmd_vel", on_cmd,
                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    # The node has the route once it says so: nmpc_expert publishes its /phantom/reference,
+    # the waypoint node's /phantom/status reports the route following (or done).
+    ack = {"route": False}
+
+    def on_status(msg):
+        try:
+            state = json.loads(msg.data).get("route", {}).get("state")
+        except (ValueError, AttributeError):
+            return
+        ack["route"] = ack["route"] or state in ("following", "done")
+    node.create_subscription(Path, "/phantom/reference",
+                             lambda m: ack.__setitem__("route", ack["route"] or len(m.poses) > 1),
+                             rel)
+    node.create_subscription(String, "/phantom/status", on_status, rel)
+    stop = {"signal": None}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda n, _f: stop.__setitem__("signal", n))
 
     # Discovery: the node must advertise /cmd_vel (and take waypoints if there is a route).
     deadline = time.monotonic() + 90
@@ -365,6 +394,7 @@ def main():
     wp_state = {"active": 0, "since": 0.0, "reached": [None] * len(route),
                 "closest": [math.inf] * len(route), "resends": 0}
     prev_xy = [0.0, 0.0]
+    last_send = 0.0
     if route:
         send_route(prev_xy, route)
     legs = [math.dist(a, b) for a, b in zip([[0.0, 0.0]] + route[:-1], route)]
@@ -438,6 +468,16 @@ def main():
                 traj.append([round(sim_t[0], 2), round(x, 3), round(y, 3),
                              round(yaw_of(q), 3), round(cmd["v"], 3), round(cmd["w"], 3)])
             # --- scenario checks at the odometry rate ---
+            if route and not ack["route"]:
+                # Until the node confirms the route (a reliable writer may match late), send it
+                # again twice a second, and start no waypoint's clock.
+                wp_state["since"] = sim_t[0]
+                if sim_t[0] - last_send >= 0.5:
+                    last_send = sim_t[0]
+                    send_route([x, y], route)
+                    wp_state["resends_before_ack"] = wp_state.get("resends_before_ack", 0) + 1
+            elif route and "ack_s" not in wp_state:
+                wp_state["ack_s"] = round(sim_t[0], 2)
             if route:
                 a_i = wp_state["active"]
                 for j in range(a_i, len(route)):
@@ -499,6 +539,13 @@ def main():
         if node_proc and k % 50 == 0 and node_proc.poll() is not None:
             result["error"] = f"node exited with code {node_proc.returncode} during the run"
             done = True
+        if stop["signal"] is not None:
+            result["error"] = f"interrupted (signal {stop['signal']})"
+            done = True
+        if route and not ack["route"] and sim_t[0] > 20.0:
+            result["error"] = "the node never confirmed the route (no /phantom/reference or " \
+                "route state on /phantom/status in 20 s)"
+            done = True
         if sim_t[0] > first_cmd_deadline and cmd["n"] == 0:
             result["error"] = f"node never published /cmd_vel in {first_cmd_deadline:.0f} s of inputs"
             done = True
@@ -525,7 +572,8 @@ def main():
         result.update(waypoints_reached=sum(1 for r in reached if r not in (None, False)),
                       waypoints=len(route), reached_at_s=reached,
                       closest_m=[round(c, 3) for c in wp_state["closest"]],
-                      resends=wp_state["resends"])
+                      resends=wp_state["resends"], route_ack_s=wp_state.get("ack_s"),
+                      sends_before_ack=wp_state.get("resends_before_ack", 0))
     if args.rows:
         result.update(row_outcome=rows["outcome"] or ("error" if result["error"] else "cut short"),
                       end_reached=rows["outcome"] == "end reached",

@@ -1,0 +1,140 @@
+//! The installed nodes in closed loop with the independent MuJoCo field
+//! (`tests/python/mujoco_field.py`: the sysid tests' skid-steer with wheel-ground contact, crop
+//! rows of stems with leaf clutter, a 20,000-ray Livox-layout cloud, IMU and odometry, in real
+//! time over rclpy / Fast DDS). The node knows that world only through its topics; the outcome
+//! is measured in the simulator (its ground truth), not taken from the node. Own
+//! `ROS_DOMAIN_ID` per run.
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::{install, python, repo, TestDir};
+use serde_json::Value;
+
+/// Installs the package into a scratch prefix and runs mujoco_field.py with `args` around its
+/// `node`, on a domain of its own (the field refuses a domain where someone else already
+/// publishes; then the next one is tried). Asserts that the run itself went through (the node
+/// came up, published, and exited cleanly on SIGINT) and returns the outcome.
+fn field(test: &str, node: &str, args: &[&str], offset: u32) -> Value {
+    let dir = TestDir::new(test);
+    let prefix = dir.path().join("install");
+    install(&prefix);
+    let r = field_run(dir.path(), &prefix, node, args, offset);
+    assert!(
+        r["error"].is_null(),
+        "{}; node log:\n{}",
+        r["error"],
+        log(&r)
+    );
+    assert_eq!(r["exit_code"], 0, "exit code; node log:\n{}", log(&r));
+    assert_eq!(r["cmds_nonfinite"], 0);
+    r
+}
+
+fn field_run(dir: &Path, prefix: &Path, node: &str, args: &[&str], offset: u32) -> Value {
+    let out = dir.join(format!("{node}.json"));
+    for attempt in 0..3 {
+        let domain = 100 + (std::process::id() + offset + 37 * attempt) % 100;
+        let status = Command::new(python())
+            .arg(repo().join("tests/python/mujoco_field.py"))
+            .args(args)
+            .arg("--node")
+            .arg(prefix.join("lib/phantom").join(node))
+            .arg("--json")
+            .arg(&out)
+            .env("ROS_DOMAIN_ID", domain.to_string())
+            .env("AMENT_PREFIX_PATH", prefix)
+            .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+            .status()
+            .expect("run mujoco_field.py");
+        let r: Value = serde_json::from_slice(&std::fs::read(&out).unwrap_or_else(|e| {
+            panic!("mujoco_field.py ({status}) wrote no {}: {e}", out.display())
+        }))
+        .expect("json");
+        let busy = r["error"]
+            .as_str()
+            .is_some_and(|e| e.starts_with("domain busy"));
+        if !busy {
+            return r;
+        }
+        eprintln!("domain {domain}: {}; trying another", r["error"]);
+    }
+    panic!("no free ROS_DOMAIN_ID in three tries");
+}
+
+/// The run's node log, for failure messages.
+fn log(r: &Value) -> &str {
+    r["node_log_tail"].as_str().unwrap_or_default()
+}
+
+#[test]
+fn under_canopy_drives_down_a_mujoco_row_between_the_stems() {
+    // A 4 m row on grass (four rows of stems, gaps, leaves), the node bare.
+    let r = field(
+        "mujoco-row",
+        "under_canopy",
+        &["--terrain", "grass", "--rows", "4", "--seed", "3"],
+        0,
+    );
+    assert!(
+        r["error"].is_null(),
+        "{}; node log:\n{}",
+        r["error"],
+        log(&r)
+    );
+    let nonzero = r["cmds_nonzero"].as_u64().unwrap_or(0);
+    assert!(
+        nonzero >= 10,
+        "{nonzero} non-zero commands; node log:\n{}",
+        log(&r)
+    );
+    // From 0.6 m before the rows: at least 3 m along them, and the scans reached the node.
+    let progress = r["progress_m"].as_f64().unwrap_or(0.0);
+    assert!(
+        progress >= 3.0,
+        "advanced {progress} m ({}); node log:\n{}",
+        r["row_outcome"],
+        log(&r)
+    );
+    assert!(
+        r["lidar"]["returns_mean"].as_u64().unwrap_or(0) > 500,
+        "{}",
+        r["lidar"]
+    );
+    let hits = r["stems_hit"].as_u64().expect("stems_hit");
+    assert!(hits <= 2, "{hits} stems hit on a 4 m row");
+}
+
+#[test]
+fn nmpc_expert_reaches_waypoints_on_mujoco_grass() {
+    // Three waypoints with gentle turns, 0.3 m tolerance, as the Path on /phantom/waypoints.
+    let r = field(
+        "mujoco-waypoints",
+        "nmpc_expert",
+        &[
+            "--terrain",
+            "grass",
+            "--route",
+            "[[1.5, 0.0], [3.0, 0.6], [4.2, 1.6]]",
+            "--tolerance",
+            "0.3",
+        ],
+        50,
+    );
+    assert!(
+        r["error"].is_null(),
+        "{}; node log:\n{}",
+        r["error"],
+        log(&r)
+    );
+    assert_eq!(
+        r["waypoints_reached"],
+        3,
+        "reached at {} s, closest approaches {} m; node log:\n{}",
+        r["reached_at_s"],
+        r["closest_m"],
+        log(&r)
+    );
+    assert_eq!(r["exit_code"], 0, "exit code; node log:\n{}", log(&r));
+}
