@@ -20,7 +20,8 @@ fn field(test: &str, node: &str, args: &[&str], offset: u32) -> Value {
     let dir = TestDir::new(test);
     let prefix = dir.path().join("install");
     install(&prefix);
-    let r = field_run(dir.path(), &prefix, node, args, offset);
+    let exe = prefix.join("lib/phantom").join(node);
+    let r = field_run(dir.path(), Some(&exe), args, offset);
     assert!(
         r["error"].is_null(),
         "{}; node log:\n{}",
@@ -32,22 +33,24 @@ fn field(test: &str, node: &str, args: &[&str], offset: u32) -> Value {
     r
 }
 
-fn field_run(dir: &Path, prefix: &Path, node: &str, args: &[&str], offset: u32) -> Value {
-    let out = dir.join(format!("{node}.json"));
+/// One mujoco_field.py run with `args` (around the executable `node`, if any).
+fn field_run(dir: &Path, node: Option<&Path>, args: &[&str], offset: u32) -> Value {
+    let out = dir.join("field.json");
     for attempt in 0..3 {
         let domain = 100 + (std::process::id() + offset + 37 * attempt) % 100;
-        let status = Command::new(python())
-            .arg(repo().join("tests/python/mujoco_field.py"))
+        let mut cmd = Command::new(python());
+        cmd.arg(repo().join("tests/python/mujoco_field.py"))
             .args(args)
-            .arg("--node")
-            .arg(prefix.join("lib/phantom").join(node))
             .arg("--json")
             .arg(&out)
             .env("ROS_DOMAIN_ID", domain.to_string())
-            .env("AMENT_PREFIX_PATH", prefix)
-            .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-            .status()
-            .expect("run mujoco_field.py");
+            .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp");
+        if let Some(exe) = node {
+            // PREFIX/lib/phantom/NODE, found as `ros2 run` finds it.
+            let prefix = exe.ancestors().nth(3).expect("an installed node");
+            cmd.arg("--node").arg(exe).env("AMENT_PREFIX_PATH", prefix);
+        }
+        let status = cmd.status().expect("run mujoco_field.py");
         let r: Value = serde_json::from_slice(&std::fs::read(&out).unwrap_or_else(|e| {
             panic!("mujoco_field.py ({status}) wrote no {}: {e}", out.display())
         }))
@@ -137,4 +140,24 @@ fn nmpc_expert_reaches_waypoints_on_mujoco_grass() {
         log(&r)
     );
     assert_eq!(r["exit_code"], 0, "exit code; node log:\n{}", log(&r));
+}
+
+/// The field's own check of what the tests above assert on: a robot held on a turn into the
+/// row it starts beside hits stems, and they are counted (once per contact episode).
+#[test]
+fn the_field_counts_stems_a_robot_is_driven_into() {
+    let dir = TestDir::new("mujoco-stems");
+    let r = field_run(
+        dir.path(),
+        None,
+        &["--rows", "2", "--drive", "0.4", "0.6", "--duration", "5"],
+        70,
+    );
+    assert!(r["error"].is_null(), "{}", r["error"]);
+    let hits = r["stems_hit"].as_u64().expect("stems_hit");
+    assert!(
+        (1..=10).contains(&hits),
+        "{hits} stems hit turning into the row"
+    );
+    assert_eq!(r["end_reached"], false);
 }

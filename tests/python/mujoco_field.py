@@ -31,7 +31,8 @@ Scenarios (one per run):
     (counted once per stem per episode; an episode ends after 0.3 s without contact). Stops early when the robot leaves the corridor or
     makes no progress for 10 s.
 
-The node is started from its installed executable (`--node PREFIX/lib/phantom/NAME`, then its
+--drive V W holds one command with no node (a check of the world itself, e.g. that stems
+driven into are counted). The node is started from its installed executable (`--node PREFIX/lib/phantom/NAME`, then its
 ROS arguments after `--`), as `ros2 run` does, stopped with SIGINT at the end. The run's
 outcome (and any failure: the node died, never advertised /cmd_vel, never published) is
 written as JSON (--json, and a one-line summary on stdout). --bag PATH records what the sim
@@ -278,6 +279,8 @@ def main():
                     help="seconds to run (default: until the scenario ends)")
     ap.add_argument("--node", help="installed node executable to start (else: drive whatever "
                     "node is already on this ROS_DOMAIN_ID)")
+    ap.add_argument("--drive", type=float, nargs=2, metavar=("V", "W"),
+                    help="no node: hold this (v, w) command (a check of the world itself)")
     ap.add_argument("--node-log", help="file for the node's stderr")
     ap.add_argument("--json", help="write the outcome here")
     ap.add_argument("--bag", help="record the sim's topics and /cmd_vel into this MCAP")
@@ -300,7 +303,7 @@ def main():
               "domain": os.environ.get("ROS_DOMAIN_ID"), "error": None}
 
     node_proc, log_path = None, args.node_log or ((args.json or "/tmp/mujoco_field") + ".node.log")
-    rclpy.init()
+    rclpy.init(args=[])  # not sys.argv: the node's ROS arguments are not ours
     node = rclpy.create_node("mujoco_field")
     # Someone else on this ROS_DOMAIN_ID (another test, a robot) would drive or feed our node.
     busy_until = time.monotonic() + 1.0
@@ -354,7 +357,7 @@ def main():
     # Discovery: the node must advertise /cmd_vel (and take waypoints if there is a route).
     deadline = time.monotonic() + 90
     def ready():
-        return (node.count_publishers("/cmd_vel") > 0
+        return args.drive or (node.count_publishers("/cmd_vel") > 0
                 and (not route or node.count_subscribers("/phantom/waypoints") > 0))
     while time.monotonic() < deadline and not ready():
         if node_proc and node_proc.poll() is not None:
@@ -428,8 +431,11 @@ def main():
                 for msg in cmd["pending"]:
                     bag.add("/cmd_vel", "geometry_msgs/msg/Twist", now_ns(), serialize_message(msg))
             cmd["pending"].clear()
-        stale = sim_t[0] - cmd["t"] > CMD_TIMEOUT_S
-        d.ctrl[:] = wheel_speeds(0.0, 0.0) if stale else wheel_speeds(cmd["v"], cmd["w"])
+        if args.drive:
+            d.ctrl[:] = wheel_speeds(*args.drive)
+        else:
+            stale = sim_t[0] - cmd["t"] > CMD_TIMEOUT_S
+            d.ctrl[:] = wheel_speeds(0.0, 0.0) if stale else wheel_speeds(cmd["v"], cmd["w"])
         mujoco.mj_step(m, d)
         k += 1
         sim_t[0] = k * dt
@@ -546,7 +552,7 @@ def main():
             result["error"] = "the node never confirmed the route (no /phantom/reference or " \
                 "route state on /phantom/status in 20 s)"
             done = True
-        if sim_t[0] > first_cmd_deadline and cmd["n"] == 0:
+        if sim_t[0] > first_cmd_deadline and cmd["n"] == 0 and not args.drive:
             result["error"] = f"node never published /cmd_vel in {first_cmd_deadline:.0f} s of inputs"
             done = True
     if worker["thread"] is not None:
