@@ -14,7 +14,8 @@ Publishes (stamps: wall clock, to which the simulation clock is locked):
   /bno055/imu           Imu, 100 Hz: MuJoCo's gyro and accelerometer on the chassis and its
                         orientation
   /dlio/odom_node/odom  Odometry, 50 Hz, from the free joint as DLIO reports it: pose of
-                        base_link in odom (the start pose), twist in the body frame
+                        base_link in odom (the world frame: the start pose on open ground,
+                        0.6 m behind it in rows), twist in the body frame; no drift
 Subscribes /cmd_vel (Twist) and turns (v, w) into wheel speeds as the rover's base does; a
 command older than 0.5 s stops the wheels (the base's watchdog).
 
