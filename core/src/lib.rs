@@ -7,6 +7,7 @@
 //! named `*_s`.
 pub mod error_text;
 pub mod expert;
+pub mod field_mission;
 pub mod grid;
 pub mod route;
 pub mod row_change_route;

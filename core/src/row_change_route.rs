@@ -12,6 +12,11 @@
 //! and the `row_change` node build it the same way: the odometry pose at the maneuver's start, then
 //! each pose advances it. Odometry drift, a start off the centre line or early/late, and a wrong
 //! `row_spacing_m` are training noise.
+//!
+//! A right row change ([`RowChangeRouteSettings::direction`] `right`) is the left one's mirror
+//! image: every waypoint's lateral offset from the start negated. A policy trained on left
+//! ones drives it through the mirrored command path (`phantom_policy::mirror`).
+pub use crate::expert::TurnDirection;
 use crate::route::Pose2;
 use crate::SettingsError;
 
@@ -19,8 +24,10 @@ use crate::SettingsError;
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RowChangeRouteSettings {
-    /// Distance between row centre lines, m (the neighbour row on the left).
+    /// Distance between row centre lines, m (to the neighbour row the maneuver enters).
     pub row_spacing_m: f64,
+    /// Which side the neighbour row lies on (`left` | `right`). Default left.
+    pub direction: TurnDirection,
     /// Distance from the start pose to the row end, along the start heading, m (the task
     /// starts 1 m before it).
     pub row_end_ahead_m: f64,
@@ -36,6 +43,7 @@ impl Default for RowChangeRouteSettings {
     fn default() -> Self {
         Self {
             row_spacing_m: 0.76,
+            direction: TurnDirection::Left,
             row_end_ahead_m: 1.0,
             exit_past_end_m: 0.5,
             goal_inside_m: 1.0,
@@ -79,7 +87,8 @@ pub struct RowChangeRoute {
 
 impl RowChangeRoute {
     /// The route of a maneuver started at `start` (odometry frame): the exit point, the half
-    /// circle at 45° steps, the neighbour row's mouth, and the goal inside that row.
+    /// circle at 45° steps, the neighbour row's mouth, and the goal inside that row (on the
+    /// settings' side).
     pub fn from_start(start: &Pose2, settings: &RowChangeRouteSettings) -> Self {
         let s = settings;
         let r = 0.5 * s.row_spacing_m;
@@ -93,6 +102,9 @@ impl RowChangeRoute {
         // The neighbour row's mouth, so the robot lines up with the row before it enters.
         local.push([s.row_end_ahead_m, s.row_spacing_m]);
         local.push([s.row_end_ahead_m - s.goal_inside_m, s.row_spacing_m]);
+        if s.direction == TurnDirection::Right {
+            local.iter_mut().for_each(|p| p[1] = -p[1]);
+        }
         Self {
             start: [start.x_m, start.y_m],
             waypoints: local.into_iter().map(|p| start.to_world(p)).collect(),
@@ -241,6 +253,30 @@ mod tests {
         assert!((route.distance_m([1.5, -2.0]) - 2.0).abs() < 1e-9);
         // The goal leg, inside the neighbour row.
         assert!((route.distance_m([0.5, 0.86]) - 0.1).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_right_route_is_the_left_ones_mirror_image() {
+        let start = Pose2 {
+            x_m: 1.0,
+            y_m: 2.0,
+            yaw_rad: 0.3,
+        };
+        let left = RowChangeRoute::from_start(&start, &RowChangeRouteSettings::default());
+        let right = RowChangeRoute::from_start(
+            &start,
+            &RowChangeRouteSettings {
+                direction: TurnDirection::Right,
+                ..Default::default()
+            },
+        );
+        for (l, r) in left.waypoints().iter().zip(right.waypoints()) {
+            let (l, r) = (start.to_local(*l), start.to_local(*r));
+            assert!((l[0] - r[0]).abs() < 1e-9 && (l[1] + r[1]).abs() < 1e-9);
+        }
+        // The goal 0.76 m to the right of the start.
+        let g = start.to_local(*right.waypoints().last().expect("goal"));
+        assert!((g[1] + 0.76).abs() < 1e-9, "{g:?}");
     }
 
     #[test]

@@ -138,6 +138,29 @@ impl BandGrid {
         }
     }
 
+    /// Centre of cell (`ix`, `iy`) in the grid frame, m.
+    pub fn cell_centre(&self, ix: usize, iy: usize) -> [f64; 2] {
+        [
+            self.origin_x_m + (ix as f64 + 0.5) * self.resolution_m,
+            self.origin_y_m + (iy as f64 + 0.5) * self.resolution_m,
+        ]
+    }
+
+    /// Centres of the cells with at least `min_hits` hits in any band, grid frame, m (x
+    /// fastest, then y): "something is there", whatever its height.
+    pub fn occupied_centres(&self, min_hits: u16) -> impl Iterator<Item = [f64; 2]> + '_ {
+        let n = self.cells_x * self.cells_y;
+        (0..n).filter_map(move |i| {
+            let hit = (0..self.bands).any(|b| self.counts[b * n + i] >= min_hits.max(1));
+            hit.then(|| self.cell_centre(i % self.cells_x, i / self.cells_x))
+        })
+    }
+
+    /// The far edge of the grid ahead of the robot (largest x), m.
+    pub fn front_m(&self) -> f64 {
+        self.origin_x_m + self.cells_x as f64 * self.resolution_m
+    }
+
     /// Length of the observation tensor: bands × cells_y × cells_x.
     pub fn observation_len(&self) -> usize {
         self.counts.len()

@@ -178,6 +178,18 @@ impl SafetyFilter {
         VelocityCommand::ZERO
     }
 
+    /// Continues from `cmd`, sent at `sent_ns` by another filter (a hand-over between two
+    /// command paths): the next [`Self::filter`] rate-limits from it, over the time since
+    /// `sent_ns`. A non-finite `cmd` continues from rest.
+    pub fn continue_from(&mut self, cmd: VelocityCommand, sent_ns: u64) {
+        self.last_output = if cmd.is_finite() {
+            cmd
+        } else {
+            VelocityCommand::ZERO
+        };
+        self.last_call_ns = Some(sent_ns);
+    }
+
     /// Releases the [`Self::stop`] latch; the command ramps up from zero again.
     pub fn resume(&mut self) {
         self.stopped = false;
@@ -228,6 +240,24 @@ impl SafetyFilter {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_hand_over_ramps_from_the_other_filters_command() {
+        let s = SafetySettings {
+            required_inputs: Vec::new(),
+            ..SafetySettings::default()
+        };
+        let mut f = SafetyFilter::new(s.clone()).expect("valid");
+        f.continue_from(VelocityCommand::new(0.6, 0.0), 1_000_000_000);
+        // 0.1 s later a stop is asked: the ramp goes down from 0.6 by a·dt, not from rest.
+        let (out, _) = f.filter(VelocityCommand::ZERO, 1_100_000_000);
+        assert!(
+            (out.v_m_s - (0.6 - s.max_accel_m_s2 * 0.1)).abs() < 1e-12,
+            "{out:?}"
+        );
+        f.continue_from(VelocityCommand::new(f64::NAN, 0.0), 1_200_000_000);
+        assert_eq!(f.last_output(), VelocityCommand::ZERO);
+    }
+
     use super::*;
     use proptest::prelude::*;
 

@@ -1,0 +1,120 @@
+//! What the mission reads from the occupancy grid: where the row's stems are on either side
+//! of the robot, how far ahead they reach, and whether one is too close to the body.
+//!
+//! Robot frame (the grid's: x forward, y left, m). The stems of the two rows bounding the
+//! corridor lie in the strips `strip_m[0] ≤ |y| ≤ strip_m[1]`; the farthest occupied cell
+//! in either strip is how far the rows reach ahead, and the row end is the strips free from
+//! there to the grid's front edge.
+use super::settings::StemViewSettings;
+use crate::grid::BandGrid;
+
+/// One grid's stems, as the mission's detectors read them.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct StemView {
+    /// The largest x of a stem cell in either strip, m (`None`: no stems in the strips).
+    pub farthest_ahead_m: Option<f64>,
+    /// Stems in the left strip (y > 0).
+    pub left: bool,
+    /// Stems in the right strip (y < 0).
+    pub right: bool,
+    /// Cells with something in them within the margin of the body.
+    pub too_close: u32,
+    /// The grid's front edge, m.
+    pub front_m: f64,
+}
+
+impl StemView {
+    /// The view of `points` (occupied cell centres, robot frame, m) in a grid whose front
+    /// edge is `front_m`.
+    pub fn from_points(
+        points: impl IntoIterator<Item = [f64; 2]>,
+        front_m: f64,
+        s: &StemViewSettings,
+    ) -> Self {
+        let mut v = Self {
+            front_m,
+            ..Self::default()
+        };
+        let (hx, hy) = (
+            s.half_extent_m[0] + s.margin_m,
+            s.half_extent_m[1] + s.margin_m,
+        );
+        for [x, y] in points {
+            if x.abs() <= hx && y.abs() <= hy {
+                v.too_close += 1;
+            }
+            if (s.strip_m[0]..=s.strip_m[1]).contains(&y.abs()) {
+                if y > 0.0 {
+                    v.left = true;
+                } else {
+                    v.right = true;
+                }
+                v.farthest_ahead_m = Some(v.farthest_ahead_m.map_or(x, |f: f64| f.max(x)));
+            }
+        }
+        v
+    }
+
+    /// The view of a grid (cells with `min_hits` in any band).
+    pub fn from_grid(grid: &BandGrid, s: &StemViewSettings) -> Self {
+        Self::from_points(grid.occupied_centres(s.min_hits), grid.front_m(), s)
+    }
+
+    /// Stems on at least one side.
+    pub fn any_row(&self) -> bool {
+        self.left || self.right
+    }
+
+    /// The strips' free distance ahead of the farthest stem, up to the grid's front edge, m
+    /// (`None`: no stems in the strips at all).
+    pub fn free_ahead_m(&self) -> Option<f64> {
+        self.farthest_ahead_m.map(|f| self.front_m - f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::{GridBuilder, GridSettings, Levelling};
+
+    #[test]
+    fn the_view_reads_both_rows_their_reach_and_a_close_stem() {
+        let s = StemViewSettings::default();
+        // Rows at ±0.38 m up to 0.4 m ahead, and one stem 0.2 m to the right of the body.
+        let mut pts: Vec<[f64; 2]> = (-10..=4)
+            .flat_map(|i| [[0.1 * f64::from(i), 0.38], [0.1 * f64::from(i), -0.38]])
+            .collect();
+        let v = StemView::from_points(pts.clone(), 1.5, &s);
+        assert!(v.left && v.right && v.too_close == 0);
+        assert!((v.free_ahead_m().expect("stems") - 1.1).abs() < 1e-9);
+        pts.push([0.1, -0.2]);
+        assert_eq!(StemView::from_points(pts, 1.5, &s).too_close, 1);
+        // Only the far rows (±1.14 m): no row here.
+        let v = StemView::from_points([[0.0, 1.14], [0.0, -1.14]], 1.5, &s);
+        assert!(!v.any_row() && v.free_ahead_m().is_none());
+    }
+
+    #[test]
+    fn a_grids_cells_give_the_same_view_as_their_points() {
+        let g = GridSettings {
+            resolution_m: 0.125,
+            cells_x: 24,
+            cells_y: 24,
+            origin_x_m: -1.5,
+            origin_y_m: -1.5,
+            ..GridSettings::default()
+        };
+        let mut b = GridBuilder::new(g).expect("grid");
+        // Lidar frame: 0.45 m above ground; points at stem height (z 0.2 m above ground).
+        let grid = b.build_from_points(
+            [[0.3f32, 0.4, -0.25], [0.9, -0.4, -0.25]],
+            &Levelling::NONE,
+            0,
+        );
+        let v = StemView::from_grid(grid, &StemViewSettings::default());
+        assert!(v.left && v.right, "{v:?}");
+        // The cell of x = 0.9 spans 0.875..1.0: centre 0.9375; the front edge at 1.5.
+        assert!((v.farthest_ahead_m.expect("stems") - 0.9375).abs() < 1e-9);
+        assert!((v.front_m - 1.5).abs() < 1e-12);
+    }
+}
