@@ -27,6 +27,7 @@ pub mod error;
 pub mod export;
 pub mod fixtures;
 pub mod keys;
+pub mod mirror;
 pub mod mlp;
 pub mod observation;
 mod policy;

@@ -130,6 +130,21 @@ impl ObservationBuilder {
         }
     }
 
+    /// Where the grid lies in the observation (empty for the waypoint task).
+    pub fn grid_range(&self) -> Range<usize> {
+        self.grid.clone()
+    }
+
+    /// Index of the waypoint's x (its y follows), when the task has one.
+    pub fn waypoint_index(&self) -> Option<usize> {
+        self.waypoint
+    }
+
+    /// Index of the last command's v (its ω follows), when the observation is conditioned.
+    pub fn last_action_index(&self) -> Option<usize> {
+        self.last_action
+    }
+
     /// Whether the observation ends with the last command.
     pub fn conditioned(&self) -> bool {
         self.last_action.is_some()
