@@ -26,7 +26,7 @@ while [ $# -gt 1 ]; do
   esac
 done
 prefix=${1:?usage: deploy/install.sh [--from-target DIR | --target TRIPLE] PREFIX}
-executables=(phantom under_canopy row_change waypoint record nmpc_expert twin)
+executables=(phantom under_canopy row_change field waypoint record nmpc_expert twin)
 # The workstation's training binary (`phantom train …`, `phantom eval …` run it): built and
 # installed on x86-64, never for the robot, whose package does not train.
 training=(phantom-train)

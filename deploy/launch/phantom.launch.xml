@@ -4,6 +4,7 @@
 
     ros2 launch phantom phantom.launch.xml                        under_canopy + record
     ros2 launch phantom phantom.launch.xml mode:=row_change       row_change + record
+    ros2 launch phantom phantom.launch.xml mode:=field            field (whole field) + record
     ros2 launch phantom phantom.launch.xml mode:=waypoint record:=false
     ros2 launch phantom phantom.launch.xml lidar_topic:=/livox/points imu_topic:=/imu/data
 
@@ -14,7 +15,7 @@
 -->
 <launch>
   <arg name="mode" default="under_canopy"
-       description="navigation node: under_canopy | row_change | waypoint"/>
+       description="navigation node: under_canopy | row_change | field | waypoint"/>
   <arg name="params_file" default="$(find-pkg-share phantom)/params/$(var mode).yaml"
        description="params of the navigation node (ROS 2 params-file layout)"/>
   <arg name="record" default="true" description="also run the recorder"/>

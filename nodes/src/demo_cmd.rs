@@ -23,8 +23,7 @@ use phantom_core::world::row_change_path::{
     row_change_path, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M, ROW_CHANGE_START_M,
 };
 use phantom_core::world::{Field, FieldSettings, Footprint, LidarEmulator, LidarSettings, Pose2};
-use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
-use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist};
+use phantom_msgs::{Imu, Odometry, StringMsg, Twist};
 use phantom_policy::Task;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -37,10 +36,11 @@ pub struct DemoArgs {
     /// Where the bag, the replay and the report go.
     #[arg(long, default_value = "phantom-demo")]
     pub out_dir: PathBuf,
-    /// What to drive: `under-canopy` (down each row) or `row-change` (from each row's end
-    /// into the next row on the left).
-    #[arg(long, value_enum, default_value_t = Task::UnderCanopy)]
-    pub task: Task,
+    /// What to drive: `under-canopy` (down each row), `row-change` (from each row's end
+    /// into the next row on the left) or `field` (the whole field through the field node's
+    /// pipeline: rows joined by row changes, no placing).
+    #[arg(long, value_enum, default_value_t = DemoTask::UnderCanopy)]
+    pub task: DemoTask,
     /// Model folder (default: the bundled one of the task's node).
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -51,6 +51,19 @@ pub struct DemoArgs {
     /// Rows (corridors) to drive (default 3; a row change is one maneuver per run).
     #[arg(long)]
     pub rows: Option<u32>,
+    /// `--task field`: the side of the first row change (`left` | `right`).
+    #[arg(long, value_enum, default_value_t = Side::Left)]
+    pub first_turn: Side,
+    /// `--task field`: drive this many randomized fields (seeds `--seed` on; gaps, curvature,
+    /// clutter, spacing 0.70–0.82 m) without bags, and print the benchmark's figures.
+    #[arg(long)]
+    pub fields: Option<u32>,
+    /// `--task field --fields K`: row length of the randomized fields, m.
+    #[arg(long, default_value_t = 30.0)]
+    pub row_length_m: f64,
+    /// Print the benchmark's figures as one JSON object.
+    #[arg(long)]
+    pub json: bool,
     /// Time limit per row, s.
     #[arg(long, default_value_t = 60.0)]
     pub max_row_s: f64,
@@ -62,6 +75,26 @@ pub struct DemoArgs {
     /// ray a point, a miss at the origin as the Livox driver publishes it).
     #[arg(long, value_enum, default_value_t = DemoLidar::Planes)]
     pub lidar: DemoLidar,
+}
+
+/// What `phantom demo` drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DemoTask {
+    /// Down each row (the under-canopy node).
+    UnderCanopy,
+    /// One row change (the row-change node).
+    RowChange,
+    /// The whole field (the field node).
+    Field,
+}
+
+/// A turn's side on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Side {
+    /// Left.
+    Left,
+    /// Right.
+    Right,
 }
 
 /// The demo's LiDAR emulation.
@@ -76,16 +109,27 @@ pub enum DemoLidar {
 const STEP_S: f64 = 0.02;
 const T0_NS: u64 = 1_700_000_000_000_000_000;
 
-fn header(t_ns: u64, frame: &str) -> Header {
-    Header {
-        stamp: Time::from_nanos(t_ns),
-        frame_id: frame.to_owned(),
-    }
+/// The twin of the package's `params/twin.yaml`.
+pub(crate) fn load_twin() -> Result<Twin> {
+    let twin_file = install_layout::resolve("twin.yaml", "params")
+        .ok_or_else(|| anyhow!("params/twin.yaml not found"))?;
+    let twin_params: TwinParams = params::load(
+        "twin",
+        &RosArgs {
+            params_files: vec![twin_file],
+            ..RosArgs::default()
+        },
+    )?;
+    Twin::new(&twin_params).map_err(|e| anyhow!("twin: {e}"))
 }
 
 /// Runs `phantom demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
-    let task = a.task;
+    let task = match a.task {
+        DemoTask::UnderCanopy => Task::UnderCanopy,
+        DemoTask::RowChange => Task::RowChange,
+        DemoTask::Field => return crate::demo_field::run(&a),
+    };
     // The grid tasks' nodes; the waypoint task is refused here.
     let node = grid_policy_node(task)?;
     // The package's params for the node are layered in by `configure`, as for the node.
@@ -103,22 +147,13 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let mut p = configured.params;
     p.model_dir = configured.model_dir.display().to_string();
     let field_settings = FieldSettings::default();
-    if a.task == Task::RowChange {
+    if task == Task::RowChange {
         // The operator measures the spacing and sets it; here it is the field's.
         p.row_change.row_spacing_m = field_settings.row_spacing_m;
         p.row_change.row_end_ahead_m = ROW_CHANGE_START_M;
     }
     let settings = p.pipeline_settings();
-    let twin_file = install_layout::resolve("twin.yaml", "params")
-        .ok_or_else(|| anyhow!("params/twin.yaml not found"))?;
-    let twin_params: TwinParams = params::load(
-        "twin",
-        &RosArgs {
-            params_files: vec![twin_file],
-            ..RosArgs::default()
-        },
-    )?;
-    let mut twin = Twin::new(&twin_params).map_err(|e| anyhow!("twin: {e}"))?;
+    let mut twin = load_twin()?;
     let mut rng = Pcg64Mcg::seed_from_u64(a.seed);
     let field = Field::generate(&field_settings, &mut rng).map_err(|e| anyhow!("field: {e}"))?;
     let lidar = LidarEmulator::new(match a.lidar {
@@ -147,7 +182,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let (mut ranges, mut points) = (Vec::new(), Vec::new());
     let mut t_ns = T0_NS;
     let mut outcomes = Vec::new();
-    let rows = match a.task {
+    let rows = match task {
         Task::UnderCanopy | Task::Waypoint => a.rows.unwrap_or(3).min(field.corridors()),
         // The route is fixed by the first odometry pose of the node's run, and the replay
         // runs the whole bag through one pipeline: one maneuver per bag, as on the robot.
@@ -163,7 +198,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         },
     };
     for row in 0..rows {
-        let (start, goal) = match a.task {
+        let (start, goal) = match task {
             Task::UnderCanopy | Task::Waypoint => (
                 field.corridor_entry(row, 0.5),
                 field.end_of_row_goal(row, 0.3, 0.4),
@@ -218,20 +253,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
                         lidar.points_with_misses(&ranges, &mut points);
                     }
                 }
-                let cloud_points: Vec<LivoxPoint> = points
-                    .iter()
-                    .map(|p| LivoxPoint {
-                        x: p[0],
-                        y: p[1],
-                        z: p[2],
-                        // Nothing reflected where there was no return.
-                        intensity: if *p == [0.0; 3] { 0.0 } else { 100.0 },
-                        tag: 0,
-                        line: 0,
-                        timestamp: t_ns as f64,
-                    })
-                    .collect();
-                let cloud = livox_cloud(header(t_ns, "livox_frame"), &cloud_points);
+                let cloud = phantom::sim::sensors::livox_cloud_of(&points, t_ns);
                 w.write("/livox/lidar", &cloud, t_ns, t_ns)?;
                 pipeline
                     .on_cloud(&cloud, t_ns)
@@ -281,7 +303,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     }
     w.finish()?;
     let goals = outcomes.iter().filter(|o| **o == "goal").count();
-    let what = match a.task {
+    let what = match task {
         Task::UnderCanopy | Task::Waypoint => "reached the end of the row",
         Task::RowChange => "reached the next row",
     };
@@ -298,7 +320,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         a.model.clone(),
         a.out_dir.join("replay.mcap"),
         report.clone(),
-        task,
+        task.into(),
     ))?;
     println!(
         "look at: {} (open it in a browser), {} and {} (open them in Foxglove)",

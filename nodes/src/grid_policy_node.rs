@@ -6,28 +6,16 @@
 //! (Twist, or TwistStamped with `stamped_cmd_vel`), `/phantom/grid` (OccupancyGrid, max over
 //! height bands), `/phantom/diagnostics` (Float32MultiArray, labelled) and `/phantom/status`
 //! (String, one JSON object per cycle). SIGINT/SIGTERM publish a zero command before exit.
-use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
-
-use anyhow::{anyhow, Context as _, Result};
+use anyhow::Result;
 use phantom_core::grid::GridSettings;
 use phantom_core::row_change_route::RowChangeRouteSettings;
-use phantom_core::safety::{SafetyInput, SafetySettings};
-use phantom_msgs::{
-    Float32MultiArray, Imu, MultiArrayDimension, MultiArrayLayout, OccupancyGrid, Odometry,
-    PointCloud2, StringMsg,
-};
+use phantom_core::safety::SafetySettings;
 use phantom_policy::Task;
-use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
-use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
 
-use crate::dds::{reliable_qos, sensor_qos, RosNode};
-use crate::diagnostics::{age_text, Diagnostics, Level};
-use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
+use crate::node_loop::{self, LoopSettings, ServedPipeline};
 use crate::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
-use crate::pipeline::status::CycleStatus;
-use crate::ros_params::{self, ServedParams, SAFETY_RUNTIME};
+use crate::ros_params::{ServedParams, SAFETY_RUNTIME};
 use crate::{node_common, params, ros_args::RosArgs};
 
 /// Parameters of the grid-policy nodes (`under_canopy:` / `row_change:` in the params file).
@@ -143,30 +131,23 @@ impl Default for GridPolicyNodeParams {
     }
 }
 
-/// The labelled layout of `/phantom/diagnostics` (and the replay's copy of it).
-pub fn diag_layout(latent_len: usize) -> MultiArrayLayout {
-    let mut labels = vec![
-        "compute_ms",
-        "cloud_age_s",
-        "imu_age_s",
-        "odom_age_s",
-        "policy_v_m_s",
-        "policy_omega_rad_s",
-        "cmd_v_m_s",
-        "cmd_omega_rad_s",
-    ]
-    .into_iter()
-    .map(String::from)
-    .collect::<Vec<_>>();
-    labels.extend((0..latent_len).map(|i| format!("latent_{i}")));
-    let n = labels.len() as u32;
-    MultiArrayLayout {
-        dim: vec![MultiArrayDimension {
-            label: labels.join(","),
-            size: n,
-            stride: n,
-        }],
-        data_offset: 0,
+pub use crate::node_loop::diag_layout;
+
+impl ServedPipeline for GridPolicyPipeline {
+    type Params = GridPolicyNodeParams;
+
+    fn apply(&mut self, p: &GridPolicyNodeParams) -> Result<String, String> {
+        let task = if self.row_change_route().is_some() || self.is_row_change() {
+            Task::RowChange
+        } else {
+            Task::UnderCanopy
+        };
+        self.set_safety(&p.pipeline_settings(), task)
+            .map_err(|e| e.to_string())?;
+        Ok(format!(
+            "safety limits now v ≤ {} m/s, |ω| ≤ {} rad/s",
+            p.safety.max_v_m_s, p.safety.max_omega_rad_s
+        ))
     }
 }
 
@@ -182,245 +163,24 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
     let settings = p.pipeline_settings();
     let config = settings.policy_config(task)?;
     let (policy, dir) = node_common::load_policy(&dir.display().to_string(), &config)?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
-    let rate_hz = f64::from(pipeline.control_rate_hz());
-    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
-        return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
-    }
-
+    let pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
     let served = ServedParams {
         runtime: SAFETY_RUNTIME,
         validate: |p: &GridPolicyNodeParams| p.safety.validate().map_err(|e| e.to_string()),
     };
-    let (options, mut live) = ros_params::node_options(&p, served);
-    let mut ros = RosNode::start_with(&node_name, &args, options)?;
-    let mut diagnostics = Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
-    let sensor = sensor_qos();
-    let reliable = reliable_qos(10);
-    let (cloud_name, imu_name) = (args.remap("/livox/lidar"), args.remap("/bno055/imu"));
-    let mut cloud_sub = ros.subscribe::<PointCloud2>(&cloud_name, &sensor)?;
-    let mut imu_sub = ros.subscribe::<Imu>(&imu_name, &sensor)?;
-    let odom_name = args.remap("/dlio/odom_node/odom");
-    let mut odom_sub = ros.subscribe::<Odometry>(&odom_name, &sensor)?;
-    let cmd_name = args.remap("/cmd_vel");
-    let cmd_pub = CmdVelPublisher::new(&mut ros, &cmd_name, p.stamped_cmd_vel, &p.base_frame)?;
-    let grid_pub =
-        ros.publisher::<OccupancyGrid>(&args.remap("/phantom/grid"), &reliable_qos(1))?;
-    let diag_pub =
-        ros.publisher::<Float32MultiArray>(&args.remap("/phantom/diagnostics"), &reliable)?;
-    let status_pub = ros.publisher::<StringMsg>(&args.remap("/phantom/status"), &reliable)?;
-
-    let term = shutdown_flag()?;
-    let mut poll = Poll::new().context("creating the poller")?;
-    poll.registry()
-        .register(&mut cloud_sub, Token(0), Interest::READABLE)?;
-    poll.registry()
-        .register(&mut imu_sub, Token(1), Interest::READABLE)?;
-    poll.registry()
-        .register(&mut odom_sub, Token(2), Interest::READABLE)?;
-    let mut events = Events::with_capacity(16);
-
-    ros.log(LogLevel::Info, &format!(
-        "{node_name}: models {} ({:?}, conditioned {}), {rate_hz} Hz, domain {}, cmd_vel on {cmd_name} ({})",
-        dir.display(), config.variant, config.conditioned, ros.domain_id, cmd_pub.kind()
-    ));
-    let period_ns = (1e9 / rate_hz) as u64;
-    let mut next_tick_ns = ros.now_ns() + period_ns;
-    let mut grid_msg = OccupancyGrid::default();
-    let mut errors = ThrottledLog::default();
-    let mut policy_errors = 0u64;
-    let layout = diag_layout(pipeline.latent().len().max(1));
-    while !term.load(Ordering::Relaxed) {
-        let mut cloud_ready = false;
-        let now_ns = ros.now_ns();
-        let wait = Duration::from_nanos(next_tick_ns.saturating_sub(now_ns).min(50_000_000));
-        if let Err(e) = poll.poll(&mut events, Some(wait)) {
-            if e.kind() != std::io::ErrorKind::Interrupted {
-                return Err(e).context("polling subscriptions");
-            }
-        }
-        loop {
-            match cloud_sub.take() {
-                Ok(Some((cloud, _))) => {
-                    let recv_ns = ros.now_ns();
-                    diagnostics.count("cloud");
-                    match pipeline.on_cloud(&cloud, recv_ns) {
-                        Ok(()) => cloud_ready = true,
-                        Err(e) => errors.error(&ros, format!("{}: {e}", cloud_name), recv_ns),
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    errors.error(
-                        &ros,
-                        format!("{}: undecodable message: {e:?}", cloud_name),
-                        ros.now_ns(),
-                    );
-                    break;
-                }
-            }
-        }
-        loop {
-            match imu_sub.take() {
-                Ok(Some((imu, _))) => {
-                    let recv_ns = ros.now_ns();
-                    diagnostics.count("imu");
-                    if let Err(e) = pipeline.on_imu(&imu, recv_ns) {
-                        errors.error(&ros, format!("{}: {e}", imu_name), recv_ns);
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    errors.error(
-                        &ros,
-                        format!("{}: undecodable message: {e:?}", imu_name),
-                        ros.now_ns(),
-                    );
-                    break;
-                }
-            }
-        }
-        loop {
-            match odom_sub.take() {
-                Ok(Some((odom, _))) => {
-                    diagnostics.count("odom");
-                    pipeline.on_odom(&odom, ros.now_ns());
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    errors.error(
-                        &ros,
-                        format!("{}: undecodable message: {e:?}", odom_name),
-                        ros.now_ns(),
-                    );
-                    break;
-                }
-            }
-        }
-        let now_ns = ros.now_ns();
-        if let Some(changed) = live.changed() {
-            match pipeline.set_safety(&changed.pipeline_settings(), task) {
-                Ok(()) => ros.log(
-                    LogLevel::Info,
-                    &format!(
-                        "{node_name}: safety limits now v ≤ {} m/s, |ω| ≤ {} rad/s",
-                        changed.safety.max_v_m_s, changed.safety.max_omega_rad_s
-                    ),
-                ),
-                Err(e) => errors.error(
-                    &ros,
-                    format!("{node_name}: new safety settings: {e}"),
-                    now_ns,
-                ),
-            }
-        }
-        let on_cloud = p.tick_on_cloud && cloud_ready;
-        let publish_grid = |pipeline: &GridPolicyPipeline, grid_msg: &mut OccupancyGrid| {
-            if cloud_ready && p.publish_grid && pipeline.write_grid_msg(grid_msg).is_ok() {
-                grid_msg.header.frame_id.clone_from(&p.base_frame);
-                let _ = grid_pub.publish(grid_msg.clone());
-            }
-        };
-        if now_ns < next_tick_ns && !on_cloud {
-            publish_grid(&pipeline, &mut grid_msg);
-            continue;
-        }
-        let started = Instant::now();
-        let (cycle, error) = pipeline.tick(now_ns);
-        let compute_ms = started.elapsed().as_secs_f64() * 1e3;
-        diagnostics.count("tick");
-        diagnostics.compute_ms(compute_ms);
-        if let Some(e) = &error {
-            policy_errors += 1;
-            errors.error(&ros, e.to_string(), now_ns);
-        }
-        if cycle.status.is_zeroed() {
-            errors.warn_as(
-                &ros,
-                "zeroed",
-                format!("{node_name}: command zeroed: {}", cycle.status),
-                now_ns,
-            );
-        }
-        if let Err(e) = cmd_pub.publish(cycle.cmd, now_ns) {
-            // A slow reader backs up the reliable writer; drop this command, not the node.
-            errors.error(&ros, e.to_string(), now_ns);
-        }
-        if diagnostics.due(now_ns) {
-            let safety = pipeline.safety();
-            let (level, message) = if policy_errors > 0 {
-                (Level::Error, format!("{policy_errors} policy steps failed"))
-            } else if cycle.status.is_zeroed() {
-                (Level::Warn, format!("holding still: {}", cycle.status))
-            } else {
-                (Level::Ok, "driving".to_owned())
-            };
-            let mut values = vec![
-                ("model_dir".to_owned(), dir.display().to_string()),
-                ("control_rate_hz".to_owned(), format!("{rate_hz}")),
-                ("safety".to_owned(), cycle.status.to_string()),
-                ("cmd_v_m_s".to_owned(), format!("{:.3}", cycle.cmd.v_m_s)),
-                (
-                    "cmd_omega_rad_s".to_owned(),
-                    format!("{:.3}", cycle.cmd.omega_rad_s),
-                ),
-                ("policy_errors".to_owned(), policy_errors.to_string()),
-            ];
-            for input in SafetyInput::ALL {
-                values.push((
-                    format!("{}_age_s", input.name()),
-                    age_text(safety.input_age_ns(input, now_ns)),
-                ));
-            }
-            diagnostics.publish(now_ns, level, message, values);
-            policy_errors = 0;
-        }
-        let age = |i| {
-            pipeline
-                .safety()
-                .input_age_ns(i, now_ns)
-                .map_or(f32::NAN, |a| a as f32 * 1e-9)
-        };
-        let (pv, pw) = cycle
-            .policy
-            .map_or((f32::NAN, f32::NAN), |o| (o.v_m_s, o.omega_rad_s));
-        let mut data = vec![
-            compute_ms as f32,
-            age(SafetyInput::Cloud),
-            age(SafetyInput::Imu),
-            age(SafetyInput::Odom),
-            pv,
-            pw,
-            cycle.cmd.v_m_s as f32,
-            cycle.cmd.omega_rad_s as f32,
-        ];
-        data.extend_from_slice(pipeline.latent());
-        let _ = diag_pub.publish(Float32MultiArray {
-            layout: layout.clone(),
-            data,
-        });
-        let status = CycleStatus::of(&cycle, now_ns, Some(compute_ms));
-        let _ = status_pub.publish(StringMsg {
-            data: status.to_json(),
-        });
-        // The grid goes out after the command, off the latency path.
-        publish_grid(&pipeline, &mut grid_msg);
-        if on_cloud {
-            // Event-driven: the timer only guards staleness, one period after this cycle.
-            next_tick_ns = now_ns + period_ns;
-            continue;
-        }
-        next_tick_ns += period_ns;
-        if next_tick_ns <= now_ns {
-            // Fell behind (suspended, overloaded): skip the missed ticks rather than burst.
-            next_tick_ns = now_ns + period_ns;
-        }
-    }
-    pipeline.stop();
-    cmd_pub.publish_zero(&ros)?;
-    ros.log(
-        LogLevel::Info,
-        &format!("{node_name}: stopped, zero command sent"),
-    );
-    Ok(())
+    let loop_settings = LoopSettings {
+        node: node_name,
+        stamped_cmd_vel: p.stamped_cmd_vel,
+        base_frame: p.base_frame.clone(),
+        publish_grid: p.publish_grid,
+        tick_on_cloud: p.tick_on_cloud,
+        fixed_diagnostics: vec![("model_dir".to_owned(), dir.display().to_string())],
+        describe: format!(
+            "models {} ({:?}, conditioned {})",
+            dir.display(),
+            config.variant,
+            config.conditioned
+        ),
+    };
+    node_loop::serve(pipeline, &p, served, &loop_settings, &args)
 }

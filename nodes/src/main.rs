@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 mod bag_cmd;
 mod demo_cmd;
+mod demo_field;
 mod doctor_cmd;
 mod replay_cmd;
 mod self_check;

@@ -68,6 +68,17 @@ pub struct Layered<T> {
 }
 
 impl<T> Layered<T> {
+    /// The same layers holding other `settings` (a node whose parameters hold several
+    /// pipelines' settings checks each against its layers).
+    pub fn with_settings<U>(&self, settings: U) -> Layered<U> {
+        Layered {
+            settings,
+            node: self.node.clone(),
+            package_file: self.package_file.clone(),
+            tree: self.tree.clone(),
+        }
+    }
+
     /// Whether some layer (the package file, a params file, a `-p`) sets `dotted_name`
     /// (`grid.resolution_m`); `false` means the compiled default stands.
     pub fn is_set(&self, dotted_name: &str) -> bool {

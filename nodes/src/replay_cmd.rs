@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
+use phantom::field_node::{configure_field, pipeline_of};
 use phantom::grid_policy_node::configure;
 use phantom::node_common::load_policy;
 use phantom::pipeline::grid_policy::GridPolicyPipeline;
@@ -12,6 +13,7 @@ use phantom::replay::plots;
 use phantom::replay::report::{Report, ReportSettings, Timing};
 use phantom::ros_args::RosArgs;
 use phantom_bag::{ChunkCompression, WriterSettings};
+use phantom_core::safety::SafetySettings;
 use phantom_policy::Task;
 
 /// The grid-policy node of `task` (`under_canopy`, `row_change`): the nodes whose pipeline
@@ -25,6 +27,31 @@ pub(crate) fn grid_policy_node(task: Task) -> Result<&'static str> {
     }
 }
 
+/// The node whose pipeline a replay runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ReplayNode {
+    /// The waypoint node (its replay is not built).
+    Waypoint,
+    /// The under-canopy node.
+    #[value(alias = "under_canopy")]
+    UnderCanopy,
+    /// The row-change node.
+    #[value(alias = "row_change")]
+    RowChange,
+    /// The field node.
+    Field,
+}
+
+impl From<Task> for ReplayNode {
+    fn from(t: Task) -> Self {
+        match t {
+            Task::Waypoint => Self::Waypoint,
+            Task::UnderCanopy => Self::UnderCanopy,
+            Task::RowChange => Self::RowChange,
+        }
+    }
+}
+
 /// Replays a bag through a node's pipeline with the bag's time as the clock, and writes a bag
 /// with the inputs plus the replayed outputs (/phantom/replay/{cmd_vel,grid,diagnostics,status}).
 ///
@@ -34,10 +61,10 @@ pub(crate) fn grid_policy_node(task: Task) -> Result<&'static str> {
 pub struct ReplayArgs {
     /// The MCAP bag to replay.
     pub bag: PathBuf,
-    /// Node whose pipeline runs: `under_canopy` or `row_change` (`waypoint` and `nmpc_expert`
-    /// replay are not built yet).
+    /// Node whose pipeline runs: `under_canopy`, `row_change` or `field` (`waypoint` and
+    /// `nmpc_expert` replay are not built yet).
     #[arg(long, value_enum, required_unless_present = "publish")]
-    pub node: Option<Task>,
+    pub node: Option<ReplayNode>,
     /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -87,7 +114,7 @@ impl ReplayArgs {
         model: Option<PathBuf>,
         out: PathBuf,
         report: PathBuf,
-        node: Task,
+        node: ReplayNode,
     ) -> Self {
         Self {
             bag,
@@ -123,42 +150,77 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     if out == a.bag {
         return Err(anyhow!("--out is the input bag"));
     }
-    let node = grid_policy_node(node_kind)?;
     let ros_args = RosArgs {
         params_files: a.params.iter().cloned().collect(),
         ..RosArgs::default()
     };
-    let model = a.model.as_ref().map(|m| m.display().to_string());
-    let configured = configure(node_kind, node, &ros_args, model.as_deref())?;
-    let p = configured.params;
-    let settings = p.pipeline_settings();
-    let (policy, _) = load_policy(
-        &configured.model_dir.display().to_string(),
-        &settings.policy_config(node_kind)?,
-    )?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, node_kind, policy)?;
-    let replay_settings = ReplaySettings {
-        node: node.to_owned(),
-        topics: ReplayTopics {
-            recorded_cmd: a.recorded_cmd.clone(),
-            ..ReplayTopics::default()
-        },
-        safety: p.safety.clone(),
-        stamped_cmd_vel: p.stamped_cmd_vel,
-        base_frame: p.base_frame.clone(),
-        write_grid: p.publish_grid,
-        force_fixed_rate: a.fixed_rate,
-        writer: WriterSettings {
-            compression: if a.compress {
-                ChunkCompression::Zstd
-            } else {
-                ChunkCompression::None
+    let settings_of =
+        |node: &str, safety: &SafetySettings, stamped: bool, frame: &str, grid| ReplaySettings {
+            node: node.to_owned(),
+            topics: ReplayTopics {
+                recorded_cmd: a.recorded_cmd.clone(),
+                ..ReplayTopics::default()
             },
-            ..WriterSettings::default()
-        },
+            safety: safety.clone(),
+            stamped_cmd_vel: stamped,
+            base_frame: frame.to_owned(),
+            write_grid: grid,
+            force_fixed_rate: a.fixed_rate,
+            writer: WriterSettings {
+                compression: if a.compress {
+                    ChunkCompression::Zstd
+                } else {
+                    ChunkCompression::None
+                },
+                ..WriterSettings::default()
+            },
+        };
+    let context = || format!("replaying {}", a.bag.display());
+    let (node, safety, outcome) = if node_kind == ReplayNode::Field {
+        if a.model.is_some() {
+            return Err(anyhow!(
+                "--model: the field node has two models; set under_canopy_model_dir and \
+                 row_change_model_dir in --params"
+            ));
+        }
+        let c = configure_field("field", &ros_args)?;
+        let mut pipeline = pipeline_of(&c)?;
+        let p = &c.params;
+        let s = settings_of(
+            "field",
+            &p.safety,
+            p.stamped_cmd_vel,
+            &p.base_frame,
+            p.publish_grid,
+        );
+        let outcome = engine::replay(&mut pipeline, &a.bag, &out, &s).with_context(context)?;
+        ("field", p.safety.clone(), outcome)
+    } else {
+        let task = match node_kind {
+            ReplayNode::UnderCanopy => Task::UnderCanopy,
+            ReplayNode::RowChange => Task::RowChange,
+            _ => Task::Waypoint,
+        };
+        let node = grid_policy_node(task)?;
+        let model = a.model.as_ref().map(|m| m.display().to_string());
+        let configured = configure(task, node, &ros_args, model.as_deref())?;
+        let p = configured.params;
+        let settings = p.pipeline_settings();
+        let (policy, _) = load_policy(
+            &configured.model_dir.display().to_string(),
+            &settings.policy_config(task)?,
+        )?;
+        let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
+        let s = settings_of(
+            node,
+            &p.safety,
+            p.stamped_cmd_vel,
+            &p.base_frame,
+            p.publish_grid,
+        );
+        let outcome = engine::replay(&mut pipeline, &a.bag, &out, &s).with_context(context)?;
+        (node, p.safety, outcome)
     };
-    let outcome = engine::replay(&mut pipeline, &a.bag, &out, &replay_settings)
-        .with_context(|| format!("replaying {}", a.bag.display()))?;
     for d in &outcome.damage {
         eprintln!("phantom: warning: {d}");
     }
@@ -182,7 +244,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let report_settings = ReportSettings {
             segment_s: a.segment_s,
-            limits: [p.safety.max_v_m_s, p.safety.max_omega_rad_s],
+            limits: [safety.max_v_m_s, safety.max_omega_rad_s],
             ..ReportSettings::default()
         };
         let report = Report::build(

@@ -70,6 +70,58 @@ fn row_change_runs_bare_with_its_bundled_model() {
     grid_node_runs_bare("row_change", 1);
 }
 
+#[test]
+fn field_runs_bare_with_its_bundled_models_and_says_it_is_stuck_on_static_odometry() {
+    // The peer's rows run through the whole grid (no row end) and its odometry never moves:
+    // a robot commanded forward that does not move is stuck, and the node must say so (log
+    // and /phantom/status) and start its recovery, not drive on blind.
+    let dir_guard = TestDir::new("bare-field");
+    let dir = dir_guard.path().to_path_buf();
+    let prefix = dir.join("install");
+    install(&prefix);
+    let r = common::run_grid_node_peer(&dir, "field", 6, Path::new(""), domain(9), &prefix);
+    let stderr = r["stderr"].as_str().unwrap_or_default();
+    for model in [
+        "share/phantom/models/under_canopy",
+        "share/phantom/models/row_change_vq",
+    ] {
+        assert!(
+            stderr.contains(model),
+            "field did not load {model}:\n{stderr}"
+        );
+    }
+    let live = commands_in(&r, "live");
+    assert!(
+        live.iter().any(|c| c[1].as_f64().unwrap_or(0.0) > 0.1),
+        "field never drove on the peer's rows; stderr:\n{stderr}"
+    );
+    let fields: Vec<Value> = r["statuses"]
+        .as_array()
+        .expect("statuses")
+        .iter()
+        .filter_map(|s| s[2].as_str())
+        .filter_map(|t| serde_json::from_str::<Value>(t).ok())
+        .map(|s| s["field"].clone())
+        .collect();
+    assert!(
+        fields.iter().any(|f| f["phase"] == "row" && f["row"] == 0),
+        "no field status in row 0; stderr:\n{stderr}"
+    );
+    let stuck = fields.iter().find(|f| {
+        f["phase"] == "recovery" && f["reason"].as_str().is_some_and(|t| t.starts_with("stuck"))
+    });
+    assert!(
+        stuck.is_some(),
+        "no recovery from being stuck on /phantom/status; stderr:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("stuck: motion commanded, none measured"),
+        "the log does not say it is stuck:\n{stderr}"
+    );
+    common::assert_zero_after(&commands_in(&r, "stale"), 0.3, "the cloud was stale");
+    assert_eq!(r["exit_code"], 0, "exit code; stderr:\n{stderr}");
+}
+
 /// `waypoint` bare, and `nmpc_expert -p config:=tight_tolerance` (a configuration only the
 /// package's params file defines), each follow the peer's Path (2, 0) → (2, 2) → (0, 2) around
 /// a unicycle robot in rclpy and pass within 0.35 m of `target`.

@@ -10,6 +10,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use phantom::field_node::FieldNodeParams;
 use phantom::grid_policy_node::GridPolicyNodeParams;
 use phantom::record_node::RecordParams;
 use phantom::waypoint_node::WaypointNodeParams;
@@ -24,6 +25,7 @@ fn load_params(exec: &str, name: &str, file: &str) {
     let r = match exec {
         "waypoint" => params::load::<WaypointNodeParams>(name, &args).map(|_| ()),
         "record" => params::load::<RecordParams>(name, &args).map(|_| ()),
+        "field" => params::load::<FieldNodeParams>(name, &args).map(|_| ()),
         _ => params::load::<GridPolicyNodeParams>(name, &args).map(|_| ()),
     };
     r.unwrap_or_else(|e| panic!("{file} does not load for {exec}: {e}"));
@@ -52,7 +54,7 @@ fn launch_file_starts_installed_nodes_with_installed_params() {
     let out = Command::new(python())
         .arg(repo().join("tests/python/launch_check.py"))
         .arg(&launch)
-        .args(["under_canopy", "row_change", "waypoint"])
+        .args(["under_canopy", "row_change", "field", "waypoint"])
         .env("AMENT_PREFIX_PATH", &prefix)
         .output()
         .expect("run launch_check.py");
@@ -68,7 +70,7 @@ fn launch_file_starts_installed_nodes_with_installed_params() {
         "/dlio/odom_node/odom",
         "/cmd_vel",
     ];
-    for mode in ["under_canopy", "row_change", "waypoint"] {
+    for mode in ["under_canopy", "row_change", "field", "waypoint"] {
         let nodes = r[mode].as_array().expect("nodes");
         let execs: Vec<&str> = nodes
             .iter()

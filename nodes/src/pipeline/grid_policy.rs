@@ -11,9 +11,11 @@
 //! maneuver's start and fixes the route; each pose advances it, and each tick the next
 //! waypoint is expressed in the latest pose. Until a pose has arrived the row change commands
 //! zero, and it requires odometry in the safety filter (stale odometry is a stale waypoint).
+//! A right row change (`row_change.direction: right`) runs the left-trained policy mirrored
+//! (`phantom_policy::mirror`): the grid must then be centred on the robot's x axis.
 use phantom_core::grid::{GridBuilder, GridError, GridSettings, Levelling};
 use phantom_core::route::Pose2;
-use phantom_core::row_change_route::{RowChangeRoute, RowChangeRouteSettings};
+use phantom_core::row_change_route::{RowChangeRoute, RowChangeRouteSettings, TurnDirection};
 use phantom_core::safety::{
     SafetyFilter, SafetyInput, SafetySettings, SafetyStatus, VelocityCommand,
 };
@@ -214,13 +216,18 @@ impl GridPolicyPipeline {
         } else {
             None
         };
+        let mut path = CommandPath::new(
+            task,
+            &settings.grid_geometry(),
+            settings.conditioned,
+            settings.safety_for(task),
+        )?;
+        if task == Task::RowChange && settings.row_change.direction == TurnDirection::Right {
+            check_mirrorable(&settings.grid)?;
+            path.set_mirrored(true);
+        }
         Ok(Self {
-            path: CommandPath::new(
-                task,
-                &settings.grid_geometry(),
-                settings.conditioned,
-                settings.safety_for(task),
-            )?,
+            path,
             row_change,
             grid,
             policy,
@@ -341,6 +348,72 @@ impl GridPolicyPipeline {
             .note_input(SafetyInput::Odom, recv_ns);
     }
 
+    /// Row change: fixes the route from `start` with `settings` (replacing the one the first
+    /// pose fixed), as the field pipeline does at each row end, and mirrors the policy's view
+    /// for a right one. A settings error leaves the route as it was.
+    pub fn start_route(
+        &mut self,
+        start: &Pose2,
+        settings: &RowChangeRouteSettings,
+        grid: &GridSettings,
+    ) -> Result<(), SettingsError> {
+        let Some(rc) = &mut self.row_change else {
+            return Err(SettingsError::new("task", "only a row change has a route"));
+        };
+        settings
+            .validate()
+            .map_err(|e| SettingsError::new(format!("row_change.{}", e.field), e.reason))?;
+        let right = settings.direction == TurnDirection::Right;
+        if right {
+            check_mirrorable(grid)?;
+        }
+        rc.settings = settings.clone();
+        rc.route = Some(RowChangeRoute::from_start(start, settings));
+        self.path.set_mirrored(right);
+        Ok(())
+    }
+
+    /// Continues from `cmd`, what another pipeline sent at `sent_ns` (the field pipeline's
+    /// hand-over between its policies): the rate limits ramp from it.
+    pub fn continue_from(&mut self, cmd: VelocityCommand, sent_ns: u64) {
+        self.path.continue_from(cmd, sent_ns);
+    }
+
+    /// A command that is not the policy's (a recovery's back-off, a stop), through this
+    /// pipeline's safety filter at `now_ns`, in the robot's frame.
+    pub fn scripted(&mut self, cmd: VelocityCommand, now_ns: u64) -> Cycle {
+        let mirrored = self.path.is_mirrored();
+        let mut proposed = cmd;
+        if mirrored {
+            // `command` takes the policy's frame.
+            proposed.omega_rad_s = -proposed.omega_rad_s;
+        }
+        let (cmd, status) = self.path.command(Some(proposed), now_ns);
+        Cycle {
+            cmd,
+            status,
+            policy: None,
+            grid_stamp_ns: self.grid_stamp_ns,
+            grid_imu_stamp_ns: self.grid_imu_stamp_ns,
+            inputs: self.inputs,
+        }
+    }
+
+    /// Whether this is the row change's pipeline.
+    pub fn is_row_change(&self) -> bool {
+        self.row_change.is_some()
+    }
+
+    /// Whether the policy sees the world mirrored (a right row change).
+    pub fn is_mirrored(&self) -> bool {
+        self.path.is_mirrored()
+    }
+
+    /// The latest grid built.
+    pub fn grid(&self) -> Option<&phantom_core::grid::BandGrid> {
+        self.grid_stamp_ns.map(|_| self.grid.grid())
+    }
+
     /// Row change: the route, once the first pose has fixed it.
     pub fn row_change_route(&self) -> Option<&RowChangeRoute> {
         self.row_change.as_ref()?.route.as_ref()
@@ -385,6 +458,62 @@ impl GridPolicyPipeline {
     pub fn stop(&mut self) -> VelocityCommand {
         self.path.stop()
     }
+}
+
+impl super::NodePipeline for GridPolicyPipeline {
+    fn on_cloud(&mut self, cloud: &PointCloud2, recv_ns: u64) -> Result<(), PipelineError> {
+        Self::on_cloud(self, cloud, recv_ns)
+    }
+    fn on_imu(&mut self, imu: &Imu, recv_ns: u64) -> Result<(), PipelineError> {
+        Self::on_imu(self, imu, recv_ns)
+    }
+    fn on_odom(&mut self, odom: &Odometry, recv_ns: u64) {
+        Self::on_odom(self, odom, recv_ns);
+    }
+    fn restore_receive_times(&mut self, seen: &InputsSeen) {
+        Self::restore_receive_times(self, seen);
+    }
+    fn write_grid_msg(&self, msg: &mut OccupancyGrid) -> Result<(), GridError> {
+        Self::write_grid_msg(self, msg)
+    }
+    fn control_rate_hz(&self) -> f32 {
+        Self::control_rate_hz(self)
+    }
+    fn latent(&self) -> &[f32] {
+        Self::latent(self)
+    }
+    fn safety(&self) -> &SafetyFilter {
+        Self::safety(self)
+    }
+    fn stop(&mut self) -> VelocityCommand {
+        Self::stop(self)
+    }
+    fn node_tick(&mut self, now_ns: u64) -> super::NodeTick {
+        let (cycle, error) = self.tick(now_ns);
+        super::NodeTick {
+            status: super::status::CycleStatus::of(&cycle, now_ns, None),
+            cycle,
+            error,
+            events: Vec::new(),
+        }
+    }
+}
+
+/// The mirror flips the grid's cell rows: a mirror image only when the grid is centred on the
+/// robot's x axis.
+fn check_mirrorable(grid: &GridSettings) -> Result<(), SettingsError> {
+    let half = 0.5 * grid.resolution_m * f64::from(grid.cells_y);
+    if (grid.origin_y_m + half).abs() > 1e-6 {
+        return Err(SettingsError::new(
+            "grid.origin_y_m",
+            format!(
+                "{} m: a right row change mirrors the grid, which must be centred on the robot's \
+                 x axis (origin_y_m = −{half} m for {} cells of {} m)",
+                grid.origin_y_m, grid.cells_y, grid.resolution_m
+            ),
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

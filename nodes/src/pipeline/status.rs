@@ -8,6 +8,9 @@
 //! jittery inputs replay bit for bit.
 use serde::{Deserialize, Serialize};
 
+use phantom_core::field_mission::FieldStatus;
+
+use super::field::FieldCycle;
 use super::grid_policy::{Cycle, InputsSeen};
 
 /// One tick's status.
@@ -35,6 +38,10 @@ pub struct CycleStatus {
     /// made before the nodes wrote it).
     #[serde(default)]
     pub inputs: Option<InputsSeen>,
+    /// The field node only: the mission's phase, row, distance and the reason it is not
+    /// driving, if it is not (absent from the other nodes' statuses).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field: Option<FieldStatus>,
 }
 
 impl CycleStatus {
@@ -49,6 +56,15 @@ impl CycleStatus {
             safety: cycle.status.to_string(),
             compute_ms,
             inputs: Some(cycle.inputs),
+            field: None,
+        }
+    }
+
+    /// The status of a field pipeline's tick at `t_ns`: its cycle's, and the mission's.
+    pub fn of_field(cycle: &FieldCycle, t_ns: u64, compute_ms: Option<f64>) -> Self {
+        Self {
+            field: Some(cycle.field.clone()),
+            ..Self::of(&cycle.cycle, t_ns, compute_ms)
         }
     }
 

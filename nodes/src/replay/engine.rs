@@ -36,8 +36,9 @@ use phantom_msgs::{
 
 use super::schedule::ScheduleSource;
 use crate::grid_policy_node::diag_layout;
-use crate::pipeline::grid_policy::{GridPolicyPipeline, InputsSeen};
+use crate::pipeline::grid_policy::InputsSeen;
 use crate::pipeline::status::CycleStatus;
+use crate::pipeline::NodePipeline;
 
 /// Prefix of the replay's own output topics, so they sit beside the recorded ones.
 pub const OUTPUT_PREFIX: &str = "/phantom/replay";
@@ -59,6 +60,8 @@ pub struct ReplayTopics {
     pub recorded_cmd: String,
     /// The recorded node's status (JSON with `t_ns`), the preferred tick source.
     pub recorded_status: String,
+    /// A person's resume (the field node's `/phantom/resume`).
+    pub resume: String,
 }
 
 impl Default for ReplayTopics {
@@ -69,6 +72,7 @@ impl Default for ReplayTopics {
             odom: "/dlio/odom_node/odom".into(),
             recorded_cmd: "/cmd_vel".into(),
             recorded_status: "/phantom/status".into(),
+            resume: "/phantom/resume".into(),
         }
     }
 }
@@ -147,6 +151,8 @@ pub struct TickRecord {
     pub grid_stamp_ns: Option<u64>,
     /// Input ages at the tick, s (cloud, imu, odom).
     pub ages_s: [Option<f64>; 3],
+    /// The field node's mission state after the tick.
+    pub field: Option<phantom_core::field_mission::FieldStatus>,
 }
 
 /// A recorded live status, for checking the schedule.
@@ -275,8 +281,8 @@ fn parse_status(m: &phantom_bag::BagMessage) -> Option<RecordedStatus> {
 
 /// The labels of the diagnostics array, as the live node writes them.
 /// Replays `bag` through `pipeline` into `out`.
-pub fn replay(
-    pipeline: &mut GridPolicyPipeline,
+pub fn replay<P: NodePipeline>(
+    pipeline: &mut P,
     bag: &Path,
     out: &Path,
     settings: &ReplaySettings,
@@ -463,6 +469,9 @@ pub fn replay(
         };
         writer.write_raw(id, m.data(), t, m.publish_time)?;
         outcome.messages_out += 1;
+        if topic == topics.resume {
+            feeder.resumes.push_back(t);
+        }
         if let Some(k) = Slot::of(topic, topics) {
             outcome
                 .input_times
@@ -548,10 +557,10 @@ struct TickContext<'a> {
 
 /// Runs, in order, every pending tick whose inputs have all been read. `end` is set once the
 /// bag is read to its end (or its damage): then every tick up to `end` runs on what there is.
-fn run_ready(
+fn run_ready<P: NodePipeline>(
     recorded: &mut Recorded<'_>,
     feeder: &mut Feeder,
-    pipeline: &mut GridPolicyPipeline,
+    pipeline: &mut P,
     writer: &mut BagWriter,
     outcome: &mut ReplayOutcome,
     ctx: &mut TickContext<'_>,
@@ -571,6 +580,11 @@ fn run_ready(
         if let Some(inputs) = status.and_then(|s| s.inputs.as_ref()) {
             pipeline.restore_receive_times(inputs);
         }
+        // A resume is taken before the tick after it, as the live node takes it.
+        while let Some(r) = feeder.resumes.front().copied().filter(|r| *r < tick) {
+            feeder.resumes.pop_front();
+            pipeline.resume_at(r);
+        }
         tick_at(tick, pipeline, writer, outcome, ctx)?;
     }
     if recorded.pending.is_empty() {
@@ -580,16 +594,17 @@ fn run_ready(
     Ok(())
 }
 
-fn tick_at(
+fn tick_at<P: NodePipeline>(
     t_ns: u64,
-    pipeline: &mut GridPolicyPipeline,
+    pipeline: &mut P,
     writer: &mut BagWriter,
     outcome: &mut ReplayOutcome,
     ctx: &TickContext<'_>,
 ) -> Result<(), ReplayError> {
     let settings = ctx.settings;
     let t0 = Instant::now();
-    let (cycle, error) = pipeline.tick(t_ns);
+    let tick = pipeline.node_tick(t_ns);
+    let (cycle, error, status) = (tick.cycle, tick.error, tick.status);
     outcome.compute_ns.push(t0.elapsed().as_nanos() as u64);
     if let Some(e) = error {
         outcome.tick_errors.push((t_ns, e.to_string()));
@@ -634,7 +649,6 @@ fn tick_at(
         data,
     };
     writer.write(&ctx.diag_topic, &diag, t_ns, t_ns)?;
-    let status = CycleStatus::of(&cycle, t_ns, None);
     writer.write(
         &ctx.status_topic,
         &StringMsg {
@@ -652,6 +666,7 @@ fn tick_at(
         zeroed: cycle.status.is_zeroed(),
         grid_stamp_ns: cycle.grid_stamp_ns,
         ages_s,
+        field: status.field.clone(),
     });
     Ok(())
 }
@@ -792,6 +807,8 @@ struct Feeder {
     read_stamp: [Option<u64>; 3],
     /// Log time of the latest message read (any topic).
     read_ns: u64,
+    /// Log times of the resumes read and not yet applied.
+    resumes: std::collections::VecDeque<u64>,
 }
 
 impl Feeder {
@@ -822,11 +839,11 @@ impl Feeder {
 
     /// Feeds what a tick with `targets` rests on: each cloud after the IMU sample that
     /// levelled it live, then the rest of the IMU and the odometry.
-    fn feed_for(
+    fn feed_for<P: NodePipeline>(
         &mut self,
         targets: &Targets,
         recorded: &Recorded<'_>,
-        pipeline: &mut GridPolicyPipeline,
+        pipeline: &mut P,
         writer: &mut BagWriter,
         outcome: &mut ReplayOutcome,
         ctx: &mut TickContext<'_>,
@@ -850,11 +867,11 @@ impl Feeder {
         self.feed_up_to(Slot::Odom, odom, pipeline, writer, outcome, ctx)
     }
 
-    fn feed_up_to(
+    fn feed_up_to<P: NodePipeline>(
         &mut self,
         slot: Slot,
         target: Target,
-        pipeline: &mut GridPolicyPipeline,
+        pipeline: &mut P,
         writer: &mut BagWriter,
         outcome: &mut ReplayOutcome,
         ctx: &mut TickContext<'_>,
@@ -870,9 +887,9 @@ impl Feeder {
 
     /// Feeds, in log-time order, the inputs read more than twice [`LOOKAHEAD_NS`] ago: no
     /// tick can still want them unfed, and the queues stay small when no node was recorded.
-    fn feed_stale(
+    fn feed_stale<P: NodePipeline>(
         &mut self,
-        pipeline: &mut GridPolicyPipeline,
+        pipeline: &mut P,
         writer: &mut BagWriter,
         outcome: &mut ReplayOutcome,
         ctx: &mut TickContext<'_>,
@@ -893,9 +910,9 @@ impl Feeder {
 
 /// Feeds one input to the pipeline (received at its log time; a tick restores the live
 /// receive times when the recording has them) and writes the grid a cloud built.
-fn feed_one(
+fn feed_one<P: NodePipeline>(
     q: Queued,
-    pipeline: &mut GridPolicyPipeline,
+    pipeline: &mut P,
     writer: &mut BagWriter,
     outcome: &mut ReplayOutcome,
     ctx: &mut TickContext<'_>,

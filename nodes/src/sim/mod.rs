@@ -5,6 +5,7 @@
 //! String with the expert and its configuration), so Stage I reads simulated and field
 //! demonstrations with the same code.
 pub mod episode;
+pub mod field_drive;
 pub mod record;
 pub mod scenario;
 pub mod sensors;

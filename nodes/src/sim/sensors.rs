@@ -1,8 +1,9 @@
 //! What the robot's odometry (DLIO) and IMU (BNO055) report for a twin state: the messages
 //! `phantom sim`, `phantom demo` and the `twin` node publish or record, built in one place.
 use phantom_core::twin::TwinState;
+use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{
-    Header, Imu, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+    Header, Imu, Odometry, Point, PointCloud2, Pose, PoseWithCovariance, Quaternion, Time, Twist,
     TwistWithCovariance, Vector3,
 };
 
@@ -52,4 +53,26 @@ pub fn imu(s: &TwinState, t_ns: u64) -> Imu {
         },
         ..Imu::default()
     }
+}
+
+/// The Livox cloud (`livox_frame`, stamped `t_ns`) of the LiDAR emulation's `points`: a point
+/// at the origin is a miss, as the Livox driver publishes one, and reflects nothing.
+pub fn livox_cloud_of(points: &[[f32; 3]], t_ns: u64) -> PointCloud2 {
+    let cloud_points: Vec<LivoxPoint> = points
+        .iter()
+        .map(|p| LivoxPoint {
+            x: p[0],
+            y: p[1],
+            z: p[2],
+            intensity: if *p == [0.0; 3] { 0.0 } else { 100.0 },
+            tag: 0,
+            line: 0,
+            timestamp: t_ns as f64,
+        })
+        .collect();
+    let header = Header {
+        stamp: Time::from_nanos(t_ns),
+        frame_id: "livox_frame".into(),
+    };
+    livox_cloud(header, &cloud_points)
 }
