@@ -24,15 +24,16 @@ field:
       first_turn: left             # left | right; the turns alternate
       skip: 0                      # rows skipped at each turn
       row_end:
-        free_m: 1.0                # the strips ahead of the last stems free over this, m
+        free_m: 1.2                # the strips ahead of the last stems free over this, m
         min_row_m: 2.0             # odometry in the row before an end is believed, m
         confirm_ticks: 2
+        min_share_of_first_row: 0.7  # later rows end after 70 % of the first row's length
       stuck:
         window_s: 3.0
         min_cmd_v_m_s: 0.1
         min_motion_m: 0.05
       proximity:
-        max_ticks: 10              # ticks with a stem within stems.margin_m of the body ...
+        max_ticks: 20              # ticks with a stem within stems.margin_m of the body ...
         window_s: 10.0             # ... within this window
       watch:
         lost_row_m: 1.5
@@ -41,10 +42,12 @@ field:
         row_change_timeout_s: 40.0
         row_change_stray_m: 1.0
         row_change_done_m: 0.4
+        entry_align_rad: 0.15      # at a row's entry, turn to face its centre line first when further off
       recovery:
         backoff_m: 0.3
         backoff_v_m_s: 0.15
-        realign_omega_rad_s: 0.4
+        realign_omega_rad_s: 0.4      # turn in place toward the centre line recentre_lookahead_m ahead
+        recentre_lookahead_m: 1.0
         realign_tolerance_rad: 0.05
         step_timeout_s: 5.0
         clear_after_m: 3.0

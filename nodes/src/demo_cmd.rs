@@ -61,6 +61,10 @@ pub struct DemoArgs {
     /// `--task field --fields K`: row length of the randomized fields, m.
     #[arg(long, default_value_t = 30.0)]
     pub row_length_m: f64,
+    /// `--task field --fields K`: the rows' curvature is drawn within ± this, 1/m (their slope
+    /// at the end is κ·L; training saw ±0.02 /m on 6 m rows: ±0.12).
+    #[arg(long, default_value_t = 0.006)]
+    pub max_curvature_per_m: f64,
     /// Print the benchmark's figures as one JSON object.
     #[arg(long)]
     pub json: bool,

@@ -209,6 +209,7 @@ fn print_run(run: &FieldRun, rows: u32) {
 /// The drive over the field's stems: the trajectory, row ends (triangles), row changes' starts
 /// (blue) and entries (green), recoveries (orange) and interventions (red crosses).
 fn draw_field(path: &Path, w: &FieldWorld, run: &FieldRun) -> Result<()> {
+    phantom::replay::plots::ensure_font()?;
     let stems: Vec<(f64, f64)> = w.field.stems().iter().map(|c| (c.x_m, c.y_m)).collect();
     let clutter: Vec<(f64, f64)> = w.field.obstacles().iter().map(|c| (c.x_m, c.y_m)).collect();
     let all = stems
@@ -236,7 +237,7 @@ fn draw_field(path: &Path, w: &FieldWorld, run: &FieldRun) -> Result<()> {
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            "field drive: trajectory over the stems (▲ row end, ● turn start / row entered, ◆ recovery, ✕ intervention)",
+            "field drive over the stems: ▲ row end, ● turn start (blue) / row entered (green) / recovery (orange), red ✕ intervention, black ✕ stem contact",
             ("sans-serif", 18),
         )
         .margin(10)
@@ -337,6 +338,7 @@ struct Bench {
     fields: u32,
     rows_per_field: u32,
     row_length_m: f64,
+    max_curvature_per_m: f64,
     distance_m: f64,
     interventions: usize,
     metres_per_intervention: Option<f64>,
@@ -372,7 +374,12 @@ fn bench(a: &DemoArgs, k: u32) -> Result<()> {
         } else {
             TurnDirection::Right
         };
-        let w = FieldWorld::generate(random_field(seed, a.row_length_m), rows, first_turn, seed)?;
+        let w = FieldWorld::generate(
+            random_field(seed, a.row_length_m, a.max_curvature_per_m),
+            rows,
+            first_turn,
+            seed,
+        )?;
         let mut c = c0.clone();
         c.params.row_change.row_spacing_m = w.field.settings().row_spacing_m;
         c.turn.settings.row_change.row_spacing_m = w.field.settings().row_spacing_m;
@@ -396,6 +403,12 @@ fn bench(a: &DemoArgs, k: u32) -> Result<()> {
             &mut |_| Ok(()),
         )?;
         if !a.json {
+            for (t, e) in &run.events {
+                eprintln!("  t {:6.1} s: {}", (t - T0_NS) as f64 * 1e-9, event_text(e));
+            }
+            std::fs::create_dir_all(&a.out_dir)
+                .with_context(|| format!("creating {}", a.out_dir.display()))?;
+            draw_field(&a.out_dir.join(format!("field_{i}.png")), &w, &run)?;
             eprint!(
                 "field {i} (seed {seed}, spacing {:.3} m): ",
                 w.field.settings().row_spacing_m
@@ -424,6 +437,7 @@ fn bench(a: &DemoArgs, k: u32) -> Result<()> {
         turn_ood += run.ood.turn_ood;
         turn_n += run.ood.turn_commands;
     }
+    b.max_curvature_per_m = a.max_curvature_per_m;
     b.metres_per_intervention =
         (b.interventions > 0).then(|| b.distance_m / b.interventions as f64);
     b.stem_contacts_per_100_m = f64::from(b.stem_contacts) * 100.0 / b.distance_m.max(1e-9);

@@ -14,8 +14,9 @@
 //! `recovery.clear_after_m` of the retry waits for a person, as does holding longer than
 //! `watch.stale_wait_s`.
 //!
-//! The row's axis is the heading at the first pose (start the robot aligned with the first
-//! row), turned by π at each row change.
+//! The recovery re-aligns with the rows as the grid sees them (the fitted direction of the
+//! stems on either side); without stems, with the row's axis from odometry: the heading at the
+//! first pose (start the robot aligned with the first row), turned by π at each row change.
 use std::f64::consts::PI;
 
 use serde::{Deserialize, Serialize};
@@ -243,8 +244,13 @@ pub struct FieldStatus {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum RecoveryStep {
-    BackOff { from: [f64; 2] },
+    BackOff {
+        from: [f64; 2],
+    },
     Realign,
+    /// At a row's entry: face the centre line before the under-canopy policy drives (not a
+    /// failure's recovery).
+    EntryAlign,
 }
 
 /// The mission.
@@ -259,6 +265,7 @@ pub struct FieldMission {
     corridor: u32,
     distance_m: f64,
     row_distance_m: f64,
+    first_row_m: Option<f64>,
     last_pose: Option<Pose2>,
     row_axis_rad: Option<f64>,
     route: Option<RowChangeRoute>,
@@ -301,6 +308,7 @@ impl FieldMission {
             corridor: 0,
             distance_m: 0.0,
             row_distance_m: 0.0,
+            first_row_m: None,
             last_pose: None,
             row_axis_rad: None,
             route: None,
@@ -439,7 +447,7 @@ impl FieldMission {
         match self.phase {
             Phase::Row => self.row_tick(t, &pose, view, driven_m, input, &mut out),
             Phase::RowChange => self.row_change_tick(t, &pose, input, &mut out),
-            Phase::Recovery => self.recovery_tick(t, &pose, &mut out),
+            Phase::Recovery => self.recovery_tick(t, &pose, Some(view), &mut out),
             _ => {}
         }
         out
@@ -455,11 +463,12 @@ impl FieldMission {
         out: &mut MissionStep,
     ) {
         let at = [pose.x_m, pose.y_m];
-        if let Some(end) = self
-            .row_end
-            .update(view, self.row_distance_m, &self.s.row_end)
+        if let Some(end) =
+            self.row_end
+                .update(view, self.row_distance_m, self.first_row_m, &self.s.row_end)
         {
             out.events.push(MissionEvent::RowEnd { row: self.row, at });
+            self.first_row_m.get_or_insert(self.row_distance_m);
             if self.row + 1 >= self.s.rows {
                 self.phase = Phase::Done;
                 self.driving = Phase::Done;
@@ -529,6 +538,12 @@ impl FieldMission {
         let strayed = route.distance_m([pose.x_m, pose.y_m]) > self.s.watch.row_change_stray_m;
         if at_goal {
             self.enter_next_row(t, pose, out);
+            let err = input.stems.and_then(|v| self.recentre_error(v));
+            if err.is_some_and(|e| e.abs() > self.s.watch.entry_align_rad) {
+                self.phase = Phase::Recovery;
+                self.recovery = Some(RecoveryStep::EntryAlign);
+                self.recovery_tick(t, pose, input.stems, out);
+            }
             return;
         }
         let timeout_ns = (self.s.watch.row_change_timeout_s * 1e9) as u64;
@@ -555,7 +570,13 @@ impl FieldMission {
         }
     }
 
-    fn recovery_tick(&mut self, t: u64, pose: &Pose2, out: &mut MissionStep) {
+    fn recovery_tick(
+        &mut self,
+        t: u64,
+        pose: &Pose2,
+        view: Option<&StemView>,
+        out: &mut MissionStep,
+    ) {
         let r = &self.s.recovery;
         let timed_out = t.saturating_sub(self.phase_since_ns) >= (r.step_timeout_s * 1e9) as u64;
         match self.recovery {
@@ -568,14 +589,25 @@ impl FieldMission {
                 if self.driving == Phase::Row {
                     self.recovery = Some(RecoveryStep::Realign);
                     self.phase_since_ns = t;
-                    return self.recovery_tick(t, pose, out);
+                    return self.recovery_tick(t, pose, view, out);
                 }
             }
-            Some(RecoveryStep::Realign) => {
-                let err = wrap(self.row_axis_rad.unwrap_or(pose.yaw_rad) - pose.yaw_rad);
+            Some(step @ (RecoveryStep::Realign | RecoveryStep::EntryAlign)) => {
+                // Without stems, the row's axis from odometry.
+                let err = view
+                    .and_then(|v| self.recentre_error(v))
+                    .unwrap_or_else(|| {
+                        wrap(self.row_axis_rad.unwrap_or(pose.yaw_rad) - pose.yaw_rad)
+                    });
                 if err.abs() > r.realign_tolerance_rad && !timed_out {
                     let w = r.realign_omega_rad_s.copysign(err);
                     out.drive = Drive::Scripted(VelocityCommand::new(0.0, w));
+                    return;
+                }
+                if step == RecoveryStep::EntryAlign {
+                    self.recovery = None;
+                    self.enter(Phase::Row, t);
+                    out.drive = Drive::RowPolicy;
                     return;
                 }
             }
@@ -589,6 +621,18 @@ impl FieldMission {
         self.enter(phase, t);
         out.events.push(MissionEvent::Retrying);
         out.drive = Self::drive_of(phase);
+    }
+
+    /// Re-centring: the turn that faces the corridor's centre line `recentre_lookahead_m`
+    /// ahead, along the rows as the grid sees them (a curved row's axis turns), rad (`None`
+    /// without a fitted row direction).
+    fn recentre_error(&self, v: &StemView) -> Option<f64> {
+        let h = v.row_heading_rad?;
+        Some(
+            h + v
+                .centre_offset_m
+                .map_or(0.0, |c| c.atan2(self.s.recovery.recentre_lookahead_m)),
+        )
     }
 
     fn enter(&mut self, phase: Phase, t: u64) {
@@ -629,7 +673,7 @@ impl FieldMission {
         self.recovery = Some(RecoveryStep::BackOff {
             from: [pose.x_m, pose.y_m],
         });
-        self.recovery_tick(t, pose, out);
+        self.recovery_tick(t, pose, None, out);
     }
 
     fn wait_for_person(&mut self, f: Failure, t: u64, pose: &Pose2, out: &mut MissionStep) {

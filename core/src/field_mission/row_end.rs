@@ -24,10 +24,20 @@ impl RowEndDetector {
         self.free_ticks = 0;
     }
 
-    /// A tick with `view`, `row_m` of odometry into the row: the row end once confirmed.
-    pub fn update(&mut self, view: &StemView, row_m: f64, s: &RowEndSettings) -> Option<RowEnd> {
+    /// A tick with `view`, `row_m` of odometry into the row (`first_row_m`: the first row's
+    /// length, once driven): the row end once confirmed.
+    pub fn update(
+        &mut self,
+        view: &StemView,
+        row_m: f64,
+        first_row_m: Option<f64>,
+        s: &RowEndSettings,
+    ) -> Option<RowEnd> {
         let free = view.free_ahead_m().filter(|f| *f >= s.free_m);
-        match (free, row_m >= s.min_row_m) {
+        let min_m = s
+            .min_row_m
+            .max(first_row_m.map_or(0.0, |l| l * s.min_share_of_first_row));
+        match (free, row_m >= min_m) {
             (Some(_), true) => self.free_ticks += 1,
             _ => self.free_ticks = 0,
         }
@@ -48,7 +58,26 @@ mod tests {
             right: true,
             too_close: 0,
             front_m: 1.5,
+            row_heading_rad: None,
+            centre_offset_m: None,
         }
+    }
+
+    impl RowEndDetector {
+        fn update_test(&mut self, v: &StemView, row_m: f64, s: &RowEndSettings) -> Option<RowEnd> {
+            self.update(v, row_m, None, s)
+        }
+    }
+
+    #[test]
+    fn after_the_first_row_the_end_needs_most_of_its_length() {
+        let s = RowEndSettings::default();
+        let mut d = RowEndDetector::default();
+        // The first row was 30 m: at 15 m a free stretch is a gap in both rows, at 21 m an end.
+        assert_eq!(d.update(&reaching(0.3), 15.0, Some(30.0), &s), None);
+        assert_eq!(d.update(&reaching(0.3), 15.1, Some(30.0), &s), None);
+        assert_eq!(d.update(&reaching(0.3), 21.0, Some(30.0), &s), None);
+        assert!(d.update(&reaching(0.3), 21.1, Some(30.0), &s).is_some());
     }
 
     #[test]
@@ -56,20 +85,20 @@ mod tests {
         let s = RowEndSettings::default();
         let mut d = RowEndDetector::default();
         // Stems to the grid's edge: no end.
-        assert_eq!(d.update(&reaching(1.44), 5.0, &s), None);
-        // Free over 1.1 m, but only 1 m into the row: not yet.
-        assert_eq!(d.update(&reaching(0.4), 1.0, &s), None);
-        assert_eq!(d.update(&reaching(0.4), 1.1, &s), None);
+        assert_eq!(d.update_test(&reaching(1.44), 5.0, &s), None);
+        // Free over 1.25 m, but only 1 m into the row: not yet.
+        assert_eq!(d.update_test(&reaching(0.25), 1.0, &s), None);
+        assert_eq!(d.update_test(&reaching(0.25), 1.1, &s), None);
         // Past the minimum: confirmed on the second tick.
-        assert_eq!(d.update(&reaching(0.4), 2.1, &s), None);
-        let end = d.update(&reaching(0.3), 2.2, &s).expect("row end");
-        assert!((end.last_stem_ahead_m - 0.3).abs() < 1e-12);
+        assert_eq!(d.update_test(&reaching(0.25), 2.1, &s), None);
+        let end = d.update_test(&reaching(0.2), 2.2, &s).expect("row end");
+        assert!((end.last_stem_ahead_m - 0.2).abs() < 1e-12);
         // A one-tick gap is not confirmed; no stems at all is a lost row, not an end.
         let mut d = RowEndDetector::default();
-        assert_eq!(d.update(&reaching(0.4), 5.0, &s), None);
-        assert_eq!(d.update(&reaching(1.44), 5.1, &s), None);
-        assert_eq!(d.update(&reaching(0.4), 5.2, &s), None);
-        assert_eq!(d.update(&StemView::default(), 5.3, &s), None);
-        assert_eq!(d.update(&StemView::default(), 5.4, &s), None);
+        assert_eq!(d.update_test(&reaching(0.25), 5.0, &s), None);
+        assert_eq!(d.update_test(&reaching(1.44), 5.1, &s), None);
+        assert_eq!(d.update_test(&reaching(0.25), 5.2, &s), None);
+        assert_eq!(d.update_test(&StemView::default(), 5.3, &s), None);
+        assert_eq!(d.update_test(&StemView::default(), 5.4, &s), None);
     }
 }

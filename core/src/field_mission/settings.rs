@@ -36,22 +36,27 @@ impl Default for StemViewSettings {
 #[serde(default, deny_unknown_fields)]
 pub struct RowEndSettings {
     /// The row has ended when the strips ahead of the farthest stem are free over this
-    /// distance up to the grid's front edge, m (the grid sees 1.5 m ahead: with 1.0 the
-    /// hand-over comes with the last stems at most 0.5 m ahead).
+    /// distance up to the grid's front edge, m (the grid sees 1.5 m ahead: with 1.2 the
+    /// hand-over comes with the last stems at most 0.3 m ahead, and a gap in both rows must
+    /// be longer than 1.2 m to look like an end).
     pub free_m: f64,
     /// Odometry distance driven in the row before a row end is believed, m (gaps in both
     /// rows at once look like a row end).
     pub min_row_m: f64,
     /// Consecutive ticks the row end must be seen.
     pub confirm_ticks: u32,
+    /// After the first row: odometry driven in a row before its end is believed, as a share
+    /// of the first row's length (the rows of a field are about equally long; 0: off).
+    pub min_share_of_first_row: f64,
 }
 
 impl Default for RowEndSettings {
     fn default() -> Self {
         Self {
-            free_m: 1.0,
+            free_m: 1.2,
             min_row_m: 2.0,
             confirm_ticks: 2,
+            min_share_of_first_row: 0.7,
         }
     }
 }
@@ -91,7 +96,7 @@ pub struct ProximitySettings {
 impl Default for ProximitySettings {
     fn default() -> Self {
         Self {
-            max_ticks: 10,
+            max_ticks: 20,
             window_s: 10.0,
         }
     }
@@ -114,6 +119,10 @@ pub struct WatchSettings {
     /// Row change: done within this of its goal (the route's last waypoint), m (the task's
     /// goal disk: 0.4).
     pub row_change_done_m: f64,
+    /// Row change done: when facing the new row's centre line (`recovery.recentre_lookahead_m`
+    /// ahead) is more than this turn away, turn in place to it before the under-canopy policy
+    /// drives, rad.
+    pub entry_align_rad: f64,
 }
 
 impl Default for WatchSettings {
@@ -125,6 +134,7 @@ impl Default for WatchSettings {
             row_change_timeout_s: 40.0,
             row_change_stray_m: 1.0,
             row_change_done_m: 0.4,
+            entry_align_rad: 0.15,
         }
     }
 }
@@ -137,8 +147,11 @@ pub struct RecoverySettings {
     pub backoff_m: f64,
     /// At this speed, m/s (positive; driven backwards).
     pub backoff_v_m_s: f64,
-    /// In a row: turn in place to the row's axis at this rate, rad/s.
+    /// In a row: turn in place at this rate toward the corridor's centre line
+    /// `recentre_lookahead_m` ahead (along the rows as the grid sees them), rad/s.
     pub realign_omega_rad_s: f64,
+    /// The re-centring aims at the centre line this far ahead, m.
+    pub recentre_lookahead_m: f64,
     /// Aligned within this, rad.
     pub realign_tolerance_rad: f64,
     /// Each recovery step gives up (and the next starts) after this long, s.
@@ -154,6 +167,7 @@ impl Default for RecoverySettings {
             backoff_m: 0.3,
             backoff_v_m_s: 0.15,
             realign_omega_rad_s: 0.4,
+            recentre_lookahead_m: 1.0,
             realign_tolerance_rad: 0.05,
             step_timeout_s: 5.0,
             clear_after_m: 3.0,
@@ -234,6 +248,15 @@ impl FieldMissionSettings {
         non_negative("stems.margin_m", s.margin_m)?;
         positive_finite("row_end.free_m", self.row_end.free_m)?;
         non_negative("row_end.min_row_m", self.row_end.min_row_m)?;
+        if !(0.0..=1.0).contains(&self.row_end.min_share_of_first_row) {
+            return Err(SettingsError::new(
+                "row_end.min_share_of_first_row",
+                format!(
+                    "must be in [0, 1], found {}",
+                    self.row_end.min_share_of_first_row
+                ),
+            ));
+        }
         if self.row_end.confirm_ticks == 0 {
             return Err(SettingsError::new("row_end.confirm_ticks", "must be ≥ 1"));
         }
@@ -250,11 +273,13 @@ impl FieldMissionSettings {
         positive_finite("watch.row_change_timeout_s", w.row_change_timeout_s)?;
         positive_finite("watch.row_change_stray_m", w.row_change_stray_m)?;
         positive_finite("watch.row_change_done_m", w.row_change_done_m)?;
+        positive_finite("watch.entry_align_rad", w.entry_align_rad)?;
         let r = &self.recovery;
         non_negative("recovery.backoff_m", r.backoff_m)?;
         positive_finite("recovery.backoff_v_m_s", r.backoff_v_m_s)?;
         positive_finite("recovery.realign_omega_rad_s", r.realign_omega_rad_s)?;
         positive_finite("recovery.realign_tolerance_rad", r.realign_tolerance_rad)?;
+        positive_finite("recovery.recentre_lookahead_m", r.recentre_lookahead_m)?;
         positive_finite("recovery.step_timeout_s", r.step_timeout_s)?;
         non_negative("recovery.clear_after_m", r.clear_after_m)
     }

@@ -21,6 +21,14 @@ pub struct StemView {
     pub too_close: u32,
     /// The grid's front edge, m.
     pub front_m: f64,
+    /// The rows' direction in the robot frame (atan of the least-squares slope of each
+    /// strip's stems, weighted by their spread along x), rad: positive when the rows turn to
+    /// the left ahead. `None` with fewer than 4 stem cells on each side that has any.
+    pub row_heading_rad: Option<f64>,
+    /// Where the corridor's centre line passes beside the robot (y at x = 0 midway between
+    /// the two strips' fitted lines), m: positive when the centre is to the robot's left.
+    /// `None` unless both sides have 4 stem cells.
+    pub centre_offset_m: Option<f64>,
 }
 
 impl StemView {
@@ -39,17 +47,42 @@ impl StemView {
             s.half_extent_m[0] + s.margin_m,
             s.half_extent_m[1] + s.margin_m,
         );
+        // Per side: n, Σx, Σy, Σxx, Σxy.
+        let mut sums = [[0.0f64; 5]; 2];
         for [x, y] in points {
             if x.abs() <= hx && y.abs() <= hy {
                 v.too_close += 1;
             }
             if (s.strip_m[0]..=s.strip_m[1]).contains(&y.abs()) {
+                let side = usize::from(y > 0.0);
                 if y > 0.0 {
                     v.left = true;
                 } else {
                     v.right = true;
                 }
                 v.farthest_ahead_m = Some(v.farthest_ahead_m.map_or(x, |f: f64| f.max(x)));
+                let a = &mut sums[side];
+                a[0] += 1.0;
+                a[1] += x;
+                a[2] += y;
+                a[3] += x * x;
+                a[4] += x * y;
+            }
+        }
+        let (mut num, mut den) = (0.0, 0.0);
+        for a in sums.iter().filter(|a| a[0] >= 4.0) {
+            let sxx = a[3] - a[1] * a[1] / a[0];
+            let sxy = a[4] - a[1] * a[2] / a[0];
+            num += sxy;
+            den += sxx;
+        }
+        if den > 1e-6 && num.is_finite() {
+            let slope = num / den;
+            v.row_heading_rad = Some(slope.atan());
+            // Each side's line with the common slope, at x = 0: ȳ − b·x̄.
+            if sums.iter().all(|a| a[0] >= 4.0) {
+                let at0 = |a: &[f64; 5]| (a[2] - slope * a[1]) / a[0];
+                v.centre_offset_m = Some(0.5 * (at0(&sums[0]) + at0(&sums[1])));
             }
         }
         v
@@ -89,6 +122,29 @@ mod tests {
         assert!((v.free_ahead_m().expect("stems") - 1.1).abs() < 1e-9);
         pts.push([0.1, -0.2]);
         assert_eq!(StemView::from_points(pts, 1.5, &s).too_close, 1);
+        // Rows seen turned by 0.2 rad (the robot 0.2 rad to the right of them).
+        let turned: Vec<[f64; 2]> = (-10..=10)
+            .flat_map(|i| {
+                let x = 0.1 * f64::from(i);
+                let t = 0.2f64.tan();
+                [[x, 0.38 + t * x], [x, -0.38 + t * x]]
+            })
+            .collect();
+        let v = StemView::from_points(turned, 1.5, &s);
+        assert!(
+            (v.row_heading_rad.expect("fitted") - 0.2).abs() < 1e-9,
+            "{v:?}"
+        );
+        assert!(v.centre_offset_m.expect("both sides").abs() < 1e-9);
+        // 0.1 m to the left of the centre line: the centre is 0.1 m to the right.
+        let off: Vec<[f64; 2]> = (-10..=10)
+            .flat_map(|i| [[0.1 * f64::from(i), 0.28], [0.1 * f64::from(i), -0.48]])
+            .collect();
+        let v = StemView::from_points(off, 1.5, &s);
+        assert!(
+            (v.centre_offset_m.expect("both sides") + 0.1).abs() < 1e-9,
+            "{v:?}"
+        );
         // Only the far rows (±1.14 m): no row here.
         let v = StemView::from_points([[0.0, 1.14], [0.0, -1.14]], 1.5, &s);
         assert!(!v.any_row() && v.free_ahead_m().is_none());

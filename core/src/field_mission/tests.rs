@@ -15,6 +15,8 @@ fn rows_to(ahead_m: f64) -> StemView {
         right: true,
         too_close: 0,
         front_m: 1.5,
+        row_heading_rad: None,
+        centre_offset_m: None,
     }
 }
 
@@ -72,7 +74,7 @@ fn a_serpentine_row_end_turn_next_row_the_other_way_and_stop_at_the_last_end() {
     r.drive_row(0.0, 5.0);
     // The row ends: stems reach 0.3 m ahead; confirmed on the second tick.
     assert_eq!(
-        r.tick(pose(5.0, 0.0, 0.0), rows_to(0.3), 0.5).drive,
+        r.tick(pose(5.0, 0.0, 0.0), rows_to(0.25), 0.5).drive,
         Drive::RowPolicy
     );
     let step = r.tick(pose(5.05, 0.0, 0.0), rows_to(0.25), 0.5);
@@ -84,6 +86,7 @@ fn a_serpentine_row_end_turn_next_row_the_other_way_and_stop_at_the_last_end() {
         "skip 1"
     );
     assert!((start.settings.row_end_ahead_m - 0.25).abs() < 1e-12);
+    assert_eq!(r.m.status().row, 0);
     assert!(matches!(
         step.events[0],
         MissionEvent::RowEnd { row: 0, .. }
@@ -133,13 +136,15 @@ fn a_serpentine_row_end_turn_next_row_the_other_way_and_stop_at_the_last_end() {
         r.tick(pose(w[0], w[1], 0.0), rows_to(1.44), 0.3);
     }
     assert_eq!(r.m.status().row, 2);
+    // Row 2 ends only past 70 % of the first row's 5.05 m.
     let mut x = 0.75;
-    while x < 4.0 {
-        r.tick(pose(x, -3.04, 0.0), rows_to(1.44), 0.5);
+    while x < 4.2 {
+        let step = r.tick(pose(x, -3.04, 0.0), rows_to(0.25), 0.5);
+        assert_eq!(step.drive, Drive::RowPolicy, "3.5 m into the row at x {x}");
         x += 0.05;
     }
-    r.tick(pose(4.0, -3.04, 0.0), rows_to(0.3), 0.5);
-    let step = r.tick(pose(4.05, -3.04, 0.0), rows_to(0.3), 0.5);
+    r.tick(pose(4.3, -3.04, 0.0), rows_to(0.25), 0.5);
+    let step = r.tick(pose(4.35, -3.04, 0.0), rows_to(0.25), 0.5);
     assert_eq!(step.drive, Drive::Stop);
     assert!(step.route_start.is_none(), "no turn after the last row");
     assert!(matches!(
@@ -315,8 +320,8 @@ fn a_lost_row_and_an_ood_streak_fail_the_row() {
 fn a_row_change_that_strays_or_times_out_fails() {
     let mut r = Run::new(FieldMissionSettings::default());
     r.drive_row(0.0, 3.0);
-    r.tick(pose(3.0, 0.0, 0.0), rows_to(0.3), 0.5);
-    r.tick(pose(3.05, 0.0, 0.0), rows_to(0.3), 0.5);
+    r.tick(pose(3.0, 0.0, 0.0), rows_to(0.25), 0.5);
+    r.tick(pose(3.05, 0.0, 0.0), rows_to(0.25), 0.5);
     assert_eq!(r.m.phase(), Phase::RowChange);
     // 1.2 m off the route, to the right.
     r.tick(pose(3.5, -1.2, 0.0), rows_to(1.44), 0.3);
@@ -325,8 +330,8 @@ fn a_row_change_that_strays_or_times_out_fails() {
 
     let mut r = Run::new(FieldMissionSettings::default());
     r.drive_row(0.0, 3.0);
-    r.tick(pose(3.0, 0.0, 0.0), rows_to(0.3), 0.5);
-    r.tick(pose(3.05, 0.0, 0.0), rows_to(0.3), 0.5);
+    r.tick(pose(3.0, 0.0, 0.0), rows_to(0.25), 0.5);
+    r.tick(pose(3.05, 0.0, 0.0), rows_to(0.25), 0.5);
     // Creeping along the exit leg (moving, so not stuck) for 40 s.
     let mut k = 0;
     while r.m.phase() == Phase::RowChange {
@@ -395,4 +400,38 @@ fn stale_inputs_hold_still_resume_by_themselves_and_wait_for_a_person_when_they_
     });
     assert_eq!(step.drive, Drive::Stop);
     assert_eq!(m.status().reason.as_deref(), Some("no odometry yet"));
+}
+
+#[test]
+fn the_recovery_recentres_toward_the_corridors_centre_line_as_the_grid_sees_it() {
+    let mut s = FieldMissionSettings::default();
+    s.proximity.max_ticks = 1;
+    let mut r = Run::new(s);
+    r.drive_row(0.0, 1.0);
+    // Aligned by odometry, but the grid sees the rows 0.1 rad to the left and the centre line
+    // 0.2 m to the right: face the centre line 1 m ahead, atan2(−0.2, 1) + 0.1 ≈ −0.097 rad.
+    let seen = StemView {
+        too_close: 1,
+        row_heading_rad: Some(0.1),
+        centre_offset_m: Some(-0.2),
+        ..rows_to(1.44)
+    };
+    let step = r.tick(pose(1.0, 0.0, 0.0), seen, 0.5);
+    assert!(matches!(step.events[0], MissionEvent::Recovering { .. }));
+    let mut x = 1.0;
+    let mut step = step;
+    while step.drive == Drive::Scripted(VelocityCommand::new(-0.15, 0.0)) {
+        x -= 0.05;
+        step = r.tick(pose(x, 0.0, 0.0), seen, -0.15);
+    }
+    assert_eq!(step.drive, Drive::Scripted(VelocityCommand::new(0.0, -0.4)));
+    // Turned until the grid sees the target straight ahead: retry.
+    let facing = StemView {
+        row_heading_rad: Some(0.197),
+        centre_offset_m: Some(-0.2),
+        too_close: 0,
+        ..seen
+    };
+    let step = r.tick(pose(x, 0.0, -0.1), facing, 0.0);
+    assert_eq!(step.drive, Drive::RowPolicy, "{step:?}");
 }

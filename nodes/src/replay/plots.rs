@@ -35,7 +35,8 @@ const FONTS: &[&str] = &[
     "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
 ];
 
-fn ensure_font() -> Result<(), PlotError> {
+/// Registers a system font for the plots' text (once per process).
+pub fn ensure_font() -> Result<(), PlotError> {
     static FONT: OnceLock<bool> = OnceLock::new();
     let ok = *FONT.get_or_init(|| {
         FONTS.iter().any(|p| {

@@ -78,6 +78,9 @@ pub struct FieldRun {
     pub stem_hits: u32,
     /// Contacts with an obstacle (clutter).
     pub obstacle_hits: u32,
+    /// Where each stem contact began, m.
+    #[serde(skip)]
+    pub stem_hits_at: Vec<[f64; 2]>,
     /// Waits for a person.
     pub interventions: Vec<Intervention>,
     /// Recoveries started.
@@ -99,14 +102,17 @@ pub struct FieldRun {
 }
 
 /// One randomized field of the benchmark and the row-change comparison (seeded): row spacing
-/// 0.70–0.82 m, curvature ±0.02 /m, gaps (a gap starts at 0.5–3 % of the plants), and up to
-/// three small objects (3–8 cm) near the corridors' edges (clutter).
-pub fn random_field(seed: u64, row_length_m: f64) -> FieldSettings {
+/// 0.70–0.82 m; curvature up to ±`max_curvature_per_m` (the rows' slope at their end is
+/// κ·L: the under-canopy model trained on 6 m rows with ±0.02 /m, so ±0.12); gaps (a gap starts
+/// at 0.5–3 % of the plants); and up to three small objects (3–8 cm) near the corridors' edges
+/// (clutter).
+pub fn random_field(seed: u64, row_length_m: f64, max_curvature_per_m: f64) -> FieldSettings {
     let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_f1e1d);
+    let k = max_curvature_per_m.abs().max(1e-9);
     let mut s = FieldSettings {
         row_spacing_m: rng.random_range(0.70..0.82),
         row_length_m,
-        row_curvature_per_m: rng.random_range(-0.02..0.02),
+        row_curvature_per_m: rng.random_range(-k..k),
         gap_probability: rng.random_range(0.005..0.03),
         ..FieldSettings::default()
     };
@@ -167,7 +173,10 @@ impl FieldWorld {
         let l = self.field.settings().row_length_m;
         let x = x_m.clamp(0.5, (l - 0.5).max(0.5));
         let (px, py) = self.field.corridor_point(c, x);
-        let theta = self.field.settings().pose.theta_rad
+        // Along the corridor's tangent (a curved row turns), in the row's direction.
+        let (ax, ay) = self.field.corridor_point(c, x - 0.05);
+        let (bx, by) = self.field.corridor_point(c, x + 0.05);
+        let theta = (by - ay).atan2(bx - ax)
             + if row % 2 == 0 {
                 0.0
             } else {
@@ -204,10 +213,13 @@ impl Contacts {
         }
     }
 
-    fn update(&mut self, footprint: &Footprint, pose: &Pose2) {
+    /// Whether a new contact began at `pose`.
+    fn update(&mut self, footprint: &Footprint, pose: &Pose2) -> bool {
         let now = !self.index.circles().is_empty() && footprint.collides(&self.index, pose);
-        self.count += u32::from(now && !self.touching);
+        let new = now && !self.touching;
+        self.count += u32::from(new);
         self.touching = now;
+        new
     }
 }
 
@@ -357,7 +369,9 @@ pub fn drive_field<R: Rng>(
             y_m: next.y_m,
             theta_rad: next.theta_rad,
         };
-        stems.update(&footprint, &at);
+        if stems.update(&footprint, &at) {
+            run.stem_hits_at.push([at.x_m, at.y_m]);
+        }
         obstacles.update(&footprint, &at);
         t_ns += (STEP_S * 1e9) as u64;
     }
