@@ -275,7 +275,7 @@ fn nmpc_expert_runs_a_packaged_configuration_by_name() {
 }
 
 fn bare_peer(mode: &str, offset: u32) -> Value {
-    let dir_guard = TestDir::new(&format!("bare-{mode}"));
+    let dir_guard = TestDir::new(&format!("bare-peer-{mode}"));
     let dir = dir_guard.path().to_path_buf();
     let prefix = dir.join("install");
     install(&prefix);
