@@ -24,8 +24,6 @@ use phantom_core::field_mission::MissionEvent;
 use phantom_core::world::{FieldSettings, LidarEmulator, LidarSettings};
 use phantom_msgs::{Imu, Odometry, PointCloud2, StringMsg, Twist};
 use plotters::prelude::*;
-use rand::SeedableRng;
-use rand_pcg::Pcg64Mcg;
 
 use crate::demo_cmd::{DemoArgs, Side};
 use crate::replay_cmd::{ReplayArgs, ReplayNode};
@@ -126,18 +124,10 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     let limits = DriveLimits {
         max_s: a.max_row_s * f64::from(rows) * 2.0,
         max_interventions: 5,
+        t0_ns: T0_NS,
+        seed: a.seed.wrapping_add(1),
     };
-    let mut rng = Pcg64Mcg::seed_from_u64(a.seed.wrapping_add(1));
-    let run = drive_field(
-        &mut pipeline,
-        &mut twin,
-        &w,
-        &lidar,
-        &mut rng,
-        limits,
-        T0_NS,
-        &mut sink,
-    )?;
+    let run = drive_field(&mut pipeline, &mut twin, &w, &lidar, &limits, &mut sink)?;
     w_bag.finish()?;
     print_run(&run, rows);
     println!("recorded {}", bag.display());
@@ -387,21 +377,15 @@ fn bench(a: &DemoArgs, k: u32) -> Result<()> {
         c.params.field.first_turn = first_turn;
         let mut pipeline = pipeline_of(&c)?;
         let mut twin = crate::demo_cmd::load_twin()?;
-        let mut rng = Pcg64Mcg::seed_from_u64(seed.wrapping_add(1));
         let limits = DriveLimits {
             max_s: (a.row_length_m / 0.3 + 60.0) * f64::from(rows),
             max_interventions: 20,
+            t0_ns: T0_NS,
+            seed: seed.wrapping_add(1),
         };
-        let run = drive_field(
-            &mut pipeline,
-            &mut twin,
-            &w,
-            &lidar,
-            &mut rng,
-            limits,
-            T0_NS,
-            &mut |_| Ok(()),
-        )?;
+        let run = drive_field(&mut pipeline, &mut twin, &w, &lidar, &limits, &mut |_| {
+            Ok(())
+        })?;
         if !a.json {
             for (t, e) in &run.events {
                 eprintln!("  t {:6.1} s: {}", (t - T0_NS) as f64 * 1e-9, event_text(e));

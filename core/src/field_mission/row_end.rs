@@ -51,17 +51,7 @@ impl RowEndDetector {
 mod tests {
     use super::*;
 
-    fn reaching(x: f64) -> StemView {
-        StemView {
-            farthest_ahead_m: Some(x),
-            left: true,
-            right: true,
-            too_close: 0,
-            front_m: 1.5,
-            row_heading_rad: None,
-            centre_offset_m: None,
-        }
-    }
+    use crate::field_mission::stems::rows_reaching as reaching;
 
     impl RowEndDetector {
         fn update_test(&mut self, v: &StemView, row_m: f64, s: &RowEndSettings) -> Option<RowEnd> {

@@ -105,6 +105,18 @@ impl StemView {
     }
 }
 
+/// Test views: both rows beside the robot, reaching `ahead_m`, the grid's front at 1.5 m.
+#[cfg(test)]
+pub(crate) fn rows_reaching(ahead_m: f64) -> StemView {
+    StemView {
+        farthest_ahead_m: Some(ahead_m),
+        left: true,
+        right: true,
+        front_m: 1.5,
+        ..StemView::default()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

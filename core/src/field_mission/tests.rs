@@ -7,18 +7,7 @@ use crate::safety::VelocityCommand;
 
 const TICK: u64 = 100_000_000;
 
-/// Both rows beside the robot, reaching `ahead_m`.
-fn rows_to(ahead_m: f64) -> StemView {
-    StemView {
-        farthest_ahead_m: Some(ahead_m),
-        left: true,
-        right: true,
-        too_close: 0,
-        front_m: 1.5,
-        row_heading_rad: None,
-        centre_offset_m: None,
-    }
-}
+use super::stems::rows_reaching as rows_to;
 
 fn pose(x: f64, y: f64, yaw: f64) -> Pose2 {
     Pose2 {

@@ -11,7 +11,7 @@ use phantom_core::field_mission::{Intervention, MissionEvent, Phase};
 use phantom_core::twin::{Twin, TwinInput, TwinState};
 use phantom_core::world::{CircleIndex, Field, FieldSettings, Footprint, LidarEmulator, Pose2};
 use phantom_msgs::{Imu, Odometry, PointCloud2};
-use rand::{Rng, RngExt, SeedableRng};
+use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
 use crate::pipeline::field::{FieldCycle, FieldPipeline, OodCounts};
@@ -34,13 +34,17 @@ pub struct FieldWorld {
     pub start_back_m: f64,
 }
 
-/// When a drive gives up.
+/// When a drive starts and gives up, and the seed of its LiDAR noise.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveLimits {
     /// Simulated time, s.
     pub max_s: f64,
     /// Interventions.
     pub max_interventions: usize,
+    /// The clock at the start, ns.
+    pub t0_ns: u64,
+    /// Seed of the LiDAR emulation's noise.
+    pub seed: u64,
 }
 
 /// What the drive hands its sink, in time order.
@@ -223,18 +227,18 @@ impl Contacts {
     }
 }
 
-/// Drives `world` with `pipeline` in `twin` from `t0_ns`, handing every message to `sink`,
-/// until the mission is done or a limit is reached.
-pub fn drive_field<R: Rng>(
+/// Drives `world` with `pipeline` in `twin`, handing every message to `sink`, until the
+/// mission is done or a limit is reached.
+pub fn drive_field(
     pipeline: &mut FieldPipeline,
     twin: &mut Twin,
     world: &FieldWorld,
     lidar: &LidarEmulator,
-    rng: &mut R,
-    limits: DriveLimits,
-    t0_ns: u64,
+    limits: &DriveLimits,
     sink: &mut dyn FnMut(Sample<'_>) -> Result<()>,
 ) -> Result<FieldRun> {
+    let t0_ns = limits.t0_ns;
+    let rng = &mut Pcg64Mcg::seed_from_u64(limits.seed);
     let period = ((1.0 / f64::from(pipeline.control_rate_hz())) / STEP_S)
         .round()
         .max(1.0) as u64;
