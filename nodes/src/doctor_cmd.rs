@@ -24,7 +24,7 @@ use phantom::{install_layout, params, ros_args::RosArgs};
 #[derive(Debug, clap::Args)]
 pub struct DoctorArgs {
     /// The navigation node whose params, models and inputs to check.
-    #[arg(long, default_value = "under_canopy", value_parser = ["under_canopy", "row_change", "waypoint"])]
+    #[arg(long, default_value = "under_canopy", value_parser = ["under_canopy", "row_change", "field", "waypoint"])]
     pub mode: String,
     /// How long to listen to the topics, s.
     #[arg(long, default_value_t = 3.0)]
@@ -162,6 +162,18 @@ fn load_node_config(mode: &str, args: &RosArgs, rows: &mut Vec<Row>) -> Option<N
                     config: settings.policy_config()?,
                     safety: settings.safety,
                     stamped_cmd_vel: p.stamped_cmd_vel,
+                }
+            }
+            "field" => {
+                // Both models load and agree on the grid (configure_field checks); the inputs
+                // are the row change's (odometry too), the model row the under-canopy one.
+                let c = phantom::field_node::configure_field(mode, args)?;
+                phantom::field_node::pipeline_of(&c)?;
+                NodeConfig {
+                    model_dir: c.row.model_dir.display().to_string(),
+                    config: c.row.settings.policy_config(Task::UnderCanopy)?,
+                    safety: c.turn.settings.safety_for(Task::RowChange),
+                    stamped_cmd_vel: c.params.stamped_cmd_vel,
                 }
             }
             _ => {
