@@ -15,7 +15,7 @@ field:
     row_change:
       row_spacing_m: 0.76          # measure it: the half circle's diameter and the goal's offset
       exit_past_end_m: 0.5
-      goal_inside_m: 1.0
+      goal_inside_m: 2.0           # the hand-over to the under-canopy policy, m inside the next row (trained: 1.0)
       tolerance_m: 0.25
     # The mission (phantom_core::field_mission). Start the robot at the first row's mouth,
     # aligned with it: that heading is the rows' axis.

@@ -69,7 +69,13 @@ impl Default for FieldNodeParams {
             tick_on_cloud: g.tick_on_cloud,
             grid: g.grid,
             safety: g.safety,
-            row_change: g.row_change,
+            // The row change hands over 2 m inside the next row, not the 1 m it was trained
+            // to reach: the under-canopy policy then starts on a settled heading (measured
+            // in the twin: interventions 6 → 2 over 1.1 km, README "Whole field").
+            row_change: RowChangeRouteSettings {
+                goal_inside_m: 2.0,
+                ..g.row_change
+            },
             field: FieldMissionSettings::default(),
             use_sim_time: false,
         }
