@@ -13,3 +13,4 @@ record:
       /cmd_vel: geometry_msgs/msg/Twist
       /phantom/status: std_msgs/msg/String
       /phantom/waypoints: nav_msgs/msg/Path
+      /phantom/resume: std_msgs/msg/String      # the field node's resumes after a wait (its replay needs them)

@@ -52,6 +52,8 @@ impl Default for RecordParams {
             ("/cmd_vel", Twist::TYPE_NAME),
             ("/phantom/status", StringMsg::TYPE_NAME),
             ("/phantom/waypoints", Path::TYPE_NAME),
+            // The field node's resumes after a wait: its replay takes them at their times.
+            ("/phantom/resume", StringMsg::TYPE_NAME),
         ]
         .into_iter()
         .map(|(t, ty)| (t.to_owned(), ty.to_owned()))
