@@ -58,7 +58,11 @@ pub struct DemoArgs {
     /// clutter, spacing 0.70–0.82 m) without bags, and print the benchmark's figures.
     #[arg(long)]
     pub fields: Option<u32>,
-    /// `--task field --fields K`: row length of the randomized fields, m.
+    /// `--task field`: drive a randomized field (as the benchmark's, seed `--seed`) instead of
+    /// the default one.
+    #[arg(long)]
+    pub randomize: bool,
+    /// `--task field --fields K` or `--randomize`: row length of the randomized fields, m.
     #[arg(long, default_value_t = 30.0)]
     pub row_length_m: f64,
     /// `--task field --fields K`: the rows' curvature is drawn within ± this, 1/m (their slope

@@ -66,7 +66,12 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     let (mut c, params_file) = configured(a)?;
     let rows = a.rows.unwrap_or(3).max(1);
     let first_turn = side(a.first_turn);
-    let w = FieldWorld::generate(FieldSettings::default(), rows, first_turn, a.seed)?;
+    let settings = if a.randomize {
+        random_field(a.seed, a.row_length_m, a.max_curvature_per_m)
+    } else {
+        FieldSettings::default()
+    };
+    let w = FieldWorld::generate(settings, rows, first_turn, a.seed)?;
     // The operator measures the spacing and tells the node; the mission drives `rows`.
     c.params.row_change.row_spacing_m = w.field.settings().row_spacing_m;
     c.turn.settings.row_change.row_spacing_m = w.field.settings().row_spacing_m;
@@ -110,14 +115,20 @@ pub fn run(a: &DemoArgs) -> Result<()> {
                     println!("t {:6.1} s: {}", (t - T0_NS) as f64 * 1e-9, event_text(e));
                 }
             }
-            Sample::Resume(note, t) => w_bag.write(
-                "/phantom/resume",
-                &StringMsg {
-                    data: note.to_owned(),
-                },
-                t,
-                t,
-            )?,
+            Sample::Resume(note, t) => {
+                println!(
+                    "t {:6.1} s: a person resumes: {note}",
+                    (t - T0_NS) as f64 * 1e-9
+                );
+                w_bag.write(
+                    "/phantom/resume",
+                    &StringMsg {
+                        data: note.to_owned(),
+                    },
+                    t,
+                    t,
+                )?
+            }
         }
         Ok(())
     };

@@ -73,6 +73,63 @@ fn the_field_demo_drives_three_rows_joined_by_row_changes_and_replays_them_bit_f
 }
 
 #[test]
+fn a_drive_with_an_intervention_replays_with_its_resume_bit_for_bit() {
+    // A randomized field with rows curved beyond the training's (seed 100, end slope up to
+    // ±0.4): the under-canopy policy drifts into a row after a turn, the recovery does not
+    // clear it, a person puts the robot back and resumes (/phantom/resume in the bag).
+    let dir_guard = common::TestDir::new("field-intervention");
+    let out_dir = dir_guard.path().join("out");
+    let out_text = out_dir.display().to_string();
+    let (stdout, stderr) = phantom(&[
+        "demo",
+        "--task",
+        "field",
+        "--randomize",
+        "--seed",
+        "100",
+        "--rows",
+        "4",
+        "--row-length-m",
+        "20",
+        "--max-curvature-per-m",
+        "0.02",
+        "--out-dir",
+        &out_text,
+    ]);
+    assert!(
+        stdout.contains("field: 4 of 4 rows finished (done)") && stdout.contains("INTERVENTION"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("a person resumes: put back"), "{stdout}");
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("report/report.json")).expect("report"))
+            .expect("json");
+    assert_eq!(
+        report["live_check"]["cmd_mismatches"], 0,
+        "{report}\n{stderr}"
+    );
+    let ag = &report["agreement"];
+    assert_eq!(ag["identical"], ag["pairs"], "{ag}");
+    // The replayed statuses count the intervention as the live ones did.
+    let (echo, _) = phantom(&[
+        "bag",
+        "echo",
+        &out_dir.join("replay.mcap").display().to_string(),
+        "--topic",
+        "/phantom/replay/status",
+        "--json",
+    ]);
+    let last: Value = serde_json::from_str(echo.lines().last().unwrap_or_default()).expect("json");
+    let status: Value =
+        serde_json::from_str(last["msg"]["data"].as_str().unwrap_or_default()).expect("status");
+    assert_eq!(status["field"]["phase"], "done", "{status}");
+    assert!(
+        status["field"]["interventions"].as_u64().unwrap_or(0) >= 1,
+        "{status}"
+    );
+}
+
+#[test]
 fn right_row_changes_through_the_mirror_succeed_at_the_left_ones_rate_inside_the_support() {
     // 40 seeded two-row fields (spacing 0.70–0.82 m, curvature, gaps, clutter), the first
     // turn alternating: 20 row changes each way through the same pipeline.
