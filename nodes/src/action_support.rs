@@ -64,7 +64,10 @@ impl ActionSupport {
 
     /// Whether the policy's (v, ω), in its own frame, is outside the support.
     pub fn is_ood(&self, a: [f32; 2]) -> bool {
-        !(self.kth_distance(a) <= self.threshold)
+        // NaN (a non-finite command) is out too.
+        self.kth_distance(a)
+            .partial_cmp(&self.threshold)
+            .is_none_or(|o| o == std::cmp::Ordering::Greater)
     }
 }
 

@@ -194,8 +194,11 @@ pub fn event_text(e: &MissionEvent) -> String {
     }
 }
 
+/// `/diagnostics` key/values, and a level and message that override the node's.
+pub type FieldDiagnostics = (Vec<(String, String)>, Option<(Level, String)>);
+
 /// The mission's values on `/diagnostics`, and its level and message when not driving.
-pub fn field_diagnostics(f: &FieldStatus) -> (Vec<(String, String)>, Option<(Level, String)>) {
+pub fn field_diagnostics(f: &FieldStatus) -> FieldDiagnostics {
     let values = vec![
         ("phase".to_owned(), f.phase.name().to_owned()),
         ("row".to_owned(), format!("{} of {}", f.row, f.rows)),

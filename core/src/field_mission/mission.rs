@@ -299,6 +299,20 @@ impl FieldMission {
         route
             .validate()
             .map_err(|e| SettingsError::new(format!("row_change.{}", e.field), e.reason))?;
+        // Every turn's route: the spacing times (skip + 1).
+        let turn = RowChangeRouteSettings {
+            row_spacing_m: route.row_spacing_m * f64::from(settings.skip + 1),
+            ..route.clone()
+        };
+        turn.validate().map_err(|e| {
+            SettingsError::new(
+                "skip",
+                format!(
+                    "{} rows skipped at {} m make a {} m turn: {}",
+                    settings.skip, route.row_spacing_m, turn.row_spacing_m, e.reason
+                ),
+            )
+        })?;
         Ok(Self {
             s: settings,
             route_base: route,
@@ -349,7 +363,7 @@ impl FieldMission {
 
     /// The side of row `row`'s turn: the first turn's, alternating.
     pub fn turn_of(&self, row: u32) -> TurnDirection {
-        match (self.s.first_turn, row % 2 == 0) {
+        match (self.s.first_turn, row.is_multiple_of(2)) {
             (d, true) => d,
             (TurnDirection::Left, false) => TurnDirection::Right,
             (TurnDirection::Right, false) => TurnDirection::Left,

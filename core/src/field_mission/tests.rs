@@ -424,3 +424,12 @@ fn the_recovery_recentres_toward_the_corridors_centre_line_as_the_grid_sees_it()
     let step = r.tick(pose(x, 0.0, -0.1), facing, 0.0);
     assert_eq!(step.drive, Drive::RowPolicy, "{step:?}");
 }
+
+#[test]
+fn a_skip_that_makes_a_turn_wider_than_a_route_takes_is_refused_naming_it() {
+    let mut s = FieldMissionSettings::default();
+    s.skip = 3;
+    let e = FieldMission::new(s, RowChangeRouteSettings::default()).unwrap_err();
+    assert_eq!(e.field, "skip");
+    assert!(e.reason.contains("3.04 m turn"), "{e}");
+}

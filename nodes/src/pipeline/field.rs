@@ -100,6 +100,7 @@ pub struct FieldPipeline {
     ood: OodCounts,
     row_settings: GridPolicySettings,
     turn_settings: GridPolicySettings,
+    route_refused: Option<SettingsError>,
 }
 
 impl FieldPipeline {
@@ -117,6 +118,7 @@ impl FieldPipeline {
         Ok(Self {
             row_settings,
             turn_settings,
+            route_refused: None,
             mission: FieldMission::new(mission, route)?,
             row: GridPolicyPipeline::new(
                 &row.settings,
@@ -207,15 +209,19 @@ impl FieldPipeline {
         });
         let mut drive = step.drive;
         if let Some(r) = &step.route_start {
-            if self
+            if let Err(e) = self
                 .turn
                 .start_route(&r.start, &r.settings, &self.turn_grid)
-                .is_err()
             {
-                // The mission clamps the row end into the settings' range; unreachable, but
+                // The mission checks every turn's settings at start-up and clamps the row
+                // end; should one still be refused, stop for good and say why each tick:
                 // never drive a row change without its route.
-                drive = Drive::Stop;
+                self.route_refused = Some(e);
             }
+        }
+        let route_error = self.route_refused.clone().map(PipelineError::Route);
+        if route_error.is_some() {
+            drive = Drive::Stop;
         }
         let want = match drive {
             Drive::RowPolicy => Some(Driver::Row),
@@ -239,7 +245,7 @@ impl FieldPipeline {
         let (cycle, error) = match drive {
             Drive::RowPolicy | Drive::RowChangePolicy => p.tick(now_ns),
             Drive::Scripted(c) => (p.scripted(c, now_ns), None),
-            Drive::Stop => (p.scripted(VelocityCommand::ZERO, now_ns), None),
+            Drive::Stop => (p.scripted(VelocityCommand::ZERO, now_ns), route_error),
         };
         let mirrored = p.is_mirrored();
         let support = match self.driver {

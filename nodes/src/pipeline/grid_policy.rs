@@ -121,6 +121,9 @@ pub enum PipelineError {
     /// The policy refused the observation or failed.
     #[error("policy step failed: {0}")]
     Policy(#[from] PolicyError),
+    /// A row change's route could not be fixed (the robot stops).
+    #[error("row change route refused: {0}")]
+    Route(SettingsError),
 }
 
 /// The latest message of one input the pipeline took: its header stamp and when it arrived.

@@ -181,7 +181,7 @@ impl FieldWorld {
         let (ax, ay) = self.field.corridor_point(c, x - 0.05);
         let (bx, by) = self.field.corridor_point(c, x + 0.05);
         let theta = (by - ay).atan2(bx - ax)
-            + if row % 2 == 0 {
+            + if row.is_multiple_of(2) {
                 0.0
             } else {
                 std::f64::consts::PI
@@ -267,7 +267,7 @@ pub fn drive_field(
             let st = pipeline.mission().status();
             let pose = if i.phase == "row_change" {
                 let l = world.field.settings().row_length_m;
-                let (end, inward) = if st.row % 2 == 0 {
+                let (end, inward) = if st.row.is_multiple_of(2) {
                     (l, -1.0)
                 } else {
                     (0.0, 1.0)
