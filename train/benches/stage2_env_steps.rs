@@ -2,7 +2,7 @@
 //! core, in one run: rollout env-steps/s (policy
 //! and value passes plus the environments' steps, the PPO update excluded: what the
 //! simulator's threading can change) and the ratio; and whole-run env-steps/s (with the
-//! update). The two runs of a task must log the same numbers but their timings: the threads
+//! update). The two runs of a task must log the same `metrics.jsonl`: the threads
 //! do not change the rollouts.
 //!
 //! The controller is a Stage I one of the bundled size (4-d latent, decoder `[4, 128, 128, 2]`)
@@ -35,9 +35,9 @@ fn write_controller(dir: &std::path::Path) {
     c.save(&dir.join("controller.json")).expect("save");
 }
 
-/// One run's metrics lines.
-fn metrics(out: &std::path::Path) -> Vec<serde_json::Map<String, serde_json::Value>> {
-    std::fs::read_to_string(out.join("metrics.jsonl"))
+/// One run's lines of `file` (`metrics.jsonl` or `timings.jsonl`).
+fn lines_of(out: &std::path::Path, file: &str) -> Vec<serde_json::Map<String, serde_json::Value>> {
+    std::fs::read_to_string(out.join(file))
         .expect("metrics")
         .lines()
         .map(|l| {
@@ -82,26 +82,22 @@ fn run(root: &std::path::Path, ctrl: &str, task: &str, steps: usize, threads: us
     let t = Instant::now();
     ppo::run(&args).expect("stage2");
     let whole = t.elapsed().as_secs_f64();
-    let lines = metrics(&out);
-    let mean =
-        |k: &str| lines.iter().map(|l| l[k].as_f64().expect(k)).sum::<f64>() / lines.len() as f64;
+    let lines = lines_of(&out, "metrics.jsonl");
+    let timings = lines_of(&out, "timings.jsonl");
+    let mean = |k: &str| {
+        timings.iter().map(|l| l[k].as_f64().expect(k)).sum::<f64>() / timings.len() as f64
+    };
     // Rollout rate: steps over the rollouts' summed time (each line is one iteration's).
     let per_iteration = 16.0 * 128.0;
-    let rollout_s: f64 = lines
+    let rollout_s: f64 = timings
         .iter()
-        .map(|l| per_iteration / l["perf/rollout_env_steps_per_s"].as_f64().expect("rate"))
+        .map(|l| per_iteration / l["rollout_env_steps_per_s"].as_f64().expect("rate"))
         .sum();
     Run {
-        rollout_steps_per_s: per_iteration * lines.len() as f64 / rollout_s,
+        rollout_steps_per_s: per_iteration * timings.len() as f64 / rollout_s,
         whole_steps_per_s: (per_iteration * lines.len() as f64) / whole,
-        env_share: mean("perf/env_step_share"),
-        lines: lines
-            .into_iter()
-            .map(|mut l| {
-                l.retain(|k, _| !k.starts_with("perf/"));
-                l
-            })
-            .collect(),
+        env_share: mean("env_step_share"),
+        lines,
     }
 }
 

@@ -533,6 +533,12 @@ pub fn run_until(
         "iteration",
         first_iteration,
     )?;
+    // Wall-clock rates apart: `metrics.jsonl` is the same bytes for the same seed.
+    let mut timings = crate::resume::open_metrics(
+        &args.out.join("timings.jsonl"),
+        "iteration",
+        first_iteration,
+    )?;
 
     // Rollout storage.
     let mut b_obs = vec![0.0f32; batch * obs_dim];
@@ -811,13 +817,17 @@ pub fn run_until(
             "charts/learning_rate": opt_a.lr, "charts/spawn_progress_min": progress_min,
             "losses/policy_loss": pg_sum / nm, "losses/value_loss": v_sum / nm,
             "losses/entropy": ent_sum / nm, "losses/approx_kl": kl_sum / nm, "losses/clipfrac": cf_sum / nm,
-            "perf/rollout_env_steps_per_s": batch as f64 / rollout_s.max(1e-9),
-            "perf/env_step_share": env_step_s / rollout_s.max(1e-9),
         });
         for (term, sum) in RewardTerm::ALL.into_iter().zip(term_sums) {
             line[format!("rewards/{}", term.name())] = (sum / batch as f64).into();
         }
         writeln!(metrics, "{line}")?;
+        let timing = serde_json::json!({
+            "iteration": it,
+            "rollout_env_steps_per_s": batch as f64 / rollout_s.max(1e-9),
+            "env_step_share": env_step_s / rollout_s.max(1e-9),
+        });
+        writeln!(timings, "{timing}")?;
         pb.set_message(format!("success {sr:.2} eps {it_eps}"));
         pb.inc(1);
         if (it + 1) % CHECKPOINT_EVERY == 0 || it + 1 == iterations {

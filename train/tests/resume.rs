@@ -32,17 +32,11 @@ fn args(ctrl: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> Stage2
     Stage2Args::parse_from(argv)
 }
 
-/// The run's metrics without its timings (`perf/…`, wall-clock rates).
 fn metrics(dir: &std::path::Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(dir.join("metrics.jsonl"))
         .expect("metrics")
         .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).expect("json line");
-            let m = v.as_object_mut().expect("an object per line");
-            m.retain(|k, _| !k.starts_with("perf/"));
-            v
-        })
+        .map(|l| serde_json::from_str(l).expect("json line"))
         .collect()
 }
 
