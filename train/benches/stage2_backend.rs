@@ -9,28 +9,11 @@
 //! `cargo bench -p phantom_train --bench stage2_backend [-- STEPS_WAYPOINT STEPS_GRID]`
 use std::time::Instant;
 
-use clap::Parser;
-use phantom_train::controller::{Controller, Variant};
-use phantom_train::nn::{Act, Net};
-use phantom_train::ppo::{self, Stage2Args};
-use rand::SeedableRng;
-use rand_pcg::Pcg64;
+mod common;
 
-fn write_controller(dir: &std::path::Path) {
-    let mut rng = Pcg64::seed_from_u64(5);
-    std::fs::create_dir_all(dir).expect("mkdir");
-    let c = Controller {
-        variant: Variant::Lpc,
-        conditioned: false,
-        latent_dim: 4,
-        codebook: Vec::new(),
-        decoder: Net::new(&[4, 128, 128, 2], Act::Tanh, 1.0, &mut rng),
-        action_scale: [1.2, 3.0],
-        expert_actions: vec![[0.5, 0.0], [0.4, 0.5], [0.6, -0.5], [0.9, 0.1]],
-        ood_threshold: 0.3,
-    };
-    c.save(&dir.join("controller.json")).expect("save");
-}
+use clap::Parser;
+use common::write_controller;
+use phantom_train::ppo::{self, Stage2Args};
 
 /// Seconds per environment step of one run.
 fn run(root: &std::path::Path, ctrl: &str, task: &str, steps: usize, backend: &str) -> f64 {
