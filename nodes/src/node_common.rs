@@ -57,6 +57,16 @@ impl CmdVelPublisher {
         }
     }
 
+    /// A node's last words: the zero command ([`Self::publish_zero`]) and the log line saying so.
+    pub fn stop(&self, ros: &RosNode, node_name: &str) -> Result<()> {
+        self.publish_zero(ros)?;
+        ros.log(
+            LogLevel::Info,
+            &format!("{node_name}: stopped, zero command sent"),
+        );
+        Ok(())
+    }
+
     /// The shutdown sequence: a zero command, three times (a best-effort bridge may drop one);
     /// an error only when none of them could be sent.
     pub fn publish_zero(&self, ros: &RosNode) -> Result<()> {
@@ -208,5 +218,17 @@ mod tests {
         assert!(log
             .admit("zeroed".into(), "imu is stale (0.113 s old)".into(), 1, s)
             .is_none());
+    }
+}
+
+/// The timer's next tick after one at `next_ns`, handled at `now_ns`: one period on, or one
+/// period after now when the node fell behind (suspended, overloaded), skipping the missed
+/// ticks rather than bursting.
+pub fn next_tick_ns(next_ns: u64, now_ns: u64, period_ns: u64) -> u64 {
+    let next = next_ns + period_ns;
+    if next <= now_ns {
+        now_ns + period_ns
+    } else {
+        next
     }
 }

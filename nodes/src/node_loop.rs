@@ -340,17 +340,8 @@ pub fn serve<P: ServedPipeline>(
             next_tick_ns = now_ns + period_ns;
             continue;
         }
-        next_tick_ns += period_ns;
-        if next_tick_ns <= now_ns {
-            // Fell behind (suspended, overloaded): skip the missed ticks rather than burst.
-            next_tick_ns = now_ns + period_ns;
-        }
+        next_tick_ns = crate::node_common::next_tick_ns(next_tick_ns, now_ns, period_ns);
     }
     pipeline.stop();
-    cmd_pub.publish_zero(&ros)?;
-    ros.log(
-        LogLevel::Info,
-        &format!("{node_name}: stopped, zero command sent"),
-    );
-    Ok(())
+    cmd_pub.stop(&ros, node_name)
 }

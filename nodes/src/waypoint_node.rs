@@ -274,16 +274,8 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         let _ = status_pub.publish(StringMsg {
             data: status.to_string(),
         });
-        next_tick_ns += period_ns;
-        if next_tick_ns <= now_ns {
-            next_tick_ns = now_ns + period_ns;
-        }
+        next_tick_ns = node_common::next_tick_ns(next_tick_ns, now_ns, period_ns);
     }
     pipeline.stop();
-    cmd_pub.publish_zero(&ros)?;
-    ros.log(
-        LogLevel::Info,
-        &format!("{node_name}: stopped, zero command sent"),
-    );
-    Ok(())
+    cmd_pub.stop(&ros, &node_name)
 }
