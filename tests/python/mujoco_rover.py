@@ -2,7 +2,9 @@
 writer for sysid (`mujoco_skid_steer.py`) and the real-time closed-loop field
 (`mujoco_field.py`). A four-wheel skid-steer in MuJoCo with real wheel-ground contact, driven
 like the TerraSentia: (v, w) commands become left/right wheel speeds through the track width,
-velocity servos on the wheel hinges track them, and the body moves by friction alone. Nobody
+velocity servos on the wheel hinges track them, and the body moves by friction alone. Each
+wheel's contact is an ellipsoid (the wheel's radius and width) on a sprung tyre: one contact
+point per wheel. Nobody
 declares an effect: whatever the contact does to (v, w) is what sysid has to find. Nothing here
 reads or mirrors the project's twin.
 
@@ -15,6 +17,12 @@ from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
 
 R, TRACK, HALF_BASE = 0.097, 0.40, 0.17
+# Each wheel hangs on a vertical spring-damper, the tyre's compliance (≈ 7 mm of sag under the
+# robot's weight). A rigid four-wheel chassis on a rigid plane is statically indeterminate: while
+# skid-turning it rocks onto two or three wheels (spinning in place on asphalt, all four were
+# off the ground a third of the time) and loses the very friction that turns it. Sprung, 3.5 of
+# the 4 wheels touch on asphalt on average, 3.9 on grass, 4 on granular ground.
+TYRE_N_PER_M, TYRE_NS_PER_M = 5000, 80
 # Chassis body origin above the ground at rest (before it settles on its wheels); base_link is
 # the chassis' ground point, so base_link = chassis - (0, 0, CHASSIS_Z) in the body frame.
 CHASSIS_Z = R + 0.02
@@ -39,8 +47,9 @@ XML_TEMPLATE = f"""
       <site name="imu" pos="0 0 0.10"/>
       {''.join(f'''
       <body pos="{x} {y} 0">
+        <joint name="{n}_tyre" type="slide" axis="0 0 1" stiffness="{TYRE_N_PER_M}" damping="{TYRE_NS_PER_M}"/>
         <joint name="{n}" type="hinge" axis="0 1 0" damping="0.05"/>
-        <geom name="wheel_{n}" type="cylinder" size="{R} 0.03" euler="90 0 0" mass="0.4" GROUP/>
+        <geom name="wheel_{n}" type="ellipsoid" size="{R} 0.03 {R}" mass="0.4" GROUP/>
       </body>''' for n, x, y in [("fl", HALF_BASE, TRACK / 2), ("rl", -HALF_BASE, TRACK / 2),
                                  ("fr", HALF_BASE, -TRACK / 2), ("rr", -HALF_BASE, -TRACK / 2)])}
     </body>
