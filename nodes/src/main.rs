@@ -63,7 +63,20 @@ fn passed_through(result: anyhow::Result<ExitCode>) -> ExitCode {
     })
 }
 
+/// A closed stdout (`phantom bag echo run.mcap | head`) ends the process quietly, as it ends any
+/// Unix filter: Rust starts with SIGPIPE ignored, and every later `println!` would then panic
+/// on the EPIPE.
+fn restore_sigpipe() {
+    // SAFETY: the first call in `main`, before any thread exists; SIG_DFL is a valid
+    // disposition for SIGPIPE.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    restore_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bag(cmd) => bag_cmd::run(cmd),

@@ -405,6 +405,38 @@ fn a_truncated_bag_replays_up_to_the_damage_and_says_where() {
     );
 }
 
+/// `phantom bag echo BAG | head`: the reader goes away after a few lines; the command ends by
+/// SIGPIPE as a Unix filter does, without a panic on the closed pipe.
+#[test]
+fn bag_echo_into_a_closed_pipe_ends_quietly() {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    let bag = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bags/under_canopy.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_phantom"))
+        .args(["bag", "echo"])
+        .arg(&bag)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("bag echo");
+    let mut first = [0u8; 256];
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_exact(&mut first)
+        .expect("the first lines");
+    let out = child.wait_with_output().expect("bag echo ends");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?} {stderr}",
+        out.status
+    );
+}
+
 #[test]
 fn a_bag_without_the_imu_fails_at_once_naming_the_topic() {
     let dir = tempfile::tempdir().expect("tmp");
