@@ -31,6 +31,16 @@ Scenarios (one per run):
     the rows' end; stems hit are contact episodes between any robot geom and a stem geom
     (counted once per stem per episode; an episode ends after 0.3 s without contact). Stops early when the robot leaves the corridor or
     makes no progress for 10 s.
+  --rows L --corridors N: a whole field for the `field` node (`FieldLayout`): N corridors of
+    L m (--row-spacing, 0.76 m), one more crop row beyond them on either side, --headland m of
+    open ground past both row ends; the robot at the entry of an edge corridor, 0.6 m before
+    the rows, the field on its --first-turn side. The run ends when the node's /phantom/status
+    `field` member says `done` or `waiting` (an intervention: nobody here resumes it), or when
+    the robot leaves the field, stands still for 20 s, or runs out of time (30 s + N·L / 0.2
+    m/s + 45 s a row change). The outcome (`field` in the JSON) holds the node's account (its
+    phases in order, recoveries and interventions with their reasons, each row entry and the
+    corridor the robot was really in) and the simulator's (each stay in a corridor and the
+    stretch of it covered, the rows driven end to end in order, stems hit by node phase).
 
 --drive V W holds one command with no node (a check of the world itself, e.g. that stems
 driven into are counted). The node is started from its installed executable (`--node PREFIX/lib/phantom/NAME`, then its
@@ -88,12 +98,17 @@ def random_route(rng, n, spacing, max_turn):
 class Lidar:
     """A Mid-360-like scanner ray-cast with mj_multiRay. mj_multiRay's cost grows with every
     geom of the model it casts in (even ones its group filter skips), so the world's static
-    geoms are split, once, into small models: per 0.5 m stretch of x where the lidar may be
-    (the corridor, |y| <= 0.25 m) and per 22.5° sector of azimuth, the floor and every geom a ray
-    of that sector can reach within `range_m`. A scan casts each sector's rays in its model.
-    Runs in a worker thread: MuJoCo releases the GIL, so the physics keeps stepping."""
+    geoms are split into small models: per 0.5 m x 0.5 m tile of the plane where the lidar may
+    be and per 22.5° sector of azimuth, the floor and every geom a ray of that sector can reach
+    within `range_m` from that tile. A scan casts each sector's rays in its tile's model.
+    Tiles are built when first needed, by a prefetch thread ahead of the robot (the 3 x 3
+    tiles around the lidar) or, failing that, by the scan itself, and dropped once far behind
+    (a field's headlands and corridors would be thousands of models). Scans run in a worker
+    thread: MuJoCo releases the GIL while it builds a model or casts, so the physics keeps
+    stepping."""
 
-    TILE_M, SECTORS, CORRIDOR_Y_M = 0.5, 16, 0.25
+    TILE_M, SECTORS = 0.5, 16
+    KEEP_TILES, DROP_BEYOND_TILES = 48, 3
 
     def __init__(self, terrain, parts, range_m, rng):
         self.range_m = range_m
@@ -103,32 +118,81 @@ class Lidar:
         self._w = (i * 0.5698402909980532) % 1.0
         self._lines = (i % 4).astype(np.uint8)
         self._floor = f'<geom name="floor" type="plane" size="50 50 0.1" {TERRAINS[terrain]}/>'
-        self.tiles = []  # (x_lo, x_hi, [(model, data, kinds) per sector])
-        if not parts:
-            self.tiles.append((-math.inf, math.inf, [self._model([])] * self.SECTORS))
-        else:
-            xs = [p[0] for p in parts]
-            x = math.floor(min(xs)) - range_m
-            while x < math.ceil(max(xs)) + range_m:
-                self.tiles.append((x, x + self.TILE_M, self._sectors(x, parts)))
-                x += self.TILE_M
+        self._parts = parts
+        self._pxyr = np.array([p[:3] for p in parts], float).reshape(-1, 3)
+        self._open_ground = None if parts else [self._model([])] * self.SECTORS
+        self._tiles = {}  # (ix, iy) -> [(model, data, kinds) per sector]
+        self._lock = threading.Lock()
+        self._near = None  # the lidar's latest (x, y), for the prefetch thread
+        self._closed = False
         self.scan_k = 0
-        self.geoms_max = max(m.ngeom for t in self.tiles for m, _, _ in t[2])
+        self.tiles_built = 0
+        self.geoms_max = 1
+        if parts:
+            threading.Thread(target=self._prefetch, daemon=True, name="lidar-prefetch").start()
 
-    def _sectors(self, x_lo, parts):
+    def close(self):
+        self._closed = True
+
+    @classmethod
+    def key(cls, x, y):
+        """The tile of (x, y): x in [ix, ix + 1) tiles, y in [iy - 1/2, iy + 1/2) tiles (a
+        corridor centred on y = 0 is one row of tiles)."""
+        return math.floor(x / cls.TILE_M), math.floor(y / cls.TILE_M + 0.5)
+
+    def prefetch_near(self, x, y):
+        self._near = (x, y)
+
+    def _prefetch(self):
+        while not self._closed:
+            near = self._near
+            todo = []
+            if near is not None:
+                kx, ky = self.key(*near)
+                todo = sorted(((kx + dx, ky + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)),
+                              key=lambda k: abs(k[0] - kx) + abs(k[1] - ky))
+                todo = [k for k in todo if k not in self._tiles]
+            if todo:
+                self._tile(todo[0])
+            else:
+                time.sleep(0.05)
+
+    def _tile(self, k):
+        """Tile `k`'s sector models (built now if not yet)."""
+        t = self._tiles.get(k)
+        if t is not None:
+            return t
+        t = self._sectors(k[0] * self.TILE_M, (k[1] - 0.5) * self.TILE_M)
+        with self._lock:
+            t = self._tiles.setdefault(k, t)
+            self.tiles_built += 1
+            self.geoms_max = max(self.geoms_max, max(m.ngeom for m, _, _ in t))
+            if len(self._tiles) > self.KEEP_TILES and self._near is not None:
+                kx, ky = self.key(*self._near)
+                for far in [q for q in self._tiles if q != k and max(
+                        abs(q[0] - kx), abs(q[1] - ky)) > self.DROP_BEYOND_TILES]:
+                    del self._tiles[far]
+        return t
+
+    def _sectors(self, x_lo, y_lo):
         """Per sector, the parts a ray from the tile's origin box in that sector can reach."""
-        ox = np.array([x_lo, x_lo + self.TILE_M, x_lo, x_lo + self.TILE_M])
-        oy = np.array([-1, -1, 1, 1]) * self.CORRIDOR_Y_M
+        x_hi, y_hi = x_lo + self.TILE_M, y_lo + self.TILE_M
+        ox = np.array([x_lo, x_hi, x_lo, x_hi])
+        oy = np.array([y_lo, y_lo, y_hi, y_hi])
         width = 2 * np.pi / self.SECTORS
         members = [[] for _ in range(self.SECTORS)]
-        for p in parts:
+        reach = self.range_m + self._pxyr[:, 2]
+        cand = np.nonzero((self._pxyr[:, 0] > x_lo - reach) & (self._pxyr[:, 0] < x_hi + reach)
+                          & (self._pxyr[:, 1] > y_lo - reach) & (self._pxyr[:, 1] < y_hi + reach))[0]
+        for j in cand:
+            p = self._parts[j]
             margin = p[2]
             dx, dy = p[0] - ox, p[1] - oy
             r = np.hypot(dx, dy)
             if r.min() > self.range_m + margin:
                 continue
-            near_x = min(max(p[0], x_lo), x_lo + self.TILE_M)
-            near_y = min(max(p[1], -self.CORRIDOR_Y_M), self.CORRIDOR_Y_M)
+            near_x = min(max(p[0], x_lo), x_hi)
+            near_y = min(max(p[1], y_lo), y_hi)
             if math.hypot(p[0] - near_x, p[1] - near_y) < margin + 0.01:
                 sectors = range(self.SECTORS)  # at the origin box: any sector
             else:
@@ -169,13 +233,13 @@ class Lidar:
         d_w = d_l @ rot.T
         sector = (np.floor(np.arctan2(d_w[:, 1], d_w[:, 0]) / (2 * np.pi / self.SECTORS))
                   .astype(int) % self.SECTORS)
-        tile = next((t for t in self.tiles if t[0] <= origin[0] < t[1]),
-                    self.tiles[0] if origin[0] < self.tiles[0][0] else self.tiles[-1])
+        self.prefetch_near(origin[0], origin[1])
+        sectors = self._open_ground or self._tile(self.key(origin[0], origin[1]))
         gid = np.full(N_RAYS, -1, np.int32)
         dist = np.full(N_RAYS, -1.0)
         intensity = np.zeros(N_RAYS, np.float32)
         pnt = np.asarray(origin, float)
-        for s, (m, d, kinds) in enumerate(tile[2]):
+        for s, (m, d, kinds) in enumerate(sectors):
             idx = np.nonzero(sector == s)[0]
             if idx.size == 0:
                 continue
@@ -196,6 +260,81 @@ class Lidar:
         return pts.tobytes(), int(hit.sum())
 
 
+class FieldLayout:
+    """A whole field (--corridors N): N corridors to drive, each between two crop rows of
+    `length_m` along +x from x = 0, `spacing_m` apart, and beyond them one more row on either
+    side (a field goes on past the corridors a robot is asked to drive); open ground
+    (headland) beyond both row ends. The robot starts at the entry of corridor 0, an edge one,
+    so that a serpentine whose first turn is `first_turn` goes into the field: corridor c's
+    centre line is y = c · spacing_m for `left` (the field node's left is +y, the robot
+    heading +x) and y = -c · spacing_m for `right`."""
+
+    def __init__(self, length_m, corridors, spacing_m, first_turn, headland_m):
+        self.length_m, self.corridors, self.spacing_m = length_m, corridors, spacing_m
+        self.side = 1.0 if first_turn == "left" else -1.0
+        self.headland_m = headland_m
+
+    def stem_rows_y(self):
+        """Centre lines of the N + 3 crop rows (margin rows included)."""
+        return [self.side * (c - 0.5) * self.spacing_m for c in range(-1, self.corridors + 2)]
+
+    def band(self, y):
+        """The corridor whose centre line is nearest y (-1 and N are the margin corridors)."""
+        return int(round(self.side * y / self.spacing_m))
+
+    def off_field(self, x, y):
+        """Past a headland, or beyond the margin rows' outer corridors."""
+        return (x < -self.headland_m or x > self.length_m + self.headland_m
+                or not -1 <= self.band(y) <= self.corridors)
+
+
+class FieldTruth:
+    """The simulator's own account of a field run: each stay of the chassis centre in one
+    corridor's band (|y - its centre line| < spacing / 2) and the stretch of x it covered. A
+    stay covering the rows from within END_TOL_M of one end to within END_TOL_M of the other
+    is a row driven end to end (the field node ends a row when its grid sees the last stems
+    about 0.3 m ahead)."""
+
+    END_TOL_M = 0.5
+
+    def __init__(self, layout):
+        self.layout = layout
+        self.visits, self.cur = [], None
+
+    def update(self, t, x, y):
+        c = self.layout.band(y)
+        if self.cur is None or self.cur["corridor"] != c:
+            self.close()
+            self.cur = {"corridor": c, "t0": round(t, 2), "t1": round(t, 2),
+                        "x_min": x, "x_max": x}
+        else:
+            cur = self.cur
+            cur["x_min"], cur["x_max"], cur["t1"] = min(cur["x_min"], x), max(cur["x_max"], x), round(t, 2)
+
+    def close(self):
+        v, self.cur = self.cur, None
+        if v is None:
+            return
+        length = self.layout.length_m
+        if min(v["x_max"], length) - max(v["x_min"], 0.0) < 0.5:
+            return  # a headland crossing, not a stay in the rows
+        v["end_to_end"] = (v["x_min"] <= self.END_TOL_M and v["x_max"] >= length - self.END_TOL_M)
+        v["x_min"], v["x_max"] = round(v["x_min"], 2), round(v["x_max"], 2)
+        self.visits.append(v)
+
+    def summary(self, planned):
+        """Rows driven end to end in the serpentine's order (corridors `planned`), and the row
+        changes between two of them in succession."""
+        self.close()
+        ends = [v["corridor"] for v in self.visits if v["end_to_end"]]
+        in_order = 0
+        for c in ends:
+            if in_order < len(planned) and c == planned[in_order]:
+                in_order += 1
+        return {"visits": self.visits, "corridors_end_to_end": ends,
+                "rows_end_to_end": in_order, "row_changes_ok": max(in_order - 1, 0)}
+
+
 class Field:
     """The world: model, data, the lidar, stem bookkeeping."""
 
@@ -203,7 +342,13 @@ class Field:
 
     def __init__(self, args, rng):
         parts, stems = [], []
-        if args.rows:
+        self.layout = None
+        if args.rows and args.corridors:
+            self.layout = FieldLayout(args.rows, args.corridors, args.row_spacing,
+                                      args.first_turn, args.headland)
+            parts, stems = crop_rows(rng, args.rows, leaves=not args.no_leaves,
+                                     ys=self.layout.stem_rows_y())
+        elif args.rows:
             parts, stems = crop_rows(rng, args.rows, leaves=not args.no_leaves)
         self.model = mujoco.MjModel.from_xml_string(
             xml(args.terrain, "\n".join(p[3] for p in parts)))
@@ -226,23 +371,28 @@ class Field:
             y0, th0 = rng.uniform(-0.03, 0.03), rng.uniform(-0.05, 0.05)
             self.data.qpos[0:3] = [-0.6, y0, CHASSIS_Z]
             self.data.qpos[3:7] = [math.cos(th0 / 2), 0, 0, math.sin(th0 / 2)]
+            self.lidar.prefetch_near(-0.6, y0)
         settle(m, self.data)
         self.last_contact = {}
         self.hits = {}
 
     def contacts(self, t_s):
         """Counts contact episodes between the robot and each stem: a stem touched again after
-        EPISODE_GAP_S without contact is a new hit (a scraping contact flickers step to step)."""
+        EPISODE_GAP_S without contact is a new hit (a scraping contact flickers step to step).
+        Returns the new hits."""
         n = self.data.ncon
         if n == 0:
-            return
+            return 0
+        new = 0
         g = np.asarray(self.data.contact.geom[:n])
         a, b = g[:, 0], g[:, 1]
         sel = (self.is_stem[a] & self.is_robot[b]) | (self.is_stem[b] & self.is_robot[a])
         for s in set(np.where(self.is_stem[a[sel]], a[sel], b[sel]).tolist()):
             if t_s - self.last_contact.get(s, -math.inf) > self.EPISODE_GAP_S:
                 self.hits[s] = self.hits.get(s, 0) + 1
+                new += 1
             self.last_contact[s] = t_s
+        return new
 
     def base_pose(self):
         """(x, y, z, quaternion wxyz) of base_link in the world (= odom)."""
@@ -254,6 +404,11 @@ class Field:
     def lidar_pose(self):
         p, _, rot = self.base_pose()
         return p + rot @ np.array([0.0, 0.0, LIDAR_HEIGHT_M]), rot.copy()
+
+
+def first_true(checks):
+    """The outcome of the first (condition, outcome) whose condition holds, else None."""
+    return next((outcome for cond, outcome in checks if cond), None)
 
 
 def tail(path, n=1500):
@@ -273,6 +428,15 @@ def main():
     ap.add_argument("--max-turn", type=float, default=math.pi / 2)
     ap.add_argument("--tolerance", type=float, default=0.3)
     ap.add_argument("--rows", type=float, default=0.0, help="row length, m (0: open ground)")
+    ap.add_argument("--corridors", type=int, default=0,
+                    help="a whole field of N corridors (rows of --rows m) for the field node; "
+                    "0: the four rows of the row scenario")
+    ap.add_argument("--row-spacing", type=float, default=0.76,
+                    help="the field's row spacing, m (0.70-0.82 in the issue's fields)")
+    ap.add_argument("--first-turn", choices=["left", "right"], default="left",
+                    help="the field node's field.first_turn: which side the field lies on")
+    ap.add_argument("--headland", type=float, default=3.0,
+                    help="open ground beyond either row end the robot may use, m")
     ap.add_argument("--no-leaves", action="store_true")
     ap.add_argument("--lidar-range", type=float, default=4.0,
                     help="farthest return, m (default 4; 40 on open ground)")
@@ -296,6 +460,8 @@ def main():
         route = random_route(rng, args.waypoints, args.spacing, args.max_turn)
     else:
         route = []
+    if args.corridors and not args.rows:
+        ap.error("--corridors needs --rows (the rows' length)")
     if not args.rows and args.lidar_range == 4.0:
         args.lidar_range = 40.0
     field = Field(args, rng)
@@ -341,12 +507,39 @@ def main():
     # the waypoint node's /phantom/status reports the route following (or done).
     ack = {"route": False}
 
+    # The field node's own account (the `field` member of /phantom/status): its phases in
+    # order, its recoveries and interventions with their reasons, the rows it entered.
+    fstat = {"last": None, "phases": [], "recoveries": [], "interventions": [],
+             "row_entries": []}
+
+    def on_field_status(f):
+        last = fstat["last"] or {}
+        fstat["last"] = f
+        key = (f.get("phase"), f.get("row"))
+        if key != (last.get("phase"), last.get("row")):
+            fstat["phases"].append([round(sim_t[0], 2), f.get("phase"), f.get("row"),
+                                    f.get("reason")])
+        if f.get("recoveries", 0) > last.get("recoveries", 0):
+            fstat["recoveries"].append({"t_s": round(sim_t[0], 2), "reason": f.get("reason"),
+                                        "row": f.get("row")})
+        if f.get("interventions", 0) > last.get("interventions", 0):
+            fstat["interventions"].append(dict(f.get("last_intervention") or {},
+                                               t_s=round(sim_t[0], 2)))
+        if f.get("row", 0) > last.get("row", 0):
+            x, y = float(field.data.qpos[0]), float(field.data.qpos[1])
+            fstat["row_entries"].append({"row": f["row"], "t_s": round(sim_t[0], 2),
+                                         "at": [round(x, 2), round(y, 2)],
+                                         "corridor": field.layout.band(y)})
+
     def on_status(msg):
         try:
-            state = json.loads(msg.data).get("route", {}).get("state")
+            status = json.loads(msg.data)
+            state = status.get("route", {}).get("state")
         except (ValueError, AttributeError):
             return
         ack["route"] = ack["route"] or state in ("following", "done")
+        if field.layout is not None and isinstance(status.get("field"), dict):
+            on_field_status(status["field"])
     node.create_subscription(Path, "/phantom/reference",
                              lambda m: ack.__setitem__("route", ack["route"] or len(m.poses) > 1),
                              rel)
@@ -405,6 +598,13 @@ def main():
     limit_s = [4.0 + leg / 0.3 for leg in legs]
     rows = {"best_x": -math.inf, "best_t": 0.0, "outcome": None}
     row_limit_s = 10.0 + args.rows / 0.3
+    layout = field.layout
+    if layout:
+        truth = FieldTruth(layout)
+        # Rows at 0.2 m/s and 45 s a row change, with 30 s to spare.
+        row_limit_s = 30.0 + layout.corridors * args.rows / 0.2 + (layout.corridors - 1) * 45.0
+        still = {"at": (-0.6, 0.0), "since": 0.0}
+        hits_by_phase = {}
     traj, lag = [], {"max_s": 0.0, "sum": 0.0, "n": 0, "over_50ms": 0}
     scans = {"published": 0, "skipped_busy": 0, "cast_ms": [], "returns": []}
     worker = {"thread": None, "out": None}
@@ -442,7 +642,10 @@ def main():
         sim_t[0] = k * dt
         ts = now_ns()
         if field.stem_geoms.size:
-            field.contacts(sim_t[0])
+            new_hits = field.contacts(sim_t[0])
+            if new_hits and layout:
+                phase = (fstat["last"] or {}).get("phase", "none")
+                hits_by_phase[phase] = hits_by_phase.get(phase, 0) + new_hits
         if k % per_imu == 0:
             i = Imu()
             stamp(i, ts)
@@ -507,17 +710,26 @@ def main():
                 elif resend:
                     wp_state["resends"] += 1
                     send_route([x, y], route[wp_state["active"]:])
-            if args.rows:
+            if layout:
+                truth.update(sim_t[0], x, y)
+                if math.dist((x, y), still["at"]) > 0.1:
+                    still["at"], still["since"] = (x, y), sim_t[0]
+                phase = (fstat["last"] or {}).get("phase")
+                rows["outcome"] = first_true([
+                    (phase == "done", "done"),
+                    (phase == "waiting", "intervention"),
+                    (layout.off_field(x, y), "left the field"),
+                    (sim_t[0] - still["since"] > 20.0, "stalled"),
+                    (sim_t[0] > row_limit_s, "time limit")])
+                done = done or rows["outcome"] is not None
+            elif args.rows:
                 if x > rows["best_x"] + 0.1:
                     rows["best_x"], rows["best_t"] = x, sim_t[0]
-                if x >= args.rows + 0.3:
-                    rows["outcome"] = "end reached"
-                elif abs(y) > 0.76:
-                    rows["outcome"] = "left the corridor"
-                elif sim_t[0] - rows["best_t"] > 10.0:
-                    rows["outcome"] = "stalled"
-                elif sim_t[0] > row_limit_s:
-                    rows["outcome"] = "time limit"
+                rows["outcome"] = first_true([
+                    (x >= args.rows + 0.3, "end reached"),
+                    (abs(y) > 0.76, "left the corridor"),
+                    (sim_t[0] - rows["best_t"] > 10.0, "stalled"),
+                    (sim_t[0] > row_limit_s, "time limit")])
                 done = done or rows["outcome"] is not None
         if k % per_scan == 0:
             th = worker["thread"]
@@ -558,6 +770,7 @@ def main():
             done = True
     if worker["thread"] is not None:
         worker["thread"].join()
+    field.lidar.close()
     if bag:
         bag.close()
     p, q, _ = field.base_pose()
@@ -573,7 +786,7 @@ def main():
                            "cast_ms_mean": round(float(np.mean(scans["cast_ms"])), 1),
                            "cast_ms_max": round(float(np.max(scans["cast_ms"])), 1),
                            "returns_mean": int(np.mean(scans["returns"])),
-                           "range_m": args.lidar_range}
+                           "range_m": args.lidar_range, "tiles_built": field.lidar.tiles_built}
     if route:
         reached = wp_state["reached"]
         result.update(waypoints_reached=sum(1 for r in reached if r not in (None, False)),
@@ -581,7 +794,23 @@ def main():
                       closest_m=[round(c, 3) for c in wp_state["closest"]],
                       resends=wp_state["resends"], route_ack_s=wp_state.get("ack_s"),
                       sends_before_ack=wp_state.get("resends_before_ack", 0))
-    if args.rows:
+    if layout:
+        planned = list(range(layout.corridors))
+        last = fstat["last"] or {}
+        result["field"] = dict(
+            truth.summary(planned), corridors=layout.corridors, row_length_m=layout.length_m,
+            row_spacing_m=layout.spacing_m, first_turn=args.first_turn,
+            headland_m=layout.headland_m,
+            outcome=rows["outcome"] or ("error" if result["error"] else "cut short"),
+            node_done=last.get("phase") == "done", node_status=last, phases=fstat["phases"],
+            recoveries=fstat["recoveries"], interventions=fstat["interventions"],
+            row_entries=fstat["row_entries"],
+            node_row_changes_ok=sum(1 for e in fstat["row_entries"]
+                                    if e["corridor"] == planned[min(e["row"], len(planned) - 1)]),
+            stems_hit=sum(field.hits.values()), stems_hit_by_phase=hits_by_phase,
+            stems=int(field.stem_geoms.size), time_s=round(sim_t[0], 2))
+        result.update(stems_hit=sum(field.hits.values()), row_outcome=result["field"]["outcome"])
+    elif args.rows:
         result.update(row_outcome=rows["outcome"] or ("error" if result["error"] else "cut short"),
                       end_reached=rows["outcome"] == "end reached",
                       progress_m=round(float(p[0]) + 0.6, 2),
@@ -598,7 +827,8 @@ def finish(args, result, node, node_proc, log_path):
             result["exit_code"] = stop_node(node_proc)
         else:
             result["exit_code"] = node_proc.returncode
-        result["node_log_tail"] = tail(log_path)
+        result["node_log_tail"] = tail(log_path, 6000 if "field" in result else 1500)
+        result["node_log"] = log_path
     node.destroy_node()
     rclpy.shutdown()
     if args.json:

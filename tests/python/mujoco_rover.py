@@ -94,16 +94,18 @@ def body_twist(data):
     return c * vx + s * vy, -s * vx + c * vy, float(data.qvel[5])
 
 
-def crop_rows(rng, length_m, spacing_m=0.76, rows=4, leaves=True, start_x_m=0.0):
+def crop_rows(rng, length_m, spacing_m=0.76, rows=4, leaves=True, start_x_m=0.0, ys=None):
     """MJCF for `rows` parallel crop rows along +x from `start_x_m` for `length_m`, centred on
-    y = 0 (so with an even count the robot's corridor is the middle one, centred on y = 0).
+    y = 0 (so with an even count the robot's corridor is the middle one, centred on y = 0), or
+    on the centre lines `ys` (then `spacing_m` and `rows` are unused).
     Stems: cylinders r 5-9 mm, 0.5-1.0 m tall, every 0.05-0.15 m, with gaps (a missing plant
     now and then, 0.3-0.6 m); a stem jitters ±2 cm across the row. Leaves: thin boxes at canopy
     height (0.35-0.8 m), hanging from a stem and leaning into the corridors (contype 0: the
     lidar sees them, the robot brushes through). Returns ([(x, y, bounding radius, geom MJCF)], stem
     names)."""
     parts, stems = [], []
-    ys = [(i - (rows - 1) / 2) * spacing_m for i in range(rows)]
+    if ys is None:
+        ys = [(i - (rows - 1) / 2) * spacing_m for i in range(rows)]
     k = 0
     for ry in ys:
         x = start_x_m + rng.uniform(0, 0.1)

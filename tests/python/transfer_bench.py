@@ -9,6 +9,11 @@ every controller, so the controllers are compared on the same ground):
              ±2 rad, 0.1 m tolerance (nmpc_expert with its `tight_tolerance` configuration,
              the waypoint node with -p tolerance_m:=0.1)
   rows       a 12 m crop row, `under_canopy` bare: end reached, stems hit
+  field      a whole field of 3 corridors of 12 m (--field-rows, --field-row-m,
+             --row-spacing), the `field` node bare with -p field.rows:=3 -p
+             row_change.row_spacing_m:=S (as `ros2 run phantom field`): rows driven end to end
+             (the simulator's ground truth), row changes into the right corridor, the node's
+             own interventions and recoveries with their reasons, stems hit, time
 Controllers on the waypoint scenarios: `nmpc` (nmpc_expert as shipped), `nmpc_cal` (the same
 with -p model_from_twin:=true -p twin_params:=<twin>, where <twin> is what `phantom sysid`
 identified from a 60 s open-loop bag of this simulator on that terrain:
@@ -37,6 +42,7 @@ SCENARIOS = {
     "critical": {"waypoints": 8, "spacing": [0.5, 1.0], "max_turn": 2.0, "tolerance": 0.1},
 }
 ROW_M = 12.0
+ALL_SCENARIOS = ["waypoints", "critical", "rows", "field"]
 
 
 def controllers(args, twin):
@@ -89,11 +95,55 @@ def episode(args, work, tag, node, node_args, field_args):
         if not (res.get("error") or "").startswith("domain busy"):
             break
     res["bench_wall_s"] = round(time.monotonic() - t, 1)
-    print(f"  {tag}: " + (res["error"] or (
-        f"{res['waypoints_reached']}/{res['waypoints']} reached" if "waypoints" in res else
-        f"{res['row_outcome']}, {res['stems_hit']} stems hit")) + f" ({res['bench_wall_s']} s)",
-        file=sys.stderr, flush=True)
+    if "field" in res:
+        f = res["field"]
+        what = (f"{f['outcome']}: {f['rows_end_to_end']}/{f['corridors']} rows end to end, "
+                f"{len(f['interventions'])} interventions "
+                f"{[i.get('reason') for i in f['interventions']]}, {f['stems_hit']} stems hit, "
+                f"{f['time_s']} s")
+    elif "waypoints" in res:
+        what = f"{res['waypoints_reached']}/{res['waypoints']} reached"
+    else:
+        what = f"{res.get('row_outcome')}, {res.get('stems_hit')} stems hit"
+    print(f"  {tag}: " + (res["error"] or what) + f" ({res['bench_wall_s']} s)",
+          file=sys.stderr, flush=True)
     return res
+
+
+def field_table(args, table):
+    """The field scenario's markdown table: per terrain, the runs' sums."""
+    lines = [f"| field ({args.field_rows} x {args.field_row_m:g} m, {args.row_spacing:g} m "
+             f"apart{', no leaves' if args.no_leaves else ''}) | terrain | runs done (node) | rows end to end | row changes ok | "
+             "interventions (reasons) | recoveries (reasons) | stems hit (row / row change) | "
+             "time, s | sim lag mean / max, s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for terrain in args.terrain:
+        rs = [r for r in table.get(("field", terrain), {}).get("field", []) if "field" in r]
+        fs = [r["field"] for r in rs]
+        n = len(fs)
+
+        def reasons(key):
+            out = {}
+            for f in fs:
+                for e in f[key]:
+                    why = e.get("reason") or "?"
+                    out[why] = out.get(why, 0) + 1
+            return (f"{sum(out.values())}" + (" (" + "; ".join(
+                f"{k}{f' ×{v}' if v > 1 else ''}" for k, v in out.items()) + ")" if out else ""))
+        hits_row = sum(f["stems_hit_by_phase"].get("row", 0) for f in fs)
+        hits_turn = sum(f["stems_hit_by_phase"].get("row_change", 0) for f in fs)
+        lag_mean = max((r["lag"]["mean_s"] for r in rs), default=0)
+        lag_max = max((r["lag"]["max_s"] for r in rs), default=0)
+        times = ", ".join(f"{f['time_s']:.0f}" for f in fs)
+        lines.append(
+            f"| field | {terrain} | {sum(f['node_done'] for f in fs)}/{n} | "
+            f"{sum(f['rows_end_to_end'] for f in fs)}/{sum(f['corridors'] for f in fs)} | "
+            f"{sum(f['row_changes_ok'] for f in fs)}/{sum(f['corridors'] - 1 for f in fs)} | "
+            f"{reasons('interventions')} | {reasons('recoveries')} | "
+            f"{sum(f['stems_hit'] for f in fs)} ({hits_row} / {hits_turn}) | "
+            f"{times} | "
+            f"{lag_mean:.3f} / {lag_max:.2f} |")
+    return lines
 
 
 def cell(results, key):
@@ -111,7 +161,14 @@ def main():
     ap.add_argument("--prefix", type=pathlib.Path, required=True)
     ap.add_argument("--terrain", nargs="+", default=TERRAINS, choices=TERRAINS)
     ap.add_argument("--scenario", nargs="+", default=["waypoints", "critical", "rows"],
-                    choices=["waypoints", "critical", "rows"])
+                    choices=ALL_SCENARIOS)
+    ap.add_argument("--field-rows", type=int, default=3, help="field: corridors to drive")
+    ap.add_argument("--field-row-m", type=float, default=ROW_M, help="field: row length, m")
+    ap.add_argument("--row-spacing", type=float, default=0.76,
+                    help="field: row spacing, m (the field's and the node's)")
+    ap.add_argument("--first-turn", choices=["left", "right"], default="left")
+    ap.add_argument("--no-leaves", action="store_true",
+                    help="field and rows: crop rows without leaf clutter")
     ap.add_argument("--model-dir", nargs="+", default=["waypoint", "waypoint_vq"],
                     help="waypoint-node models (a folder under share/phantom/models, or a path)")
     ap.add_argument("--canopy-model-dir", help="under_canopy model (default: bare, its own)")
@@ -138,12 +195,23 @@ def main():
             print(f"{terrain}: sysid {cal}", file=sys.stderr, flush=True)
         for scen in args.scenario:
             for run in range(args.runs):
-                seed = args.seed + 1000 * run + 10 * ti + ["waypoints", "critical", "rows"].index(scen)
-                if scen == "rows":
+                seed = args.seed + 1000 * run + 10 * ti + ALL_SCENARIOS.index(scen)
+                if scen == "field":
+                    node_args = ["-p", f"field.rows:={args.field_rows}",
+                                 "-p", f"field.first_turn:={args.first_turn}",
+                                 "-p", f"row_change.row_spacing_m:={args.row_spacing}"]
+                    plan = [("field", "field", node_args)]
+                    field = ["--terrain", terrain, "--seed", str(seed),
+                             "--rows", str(args.field_row_m), "--corridors", str(args.field_rows),
+                             "--row-spacing", str(args.row_spacing),
+                             "--first-turn", args.first_turn]
+                    field += ["--no-leaves"] if args.no_leaves else []
+                elif scen == "rows":
                     node_args = ([] if not args.canopy_model_dir
                                  else ["-p", f"model_dir:={args.canopy_model_dir}"])
                     plan = [("under_canopy", "under_canopy", node_args)]
-                    field = ["--terrain", terrain, "--seed", str(seed), "--rows", str(ROW_M)]
+                    field = (["--terrain", terrain, "--seed", str(seed), "--rows", str(ROW_M)]
+                             + (["--no-leaves"] if args.no_leaves else []))
                 else:
                     sc = SCENARIOS[scen]
                     plan = controllers(args, twin)
@@ -187,6 +255,9 @@ def main():
                   if not r.get("error")]
             lines.append(f"| under_canopy | {terrain} | {sum(r['end_reached'] for r in rs)}/"
                          f"{len(rs)} | {sum(r['stems_hit'] for r in rs)} |")
+    if "field" in args.scenario:
+        lines.append("")
+        lines.extend(field_table(args, table))
     failures = [r for r in report["episodes"] if r.get("error")]
     for r in failures:
         lines.append(f"\n- {r['scenario']} {r.get('terrain')} {r['controller']} run {r['run']}: "
