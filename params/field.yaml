@@ -42,6 +42,7 @@ field:
         row_change_timeout_s: 40.0
         row_change_stray_m: 1.0
         row_change_done_m: 0.4
+        row_change_wrong_row_past_m: 0.3  # this far into the next row, > half a spacing off its centre line is the wrong row
         entry_align_rad: 0.15      # at a row's entry, turn to face its centre line first when further off
       recovery:
         backoff_m: 0.3

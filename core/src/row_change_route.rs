@@ -160,6 +160,24 @@ impl RowChangeRoute {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// Where `p` (odometry frame) lies across the next row, once among its stems: its offset
+    /// from the row's centre line (the line from the row's mouth to the goal), m, positive to
+    /// the left looking down the row; `None` until `p` is `past_m` beyond the mouth toward
+    /// the goal (still in the headland), or when the goal is at the mouth.
+    pub fn next_row_offset_m(&self, p: [f64; 2], past_m: f64) -> Option<f64> {
+        let n = self.waypoints.len();
+        let (mouth, goal) = (self.waypoints[n - 2], self.waypoints[n - 1]);
+        let d = [goal[0] - mouth[0], goal[1] - mouth[1]];
+        let len = d[0].hypot(d[1]);
+        if len <= 1e-9 {
+            return None;
+        }
+        let u = [d[0] / len, d[1] / len];
+        let ap = [p[0] - mouth[0], p[1] - mouth[1]];
+        let along = ap[0] * u[0] + ap[1] * u[1];
+        (along >= past_m).then(|| u[0] * ap[1] - u[1] * ap[0])
+    }
+
     /// The next waypoint in the frame of `pose` (x forward, y left, m): the observation's
     /// `waypoint[2]`.
     pub fn observation(&self, pose: &Pose2) -> [f32; 2] {
@@ -197,6 +215,15 @@ mod tests {
         assert!(close(w[6], [1.24, -1.0]), "{:?}", w[6]);
         let o = route.observation(&start);
         assert!((o[0] - 1.5).abs() < 1e-6 && o[1].abs() < 1e-6, "{o:?}");
+        // The next row runs from the mouth (1.24, 0) toward −y: in the headland no offset;
+        // 0.5 m inside, one row spacing further to −x (the row beyond) is 0.76 m to the
+        // right looking down the row (−y), i.e. an offset of −0.76.
+        assert_eq!(route.next_row_offset_m([1.24, 0.5], 0.3), None);
+        assert_eq!(route.next_row_offset_m([1.24, -0.2], 0.3), None);
+        let o = route.next_row_offset_m([1.24, -0.5], 0.3).expect("inside");
+        assert!(o.abs() < 1e-9, "{o}");
+        let o = route.next_row_offset_m([0.48, -0.5], 0.3).expect("inside");
+        assert!((o + 0.76).abs() < 1e-9, "{o}");
     }
 
     #[test]

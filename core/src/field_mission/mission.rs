@@ -6,11 +6,11 @@
 //! Phases: **row** (the under-canopy policy; row end, stuck, proximity, lost row, OOD
 //! streak watched), **row change** (the row-change policy on a route fixed from the pose at
 //! the row end, mirrored for a right turn; done at the route's goal; stuck, proximity, OOD
-//! streak, time-out and straying from the route watched), **recovery** (back off straight,
-//! in a row turn in place to the row's axis, then retry the phase), **holding** (inputs
-//! stale or missing: still, resumes by itself when they return), **waiting** (for a person:
-//! an intervention, logged with where and why; [`FieldMission::resume`] continues) and
-//! **done**. The first failure of a phase gets the recovery; a failure within
+//! streak, time-out, straying from the route and entering another row watched), **recovery**
+//! (back off straight, in a row turn in place to the row's axis, then retry the phase),
+//! **holding** (inputs stale or missing: still, resumes by itself when they return),
+//! **waiting** (for a person: an intervention, logged with where and why;
+//! [`FieldMission::resume`] continues) and **done**. The first failure of a phase gets the recovery; a failure within
 //! `recovery.clear_after_m` of the retry waits for a person, as does holding longer than
 //! `watch.stale_wait_s`.
 //!
@@ -84,6 +84,8 @@ pub enum Failure {
     RowChangeTimeout,
     /// The robot strayed from the row change's route.
     RowChangeStrayed,
+    /// The row change took the robot into another row than the next.
+    RowChangeWrongRow,
 }
 
 impl std::fmt::Display for Failure {
@@ -96,6 +98,11 @@ impl std::fmt::Display for Failure {
             Self::StaleInputs(why) => write!(f, "inputs stale: {why}"),
             Self::RowChangeTimeout => write!(f, "the row change timed out"),
             Self::RowChangeStrayed => write!(f, "strayed from the row change's route"),
+            Self::RowChangeWrongRow => write!(
+                f,
+                "the row change entered the wrong row (over half a row spacing off the next \
+                 row's centre line)"
+            ),
         }
     }
 }
@@ -451,12 +458,19 @@ impl FieldMission {
             return out;
         };
         if self.phase == Phase::Holding {
-            // Inputs are back: carry on with what was being done (a recovery restarts as a
-            // retry of its phase).
-            self.phase = self.driving;
+            // Inputs are back: carry on with what was being done. A recovery cut short is a
+            // retry of its phase, with the detectors reset as at any retry: the one that
+            // failed is still full, and would fail the phase again at once (measured in
+            // MuJoCo with a lagging simulator: four recoveries within a second).
             self.reason = None;
-            self.recovery = None;
-            self.stuck.reset();
+            if self.recovery.take().is_some() {
+                self.retry_at_m = self.distance_m;
+                self.enter(self.driving, t);
+                out.events.push(MissionEvent::Retrying);
+            } else {
+                self.phase = self.driving;
+                self.stuck.reset();
+            }
         }
         match self.phase {
             Phase::Row => self.row_tick(t, &pose, view, driven_m, input, &mut out),
@@ -550,6 +564,11 @@ impl FieldMission {
         let at_goal = route.next_index() + 1 == route.waypoints().len()
             && (goal[0] - pose.x_m).hypot(goal[1] - pose.y_m) <= self.s.watch.row_change_done_m;
         let strayed = route.distance_m([pose.x_m, pose.y_m]) > self.s.watch.row_change_stray_m;
+        let past_m = self.s.watch.row_change_wrong_row_past_m;
+        let wrong_row = past_m > 0.0
+            && route
+                .next_row_offset_m([pose.x_m, pose.y_m], past_m)
+                .is_some_and(|o| o.abs() > 0.5 * self.route_base.row_spacing_m);
         if at_goal {
             self.enter_next_row(t, pose, out);
             let err = input.stems.and_then(|v| self.recentre_error(v));
@@ -571,6 +590,8 @@ impl FieldMission {
             Some(Failure::StemProximity)
         } else if self.ood.update(input.ood, self.s.watch.max_ood_streak) {
             Some(Failure::OodStreak)
+        } else if wrong_row {
+            Some(Failure::RowChangeWrongRow)
         } else if strayed {
             Some(Failure::RowChangeStrayed)
         } else if t.saturating_sub(self.phase_since_ns) >= timeout_ns {

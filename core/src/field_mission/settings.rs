@@ -119,6 +119,11 @@ pub struct WatchSettings {
     /// Row change: done within this of its goal (the route's last waypoint), m (the task's
     /// goal disk: 0.4).
     pub row_change_done_m: f64,
+    /// Row change: this far past the next row's mouth, a robot more than half a row spacing
+    /// off that row's centre line has entered another row, m (0: not watched). Straying
+    /// (`row_change_stray_m`) does not see it: the row beside is only one spacing (< 1 m)
+    /// from the route.
+    pub row_change_wrong_row_past_m: f64,
     /// Row change done: when facing the new row's centre line (`recovery.recentre_lookahead_m`
     /// ahead) is more than this turn away, turn in place to it before the under-canopy policy
     /// drives, rad.
@@ -134,6 +139,7 @@ impl Default for WatchSettings {
             row_change_timeout_s: 40.0,
             row_change_stray_m: 1.0,
             row_change_done_m: 0.4,
+            row_change_wrong_row_past_m: 0.3,
             entry_align_rad: 0.15,
         }
     }
@@ -273,6 +279,10 @@ impl FieldMissionSettings {
         positive_finite("watch.row_change_timeout_s", w.row_change_timeout_s)?;
         positive_finite("watch.row_change_stray_m", w.row_change_stray_m)?;
         positive_finite("watch.row_change_done_m", w.row_change_done_m)?;
+        non_negative(
+            "watch.row_change_wrong_row_past_m",
+            w.row_change_wrong_row_past_m,
+        )?;
         positive_finite("watch.entry_align_rad", w.entry_align_rad)?;
         let r = &self.recovery;
         non_negative("recovery.backoff_m", r.backoff_m)?;

@@ -4,6 +4,7 @@ use crate::expert::TurnDirection;
 use crate::route::Pose2;
 use crate::row_change_route::RowChangeRouteSettings;
 use crate::safety::VelocityCommand;
+use std::f64::consts::PI;
 
 const TICK: u64 = 100_000_000;
 
@@ -40,6 +41,15 @@ impl Run {
             ood: Some(false),
             cmd: VelocityCommand::new(cmd_v, 0.0),
         })
+    }
+
+    /// Drives 3 m down the first row, to its end (stems 0.25 m ahead): the row change
+    /// starts at (3.05, 0) facing +x.
+    fn drive_to_row_change(&mut self) {
+        self.drive_row(0.0, 3.0);
+        self.tick(pose(3.0, 0.0, 0.0), rows_to(0.25), 0.5);
+        self.tick(pose(3.05, 0.0, 0.0), rows_to(0.25), 0.5);
+        assert_eq!(self.m.phase(), Phase::RowChange);
     }
 
     /// Drives along +x from x0 to x1 in 5 cm ticks, rows reaching 1.5 m ahead (no end).
@@ -308,19 +318,14 @@ fn a_lost_row_and_an_ood_streak_fail_the_row() {
 #[test]
 fn a_row_change_that_strays_or_times_out_fails() {
     let mut r = Run::new(FieldMissionSettings::default());
-    r.drive_row(0.0, 3.0);
-    r.tick(pose(3.0, 0.0, 0.0), rows_to(0.25), 0.5);
-    r.tick(pose(3.05, 0.0, 0.0), rows_to(0.25), 0.5);
-    assert_eq!(r.m.phase(), Phase::RowChange);
+    r.drive_to_row_change();
     // 1.2 m off the route, to the right.
     r.tick(pose(3.5, -1.2, 0.0), rows_to(1.44), 0.3);
     assert_eq!(r.m.phase(), Phase::Recovery);
     assert!(r.m.status().reason.expect("why").starts_with("strayed"));
 
     let mut r = Run::new(FieldMissionSettings::default());
-    r.drive_row(0.0, 3.0);
-    r.tick(pose(3.0, 0.0, 0.0), rows_to(0.25), 0.5);
-    r.tick(pose(3.05, 0.0, 0.0), rows_to(0.25), 0.5);
+    r.drive_to_row_change();
     // Creeping along the exit leg (moving, so not stuck) for 40 s.
     let mut k = 0;
     while r.m.phase() == Phase::RowChange {
@@ -334,6 +339,29 @@ fn a_row_change_that_strays_or_times_out_fails() {
     }
     assert_eq!(k, 400);
     assert!(r.m.status().reason.expect("why").contains("timed out"));
+}
+
+#[test]
+fn regression_a_row_change_that_turns_too_wide_into_the_row_beyond_is_the_wrong_row() {
+    // Measured in MuJoCo (grass, the robot turning at 0.37 of the commanded yaw rate): the
+    // half circle came out twice as wide and the robot drove 4 m down the row beyond the next
+    // one, which is never more than one row spacing (0.76 m) from the route, so straying
+    // (1 m) did not see it.
+    let mut r = Run::new(FieldMissionSettings::default());
+    r.drive_to_row_change();
+    // Wide over the headland, then back toward the rows 1.52 m to the left of the row left:
+    // the mouth of the next row is at (3.3, 0.76).
+    r.tick(pose(4.0, 1.4, 2.5), rows_to(1.44), 0.3);
+    r.tick(pose(3.4, 1.52, PI), rows_to(1.44), 0.3);
+    assert_eq!(r.m.phase(), Phase::RowChange, "{:?}", r.m.status());
+    r.tick(pose(2.9, 1.52, PI), rows_to(1.44), 0.3);
+    assert_eq!(r.m.phase(), Phase::Recovery);
+    assert!(r.m.status().reason.expect("why").contains("wrong row"));
+    // Centred in the next row instead, the same place along it is no failure.
+    let mut r = Run::new(FieldMissionSettings::default());
+    r.drive_to_row_change();
+    r.tick(pose(3.0, 0.8, PI), rows_to(1.44), 0.3);
+    assert_eq!(r.m.phase(), Phase::RowChange, "{:?}", r.m.status());
 }
 
 #[test]
@@ -389,6 +417,41 @@ fn stale_inputs_hold_still_resume_by_themselves_and_wait_for_a_person_when_they_
     });
     assert_eq!(step.drive, Drive::Stop);
     assert_eq!(m.status().reason.as_deref(), Some("no odometry yet"));
+}
+
+#[test]
+fn regression_inputs_stale_during_a_recovery_retry_the_phase_with_its_detectors_reset() {
+    let mut s = FieldMissionSettings::default();
+    s.proximity.max_ticks = 3;
+    let mut r = Run::new(s);
+    r.drive_row(0.0, 4.0);
+    let close = StemView {
+        too_close: 1,
+        ..rows_to(1.44)
+    };
+    for _ in 0..3 {
+        r.tick(pose(4.0, 0.0, 0.0), close, 0.5);
+    }
+    assert_eq!(r.m.phase(), Phase::Recovery);
+    r.t += TICK;
+    r.m.step(&MissionInput {
+        t_ns: r.t,
+        pose: Some(pose(4.0, 0.0, 0.0)),
+        stems: Some(&rows_to(1.44)),
+        stale: Some("cloud is stale (0.3 s old)"),
+        ood: None,
+        cmd: VelocityCommand::ZERO,
+    });
+    assert_eq!(r.m.phase(), Phase::Holding);
+    // Inputs back, a stem still close on this one tick: a retry, not a second recovery.
+    let step = r.tick(pose(4.0, 0.0, 0.0), close, 0.0);
+    assert!(step.events.contains(&MissionEvent::Retrying), "{step:?}");
+    assert_eq!(step.drive, Drive::RowPolicy);
+    let st = r.m.status();
+    assert_eq!(
+        (st.phase, st.recoveries, st.interventions),
+        (Phase::Row, 1, 0)
+    );
 }
 
 #[test]
