@@ -13,15 +13,16 @@ use common::{install, python, repo, TestDir};
 use serde_json::Value;
 
 /// Installs the package into a scratch prefix and runs mujoco_field.py with `args` around its
-/// `node`, on a domain of its own (the field refuses a domain where someone else already
-/// publishes; then the next one is tried). Asserts that the run itself went through (the node
-/// came up, published, and exited cleanly on SIGINT) and returns the outcome.
-fn field(test: &str, node: &str, args: &[&str], offset: u32) -> Value {
+/// `node` (given `node_args`, its ROS arguments), on a domain of its own (the field refuses a
+/// domain where someone else already publishes; then the next one is tried). Asserts that the
+/// run itself went through (the node came up, published, and exited cleanly on SIGINT) and
+/// returns the outcome.
+fn field(test: &str, node: &str, args: &[&str], node_args: &[&str], offset: u32) -> Value {
     let dir = TestDir::new(test);
     let prefix = dir.path().join("install");
     install(&prefix);
     let exe = prefix.join("lib/phantom").join(node);
-    let r = field_run(dir.path(), Some(&exe), args, offset);
+    let r = field_run(dir.path(), Some((&exe, node_args)), args, offset);
     assert!(
         r["error"].is_null(),
         "{}; node log:\n{}",
@@ -33,8 +34,9 @@ fn field(test: &str, node: &str, args: &[&str], offset: u32) -> Value {
     r
 }
 
-/// One mujoco_field.py run with `args` (around the executable `node`, if any).
-fn field_run(dir: &Path, node: Option<&Path>, args: &[&str], offset: u32) -> Value {
+/// One mujoco_field.py run with `args` (around the executable `node` and its ROS arguments,
+/// if any).
+fn field_run(dir: &Path, node: Option<(&Path, &[&str])>, args: &[&str], offset: u32) -> Value {
     let out = dir.join("field.json");
     for attempt in 0..3 {
         let domain = 100 + (std::process::id() + offset + 37 * attempt) % 100;
@@ -45,10 +47,14 @@ fn field_run(dir: &Path, node: Option<&Path>, args: &[&str], offset: u32) -> Val
             .arg(&out)
             .env("ROS_DOMAIN_ID", domain.to_string())
             .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp");
-        if let Some(exe) = node {
+        if let Some((exe, node_args)) = node {
             // PREFIX/lib/phantom/NODE, found as `ros2 run` finds it.
             let prefix = exe.ancestors().nth(3).expect("an installed node");
-            cmd.arg("--node").arg(exe).env("AMENT_PREFIX_PATH", prefix);
+            cmd.arg("--node")
+                .arg(exe)
+                .env("AMENT_PREFIX_PATH", prefix)
+                .arg("--")
+                .args(node_args);
         }
         let status = cmd.status().expect("run mujoco_field.py");
         let r: Value = serde_json::from_slice(&std::fs::read(&out).unwrap_or_else(|e| {
@@ -78,6 +84,7 @@ fn under_canopy_drives_down_a_mujoco_row_between_the_stems() {
         "mujoco-row",
         "under_canopy",
         &["--terrain", "grass", "--rows", "4", "--seed", "3"],
+        &[],
         0,
     );
     assert!(
@@ -123,6 +130,7 @@ fn nmpc_expert_reaches_waypoints_on_mujoco_grass() {
             "--tolerance",
             "0.3",
         ],
+        &[],
         50,
     );
     assert!(
@@ -160,4 +168,86 @@ fn the_field_counts_stems_a_robot_is_driven_into() {
         "{hits} stems hit turning into the row"
     );
     assert_eq!(r["end_reached"], false);
+}
+
+/// The `field` node in a MuJoCo field of two 4 m corridors (grass; crop rows without leaves,
+/// whose tips hanging within a few centimetres of the body the node's proximity detector takes
+/// for stems: `transfer_bench.py --scenario field` measures that): the node bare, as
+/// `ros2 run phantom field -p field.rows:=2`. Its own account on `/phantom/status` must match
+/// the simulator's: the first row driven end to end, its end found, the row change started;
+/// then either both rows driven end to end and `done`, or the row change's failure reported
+/// as an intervention with its reason, the robot never far into a row it was not sent to.
+/// (Measured: the robot turns at 0.37 of the commanded yaw rate here, the row-change model
+/// was trained on a twin that turns at about 0.7, so the half circle comes out about twice as
+/// wide: the robot strays from the route or reaches the row beyond the next, and the node
+/// reports which.)
+#[test]
+fn field_node_drives_a_mujoco_row_and_its_row_change_is_reported_as_it_went() {
+    const ROW_M: f64 = 4.0;
+    let r = field(
+        "mujoco-field",
+        "field",
+        &[
+            "--terrain",
+            "grass",
+            "--rows",
+            "4",
+            "--corridors",
+            "2",
+            "--no-leaves",
+            "--seed",
+            "5",
+            "--duration",
+            "90",
+        ],
+        &[
+            "-p",
+            "field.rows:=2",
+            "-p",
+            "row_change.row_spacing_m:=0.76",
+        ],
+        20,
+    );
+    let f = &r["field"];
+    let context = format!("field outcome {f}; node log:\n{}", log(&r));
+    let mut phases: Vec<&str> = Vec::new();
+    for p in f["phases"].as_array().expect("phases") {
+        let name = p[1].as_str().unwrap_or_default();
+        if phases.last() != Some(&name) {
+            phases.push(name);
+        }
+    }
+    let row = phases.iter().position(|p| *p == "row");
+    let turn = phases.iter().position(|p| *p == "row_change");
+    assert!(
+        matches!((row, turn), (Some(a), Some(b)) if a < b),
+        "phases {phases:?}: no row then row change; {context}"
+    );
+    let ends = f["corridors_end_to_end"].as_array().expect("ends");
+    assert_eq!(ends.first(), Some(&Value::from(0)), "{context}");
+    let truth_rows = f["rows_end_to_end"].as_u64().expect("rows_end_to_end");
+    if f["node_done"] == true {
+        assert_eq!(truth_rows, 2, "the node says done; {context}");
+    } else {
+        assert_eq!(f["outcome"], "intervention", "{context}");
+        let reason = f["interventions"][0]["reason"].as_str().unwrap_or_default();
+        assert!(
+            !reason.is_empty(),
+            "an intervention without a reason; {context}"
+        );
+        assert!(truth_rows < 2, "waiting after both rows; {context}");
+    }
+    // Into a row it was not sent to, at most a robot length and the back-off.
+    for v in f["visits"].as_array().expect("visits") {
+        let c = v["corridor"].as_i64().expect("corridor");
+        if c != 0 && c != 1 {
+            let x0 = v["x_min"].as_f64().unwrap_or(0.0).max(0.0);
+            let x1 = v["x_max"].as_f64().unwrap_or(0.0).min(ROW_M);
+            assert!(
+                x1 - x0 <= 1.5,
+                "{:.2} m down corridor {c}; {context}",
+                x1 - x0
+            );
+        }
+    }
 }
