@@ -172,6 +172,8 @@ def main():
     ap.add_argument("--model-dir", nargs="+", default=["waypoint", "waypoint_vq"],
                     help="waypoint-node models (a folder under share/phantom/models, or a path)")
     ap.add_argument("--canopy-model-dir", help="under_canopy model (default: bare, its own)")
+    ap.add_argument("--row-change-model-dir",
+                    help="field: the field node's row-change model (default: bare, its own)")
     ap.add_argument("--no-calibrated", action="store_true", help="skip nmpc_cal (no sysid)")
     ap.add_argument("--runs", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1)
@@ -200,6 +202,8 @@ def main():
                     node_args = ["-p", f"field.rows:={args.field_rows}",
                                  "-p", f"field.first_turn:={args.first_turn}",
                                  "-p", f"row_change.row_spacing_m:={args.row_spacing}"]
+                    if args.row_change_model_dir:
+                        node_args += ["-p", f"row_change_model_dir:={args.row_change_model_dir}"]
                     plan = [("field", "field", node_args)]
                     field = ["--terrain", terrain, "--seed", str(seed),
                              "--rows", str(args.field_row_m), "--corridors", str(args.field_rows),

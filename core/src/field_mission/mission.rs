@@ -528,7 +528,7 @@ impl FieldMission {
             Some(Failure::Stuck)
         } else if self
             .proximity
-            .update(t, view.too_close > 0, &self.s.proximity)
+            .update(t, view.rows_too_close, &self.s.proximity)
         {
             Some(Failure::StemProximity)
         } else if self

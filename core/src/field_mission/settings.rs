@@ -16,7 +16,8 @@ pub struct StemViewSettings {
     pub min_hits: u16,
     /// Robot body half-length (x) and half-width (y), m (TerraSentia: 0.51 × 0.35 m).
     pub half_extent_m: [f64; 2],
-    /// A stem in a cell whose centre is within this of the body is "too close", m.
+    /// Too close, m: in a row, a fitted row line within this of the body's side; in the
+    /// headland turn, any occupied cell whose centre is within this of the body.
     pub margin_m: f64,
 }
 
@@ -87,7 +88,7 @@ impl Default for StuckSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ProximitySettings {
-    /// Ticks with a stem too close ([`StemViewSettings::margin_m`]) ...
+    /// Ticks too close to the stems ([`StemViewSettings::margin_m`]) ...
     pub max_ticks: u32,
     /// ... within this window, s.
     pub window_s: f64,

@@ -5,6 +5,14 @@
 //! corridor lie in the strips `strip_m[0] ≤ |y| ≤ strip_m[1]`; the farthest occupied cell
 //! in either strip is how far the rows reach ahead, and the row end is the strips free from
 //! there to the grid's front edge.
+//!
+//! Two notions of "too close". Any occupied cell within the margin of the body
+//! ([`StemView::too_close`]) is what the headland turn watches, where no row runs beside the
+//! robot. In a row, the rows' fitted lines ([`StemView::row_clearance_m`]) are: canopy leaves
+//! hang into the corridor and brush the robot's sides without harm, and beside the body the lidar
+//! sees only what reaches above its lowest ray (the Mid-360's −7°), canopy height, where a leaf
+//! and a stem fill the same cells. The line through a row's stems, fitted over the whole strip,
+//! is where the stems are; a leaf tip moves it little.
 use super::settings::StemViewSettings;
 use crate::grid::BandGrid;
 
@@ -19,6 +27,11 @@ pub struct StemView {
     pub right: bool,
     /// Cells with something in them within the margin of the body.
     pub too_close: u32,
+    /// The smallest distance from the body's side to a fitted row line over the body's length,
+    /// m (negative: the line crosses the body). `None` unless a side has 4 stem cells.
+    pub row_clearance_m: Option<f64>,
+    /// A fitted row line passes within the margin of the body: the robot is in a row's stems.
+    pub rows_too_close: bool,
     /// The grid's front edge, m.
     pub front_m: f64,
     /// The rows' direction in the robot frame (atan of the least-squares slope of each
@@ -80,10 +93,23 @@ impl StemView {
             let slope = num / den;
             v.row_heading_rad = Some(slope.atan());
             // Each side's line with the common slope, at x = 0: ȳ − b·x̄.
+            let at0 = |a: &[f64; 5]| (a[2] - slope * a[1]) / a[0];
             if sums.iter().all(|a| a[0] >= 4.0) {
-                let at0 = |a: &[f64; 5]| (a[2] - slope * a[1]) / a[0];
                 v.centre_offset_m = Some(0.5 * (at0(&sums[0]) + at0(&sums[1])));
             }
+            // A line is straight: its nearest point to the body's side is at the body's front
+            // or back. Side 1 is the left (y > 0), side 0 the right.
+            let [half_x, half_y] = s.half_extent_m;
+            for (side, a) in sums.iter().enumerate().filter(|(_, a)| a[0] >= 4.0) {
+                let sign = if side == 1 { 1.0 } else { -1.0 };
+                let c = at0(a);
+                let gap = [-half_x, half_x]
+                    .map(|x| sign * (c + slope * x) - half_y)
+                    .into_iter()
+                    .fold(f64::INFINITY, f64::min);
+                v.row_clearance_m = Some(v.row_clearance_m.map_or(gap, |g: f64| g.min(gap)));
+            }
+            v.rows_too_close = v.row_clearance_m.is_some_and(|g| g < s.margin_m);
         }
         v
     }
@@ -184,5 +210,41 @@ mod tests {
         // The cell of x = 0.9 spans 0.875..1.0: centre 0.9375; the front edge at 1.5.
         assert!((v.farthest_ahead_m.expect("stems") - 0.9375).abs() < 1e-9);
         assert!((v.front_m - 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn leaves_beside_the_body_are_not_the_row_but_a_row_line_at_the_body_is() {
+        let s = StemViewSettings::default();
+        let row = |y: f64| (-12..=12).map(move |i| [0.1 * f64::from(i), y]);
+        // Rows at ±0.38 m (0.205 m from the body's sides), and three leaf tips 3 cm from it.
+        let mut pts: Vec<[f64; 2]> = row(0.38).chain(row(-0.38)).collect();
+        pts.extend([[0.0, 0.2], [0.1, 0.2], [-0.2, -0.2]]);
+        let v = StemView::from_points(pts, 1.5, &s);
+        assert!(v.too_close > 0, "{v:?}");
+        assert!(!v.rows_too_close, "{v:?}");
+        assert!(
+            (v.row_clearance_m.expect("fitted") - 0.19).abs() < 0.02,
+            "{v:?}"
+        );
+        // Drifted left until the left row is 0.21 m from the centre: 3.5 cm from the body.
+        let v = StemView::from_points(row(0.21).chain(row(-0.55)), 1.5, &s);
+        assert!(v.rows_too_close, "{v:?}");
+        assert!(
+            (v.row_clearance_m.expect("fitted") - 0.035).abs() < 1e-9,
+            "{v:?}"
+        );
+        // Turned 0.6 rad to the left, centred: each row's line reaches a corner of the body.
+        let t = 0.6f64.tan();
+        let turned = (-4..=4).flat_map(|i| {
+            let x = 0.1 * f64::from(i);
+            [[x, 0.38 - t * x], [x, -0.38 - t * x]]
+        });
+        let v = StemView::from_points(turned, 1.5, &s);
+        let front_gap = 0.38 - t * 0.255 - 0.175;
+        assert!(
+            (v.row_clearance_m.expect("fitted") - front_gap).abs() < 1e-9,
+            "{v:?}"
+        );
+        assert!(v.rows_too_close, "{v:?}");
     }
 }

@@ -240,7 +240,7 @@ fn a_failure_long_after_the_retry_gets_the_recovery_again() {
     let mut r = Run::new(s);
     r.drive_row(0.0, 1.0);
     let close = StemView {
-        too_close: 1,
+        rows_too_close: true,
         ..rows_to(1.44)
     };
     let proximity = |r: &mut Run, x: f64| -> MissionStep {
@@ -426,7 +426,7 @@ fn regression_inputs_stale_during_a_recovery_retry_the_phase_with_its_detectors_
     let mut r = Run::new(s);
     r.drive_row(0.0, 4.0);
     let close = StemView {
-        too_close: 1,
+        rows_too_close: true,
         ..rows_to(1.44)
     };
     for _ in 0..3 {
@@ -463,7 +463,7 @@ fn the_recovery_recentres_toward_the_corridors_centre_line_as_the_grid_sees_it()
     // Aligned by odometry, but the grid sees the rows 0.1 rad to the left and the centre line
     // 0.2 m to the right: face the centre line 1 m ahead, atan2(−0.2, 1) + 0.1 ≈ −0.097 rad.
     let seen = StemView {
-        too_close: 1,
+        rows_too_close: true,
         row_heading_rad: Some(0.1),
         centre_offset_m: Some(-0.2),
         ..rows_to(1.44)
@@ -481,7 +481,7 @@ fn the_recovery_recentres_toward_the_corridors_centre_line_as_the_grid_sees_it()
     let facing = StemView {
         row_heading_rad: Some(0.197),
         centre_offset_m: Some(-0.2),
-        too_close: 0,
+        rows_too_close: false,
         ..seen
     };
     let step = r.tick(pose(x, 0.0, -0.1), facing, 0.0);
