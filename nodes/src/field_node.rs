@@ -108,7 +108,7 @@ impl ConfiguredPolicy {
 /// What the field node runs with.
 #[derive(Debug, Clone)]
 pub struct FieldConfigured {
-    /// The parameters (the grid the models'),
+    /// The parameters, with the grid as the models state it.
     pub params: FieldNodeParams,
     /// The under-canopy policy.
     pub row: ConfiguredPolicy,
