@@ -3,9 +3,10 @@ use super::settings::{SafetyInput, SafetySettings};
 use super::status::{Limited, SafetyStatus, ZeroReason};
 use crate::settings_error::SettingsError;
 use crate::time::ns_from_s;
+use serde::{Deserialize, Serialize};
 
 /// A body-velocity command for a skid-steer robot (a `Twist`'s `linear.x` and `angular.z`).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct VelocityCommand {
     /// Forward speed, m/s.
     pub v_m_s: f64,
@@ -54,8 +55,8 @@ fn clamp_abs(x: f64, limit: f64) -> (f64, bool) {
 }
 
 /// The safety filter's state: input stamps, the previous output, and the stop latch. Plain
-/// data, so a run can be snapshotted (`Clone`) and replayed.
-#[derive(Debug, Clone, PartialEq)]
+/// data, so a run can be snapshotted (`Clone`, or serialized for a checkpoint) and replayed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SafetyFilter {
     settings: SafetySettings,
     timeouts_ns: [u64; 3],

@@ -4,6 +4,7 @@ use super::effects::Effect;
 use super::params::TwinParams;
 use super::state::{BodyVelocity, Rate, TwinInput, TwinState};
 use crate::settings_error::SettingsError;
+use serde::{Deserialize, Serialize};
 
 /// A robot twin: state plus its effect chain.
 #[derive(Debug, Clone, PartialEq)]
@@ -13,8 +14,9 @@ pub struct Twin {
 }
 
 /// Everything a twin's future depends on (state and the effects' internal state, e.g. a delay
-/// line): restoring it makes the continuation bit-identical.
-#[derive(Debug, Clone, PartialEq)]
+/// line): restoring it makes the continuation bit-identical. Serialized, it holds what each
+/// effect's serialization holds (a transport delay's command line is skipped).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TwinSnapshot {
     /// The state.
     pub state: TwinState,
@@ -72,8 +74,8 @@ impl Twin {
     }
 }
 
-/// One step of the twin as a pure function of the state (the vectorized simulator calls this
-/// on its struct-of-arrays state, so both run the same code). Non-finite command components
+/// One step of the twin as a pure function of the state, for a caller that keeps states apart
+/// from their effect chains ([`Twin::step`] is this on its own). Non-finite command components
 /// are taken as 0, as the safety filter would publish, so a NaN from a policy cannot poison
 /// the state.
 #[inline]
