@@ -54,11 +54,10 @@ pub const OOD_K: usize = 5;
 impl Controller {
     /// Number of codewords K (0 for LPC).
     pub fn codebook_size(&self) -> usize {
-        if self.latent_dim == 0 {
-            0
-        } else {
-            self.codebook.len() / self.latent_dim
-        }
+        self.codebook
+            .len()
+            .checked_div(self.latent_dim)
+            .unwrap_or(0)
     }
 
     /// This controller as a conditioned one whose decoder ignores the last action (zero

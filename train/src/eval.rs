@@ -74,7 +74,7 @@ pub struct EvalReport {
 }
 
 fn histogram(xs: impl Iterator<Item = f32>, lo: f32, hi: f32) -> Vec<f64> {
-    let mut h = vec![0.0f64; 20];
+    let mut h = [0.0f64; 20];
     let mut n = 0.0;
     for x in xs {
         let b = (((x - lo) / (hi - lo)) * 20.0).floor().clamp(0.0, 19.0) as usize;

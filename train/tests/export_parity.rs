@@ -104,8 +104,8 @@ fn tract_matches_training_forward_on_1000_inputs() {
                     let _ = nearest; // (Stage I picks codes by distance; Stage II by logits.)
                     c.decode_code(k, a_prev)
                 };
-                for j in 0..2 {
-                    worst[b] = worst[b].max((raw[j] - got.raw_action[j]).abs());
+                for (r, g) in raw.iter().zip(&got.raw_action) {
+                    worst[b] = worst[b].max((r - g).abs());
                 }
             }
         }
@@ -140,8 +140,8 @@ fn direct_policy_matches_training_forward() {
         let got = policy.step(&obs, [0.0; 2]).expect("step");
         for actor in [&actor, &actor.clone().on(Backend::Candle)] {
             let want = actor.predict(&obs, 1);
-            for j in 0..2 {
-                assert!((want[j] - got.raw_action[j]).abs() < 1e-5);
+            for (w, g) in want.iter().zip(&got.raw_action) {
+                assert!((w - g).abs() < 1e-5);
             }
         }
     }

@@ -167,6 +167,10 @@ mod tests {
             time_out: f32::NAN,
             ..RewardWeights::default()
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("time_out"));
+        assert!(bad
+            .validate()
+            .expect_err("time_out")
+            .to_string()
+            .contains("time_out"));
     }
 }

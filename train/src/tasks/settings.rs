@@ -48,6 +48,9 @@ pub struct EpisodeRandomization {
 }
 
 impl Default for EpisodeRandomization {
+    // The row heading's ±3.14, not ±π: what the bundled models were trained and are evaluated
+    // with.
+    #[allow(clippy::approx_constant)]
     fn default() -> Self {
         Self {
             v_efficiency: [0.85, 1.0],
