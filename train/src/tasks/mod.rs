@@ -5,9 +5,11 @@
 //! steps many (auto-reset) over threads; each environment has its own RNG stream, so a seed
 //! gives the same rollouts for any thread count.
 //!
-//! Per episode the twin is drawn as [`EpisodeRandomization`] says: wheel-slip efficiencies, a
-//! constant external force, random yaw-rate impulses; the grid tasks draw the field and the
-//! LiDAR's noise too. [`TaskSettings`] (a params file) holds it with the reward weights.
+//! Per episode the twin is drawn as [`EpisodeRandomization`] says ([`RandomizedTwin`], the
+//! robot Stage I's twin mode drives too): wheel-slip efficiencies, a constant external force,
+//! random yaw-rate impulses; the grid tasks draw the field and the LiDAR's noise too.
+//! [`TaskSettings`] (a params file) holds it with the reward weights.
+mod randomized_twin;
 mod rewards;
 pub mod row_change;
 mod rules;
@@ -18,14 +20,13 @@ pub mod waypoint;
 use phantom_core::grid::{GridBuilder, GridSettings, Levelling};
 use phantom_core::route::Pose2 as RoutePose;
 use phantom_core::safety::{SafetySettings, VelocityCommand};
-use phantom_core::twin::{EffectName, Twin, TwinInput, TwinParams, TwinState};
-use phantom_core::world::{
-    Field, FieldSettings, Footprint, GoalRegion, LidarEmulator, LidarSettings, Pose2,
-};
+use phantom_core::twin::{TwinInput, TwinParams, TwinState};
+use phantom_core::world::{Field, FieldSettings, GoalRegion, LidarEmulator, LidarSettings, Pose2};
 use phantom_policy::{CommandPath, GridGeometry, ObservationBuilder, Task};
 use rand::RngExt;
 use rand_pcg::Pcg64;
 
+pub use randomized_twin::{RandomizedTwin, RandomizedTwinSnapshot};
 pub use rewards::{RewardTerm, RewardTerms, RewardWeights};
 pub use row_change::{row_change_expert, ROW_CHANGE_STRAY_M, ROW_CHANGE_TIME_LIMIT_S};
 pub use rules::{Ending, Scene, SpawnWindow, StepFacts, TaskRules};
@@ -109,9 +110,8 @@ pub struct Env {
     task: Task,
     rules: Box<dyn TaskRules>,
     settings: TaskSettings,
-    /// The twin the episodes randomise (see [`Env::set_twin_params`]).
-    twin_params: TwinParams,
-    twin: Twin,
+    /// The episode's twin, drawn from the one [`Env::set_twin_params`] gives.
+    twin: RandomizedTwin,
     t_s: f64,
     /// Grid tasks: the episode's field.
     field: Option<Field>,
@@ -121,30 +121,10 @@ pub struct Env {
     path: CommandPath,
     lidar: LidarEmulator,
     grid: GridBuilder,
-    footprint: Footprint,
     ranges: Vec<f32>,
     points: Vec<[f32; 3]>,
     /// Row change: where along the maneuver episodes start.
     pub spawn: SpawnWindow,
-}
-
-/// `base` (the default twin, or a calibrated one) with this episode's draw: each parameter
-/// that has an `uncertainty` range (what `phantom sysid` could not pin down, or the span of
-/// several terrains) uniformly within it, then the wheel slip and constant force on top.
-fn randomized_twin(base: &TwinParams, dr: &EpisodeRandomization, rng: &mut Pcg64) -> Twin {
-    let mut p = base.drawn_within_uncertainty(|range| draw(rng, range));
-    for effect in [EffectName::WheelSlip, EffectName::ExternalForce] {
-        if !p.effects.contains(&effect) {
-            p.effects.push(effect);
-        }
-    }
-    p.wheel_slip.v_efficiency = draw(rng, dr.v_efficiency);
-    p.wheel_slip.omega_efficiency = draw(rng, dr.omega_efficiency);
-    p.external_force.force_x_n = draw(rng, dr.force_x_n);
-    p.external_force.force_y_n = draw(rng, dr.force_y_n);
-    Twin::new(&p).unwrap_or_else(|_| {
-        Twin::new(base).expect("the base twin params were validated when loaded")
-    })
 }
 
 fn lidar_of(dr: &EpisodeRandomization) -> LidarEmulator {
@@ -158,7 +138,7 @@ fn lidar_of(dr: &EpisodeRandomization) -> LidarEmulator {
 
 /// A grid task's field, drawn as `settings` say (4 rows, the pose, spacing and curvature
 /// drawn), and the corridor the episode drives in.
-pub(crate) fn random_field(settings: &TaskSettings, rng: &mut Pcg64) -> (Field, u32) {
+pub fn random_field(settings: &TaskSettings, rng: &mut Pcg64) -> (Field, u32) {
     let dr = &settings.randomization;
     let mut fs = FieldSettings {
         pose: Pose2 {
@@ -183,7 +163,7 @@ pub(crate) fn random_field(settings: &TaskSettings, rng: &mut Pcg64) -> (Field, 
 /// Places the twin at rest at `at`, offset across it by up to ±`lat_max_m` and turned by up to
 /// ±`yaw_max_rad`; returns the pose.
 pub(crate) fn place_near(
-    twin: &mut Twin,
+    twin: &mut RandomizedTwin,
     at: Pose2,
     lat_max_m: f64,
     yaw_max_rad: f64,
@@ -236,8 +216,7 @@ impl Env {
         Self {
             task,
             rules: rules_of(task),
-            twin: randomized_twin(&TwinParams::default(), &settings.randomization, rng),
-            twin_params: TwinParams::default(),
+            twin: RandomizedTwin::new(TwinParams::default(), &settings.randomization, rng),
             lidar: lidar_of(&settings.randomization),
             settings,
             t_s: 0.0,
@@ -245,7 +224,6 @@ impl Env {
             path: CommandPath::new(task, &grid_geometry(grid), false, node_safety_settings())
                 .expect("the nodes' default safety settings are valid"),
             grid: GridBuilder::new(grid.clone()).expect("training grid settings are valid"),
-            footprint: Footprint::default(),
             ranges: Vec::new(),
             points: Vec::new(),
             spawn: SpawnWindow::default(),
@@ -322,7 +300,7 @@ impl Env {
     /// The twin the next episodes randomise (default: `TwinParams::default()`; a calibrated
     /// one from `--twin`, `crate::twin_file`). Its effects must be valid.
     pub fn set_twin_params(&mut self, params: &TwinParams) {
-        self.twin_params = params.clone();
+        self.twin.set_base(params);
     }
 
     /// Whether the observation ends with the last command (a conditioned decoder's, or a
@@ -346,17 +324,12 @@ impl Env {
 
     /// The robot's pose in the world.
     pub fn pose(&self) -> Pose2 {
-        let s = self.twin.state();
-        Pose2 {
-            x_m: s.x_m,
-            y_m: s.y_m,
-            theta_rad: s.theta_rad,
-        }
+        self.twin.pose()
     }
 
     /// Starts a new randomized episode and writes the first observation.
     pub fn reset(&mut self, rng: &mut Pcg64, obs: &mut [f32]) {
-        self.twin = randomized_twin(&self.twin_params, &self.settings.randomization, rng);
+        self.twin.redraw(&self.settings.randomization, rng);
         self.path.reset();
         self.t_s = 0.0;
         self.field = None;
@@ -408,24 +381,7 @@ impl Env {
             v_m_s: limited.v_m_s,
             omega_rad_s: limited.omega_rad_s,
         };
-        let substeps = (CONTROL_DT_S / TWIN_DT_S).round() as usize;
-        let mut collided = false;
-        for _ in 0..substeps {
-            self.twin.step(cmd, TWIN_DT_S);
-            if let Some(f) = &self.field {
-                if self.footprint.collides(f.index(), &self.pose()) {
-                    collided = true;
-                    break;
-                }
-            }
-        }
-        // Impulse torques: a sudden yaw-rate kick now and then.
-        let dr = &self.settings.randomization;
-        if rng.random_range(0.0..1.0) < dr.impulse_probability {
-            let mut s = *self.twin.state();
-            s.omega_rad_s += draw(rng, dr.impulse_yaw_rate_rad_s);
-            self.twin.set_state(s);
-        }
+        let collided = self.twin.control_period(cmd, self.field.as_ref(), rng);
         self.t_s += CONTROL_DT_S;
         let facts = StepFacts {
             pose: self.pose(),
@@ -477,6 +433,12 @@ pub(crate) fn route_pose(p: Pose2) -> RoutePose {
     }
 }
 
+/// The RNG stream of environment (or Stage I agent) `i` of a run seeded with `seed`.
+pub fn env_stream(seed: u64, i: usize) -> Pcg64 {
+    use rand::SeedableRng;
+    Pcg64::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(i as u64))
+}
+
 /// Several environments, each with its own RNG stream, stepped over threads.
 #[derive(Debug)]
 pub struct VecEnv {
@@ -500,14 +462,11 @@ pub fn default_threads() -> usize {
 }
 
 impl VecEnv {
-    /// `n` environments of `task`, seeded from `seed`, configured by `configure` before their
-    /// first episode, stepped on [`default_threads`].
+    /// `n` environments of `task`, seeded from `seed` ([`env_stream`]), configured by
+    /// `configure` before their first episode, stepped on [`default_threads`].
     pub fn new(task: Task, n: usize, seed: u64, configure: impl Fn(&mut Env)) -> Self {
-        use rand::SeedableRng;
         let grid = training_grid();
-        let mut rngs: Vec<Pcg64> = (0..n)
-            .map(|i| Pcg64::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(i as u64)))
-            .collect();
+        let mut rngs: Vec<Pcg64> = (0..n).map(|i| env_stream(seed, i)).collect();
         let mut envs: Vec<Env> = rngs.iter_mut().map(|r| Env::new(task, &grid, r)).collect();
         envs.iter_mut().for_each(&configure);
         let obs_dim = envs[0].obs_dim();

@@ -2,11 +2,11 @@
 //! episode ends. [`super::Env`] owns the world every task shares (the twin, the field, the
 //! LiDAR and grid, the nodes' command path) and asks its task's rules at each of these points.
 use phantom_core::row_change_route::RowChangeRoute;
-use phantom_core::twin::Twin;
 use phantom_core::world::{Field, Pose2};
 use phantom_policy::ObservationBuilder;
 use rand_pcg::Pcg64;
 
+use super::randomized_twin::RandomizedTwin;
 use super::rewards::{RewardTerms, RewardWeights};
 use super::settings::TaskSettings;
 
@@ -38,7 +38,7 @@ impl Default for SpawnWindow {
 #[derive(Debug)]
 pub struct Scene<'a> {
     /// The episode's twin (already randomized); the spawn sets its state.
-    pub twin: &'a mut Twin,
+    pub twin: &'a mut RandomizedTwin,
     /// The episode's field (grid tasks set it; the waypoint task leaves it empty).
     pub field: &'a mut Option<Field>,
     /// The task settings.

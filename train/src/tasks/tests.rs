@@ -1,5 +1,6 @@
 use super::*;
 use phantom_core::expert::{RobotState, RowChangePhase};
+use phantom_core::twin::EffectName;
 use phantom_core::world::row_change_path;
 use phantom_core::world::row_change_path::{
     ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M, ROW_CHANGE_START_M,
@@ -181,7 +182,7 @@ fn row_change_path_is_collision_free_and_outside_the_goal() {
             for i in 0..=200 {
                 let p = path.at(i as f64 / 200.0);
                 assert!(
-                    !env.footprint.collides(field.index(), &p),
+                    !env.twin.footprint().collides(field.index(), &p),
                     "seed {seed} k {k} u {i}"
                 );
                 assert!(!g.contains(p.x_m, p.y_m));
@@ -236,7 +237,14 @@ fn a_time_out_is_penalised_as_a_collision() {
             Task::RowChange => row_change_path(&field, 0).at(0.6),
             _ => field.corridor_entry(0, 0.5),
         };
-        env.twin = Twin::new(&TwinParams::default()).expect("default twin");
+        let still = EpisodeRandomization {
+            v_efficiency: [1.0; 2],
+            omega_efficiency: [1.0; 2],
+            force_x_n: [0.0; 2],
+            force_y_n: [0.0; 2],
+            ..EpisodeRandomization::default()
+        };
+        env.twin = RandomizedTwin::new(TwinParams::default(), &still, &mut rng);
         env.twin.set_state(TwinState {
             x_m: at.x_m,
             y_m: at.y_m,
