@@ -1,6 +1,8 @@
 # Stage II task settings (`phantom train stage2 --task-params FILE`, `phantom eval
 # --task-params FILE`): the defaults, which the bundled models were trained and are evaluated
-# with. Every key is optional; a file of yours overrides only the keys it names.
+# with. `phantom train stage1 --mode twin --task-params FILE` reads the twin's part of the
+# randomization (slip, force, impulses) from the same file. Every key is optional; a file of
+# yours overrides only the keys it names.
 rewards:                       # reward per occurrence of each term; 0 switches a term off
   waypoint_reached: 1.0        # waypoint: each waypoint reached (eq. 4, r^g)
   waypoint_missed: -1.0        # waypoint: one not reached in time, ends the episode (r^t)

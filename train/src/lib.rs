@@ -1,12 +1,11 @@
-//! Phantom's learning pipeline: the vectorized twin simulator with the thesis' domain
-//! randomization ([`VecSim`], [`DomainRandomization`]), and on it, one file per algorithm:
-//! [`dataset`] (demonstration bags), [`stage1`] (LPC / VQ-LPC, losses (1) and (2);
+//! Phantom's learning pipeline: the twin with the thesis' domain randomization
+//! ([`tasks::RandomizedTwin`], the one robot both stages drive), and on it, one file per
+//! algorithm: [`dataset`] (demonstration bags), [`stage1`] (LPC / VQ-LPC, losses (1) and (2);
 //! [`stage1::twin`] its rollouts in the twin), [`ppo`] (Stage II and the direct baseline),
 //! [`tasks`] (the three tasks in the twin with their sparse rewards), [`eval`] (success and OOD
 //! rate through the deployed runtime), [`export`] (ONNX + contract), on the networks of [`nn`].
 pub mod controller;
 pub mod dataset;
-mod domain_randomization;
 mod error;
 pub mod eval;
 pub mod export;
@@ -23,8 +22,5 @@ mod resume;
 pub mod stage1;
 pub mod tasks;
 pub mod twin_file;
-mod vec_sim;
 
-pub use domain_randomization::{DomainRandomization, EnvDraw};
 pub use error::SimError;
-pub use vec_sim::{VecSim, VecSimSettings};

@@ -14,10 +14,11 @@
 //!
 //! - `--mode bc`: behaviour cloning on the recorded samples (the expert's own state and
 //!   reference), with noise on the proprioceptive inputs;
-//! - `--mode twin`: the thesis' Stage I — the controller drives the vectorised twin with domain
-//!   randomisation from the expert episodes' frames, seeing its own past actions and body
-//!   velocities and the expert's future reference centred in its own frame, and the same loss is
-//!   taken against the expert's action a*_t of the frame ([`crate::stage1_twin`]).
+//! - `--mode twin`: the thesis' Stage I — the controller drives the twin with domain
+//!   randomisation (the robot Stage II drives, randomized by the same task params) from the
+//!   expert episodes' frames, seeing its own past actions and body velocities and the expert's
+//!   future reference centred in its own frame, and the same loss is taken against the expert's
+//!   action a*_t of the frame ([`twin`]).
 //!
 //! With `--holdout-every N` every N-th episode is held out (validation reconstruction on its
 //! samples, and closed-loop imitation: the encoder + decoder driving the twin with DR on its
@@ -58,6 +59,11 @@ pub struct Stage1Args {
     /// default: the default twin, which the package's `params/twin.yaml` holds.
     #[arg(long)]
     pub twin: Option<PathBuf>,
+    /// `--mode twin`: task params file whose `randomization` the twin's episodes draw (wheel
+    /// slip, constant force, yaw-rate impulses: the file `stage2 --task-params` reads, so one
+    /// file randomizes both stages); default: `train/params/stage2_task.yaml`'s.
+    #[arg(long)]
+    pub task_params: Option<PathBuf>,
     /// Output folder: decoder.onnx, controller.json, checkpoint.json, metrics.jsonl.
     #[arg(long)]
     pub out: PathBuf,
@@ -154,7 +160,7 @@ pub struct Stage1Args {
     /// written every [`CHECKPOINT_EVERY`] epochs; in the twin, epochs of as many frames as
     /// there are training samples): the networks, the Adam moments, the codewords' use since
     /// their last restart, the training order, the RNG and, in the twin, the agents and their
-    /// simulators mid-episode. The settings must be the ones the run started with; the
+    /// robots mid-episode. The settings must be the ones the run started with; the
     /// resumed run ends with the uninterrupted run's bytes.
     #[arg(long, default_value_t = false)]
     pub resume: bool,
@@ -440,7 +446,7 @@ pub(crate) struct Stage1Checkpoint {
     pub(crate) train: Vec<usize>,
     /// The run's RNG as the next epoch finds it.
     pub(crate) rng: Pcg64,
-    /// Twin mode: the agents, their simulators and the running counters.
+    /// Twin mode: the agents, their robots and the running counters.
     pub(crate) twin: Option<twin::TwinCheckpoint>,
 }
 

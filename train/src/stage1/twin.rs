@@ -1,28 +1,39 @@
-//! Stage I in the twin (thesis §2.2): the controller drives the vectorised twin with domain
-//! randomisation along the demonstration episodes, and is trained on what it sees there.
+//! Stage I in the twin (thesis §2.2): the controller drives the twin with domain randomisation
+//! along the demonstration episodes, and is trained on what it sees there.
 //!
-//! Per agent and episode: [`VecSim::reset`] spawns it at a random world pose and draws the
-//! wheel friction (→ slip), a constant external force and the impulse-torque rate; a random
-//! training episode is chosen and starts at the frame of the expert's first non-zero action.
-//! The expert's trajectory is placed so that the agent starts at a random offset from the
-//! expert's pose at that frame (uniform ±`spawn_offset_m` along and across its heading,
-//! ±`spawn_heading_rad` in heading). Why small: the loss' label is the expert's action a*_t of
-//! the frame whatever the agent's pose, not a correction, so a start offset is a perturbation
-//! the label never answers; kept within a few times the expert's own closed-loop tracking error
-//! (the NMPC tracks its route to 0.02–0.04 m RMS in the twin) it varies the start without
-//! teaching the encoder to ignore the reference. Measured (`docs/experiments.md`, seeds 1–3):
-//! ±0.2 m / ±0.2 rad instead drove 62/47/46% of the held-out references vs 52/41/45% — no clear
-//! difference, so the smaller default stays.
+//! Each agent drives its own [`RandomizedTwin`], the robot Stage II's tasks drive, with its own
+//! RNG stream (seeded from the run's seed and the agent's index, [`crate::tasks::env_stream`]).
+//! Per episode it is redrawn as the `randomization` of `--task-params` says (the file
+//! `phantom train stage2 --task-params` reads, so one file randomizes both stages: wheel-slip
+//! efficiencies, a constant external force, yaw-rate impulses once per control period; the
+//! field and LiDAR ranges have nothing to act on here), on the twin of `--twin`. A random
+//! training episode is chosen and starts at the frame of the expert's first non-zero action,
+//! the agent placed in the expert's odometry frame at a random offset from the expert's pose at
+//! that frame (uniform ±`spawn_offset_m` along and across its heading, ±`spawn_heading_rad` in
+//! heading). Why small: the loss' label is the expert's action a*_t of the frame whatever the
+//! agent's pose, not a correction, so a start offset is a perturbation the label never answers;
+//! kept within a few times the expert's own closed-loop tracking error (the NMPC tracks its
+//! route to 0.02–0.04 m RMS in the twin) it varies the start without teaching the encoder to
+//! ignore the reference.
+//!
+//! The decoder's actions reach the twin through the nodes' safety filter
+//! ([`node_safety_settings`]: |v| ≤ 1.2 m/s, |ω| ≤ 6 rad/s, 1.5 m/s², 8 rad/s²), as in Stage II
+//! and on the robot, where every command a decoder proposes passes it: a controller that learnt
+//! to track its reference without the rate limits would meet them first in Stage II. The
+//! filtered command is what the agent's past actions (and a conditioned decoder's a_prev) hold,
+//! as the recorded demonstrations hold the commands the expert's node published. An episode's
+//! filter starts as a node's that has been sending zero to the standing robot: the first action
+//! ramps up from rest.
 //!
 //! At each of the episode's frames (the expert's command stamps, i.e. its control rate: 5 Hz
-//! NMPC, 10 Hz row change) the encoder sees the agent's own last [`PAST_ACTIONS`] actions, its
+//! NMPC, 10 Hz row change) the encoder sees the agent's own last [`PAST_ACTIONS`] commands, its
 //! twin body velocities (v, ω), and the expert's positions [`FUTURE_HORIZONS_S`] ahead, in the
-//! agent's frame — the same input layout as the BC samples ([`crate::dataset`]). The decoder's
-//! action drives the twin until the next frame; the loss is [`Trainer::accumulate`]'s loss (1)
-//! or (2) against a*_t, accumulated over agents and frames until a minibatch is full, then one
-//! Adam step. An episode ends (another is chosen) when the dataset has no future reference
-//! left, or, unlike the thesis, when the agent is farther than `reset_drift_m` from the
-//! expert's path.
+//! agent's frame — the same input layout as the BC samples ([`crate::dataset`]). The command
+//! drives the twin, [`TWIN_DT_S`] substep by substep, until the next frame; the loss is
+//! [`Trainer::accumulate`]'s loss (1) or (2) against a*_t, accumulated over agents and frames
+//! until a minibatch is full, then one Adam step. An episode ends (another is chosen) when the
+//! dataset has no future reference left, or, unlike the thesis, when the agent is farther than
+//! `reset_drift_m` from the expert's path.
 //!
 //! [`closed_loop`] is the check that matters for a controller trained this way: the encoder +
 //! decoder (mean latent / nearest codeword) driving the twin with DR on held-out episodes'
@@ -31,9 +42,8 @@ use std::collections::BTreeMap;
 use std::io::Write;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use phantom_core::grid::GridSettings;
-use phantom_core::twin::TwinInput;
-use phantom_core::world::{FieldSettings, LidarSettings};
+use phantom_core::safety::{SafetyFilter, VelocityCommand};
+use phantom_core::twin::{TwinInput, TwinState};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
@@ -44,8 +54,10 @@ use super::{
 };
 use crate::controller::Variant;
 use crate::dataset::{ExpertEpisode, FUTURE_HORIZONS_S, INPUT_DIM, PAST_ACTIONS};
-use crate::vec_sim::VecSimState;
-use crate::{DomainRandomization, VecSim, VecSimSettings};
+use crate::tasks::{
+    env_stream, node_safety_settings, EpisodeRandomization, RandomizedTwin, RandomizedTwinSnapshot,
+    TaskSettings, CONTROL_DT_S, TWIN_DT_S,
+};
 
 /// Seed offset of the held-out closed-loop runs (training uses the run's seed).
 const CLOSED_LOOP_SEED: u64 = 1_000_003;
@@ -64,9 +76,8 @@ fn compose(a: Pose, b: Pose) -> Pose {
     ]
 }
 
-fn inverse(a: Pose) -> Pose {
-    let (s, c) = a[2].sin_cos();
-    [-c * a[0] - s * a[1], s * a[0] - c * a[1], -a[2]]
+fn ns(t_s: f64) -> u64 {
+    (t_s * 1e9).round() as u64
 }
 
 /// The training split, normalised, as [`crate::stage1::run`] built it.
@@ -83,88 +94,103 @@ pub(crate) struct TrainData<'a> {
     pub(crate) val: &'a [usize],
 }
 
+/// Where an agent is along its expert episode.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 struct Agent {
     active: bool,
     episode: usize,
     frame: usize,
     steps_left: usize,
-    /// Own past actions, most recent first, physical units.
+    /// Own past commands (after the safety filter), most recent first, physical units.
     past: [[f32; 2]; PAST_ACTIONS],
-    /// World → expert-episode frame.
-    to_expert: Pose,
+    /// The command the twin holds until the next frame.
+    cmd: TwinInput,
+    /// The agent's clock (its safety filter's), ns.
+    t_ns: u64,
     /// Σ squared path distance, frames, largest distance of this episode.
     sq_sum: f64,
     frames: usize,
     max_dist: f64,
 }
 
-/// Twin mode's part of a [`Stage1Checkpoint`], taken between two twin steps at the end of an
-/// epoch: the agents mid-episode, their simulators, and the loop's counters.
+/// The robot an agent drives: its randomized twin, its RNG stream (the twin's draws and
+/// impulses) and the nodes' safety filter in front of it.
+#[derive(Debug, Clone)]
+struct Robot {
+    twin: RandomizedTwin,
+    rng: Pcg64,
+    filter: SafetyFilter,
+}
+
+/// A [`Robot`] in a checkpoint.
+#[derive(Serialize, Deserialize)]
+struct RobotCheckpoint {
+    twin: RandomizedTwinSnapshot,
+    rng: Pcg64,
+    filter: SafetyFilter,
+}
+
+/// Twin mode's part of a [`Stage1Checkpoint`], taken between two twin substeps at the end of
+/// an epoch: the agents mid-episode, their robots, and the loop's counters.
 #[derive(Serialize, Deserialize)]
 pub(crate) struct TwinCheckpoint {
     agents: Vec<Agent>,
-    cmds: Vec<TwinInput>,
-    sim: VecSimState,
+    robots: Vec<RobotCheckpoint>,
     /// Frames trained on, frames in the pending minibatch, epochs done.
     done: usize,
     in_batch: usize,
     epochs: usize,
 }
 
-/// Agents in the vectorised twin, each following one expert episode.
+/// Agents in the twin, each following one expert episode.
 struct Rollout<'a> {
-    sim: VecSim,
     agents: Vec<Agent>,
-    cmds: Vec<TwinInput>,
+    robots: Vec<Robot>,
+    randomization: EpisodeRandomization,
     episodes: &'a [ExpertEpisode],
-    dt_s: f64,
     spawn_offset_m: f64,
     spawn_heading_rad: f64,
 }
 
 impl<'a> Rollout<'a> {
+    /// `envs` agents on the twin of `--twin`, randomized as `--task-params` says, their
+    /// streams seeded from `seed`.
     fn new(
         envs: usize,
         seed: u64,
         episodes: &'a [ExpertEpisode],
         args: &Stage1Args,
     ) -> anyhow::Result<Self> {
-        let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
-        let sim = VecSim::new(
-            VecSimSettings {
-                envs,
-                threads: 1,
-                seed,
-                field_pool: 1,
-                lidar: false,
-                grid: false,
-            },
-            &twin,
-            &DomainRandomization::default(),
-            &FieldSettings::default(),
-            &LidarSettings::default(),
-            &GridSettings::default(),
-        )?;
+        let base = crate::twin_file::load_or_default(args.twin.as_deref())?;
+        let randomization =
+            TaskSettings::load_or_default(args.task_params.as_deref())?.randomization;
+        let filter = SafetyFilter::new(node_safety_settings())?;
+        let robots = (0..envs)
+            .map(|i| {
+                let mut rng = env_stream(seed, i);
+                Robot {
+                    twin: RandomizedTwin::new(base.clone(), &randomization, &mut rng),
+                    rng,
+                    filter: filter.clone(),
+                }
+            })
+            .collect();
         Ok(Self {
-            sim,
             agents: vec![Agent::default(); envs],
-            cmds: vec![TwinInput::default(); envs],
+            robots,
+            randomization,
             episodes,
-            dt_s: twin.dt_s,
             spawn_offset_m: args.spawn_offset_m,
             spawn_heading_rad: args.spawn_heading_rad,
         })
     }
 
-    /// Agent `i` starts `episode`: a fresh DR draw and world pose, the expert's trajectory
-    /// placed at a random offset from it.
-    fn start(&mut self, i: usize, episode: usize, rng: &mut Pcg64) -> anyhow::Result<()> {
-        self.sim.reset(i)?;
-        let s = self
-            .sim
-            .state(i)
-            .ok_or_else(|| anyhow::anyhow!("no environment {i}"))?;
+    /// Agent `i` starts `episode`: its twin redrawn and placed at a random offset from the
+    /// expert's start, its filter as a node's that has sent the standing robot zero for a
+    /// control period.
+    fn start(&mut self, i: usize, episode: usize, rng: &mut Pcg64) {
+        let r = &mut self.robots[i];
+        r.twin.redraw(&self.randomization, &mut r.rng);
         let ep = &self.episodes[episode];
         let e0 = ep.pose_at(ep.frames[0].0);
         let mut u = |r: f64| r * (2.0 * rng.random::<f64>() - 1.0);
@@ -173,16 +199,22 @@ impl<'a> Rollout<'a> {
             u(self.spawn_offset_m),
             u(self.spawn_heading_rad),
         ];
-        // Agent = expert start ⊕ offset, in the expert's frame.
-        let to_expert = compose(compose(e0, offset), inverse([s.x_m, s.y_m, s.theta_rad]));
+        let [x_m, y_m, theta_rad] = compose(e0, offset);
+        r.twin.set_state(TwinState {
+            x_m,
+            y_m,
+            theta_rad,
+            v_m_s: 0.0,
+            omega_rad_s: 0.0,
+        });
+        r.filter.reset();
+        r.filter.continue_from(VelocityCommand::ZERO, 0);
         self.agents[i] = Agent {
             active: true,
             episode,
-            to_expert,
+            t_ns: ns(CONTROL_DT_S),
             ..Agent::default()
         };
-        self.cmds[i] = TwinInput::default();
-        Ok(())
     }
 
     /// Agents waiting for an action.
@@ -204,17 +236,17 @@ impl<'a> Rollout<'a> {
         a.frame < ep.frames.len() && ep.has_future(ep.frames[a.frame].0)
     }
 
-    /// Agent `i`'s pose in its expert episode's frame.
+    /// Agent `i`'s pose in its expert episode's frame (the frame its twin drives in).
     fn pose(&self, i: usize) -> Pose {
-        let s = self.sim.state(i).unwrap_or_default();
-        compose(self.agents[i].to_expert, [s.x_m, s.y_m, s.theta_rad])
+        let s = self.robots[i].twin.state();
+        [s.x_m, s.y_m, s.theta_rad]
     }
 
     /// Encoder input of agent `i` at its frame (physical units).
     fn observe(&self, i: usize) -> [f32; INPUT_DIM] {
         let a = &self.agents[i];
         let ep = &self.episodes[a.episode];
-        let s = self.sim.state(i).unwrap_or_default();
+        let s = self.robots[i].twin.state();
         let p = self.pose(i);
         let t = self.frame(i).0;
         let mut x = [0.0f32; INPUT_DIM];
@@ -255,36 +287,65 @@ impl<'a> Rollout<'a> {
         best
     }
 
-    /// Agent `i` applies `action` (physical) until its next frame.
+    /// Agent `i` proposes `action` (physical); the safety filter's command drives its twin
+    /// until its next frame.
     fn act(&mut self, i: usize, action: [f32; 2]) {
-        let dt_s = self.dt_s;
         let (t, _) = self.frame(i);
         let a = &mut self.agents[i];
         let frames = &self.episodes[a.episode].frames;
         let gap_ns = match (frames.get(a.frame + 1), a.frame.checked_sub(1)) {
             (Some(next), _) => next.0 - t,
             (None, Some(prev)) => t - frames[prev].0,
-            (None, None) => (dt_s * 1e9) as u64,
+            (None, None) => ns(TWIN_DT_S),
         };
-        a.steps_left = ((gap_ns as f64 * 1e-9 / dt_s).round() as usize).max(1);
+        a.steps_left = ((gap_ns as f64 * 1e-9 / TWIN_DT_S).round() as usize).max(1);
+        let proposed = VelocityCommand::new(f64::from(action[0]), f64::from(action[1]));
+        let (cmd, _) = self.robots[i].filter.filter(proposed, a.t_ns);
         a.past.rotate_right(1);
-        a.past[0] = action;
+        a.past[0] = [cmd.v_m_s as f32, cmd.omega_rad_s as f32];
         a.frame += 1;
-        self.cmds[i] = TwinInput::new(f64::from(action[0]), f64::from(action[1]));
+        a.cmd = TwinInput::new(cmd.v_m_s, cmd.omega_rad_s);
     }
 
-    /// Steps every twin by `dt_s`; inactive agents stand still.
-    fn step(&mut self) -> anyhow::Result<()> {
-        for (a, c) in self.agents.iter().zip(self.cmds.iter_mut()) {
-            if !a.active {
-                *c = TwinInput::default();
+    /// Steps every active agent's twin by one substep.
+    fn step(&mut self) {
+        for (a, r) in self.agents.iter_mut().zip(&mut self.robots) {
+            if a.active {
+                r.twin.substep(a.cmd, None, &mut r.rng);
+                a.steps_left = a.steps_left.saturating_sub(1);
+                a.t_ns += ns(TWIN_DT_S);
             }
         }
-        self.sim.step(&self.cmds)?;
-        for a in &mut self.agents {
-            a.steps_left = a.steps_left.saturating_sub(1);
+    }
+
+    /// The agents and their robots, for a checkpoint.
+    fn snapshot(&self) -> anyhow::Result<(Vec<Agent>, Vec<RobotCheckpoint>)> {
+        let robots = self
+            .robots
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                Ok(RobotCheckpoint {
+                    twin: r
+                        .twin
+                        .snapshot()
+                        .map_err(|e| anyhow::anyhow!("agent {i}: {e}"))?,
+                    rng: r.rng.clone(),
+                    filter: r.filter.clone(),
+                })
+            })
+            .collect::<anyhow::Result<_>>()?;
+        Ok((self.agents.clone(), robots))
+    }
+
+    /// Continues from a [`snapshot`](Self::snapshot) of a rollout of as many agents.
+    fn restore(&mut self, agents: Vec<Agent>, robots: Vec<RobotCheckpoint>) {
+        for (r, c) in self.robots.iter_mut().zip(robots) {
+            r.twin.restore(&c.twin);
+            r.rng = c.rng;
+            r.filter = c.filter;
         }
-        Ok(())
+        self.agents = agents;
     }
 }
 
@@ -344,20 +405,19 @@ pub(crate) fn train(
         Some(c) => {
             anyhow::ensure!(
                 c.agents.len() == args.num_envs
+                    && c.robots.len() == args.num_envs
                     && c.agents.iter().all(|a| a.episode < episodes.len()
                         && a.frame <= episodes[a.episode].frames.len()),
                 "--resume: the checkpoint's agents do not fit this run's episodes"
             );
-            ro.agents = c.agents;
-            ro.cmds = c.cmds;
-            ro.sim.restore(c.sim)?;
+            ro.restore(c.agents, c.robots);
             (done, in_batch, epoch) = (c.done, c.in_batch, c.epochs);
             println!("stage1 twin: resuming at epoch {epoch}, frame {done} of {total}");
         }
         None => {
             for i in 0..args.num_envs {
                 let e = pool[rng.random_range(0..pool.len())];
-                ro.start(i, e, rng)?;
+                ro.start(i, e, rng);
             }
         }
     }
@@ -389,7 +449,7 @@ pub(crate) fn train(
             if !ro.has_future(i) {
                 completed += 1;
                 let e = pool[rng.random_range(0..pool.len())];
-                ro.start(i, e, rng)?;
+                ro.start(i, e, rng);
             }
             let dist = ro.path_distance(i);
             sq_dist += dist * dist;
@@ -397,7 +457,7 @@ pub(crate) fn train(
             if args.reset_drift_m > 0.0 && dist > args.reset_drift_m {
                 drift_resets += 1;
                 let e = pool[rng.random_range(0..pool.len())];
-                ro.start(i, e, rng)?;
+                ro.start(i, e, rng);
             }
             x.extend(scaling.input(&ro.observe(i)));
             let a_star = ro.frame(i).1;
@@ -448,8 +508,9 @@ pub(crate) fn train(
             (completed, drift_resets, sq_dist, dist_frames) = (0, 0, 0.0, 0);
             epoch += 1;
         }
-        ro.step()?;
+        ro.step();
         if epoch_ends && epoch % CHECKPOINT_EVERY == 0 {
+            let (agents, robots) = ro.snapshot()?;
             let c = Stage1Checkpoint {
                 settings: ck.settings.clone(),
                 data: ck.data,
@@ -459,9 +520,8 @@ pub(crate) fn train(
                 train: data.train.to_vec(),
                 rng: rng.clone(),
                 twin: Some(TwinCheckpoint {
-                    agents: ro.agents.clone(),
-                    cmds: ro.cmds.clone(),
-                    sim: ro.sim.snapshot()?,
+                    agents,
+                    robots,
                     done,
                     in_batch,
                     epochs: epoch,
@@ -516,7 +576,7 @@ pub(crate) fn closed_loop(
     let mut rng = Pcg64::seed_from_u64(seed);
     let mut ro = Rollout::new(runs.len(), seed, episodes, args)?;
     for (i, &e) in runs.iter().enumerate() {
-        ro.start(i, e, &mut rng)?;
+        ro.start(i, e, &mut rng);
     }
     let (d, scale) = (args.latent_dim, scaling.action);
     let mut completed = vec![false; runs.len()];
@@ -564,7 +624,7 @@ pub(crate) fn closed_loop(
                 ro.act(i, [a[2 * k] * scale[0], a[2 * k + 1] * scale[1]]);
             }
         }
-        ro.step()?;
+        ro.step();
     }
     let (mut sq, mut frames, mut max_sum, mut progress) = (0.0, 0usize, 0.0, 0.0);
     let mut by_expert: BTreeMap<String, (usize, usize, f64, usize)> = BTreeMap::new();
@@ -627,8 +687,8 @@ mod tests {
         ds
     }
 
-    fn args(out: &std::path::Path) -> Stage1Args {
-        Stage1Args::parse_from([
+    fn args(out: &std::path::Path, extra: &[&str]) -> Stage1Args {
+        let mut argv = vec![
             "stage1",
             "--bags",
             "unused.mcap",
@@ -650,7 +710,9 @@ mod tests {
             "2",
             "--seed",
             "7",
-        ])
+        ];
+        argv.extend_from_slice(extra);
+        Stage1Args::parse_from(argv)
     }
 
     #[test]
@@ -660,7 +722,7 @@ mod tests {
         assert!(ds.expert_episodes.iter().all(|e| e.frames[0].1 != [0.0; 2]));
         let dir = tempfile::tempdir().expect("tempdir");
         let run = |name: &str| {
-            let a = args(&dir.path().join(name));
+            let a = args(&dir.path().join(name), &[]);
             let r = run_on(&a, &ds, std::time::Instant::now()).expect("stage1 twin");
             let ckpt = std::fs::read(a.out.join("checkpoint.json")).expect("checkpoint");
             let metrics = std::fs::read_to_string(a.out.join("metrics.jsonl")).expect("metrics");
@@ -690,15 +752,65 @@ mod tests {
     }
 
     #[test]
-    fn poses_compose_and_invert() {
-        let a = [1.0, -2.0, 0.7];
-        let b = [0.3, 0.4, -1.2];
-        let id = compose(a, inverse(a));
-        assert!(id.iter().all(|v| v.abs() < 1e-12), "{id:?}");
-        let back = compose(inverse(a), compose(a, b));
-        for k in 0..3 {
-            assert!((back[k] - b[k]).abs() < 1e-12);
+    fn twin_mode_randomizes_its_twins_as_its_task_params_say() {
+        let ds = demos();
+        let dir = tempfile::tempdir().expect("tempdir");
+        let still = dir.path().join("still.yaml");
+        std::fs::write(
+            &still,
+            "randomization:\n  v_efficiency: [1.0, 1.0]\n  omega_efficiency: [1.0, 1.0]\n  \
+             force_x_n: [0.0, 0.0]\n  force_y_n: [0.0, 0.0]\n  impulse_probability: 0.0\n",
+        )
+        .expect("write");
+        // Six agents from the same pose, the same proposals for 4 s of the same episode.
+        let ends = |extra: &[&str]| -> Vec<TwinState> {
+            let mut argv = vec!["--spawn-offset-m", "0", "--spawn-heading-rad", "0"];
+            argv.extend_from_slice(extra);
+            let a = args(dir.path(), &argv);
+            let mut ro = Rollout::new(6, 7, &ds.expert_episodes, &a).expect("rollout");
+            let mut rng = Pcg64::seed_from_u64(1);
+            for i in 0..6 {
+                ro.start(i, 0, &mut rng);
+            }
+            for _ in 0..200 {
+                for i in ro.due() {
+                    ro.act(i, [0.6, 0.8]);
+                }
+                ro.step();
+            }
+            ro.robots.iter().map(|r| *r.twin.state()).collect()
+        };
+        // The defaults draw each agent its own slip, force and kicks from its own stream.
+        let drawn = ends(&[]);
+        for (i, a) in drawn.iter().enumerate() {
+            for b in &drawn[i + 1..] {
+                assert_ne!(a, b, "two agents drove the same twin");
+            }
         }
+        assert_eq!(drawn, ends(&[]), "the same seed, other twins");
+        // Without randomization every agent drives the base twin.
+        let same = ends(&["--task-params", still.to_str().unwrap_or_default()]);
+        assert!(same.iter().all(|s| *s == same[0]), "{same:?}");
+        assert!(!drawn.contains(&same[0]));
+        // A bad file is refused, naming its field.
+        let bad = dir.path().join("bad.yaml");
+        std::fs::write(&bad, "randomization:\n  impulse_probability: 2.0\n").expect("write");
+        let a = args(
+            &dir.path().join("bad"),
+            &["--task-params", bad.to_str().unwrap_or_default()],
+        );
+        let e = run_on(&a, &ds, std::time::Instant::now()).expect_err("bad task params");
+        assert!(format!("{e:#}").contains("impulse_probability"), "{e:#}");
+    }
+
+    #[test]
+    fn poses_compose() {
+        let a = [1.0, -2.0, 0.7];
+        assert_eq!(compose(a, [0.0; 3]), a);
+        // Turning back by the heading and stepping back along it returns to the origin.
+        let (s, c) = a[2].sin_cos();
+        let back = compose(a, [-c * a[0] - s * a[1], s * a[0] - c * a[1], -a[2]]);
+        assert!(back.iter().all(|v| v.abs() < 1e-12), "{back:?}");
         // A point 1 m ahead of a robot at (1, 1) facing +y is at (1, 2).
         let p = compose([1.0, 1.0, std::f64::consts::FRAC_PI_2], [1.0, 0.0, 0.0]);
         assert!((p[0] - 1.0).abs() < 1e-12 && (p[1] - 2.0).abs() < 1e-12);

@@ -1,7 +1,9 @@
 //! What a Stage II task params file holds (`phantom train stage2 --task-params FILE`, `phantom
 //! eval --task-params FILE`): the reward weights, the episodes' domain randomization (thesis
-//! §2.3) and the fields' size. The defaults are what the bundled models were trained and are
-//! evaluated with; `train/params/stage2_task.yaml` writes them out, a test checks it.
+//! §2.3) and the fields' size. Stage I's twin mode (`phantom train stage1 --mode twin
+//! --task-params FILE`) draws its twins from the same randomization. The defaults are what the
+//! bundled models were trained and are evaluated with; `train/params/stage2_task.yaml` writes
+//! them out, a test checks it.
 use std::path::Path;
 
 use anyhow::Context as _;
@@ -11,7 +13,6 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::rewards::RewardWeights;
-use crate::domain_randomization::{check_ranges, check_scalars};
 
 /// Ranges `[min, max]` drawn uniformly per episode (min = max: a constant, no draw).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -78,6 +79,33 @@ pub(crate) fn draw(rng: &mut Pcg64, [lo, hi]: [f64; 2]) -> f64 {
     } else {
         lo
     }
+}
+
+/// Checks each `(name, [lo, hi], min, max)`: finite, `min <= lo <= hi <= max`; the error names
+/// the first that is not.
+fn check_ranges(ranges: &[(&str, [f64; 2], f64, f64)]) -> Result<(), SettingsError> {
+    for &(name, [lo, hi], min, max) in ranges {
+        if !(lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max) {
+            return Err(SettingsError::new(
+                name,
+                format!("must be [min, max] with {min} <= min <= max <= {max}, found [{lo}, {hi}]"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks each `(name, value, min, max)`: finite and within `[min, max]`.
+fn check_scalars(values: &[(&str, f64, f64, f64)]) -> Result<(), SettingsError> {
+    for &(name, v, min, max) in values {
+        if !(v.is_finite() && (min..=max).contains(&v)) {
+            return Err(SettingsError::new(
+                name,
+                format!("must be in [{min}, {max}], found {v}"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl EpisodeRandomization {
