@@ -205,11 +205,16 @@ fn main() {
         ("twin + LiDAR 3×180 (scan only)", Layer::Lidar, 1e5),
         ("twin + LiDAR 3×180 + GridBuilder", Layer::Grid, 1e5),
     ] {
-        report(
-            name,
-            components(&settings, layer, threads, budget),
-            Some(goal),
-        );
+        let r = components(&settings, layer, threads, budget);
+        report(name, r, Some(goal));
+        if layer == Layer::Twin {
+            let substeps = (CONTROL_DT_S / TWIN_DT_S).round();
+            println!(
+                "{:<48} {:>12.3e} twin substeps/s",
+                "  the same in 0.02 s twin steps",
+                r * substeps
+            );
+        }
     }
     let one = components(&settings, Layer::Grid, 1, budget);
     println!(
