@@ -14,7 +14,9 @@
 //! agent's pose, not a correction, so a start offset is a perturbation the label never answers;
 //! kept within a few times the expert's own closed-loop tracking error (the NMPC tracks its
 //! route to 0.02–0.04 m RMS in the twin) it varies the start without teaching the encoder to
-//! ignore the reference.
+//! ignore the reference. Measured (`docs/experiments.md`, seeds 1–3): ±0.2 m / ±0.2 rad instead
+//! drove 41/63/36% of the held-out references vs 75/54/41% — no clear gain, so the smaller
+//! default stays.
 //!
 //! The decoder's actions reach the twin through the nodes' safety filter
 //! ([`node_safety_settings`]: |v| ≤ 1.2 m/s, |ω| ≤ 6 rad/s, 1.5 m/s², 8 rad/s²), as in Stage II
