@@ -7,10 +7,9 @@ use clap::Args;
 use phantom_bag::{BagReader, Filter};
 use phantom_core::sysid::fit::effects_of;
 use phantom_core::sysid::simulate::{simulate, Window};
-use phantom_core::sysid::uncertainty::by_effect;
 use phantom_core::sysid::{
-    identify, per_recording, spanning, BagFit, CmdSample, GyroSample, OdomSample, Outcome,
-    Recording, SysidError, SysidSettings,
+    identify, identify_per_recording, CmdSample, GyroSample, OdomSample, Outcome, Recording,
+    RecordingFit, SysidError, SysidSettings,
 };
 use phantom_core::twin::TwinParams;
 use phantom_msgs::{Imu, Odometry, Twist, TwistStamped};
@@ -45,9 +44,10 @@ pub struct SysidArgs {
     /// IMU topic (default: the first Imu topic, if any).
     #[arg(long)]
     pub imu_topic: Option<String>,
-    /// Also fit each bag alone with the identified effects: the report lists each bag's values
-    /// and intervals, and the twin file's `uncertainty:` ranges span them all (several
-    /// terrains: a randomization that covers every one).
+    /// The bags are of systems that differ (one robot on several terrains): each bag selects
+    /// its own effects, the union of them is fitted on each bag and on all, and the twin
+    /// file's `uncertainty:` ranges span every bag's values (a randomization that covers every
+    /// terrain). Without it the bags are pooled as one system.
     #[arg(long)]
     pub per_bag: bool,
     /// Bootstrap resamples behind each 95 % interval (0: no intervals).
@@ -167,38 +167,59 @@ pub fn run(a: SysidArgs) -> Result<()> {
         SysidError::TooFewBlocks { .. } => anyhow::anyhow!("{e} [`--bootstrap 0` here]"),
         e => e.into(),
     };
-    let mut out = identify(&recs, &initial, &settings).map_err(hint)?;
-    let fits = if a.per_bag {
-        per_recording(&out, &settings)
+    let (mut out, fits): (Outcome, Vec<RecordingFit>) = if a.per_bag {
+        let each = identify_per_recording(&recs, &initial, &settings)
             .map_err(hint)
             .with_context(|| {
                 let bags: Vec<String> = (a.bags.iter().enumerate())
                     .map(|(i, b)| format!("recording {i} = {}", b.display()))
                     .collect();
-                format!("fitting each bag alone (--per-bag; {})", bags.join(", "))
-            })?
+                format!(
+                    "identifying each bag alone (--per-bag; {})",
+                    bags.join(", ")
+                )
+            })?;
+        (each.outcome, each.recordings)
     } else {
-        vec![]
+        (identify(&recs, &initial, &settings).map_err(hint)?, vec![])
     };
     out.report.per_bag = fits
         .iter()
-        .map(|f| BagFit {
-            recording: f.recording,
-            bag: a.bags.get(f.recording).map(|b| b.display().to_string()),
-            effects: by_effect(&f.estimates),
-        })
+        .map(|f| f.report(a.bags.get(f.recording).map(|b| b.display().to_string())))
         .collect();
-    out.params.uncertainty = spanning(&out.estimates, &fits);
     let r = &out.report;
+    let bag_name = |i: usize| {
+        a.bags
+            .get(i)
+            .map_or(i.to_string(), |b| b.display().to_string())
+    };
     for e in &r.effects {
+        let by = if e.selected_by.is_empty() {
+            String::new()
+        } else {
+            let bags: Vec<String> = e.selected_by.iter().map(|i| bag_name(*i)).collect();
+            format!(
+                "; selected alone by {}, Δ and errors on the first",
+                bags.join(", ")
+            )
+        };
         eprintln!(
-            "found {}: {:?} (Δ{} {:.1}; pose error {:.3} → {:.3} m)",
+            "found {}: {:?} (Δ{} {:.1}; pose error {:.3} → {:.3} m{by})",
             e.name,
             e.params,
             e.evidence.criterion,
             e.evidence.delta_ic,
             e.evidence.error_before.pose_err,
             e.evidence.error_after.pose_err
+        );
+    }
+    for d in &r.dropped {
+        eprintln!(
+            "dropped {}: no bag needs it beside the other bags' effects (Δ{} at most {:+.1}, on {})",
+            d.name,
+            r.effects.first().map_or("ic", |e| e.evidence.criterion),
+            d.delta_ic,
+            bag_name(d.recording)
         );
     }
     for e in &out.estimates {
@@ -210,6 +231,13 @@ pub fn run(a: SysidArgs) -> Result<()> {
         }
     }
     for (f, b) in fits.iter().zip(&r.per_bag) {
+        eprintln!(
+            "bag {} alone selects: {}; pose error {:.3} → {:.3} m with the union of all bags' effects",
+            b.bag.as_deref().unwrap_or("?"),
+            f.selected.join(", "),
+            f.error_before.pose_err,
+            f.error_after.pose_err
+        );
         for e in &f.estimates {
             let ci = e
                 .estimate
@@ -243,18 +271,20 @@ pub fn run(a: SysidArgs) -> Result<()> {
                 ros_parameters: &out.params,
             },
         })?;
-        let ranges = match (settings.bootstrap_resamples, a.per_bag) {
-            (0, false) => String::new(),
-            (n, false) => format!(
-                "\n# uncertainty: 95 % intervals (block bootstrap over the fit windows, {n} \
-                 resamples)."
+        let n = settings.bootstrap_resamples;
+        let intervals =
+            format!("95 % intervals (block bootstrap over the fit windows, {n} resamples)");
+        let ranges =
+            match (n, a.per_bag) {
+                (0, false) => String::new(),
+                (_, false) => format!("\n# uncertainty: {intervals}."),
+                (_, true) => format!(
+                "\n# effects: those some bag selected alone and some bag needs beside the others; \
+                 values: them fitted\n# to all the bags.\n# uncertainty: ranges spanning those values and each bag \
+                 fitted alone with them{}.",
+                if n == 0 { String::new() } else { format!(",\n# with their {intervals}") }
             ),
-            (n, true) => format!(
-                "\n# uncertainty: ranges spanning the joint fit and each bag fitted alone, with \
-                 their 95 %\n# intervals (block bootstrap over the fit windows, {n} resamples); \
-                 values are the joint fit's."
-            ),
-        };
+            };
         let text = format!(
             "# Twin parameters calibrated by `phantom sysid` from {} bag(s); read by the twin, the\n# simulator and training (phantom_core::twin::TwinParams).{ranges}\n{body}",
             a.bags.len()

@@ -34,6 +34,9 @@ pub enum SysidError {
         /// Their length, s.
         window_s: f64,
     },
+    /// Identifying one recording alone failed.
+    #[error("recording {0} alone: {1}")]
+    Recording(usize, Box<SysidError>),
 }
 
 fn in_recording(r: Option<usize>) -> String {

@@ -31,14 +31,18 @@
 //! cross-correlation with the input signals) or nothing improves.
 //!
 //! **Uncertainty** ([`uncertainty`]): a 95 % interval per fitted parameter by a block bootstrap
-//! over the fit windows; with several recordings, each refitted alone, and the range spanning
-//! them all for the twin file's `uncertainty:` section.
+//! over the fit windows, for the twin file's `uncertainty:` section.
+//!
+//! **Several systems** ([`per_recording`]): recordings that differ (one robot on several
+//! terrains) each select their own effects; the union of those is refitted on each recording
+//! and on all, and the ranges span every recording's values.
 pub mod candidates;
 pub mod data;
 pub mod diagnose;
 pub mod error;
 pub mod fit;
 pub mod lm;
+pub mod per_recording;
 pub mod report;
 pub mod search;
 pub mod settings;
@@ -48,7 +52,8 @@ pub mod uncertainty;
 
 pub use data::{CmdSample, Dataset, GyroSample, OdomSample, Recording};
 pub use error::SysidError;
-pub use report::{BagFit, Effect as ReportEffect, ErrorSummary, Report, Unexplained};
+pub use per_recording::{identify_per_recording, spanning, PerRecording, RecordingFit};
+pub use report::{BagFit, Dropped, Effect as ReportEffect, ErrorSummary, Report, Unexplained};
 pub use search::{identify, Outcome};
 pub use settings::SysidSettings;
-pub use uncertainty::{per_recording, spanning, Estimate, ParamEstimate, RecordingFit};
+pub use uncertainty::{Estimate, ParamEstimate};

@@ -2,8 +2,9 @@
 //! `{"effects":[{"name","params","evidence"}],"error_before":{"v_rmse","w_rmse","pose_err"},
 //! "error_after":{..},"residual_white":bool,"unexplained":[..]}`; each effect also has
 //! `"uncertainty":{param:{"value","ci95":[lo,hi],"method","resamples"}}` when intervals were
-//! computed, and a fit of each recording alone adds `"per_bag":[{"recording","bag","effects":
-//! {name:{param:{..}}}}]`.
+//! computed. Recordings identified one by one ([`per_recording`](super::per_recording)) add
+//! `"selected_by":[recording..]` to each effect and `"per_bag":[{"recording","bag","selected",
+//! "effects":{name:{param:{..}}},"error_before","error_after"}]`.
 use std::collections::BTreeMap;
 
 use serde::Serialize;
@@ -52,9 +53,14 @@ pub struct Effect {
     /// Each parameter's value and 95 % interval, by the same names as `params`.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub uncertainty: BTreeMap<String, Estimate>,
+    /// Recordings identified one by one: those whose own search selected it, the one it
+    /// helped most first (`evidence` is that one's).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub selected_by: Vec<usize>,
 }
 
-/// One recording (bag) fitted alone with the identified effects.
+/// One recording (bag) fitted alone with the twin's chain: the effects the recordings selected
+/// alone, less those none of them needs beside the others.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BagFit {
     /// Index of the recording in the input (the order of the bags on the command line).
@@ -62,8 +68,26 @@ pub struct BagFit {
     /// The bag's name, when the caller gives one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub bag: Option<String>,
-    /// `effect: {param: estimate}`.
+    /// The effects its own search selected, in the order it added them.
+    pub selected: Vec<String>,
+    /// `effect: {param: estimate}` of the union chain fitted on it alone.
     pub effects: ByEffect,
+    /// Its validation errors with the model given.
+    pub error_before: ErrorSummary,
+    /// Its validation errors with the union chain fitted on it alone.
+    pub error_after: ErrorSummary,
+}
+
+/// An effect some recording selected alone that the union of all of theirs does without.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Dropped {
+    /// Vocabulary name.
+    pub name: String,
+    /// The largest change of the validation criterion on one recording when it was dropped
+    /// (each recording refitted without it; below `min_delta_ic`).
+    pub delta_ic: f64,
+    /// That recording.
+    pub recording: usize,
 }
 
 /// Structure left in the validation residual.
@@ -112,4 +136,8 @@ pub struct Report {
     /// Each recording fitted alone (empty unless asked for).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub per_bag: Vec<BagFit>,
+    /// Recordings identified one by one: effects one of them selected that the union did
+    /// without.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub dropped: Vec<Dropped>,
 }

@@ -9,6 +9,7 @@ use super::data::{Dataset, Recording};
 use super::diagnose::diagnose;
 use super::error::SysidError;
 use super::fit::{channel_sigma, fit, free_of, Evaluation};
+use super::per_recording::spanning;
 use super::report::{Effect, Evidence, Report};
 use super::settings::{Criterion, SysidSettings};
 use super::simulate::Windows;
@@ -31,11 +32,11 @@ pub struct Outcome {
     pub estimates: Vec<ParamEstimate>,
 }
 
-fn n_params(p: &TwinParams) -> usize {
+pub(super) fn n_params(p: &TwinParams) -> usize {
     free_of(p).iter().map(|c| c.params(p.dt_s).len()).sum()
 }
 
-fn ic(e: &Evaluation, k: usize, criterion: Criterion, floor: f64) -> f64 {
+pub(super) fn ic(e: &Evaluation, k: usize, criterion: Criterion, floor: f64) -> f64 {
     let pen = match criterion {
         Criterion::Aic => 2.0 * k as f64,
         Criterion::Bic => k as f64 * (e.samples().max(2) as f64).ln(),
@@ -43,8 +44,22 @@ fn ic(e: &Evaluation, k: usize, criterion: Criterion, floor: f64) -> f64 {
     e.neg2_log_lik(floor) + pen
 }
 
+/// The windows of `ds`, or which set has none.
+pub(super) fn usable_windows(ds: &Dataset, s: &SysidSettings) -> Result<Windows, SysidError> {
+    let windows = Windows::new(ds, s);
+    if windows.fit.is_empty() {
+        return Err(SysidError::NoWindows("fit"));
+    }
+    if windows.validation.is_empty() || windows.horizon.is_empty() {
+        return Err(SysidError::NoWindows("validation"));
+    }
+    Ok(windows)
+}
+
 /// Identifies the twin from `recordings`, starting from `initial` (its effects are the declared
-/// ones whose parameters are fitted; an empty chain is the ideal unicycle).
+/// ones whose parameters are fitted; an empty chain is the ideal unicycle). The recordings are
+/// pooled as one system (several bags of one robot on one ground); recordings of systems that
+/// differ are for [`identify_per_recording`](super::identify_per_recording).
 pub fn identify(
     recordings: &[Recording],
     initial: &TwinParams,
@@ -52,16 +67,9 @@ pub fn identify(
 ) -> Result<Outcome, SysidError> {
     initial.validate()?;
     let ds = Dataset::build(recordings, initial.dt_s, s)?;
-    let windows = Windows::new(&ds, s);
-    if windows.fit.is_empty() {
-        return Err(SysidError::NoWindows("fit"));
-    }
-    if windows.validation.is_empty() || windows.horizon.is_empty() {
-        return Err(SysidError::NoWindows("validation"));
-    }
+    let windows = usable_windows(&ds, s)?;
     let floor = s.sigma_floor;
     let sigma = |p: &TwinParams| channel_sigma(&ds, p, &windows.fit, windows.warmup, floor);
-    let before = Evaluation::new(&ds, &windows, initial);
     let mut params = initial.clone();
     if !free_of(&params).is_empty() {
         params = fit(
@@ -124,12 +132,29 @@ pub fn identify(
             params: BTreeMap::new(),
             evidence,
             uncertainty: BTreeMap::new(),
+            selected_by: vec![],
         });
         params = p;
         current = e;
     }
-    // Report the final values of every effect found, and how sure they are.
+    conclude(ds, windows, initial, params, found, s)
+}
+
+/// The outcome of the chain `params` fitted on `ds`: every fitted parameter's estimate and
+/// interval (filled into the `found` effects it belongs to, and into `params.uncertainty`),
+/// the validation errors of `initial` and `params`, and what the residual still shows.
+pub(super) fn conclude(
+    ds: Dataset,
+    windows: Windows,
+    initial: &TwinParams,
+    mut params: TwinParams,
+    mut found: Vec<Effect>,
+    s: &SysidSettings,
+) -> Result<Outcome, SysidError> {
+    let before = Evaluation::new(&ds, &windows, initial);
+    let current = Evaluation::new(&ds, &windows, &params);
     let estimates = bootstrap(&ds, &windows, &params, s, None)?;
+    params.uncertainty = spanning(&estimates, &[]);
     for f in &mut found {
         for e in estimates.iter().filter(|e| e.candidate == f.name) {
             f.params.insert(e.param.to_string(), e.estimate.value);
@@ -146,6 +171,7 @@ pub fn identify(
         residual_white: unexplained.is_empty(),
         unexplained,
         per_bag: vec![],
+        dropped: vec![],
     };
     Ok(Outcome {
         report,

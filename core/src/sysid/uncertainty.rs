@@ -1,5 +1,4 @@
-//! How sure the fit is: a 95 % interval per identified parameter, and the range that covers
-//! every recording when several (several terrains) are fitted.
+//! How sure the fit is: a 95 % interval per identified parameter.
 //!
 //! **Block bootstrap.** The fit windows are the blocks: each is an independent open-loop run
 //! from a measured state, and samples inside one are correlated (the residual of an output-error
@@ -14,24 +13,20 @@
 //! and a locally linear model; the bootstrap assumes neither, respects the parameters' bounds
 //! (a lag near 0, a deadband at 0) and costs about half an identification at the default count.
 //!
-//! **Per recording.** Each recording is refitted alone with the jointly identified chain (the
-//! same effects, so the parameters are comparable), from the joint estimate, and bootstrapped
-//! over its own fit windows. [`spanning`] then gives, per parameter, the smallest range that
-//! holds the joint estimate, its interval, and every recording's estimate and interval: the
-//! domain randomization that covers all of them.
+//! Recordings of differing systems (several terrains) each get their own intervals, and the
+//! ranges spanning them all, in [`per_recording`](super::per_recording).
 use std::collections::BTreeMap;
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 
-use crate::twin::{EffectName, TwinParams, Uncertainty};
+use crate::twin::{EffectName, TwinParams};
 
 use super::candidates::quantile;
 use super::data::Dataset;
 use super::error::SysidError;
-use super::fit::{channel_sigma, fit, fit_weighted, free_of, theta_of};
-use super::search::Outcome;
+use super::fit::{channel_sigma, fit_weighted, free_of, theta_of};
 use super::settings::SysidSettings;
 use super::simulate::Windows;
 
@@ -76,17 +71,6 @@ pub fn by_effect(est: &[ParamEstimate]) -> ByEffect {
             .insert(e.param.to_string(), e.estimate);
     }
     out
-}
-
-/// One recording fitted alone.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RecordingFit {
-    /// Index of the recording in the input.
-    pub recording: usize,
-    /// Its parameters (the joint chain, refitted on this recording).
-    pub params: TwinParams,
-    /// Their estimates.
-    pub estimates: Vec<ParamEstimate>,
 }
 
 /// The estimates of the parameters `p`'s chain fits, with block-bootstrap intervals over the
@@ -161,74 +145,13 @@ pub fn bootstrap(
     Ok(out)
 }
 
-/// Each recording of `out` fitted alone with the identified chain, with its intervals (module
-/// docs). A recording without a moving fit window is an error naming it.
-pub fn per_recording(out: &Outcome, s: &SysidSettings) -> Result<Vec<RecordingFit>, SysidError> {
-    let ds = &out.dataset;
-    let free = free_of(&out.params);
-    (0..ds.gyro_used.len())
-        .map(|r| {
-            let own = Windows {
-                fit: out
-                    .windows
-                    .fit
-                    .iter()
-                    .copied()
-                    .filter(|w| ds.recording[w.start] == r)
-                    .collect(),
-                validation: vec![],
-                horizon: vec![],
-                warmup: out.windows.warmup,
-            };
-            if own.fit.is_empty() {
-                return Err(SysidError::TooFewBlocks {
-                    recording: Some(r),
-                    windows: 0,
-                    window_s: s.fit_window_s,
-                });
-            }
-            let sigma = channel_sigma(ds, &out.params, &own.fit, own.warmup, s.sigma_floor);
-            let (params, _) = fit(ds, &own, &out.params, &free, sigma, s.max_iterations);
-            let estimates = bootstrap(ds, &own, &params, s, Some(r))?;
-            Ok(RecordingFit {
-                recording: r,
-                params,
-                estimates,
-            })
-        })
-        .collect()
-}
-
-/// Per parameter of `joint`, the smallest `[lo, hi]` holding its value and interval and every
-/// `per_recording` fit's value and interval: the twin file's `uncertainty:` section (a
-/// parameter with neither an interval nor per-recording fits gets no range).
-pub fn spanning(joint: &[ParamEstimate], per_recording: &[RecordingFit]) -> Uncertainty {
-    let mut u = Uncertainty::default();
-    for j in joint {
-        if j.estimate.ci95.is_none() && per_recording.is_empty() {
-            continue;
-        }
-        let others = per_recording
-            .iter()
-            .flat_map(|f| &f.estimates)
-            .filter(|e| e.effect == j.effect && e.param == j.param);
-        let (mut lo, mut hi) = (j.estimate.value, j.estimate.value);
-        for e in std::iter::once(j).chain(others) {
-            let [a, b] = e.estimate.ci95.unwrap_or([e.estimate.value; 2]);
-            lo = lo.min(a).min(e.estimate.value);
-            hi = hi.max(b).max(e.estimate.value);
-        }
-        u.insert(j.effect, j.param, [lo, hi]);
-    }
-    u
-}
-
 #[cfg(test)]
 mod tests {
     use rand_distr::{Distribution, Normal};
 
     use super::*;
     use crate::sysid::data::{CmdSample, OdomSample, Recording};
+    use crate::sysid::fit::fit;
     use crate::twin::{Twin, TwinInput};
 
     /// A yaw gain and a lag, the skid-steer's two largest effects.
@@ -356,41 +279,5 @@ mod tests {
         assert!(held >= 15, "{held} of 18");
         // Seeded: the same data gives the same intervals.
         assert_eq!(estimates(60.0, 1, &s), estimates(60.0, 1, &s));
-    }
-
-    #[test]
-    fn spanning_covers_the_joint_and_every_recording() {
-        let est = |value: f64, lo: f64, hi: f64| ParamEstimate {
-            candidate: "yaw_gain",
-            effect: EffectName::OmegaGain,
-            param: "gain",
-            estimate: Estimate {
-                value,
-                ci95: Some([lo, hi]),
-                method: Some("block_bootstrap"),
-                resamples: Some(40),
-            },
-        };
-        let bag = |e: ParamEstimate| RecordingFit {
-            recording: 0,
-            params: TwinParams::default(),
-            estimates: vec![e],
-        };
-        let u = spanning(
-            &[est(0.3, 0.29, 0.31)],
-            &[bag(est(0.12, 0.11, 0.13)), bag(est(0.5, 0.48, 0.52))],
-        );
-        assert_eq!(u.get(EffectName::OmegaGain, "gain"), Some([0.11, 0.52]));
-        let none = Estimate {
-            ci95: None,
-            method: None,
-            resamples: None,
-            ..est(0.3, 0.0, 0.0).estimate
-        };
-        let joint_only = ParamEstimate {
-            estimate: none,
-            ..est(0.3, 0.0, 0.0)
-        };
-        assert!(spanning(&[joint_only], &[]).is_empty());
     }
 }
