@@ -4,7 +4,7 @@
 //! yaw gain whose range holds every terrain's own value — the one `identify` finds on that
 //! recording alone — and every effect some terrain selected, with no deadband standing in for
 //! the spread of gains.
-use phantom_core::sysid::{identify, identify_per_recording, Outcome, SysidSettings};
+use phantom_core::sysid::{identify, identify_per_recording, Outcome, SysidError, SysidSettings};
 use phantom_core::twin::{EffectName, TwinParams};
 
 mod sysid_common;
@@ -128,4 +128,26 @@ fn each_terrain_keeps_its_yaw_gain_in_the_spanning_twin() {
     assert_eq!(selected_by("lateral_slip"), Some(vec![2]));
     let gain_by = selected_by("yaw_gain").expect("selected");
     assert!(gain_by.contains(&0) && gain_by.contains(&2), "{gain_by:?}");
+}
+
+/// A recording too short to be identified alone (no validation block) is named, with why.
+#[test]
+fn a_recording_too_short_alone_is_named() {
+    let t = terrain(0.3, 0.1, None);
+    let recs = [record(&t, 15.0, 1), record(&t, 60.0, 2)];
+    let start = TwinParams {
+        effects: vec![],
+        ..TwinParams::default()
+    };
+    let e = identify_per_recording(&recs, &start, &SysidSettings::default())
+        .expect_err("15 s has no validation block");
+    assert!(
+        matches!(&e, SysidError::Recording { recording: 0, error } if **error == SysidError::NoWindows("validation")),
+        "{e:?}"
+    );
+    assert!(
+        e.to_string()
+            .starts_with("recording 0 alone: no usable validation windows"),
+        "{e}"
+    );
 }

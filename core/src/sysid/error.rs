@@ -35,8 +35,13 @@ pub enum SysidError {
         window_s: f64,
     },
     /// Identifying one recording alone failed.
-    #[error("recording {0} alone: {1}")]
-    Recording(usize, Box<SysidError>),
+    #[error("recording {recording} alone: {error}")]
+    Recording {
+        /// Index of the recording in the input.
+        recording: usize,
+        /// Why (in its message already, so not a `source`).
+        error: Box<SysidError>,
+    },
 }
 
 fn in_recording(r: Option<usize>) -> String {

@@ -111,8 +111,12 @@ pub fn identify_per_recording(
     };
     let own: Vec<Outcome> = (recordings.iter().enumerate())
         .map(|(r, rec)| {
-            identify(std::slice::from_ref(rec), initial, &selecting)
-                .map_err(|e| SysidError::Recording(r, Box::new(e)))
+            identify(std::slice::from_ref(rec), initial, &selecting).map_err(|e| {
+                SysidError::Recording {
+                    recording: r,
+                    error: Box::new(e),
+                }
+            })
         })
         .collect::<Result<_, _>>()?;
     let mut chain = initial.effects.clone();
