@@ -323,7 +323,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             errors.warn_as(
                 &ros,
                 "zeroed",
-                format!("{node_name}: command zeroed: {safety_status}"),
+                format!("{node_name}: command {safety_status}"),
                 now,
             );
         }

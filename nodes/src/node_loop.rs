@@ -264,7 +264,7 @@ pub fn serve<P: ServedPipeline>(
             errors.warn_as(
                 &ros,
                 "zeroed",
-                format!("{node_name}: command zeroed: {}", cycle.status),
+                format!("{node_name}: command {}", cycle.status),
                 now_ns,
             );
         }

@@ -232,7 +232,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             errors.warn_as(
                 &ros,
                 "zeroed",
-                format!("{node_name}: command zeroed: {}", cycle.status),
+                format!("{node_name}: command {}", cycle.status),
                 now_ns,
             );
         }
