@@ -50,6 +50,17 @@ pub enum RouteState {
     Done,
 }
 
+/// What a route received while one is being followed did to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum RouteUpdate {
+    /// The waypoints being followed, unchanged: the progress along them is kept. Planners and
+    /// waypoint managers republish an unchanged route, often at 1–10 Hz; restarting it each
+    /// time would send the robot back to waypoints it has passed.
+    Unchanged,
+    /// Other waypoints: followed from the first.
+    Replaced,
+}
+
 /// Waypoints followed in order.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Route {
@@ -69,6 +80,18 @@ impl Route {
             waypoints,
             next: 0,
             tolerance_m: tolerance_m.max(0.0),
+        }
+    }
+
+    /// Follows `waypoints` within `tolerance_m` from now on ([`Route::new`]), unless they are
+    /// the route already being followed, whose progress is then kept.
+    pub fn replace(&mut self, waypoints: Vec<[f64; 2]>, tolerance_m: f64) -> RouteUpdate {
+        let new = Self::new(waypoints, tolerance_m);
+        if new.waypoints == self.waypoints && new.tolerance_m == self.tolerance_m {
+            RouteUpdate::Unchanged
+        } else {
+            *self = new;
+            RouteUpdate::Replaced
         }
     }
 
@@ -111,6 +134,30 @@ impl Route {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_republished_route_keeps_its_progress_and_a_new_one_starts_over() {
+        let wps = vec![[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]];
+        let mut route = Route::new(wps.clone(), 0.2);
+        let at = |x_m| Pose2 {
+            x_m,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+        };
+        route.update(&at(1.05));
+        assert_eq!(route.next_index(), 1);
+        assert_eq!(route.replace(wps.clone(), 0.2), RouteUpdate::Unchanged);
+        assert_eq!(route.next_index(), 1, "the same route, republished");
+        // Non-finite points are dropped before the comparison, as `new` drops them.
+        let with_nan = vec![[1.0, 0.0], [f64::NAN, 0.0], [2.0, 0.0], [3.0, 0.0]];
+        assert_eq!(route.replace(with_nan, 0.2), RouteUpdate::Unchanged);
+        assert_eq!(route.replace(wps.clone(), 0.3), RouteUpdate::Replaced);
+        assert_eq!(route.next_index(), 0, "another tolerance is another route");
+        route.update(&at(1.05));
+        let moved = vec![[1.0, 0.0], [2.0, 0.5], [3.0, 0.0]];
+        assert_eq!(route.replace(moved.clone(), 0.3), RouteUpdate::Replaced);
+        assert_eq!((route.next_index(), route.waypoints()), (0, &moved[..]));
+    }
 
     #[test]
     fn local_and_world_are_inverse_and_match_closed_form() {

@@ -15,6 +15,7 @@ use phantom_bag::{BagWriter, WriterSettings};
 use phantom_core::expert::{
     BrakeReason, NmpcExpert, NmpcExpertParams, NmpcSettings, NmpcStatus, RobotState,
 };
+use phantom_core::route::RouteUpdate;
 use phantom_core::safety::{SafetyFilter, SafetyInput, SafetySettings, VelocityCommand};
 use phantom_core::twin::TwinParams;
 use phantom_msgs::{Imu, Odometry, Path, StringMsg, Twist};
@@ -169,9 +170,13 @@ pub fn run(argv: Vec<String>) -> Result<()> {
                          ros: &RosNode,
                          writer: &mut Option<BagWriter>|
      -> Result<()> {
-        expert
+        // A route republished unchanged (as planners do) is no new route, nor a new episode.
+        let update = expert
             .set_waypoints(points)
             .map_err(|e| anyhow!("waypoints: {e}"))?;
+        if update == RouteUpdate::Unchanged {
+            return Ok(());
+        }
         let now = ros.now_ns();
         let path = record::reference_msg(points, now);
         let _ = ref_pub.publish(path.clone());

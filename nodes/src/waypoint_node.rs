@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context as _, Result};
-use phantom_core::route::RouteState;
+use phantom_core::route::{RouteState, RouteUpdate};
 use phantom_core::safety::SafetyInput;
 use phantom_msgs::{Odometry, Path, PoseStamped, StringMsg};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
@@ -186,7 +186,8 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         }
         while let Ok(Some((path, _))) = path_sub.take() {
             match pipeline.set_path(&path) {
-                Ok(()) => ros.log(
+                Ok(RouteUpdate::Unchanged) => {}
+                Ok(RouteUpdate::Replaced) => ros.log(
                     LogLevel::Info,
                     &format!(
                         "new route: {} waypoints",
@@ -198,7 +199,8 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         }
         while let Ok(Some((goal, _))) = goal_sub.take() {
             match pipeline.set_goal(&goal) {
-                Ok(()) => ros.log(LogLevel::Info, "new goal"),
+                Ok(RouteUpdate::Unchanged) => {}
+                Ok(RouteUpdate::Replaced) => ros.log(LogLevel::Info, "new goal"),
                 Err(e) => errors.error(&ros, e.to_string(), ros.now_ns()),
             }
         }

@@ -4,6 +4,7 @@ use super::ocp::{Ocp, OcpBuildError, Trajectory};
 use super::reference::{RefPoint, ReferenceError, ReferencePath};
 use super::settings::{NmpcSettings, SqpMode};
 use super::status::{BrakeReason, NmpcStatus};
+use crate::route::RouteUpdate;
 use crate::settings_error::SettingsError;
 
 /// The robot state the NMPC starts from (odometry: pose and body velocities).
@@ -72,6 +73,8 @@ pub enum NmpcError {
 pub struct NmpcExpert {
     ocp: Ocp,
     path: Option<ReferencePath>,
+    /// The waypoints `path` was sampled from, to tell a republished route from a new one.
+    waypoints: Vec<[f64; 2]>,
     cursor: usize,
     window: Vec<RefPoint>,
     guess: Option<Trajectory>,
@@ -91,6 +94,7 @@ impl NmpcExpert {
         Ok(Self {
             ocp,
             path: None,
+            waypoints: Vec::new(),
             cursor: 0,
             window: Vec::with_capacity(settings.horizon + 1),
             guess: None,
@@ -116,16 +120,23 @@ impl NmpcExpert {
         self.ocp.settings()
     }
 
-    /// Replaces the path by the polyline through `waypoints` (`[x_m, y_m]`, at least two
-    /// distinct), sampled every `v_ref·dt`; the robot should be near its start (the node
-    /// prepends the robot's position to a goal list for that). Drops the warm start.
-    pub fn set_waypoints(&mut self, waypoints: &[[f64; 2]]) -> Result<(), ReferenceError> {
+    /// Follows the polyline through `waypoints` (`[x_m, y_m]`, at least two distinct),
+    /// sampled every `v_ref·dt`; the robot should be near its start. The waypoints already
+    /// being followed leave everything as it is ([`RouteUpdate::Unchanged`]: planners
+    /// republish an unchanged route, and restarting the solver each time makes the robot
+    /// stop and turn back once a second). Other waypoints replace the path, followed from its
+    /// start; the next step still warm-starts from the last solution, shifted one step, as
+    /// any step does (the robot's motion does not jump because its route did).
+    pub fn set_waypoints(&mut self, waypoints: &[[f64; 2]]) -> Result<RouteUpdate, ReferenceError> {
+        if self.path.is_some() && self.waypoints == waypoints {
+            return Ok(RouteUpdate::Unchanged);
+        }
         let s = self.ocp.settings();
         let path = ReferencePath::from_waypoints(waypoints, s.reference_spacing_m(), s.v_ref_m_s)?;
         self.path = Some(path);
+        self.waypoints = waypoints.to_vec();
         self.cursor = 0;
-        self.guess = None;
-        Ok(())
+        Ok(RouteUpdate::Replaced)
     }
 
     /// The sampled path, if any.
@@ -277,6 +288,43 @@ mod tests {
         assert!(lateral < 0.05, "still {lateral} m off the first leg");
         // 40 steps × 0.2 s × 0.6 m/s = 4.8 m: past the corner, on the second leg.
         assert!((x[0] - 4.0).abs() < 0.1 && x[1] > 0.3, "at {x:?}");
+    }
+
+    /// A planner republishing its route once a second restarted the solver each time, and the
+    /// robot fell into a limit cycle (v to 0 every second): an unchanged route now changes
+    /// nothing, and a changed one keeps the warm start.
+    #[test]
+    fn a_republished_route_changes_no_command() {
+        let s = NmpcSettings::default();
+        let route = [[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]];
+        let (mut once, mut again) = (
+            NmpcExpert::new(&s).expect("valid"),
+            NmpcExpert::new(&s).expect("valid"),
+        );
+        assert_eq!(once.set_waypoints(&route), Ok(RouteUpdate::Replaced));
+        assert_eq!(again.set_waypoints(&route), Ok(RouteUpdate::Replaced));
+        let model = LagModel::new(s.model.clone());
+        let mut x: State = [0.0, 0.1, 0.2, 0.0, 0.0];
+        for k in 0..25u64 {
+            if k % 5 == 4 {
+                assert_eq!(again.set_waypoints(&route), Ok(RouteUpdate::Unchanged));
+            }
+            let state = RobotState::from_array(&x);
+            let (a, b) = (once.step(&state, k * DT_NS), again.step(&state, k * DT_NS));
+            assert_eq!(
+                (a.v_m_s.to_bits(), a.omega_rad_s.to_bits()),
+                (b.v_m_s.to_bits(), b.omega_rad_s.to_bits()),
+                "step {k}"
+            );
+            x = model.step(&x, &[a.v_m_s, a.omega_rad_s], s.dt_s, 4);
+        }
+        assert!(x[0] > 1.0, "it drove along the route: {x:?}");
+        // A changed route keeps the last solution as the next step's warm start.
+        let moved = [[0.0, 0.0], [3.0, 0.5], [3.0, 3.0]];
+        assert_eq!(again.set_waypoints(&moved), Ok(RouteUpdate::Replaced));
+        assert!(again.prediction().is_some(), "the warm start survives");
+        let o = again.step(&RobotState::from_array(&x), 25 * DT_NS);
+        assert!(matches!(o.status, NmpcStatus::Solved(_)), "{}", o.status);
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! in order) or a single `geometry_msgs/PoseStamped` goal; either replaces the route. Waypoints
 //! in the odometry frame (or with an empty frame) are used as they are; waypoints in the robot
 //! frame are fixed in the odometry frame at the pose the robot has when they arrive.
-use phantom_core::route::{Pose2, Route, RouteState};
+use phantom_core::route::{Pose2, Route, RouteState, RouteUpdate};
 use phantom_core::safety::{
     SafetyFilter, SafetyInput, SafetySettings, SafetyStatus, VelocityCommand,
 };
@@ -205,28 +205,23 @@ impl WaypointPolicyPipeline {
         }
     }
 
-    /// A new route (replaces the current one).
-    pub fn set_path(&mut self, path: &Path) -> Result<(), WaypointError> {
+    /// A route: replaces the current one, unless it is the one being followed, republished
+    /// (its progress is then kept; planners republish unchanged routes).
+    pub fn set_path(&mut self, path: &Path) -> Result<RouteUpdate, WaypointError> {
         let points = path
             .poses
             .iter()
             .map(|p| [p.pose.position.x, p.pose.position.y])
             .collect();
-        self.route = Route::new(
-            self.to_odom(&path.header.frame_id, points)?,
-            self.settings.tolerance_m,
-        );
-        Ok(())
+        let points = self.to_odom(&path.header.frame_id, points)?;
+        Ok(self.route.replace(points, self.settings.tolerance_m))
     }
 
-    /// A single goal (replaces the current route).
-    pub fn set_goal(&mut self, goal: &PoseStamped) -> Result<(), WaypointError> {
+    /// A single goal: replaces the current route, unless it is that goal alone, republished.
+    pub fn set_goal(&mut self, goal: &PoseStamped) -> Result<RouteUpdate, WaypointError> {
         let points = vec![[goal.pose.position.x, goal.pose.position.y]];
-        self.route = Route::new(
-            self.to_odom(&goal.header.frame_id, points)?,
-            self.settings.tolerance_m,
-        );
-        Ok(())
+        let points = self.to_odom(&goal.header.frame_id, points)?;
+        Ok(self.route.replace(points, self.settings.tolerance_m))
     }
 
     /// One control tick at `now_ns`.
