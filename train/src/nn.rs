@@ -14,6 +14,9 @@ use phantom_policy::{Activation, Dense, Mlp};
 use rand::RngExt;
 use rand_pcg::Pcg64;
 
+mod sparse;
+pub use sparse::{Normalization, SparseRows};
+
 /// Nonlinearity between layers (none after the last).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Act {

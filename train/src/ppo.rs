@@ -32,6 +32,10 @@ use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
+mod batch;
+pub use batch::FirstLayer;
+use batch::{Batch, InputNorm};
+
 use crate::controller::{Controller, Variant};
 use crate::nn::{clip_grad_norm, Act, Adam, Backend, Net, Tape};
 use crate::tasks::{
@@ -143,6 +147,12 @@ pub struct Stage2Args {
     /// rounding.
     #[arg(long, value_enum, default_value_t = Backend::DEFAULT)]
     pub backend: Backend,
+    /// How the actor's and the critic's first layer read the observation: over its nonzero
+    /// entries with the normalisation folded in (`sparse`: an occupancy grid is mostly empty
+    /// cells, so the grid tasks' passes cost a fraction), or over the normalised dense rows
+    /// through `--backend`. The same networks either way; the runs differ by rounding.
+    #[arg(long, value_enum, default_value_t = FirstLayer::Sparse)]
+    pub first_layer: FirstLayer,
     /// Continue the run in `--out` from its last checkpoint (written every
     /// [`CHECKPOINT_EVERY`] iterations): the agent, the optimisers' moments, the iteration and
     /// with it the learning-rate schedule, the curriculum stage and the success counters. The
@@ -559,12 +569,9 @@ pub fn run_until(
         for o in [&mut opt_a, &mut opt_c, &mut opt_s] {
             o.lr = frac * args.learning_rate;
         }
-        let (mean, std) = agent.norm();
-        let normalize = |x: &mut [f32]| {
-            x.iter_mut()
-                .enumerate()
-                .for_each(|(j, v)| *v = (*v - mean[j % obs_dim]) / std[j % obs_dim])
-        };
+        let first = args.first_layer;
+        let actor_norm = InputNorm::new(agent.norm(), 0);
+        let critic_norm = InputNorm::new(agent.norm(), ext_dim);
         let (mut it_succ, mut it_eps, mut ret_sum) = (0usize, 0usize, 0.0f64);
         let mut term_sums = [0.0f64; RewardTerm::ALL.len()];
         let (rollout_start, mut env_step_s) = (std::time::Instant::now(), 0.0f64);
@@ -574,17 +581,16 @@ pub fn run_until(
             // Raw observation of every env.
             b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].copy_from_slice(&envs.obs);
             b_done[row0..row0 + n_env].copy_from_slice(&next_done);
-            let mut x = b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].to_vec();
-            normalize(&mut x);
+            let raw = &b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim];
             if ext_dim > 0 {
                 b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim]
                     .copy_from_slice(&envs.critic_extras());
             }
-            let head = agent.actor.predict(&x, n_env);
-            let values = agent.critic.predict(
-                &critic_input(&x, &b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim], n_env),
-                n_env,
-            );
+            let head = Batch::new(first, raw, &actor_norm).predict(&agent.actor, &actor_norm);
+            let critic_rows =
+                critic_input(raw, &b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim], n_env);
+            let values =
+                Batch::new(first, &critic_rows, &critic_norm).predict(&agent.critic, &critic_norm);
             let mut actions = vec![[0.0f32; 2]; n_env];
             for i in 0..n_env {
                 let hd = &head[i * out_dim..(i + 1) * out_dim];
@@ -649,16 +655,17 @@ pub fn run_until(
         }
         let rollout_s = rollout_start.elapsed().as_secs_f64();
         // Bootstrap value and GAE.
-        let mut x = envs.obs.clone();
-        normalize(&mut x);
         let next_ext = if ext_dim > 0 {
             envs.critic_extras()
         } else {
             Vec::new()
         };
-        let next_value = agent
-            .critic
-            .predict(&critic_input(&x, &next_ext, n_env), n_env);
+        let next_value = Batch::new(
+            first,
+            &critic_input(&envs.obs, &next_ext, n_env),
+            &critic_norm,
+        )
+        .predict(&agent.critic, &critic_norm);
         let mut adv = vec![0.0f32; batch];
         let mut lastgae = vec![0.0f32; n_env];
         for t in (0..n_steps).rev() {
@@ -678,8 +685,8 @@ pub fn run_until(
             }
         }
         let returns: Vec<f32> = adv.iter().zip(&b_val).map(|(a, v)| a + v).collect();
-        let mut xn = b_obs.clone();
-        normalize(&mut xn);
+        let actor_batch = Batch::new(first, &b_obs, &actor_norm);
+        let critic_batch = Batch::new(first, &critic_input(&b_obs, &b_ext, batch), &critic_norm);
 
         // Optimise.
         let mut idx: Vec<usize> = (0..batch).collect();
@@ -691,17 +698,11 @@ pub fn run_until(
             for rows in idx.chunks(mb) {
                 let b = rows.len();
                 let bf = b as f32;
-                let x: Vec<f32> = rows
-                    .iter()
-                    .flat_map(|&r| xn[r * obs_dim..(r + 1) * obs_dim].iter().copied())
-                    .collect();
+                let (xa, xc) = (actor_batch.gather(rows), critic_batch.gather(rows));
+                debug_assert_eq!((xa.rows(), xc.rows()), (b, b));
                 let (mut ta, mut tc) = (Tape::default(), Tape::default());
-                let head = agent.actor.forward(&x, b, &mut ta);
-                let ext: Vec<f32> = rows
-                    .iter()
-                    .flat_map(|&r| b_ext[r * ext_dim..(r + 1) * ext_dim].iter().copied())
-                    .collect();
-                let v = agent.critic.forward(&critic_input(&x, &ext, b), b, &mut tc);
+                let head = xa.forward(&agent.actor, &actor_norm, &mut ta);
+                let v = xc.forward(&agent.critic, &critic_norm, &mut tc);
                 let mut a_mb: Vec<f32> = rows.iter().map(|&r| adv[r]).collect();
                 let am = a_mb.iter().sum::<f32>() / bf;
                 let asd = (a_mb.iter().map(|a| (a - am) * (a - am)).sum::<f32>()
@@ -779,8 +780,8 @@ pub fn run_until(
                 }
                 let mut ga = vec![0.0f32; agent.actor.params.len()];
                 let mut gc = vec![0.0f32; agent.critic.params.len()];
-                agent.actor.backward(&ta, &d_head, &mut ga);
-                agent.critic.backward(&tc, &dv, &mut gc);
+                xa.backward(&agent.actor, &actor_norm, &ta, &d_head, &mut ga);
+                xc.backward(&agent.critic, &critic_norm, &tc, &dv, &mut gc);
                 clip_grad_norm(&mut [&mut ga, &mut gc, &mut d_logstd], args.max_grad_norm);
                 opt_a.step(&mut agent.actor.params, &ga, 1e-5);
                 opt_c.step(&mut agent.critic.params, &gc, 1e-5);
