@@ -26,5 +26,15 @@ randomization:                 # drawn uniformly per episode from [min, max]
   row_curvature_per_m: [-0.02, 0.02]
   obstacle_diameter_m: [0.05, 0.15]
   obstacle_lateral_offset_m: 0.25
+  # The robot's dynamics, drawn per episode unless the twin (--twin, sysid's) gives the
+  # parameter an interval, which is drawn instead; null keeps the twin's value.
+  # stage2_task_wide.yaml sets the ranges the robots sysid returns span.
+  yaw_gain: null               # omega_gain.gain
+  speed_gain: null             # multiplies v_efficiency
+  lag_tau_s: null              # first_order_lag tau_v_s and tau_omega_s, each drawn
+  transport_delay_s: null      # transport_delay.delay_s
+  lr_asymmetry: null           # right wheels at (1 + e) of the left ones' speed
+  yaw_bias_rad_s: null         # yaw_bias.bias_rad_s
+  side_slope_deg: null         # a world force m g sin(slope), direction drawn
 obstacles: 0                   # obstacles per under-canopy field
 row_length_m: 6.0              # grid tasks' row length

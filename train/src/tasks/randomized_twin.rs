@@ -18,7 +18,9 @@ use rand::RngExt;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::settings::{draw, EpisodeRandomization};
+use phantom_core::twin::effects::TransportDelay;
+
+use super::settings::{draw, EpisodeRandomization, TRACK_WIDTH_M};
 use super::{CONTROL_DT_S, TWIN_DT_S};
 use crate::error::SimError;
 
@@ -34,6 +36,8 @@ pub struct RandomizedTwin {
     /// What the episode was drawn with (its impulses are rolled with it).
     randomization: EpisodeRandomization,
     twin: Twin,
+    /// The params `twin` was drawn as.
+    drawn: TwinParams,
     footprint: Footprint,
     /// Substeps of the current control period already taken.
     in_period: usize,
@@ -45,33 +49,104 @@ pub struct RandomizedTwin {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RandomizedTwinSnapshot {
     twin: TwinSnapshot,
+    /// The params it was drawn as.
+    #[serde(default)]
+    drawn: TwinParams,
     randomization: EpisodeRandomization,
     in_period: usize,
 }
 
-/// `base` with one episode's draw.
-fn drawn(base: &TwinParams, dr: &EpisodeRandomization, rng: &mut Pcg64) -> Twin {
-    let mut p = base.drawn_within_uncertainty(|range| draw(rng, range));
-    for effect in [EffectName::WheelSlip, EffectName::ExternalForce] {
-        if !p.effects.contains(&effect) {
-            p.effects.push(effect);
-        }
+/// Puts `effect` in the chain if it is not there: a lag before an acceleration limit (so the
+/// limit clamps the lag's rate), anything else last.
+fn ensure(p: &mut TwinParams, effect: EffectName) {
+    if p.effects.contains(&effect) {
+        return;
     }
+    let limit = p
+        .effects
+        .iter()
+        .position(|e| *e == EffectName::AccelerationLimit);
+    match (effect, limit) {
+        (EffectName::FirstOrderLag, Some(at)) => p.effects.insert(at, effect),
+        _ => p.effects.push(effect),
+    }
+}
+
+/// `base` with one episode's draw: the parameters with an `uncertainty` interval within it
+/// (a calibrated twin: one robot), the robot's dynamics the base does not pin down over
+/// `dr`'s ranges (the robots sysid can return), then wheel slip and the world force.
+fn drawn(base: &TwinParams, dr: &EpisodeRandomization, rng: &mut Pcg64) -> (Twin, TwinParams) {
+    let mut p = base.drawn_within_uncertainty(|range| draw(rng, range));
+    // A robot parameter is drawn over its range when the range is set and the base leaves
+    // the parameter free (no `uncertainty` interval).
+    let free = |range: Option<[f64; 2]>, effect: EffectName, field: &str| {
+        range.filter(|_| base.uncertainty.get(effect, field).is_none())
+    };
+    if let Some(r) = free(dr.yaw_gain, EffectName::OmegaGain, "gain") {
+        ensure(&mut p, EffectName::OmegaGain);
+        p.omega_gain.gain = draw(rng, r);
+    }
+    let min_tau = p.dt_s / 2.0;
+    if let Some(r) = free(dr.lag_tau_s, EffectName::FirstOrderLag, "tau_v_s") {
+        ensure(&mut p, EffectName::FirstOrderLag);
+        p.first_order_lag.tau_v_s = Some(draw(rng, r)).filter(|t| *t >= min_tau).unwrap_or(0.0);
+    }
+    if let Some(r) = free(dr.lag_tau_s, EffectName::FirstOrderLag, "tau_omega_s") {
+        ensure(&mut p, EffectName::FirstOrderLag);
+        p.first_order_lag.tau_omega_s = Some(draw(rng, r)).filter(|t| *t >= min_tau).unwrap_or(0.0);
+    }
+    if let Some(r) = free(dr.transport_delay_s, EffectName::TransportDelay, "delay_s") {
+        ensure(&mut p, EffectName::TransportDelay);
+        p.transport_delay = TransportDelay::new(draw(rng, r));
+    }
+    if let Some(r) = free(
+        dr.lr_asymmetry,
+        EffectName::LrAsymmetry,
+        "omega_per_v_rad_m",
+    ) {
+        ensure(&mut p, EffectName::LrAsymmetry);
+        p.lr_asymmetry.omega_per_v_rad_m = draw(rng, r) / TRACK_WIDTH_M;
+    }
+    if let Some(r) = free(dr.yaw_bias_rad_s, EffectName::YawBias, "bias_rad_s") {
+        ensure(&mut p, EffectName::YawBias);
+        p.yaw_bias.bias_rad_s = draw(rng, r);
+    }
+    ensure(&mut p, EffectName::WheelSlip);
+    ensure(&mut p, EffectName::ExternalForce);
     p.wheel_slip.v_efficiency = draw(rng, dr.v_efficiency);
+    if let Some(r) = dr.speed_gain {
+        p.wheel_slip.v_efficiency *= draw(rng, r);
+    }
     p.wheel_slip.omega_efficiency = draw(rng, dr.omega_efficiency);
     p.external_force.force_x_n = draw(rng, dr.force_x_n);
     p.external_force.force_y_n = draw(rng, dr.force_y_n);
-    Twin::new(&p).unwrap_or_else(|_| {
-        Twin::new(base).expect("the base twin params were validated when loaded")
-    })
+    if let Some(r) = dr.side_slope_deg {
+        let slope = draw(rng, r).to_radians();
+        let downhill = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let along = p.external_force.mass_kg * GRAVITY_M_S2 * slope.sin();
+        p.external_force.force_x_n += along * downhill.cos();
+        p.external_force.force_y_n += along * downhill.sin();
+    }
+    match Twin::new(&p) {
+        Ok(twin) => (twin, p),
+        Err(_) => (
+            Twin::new(base).expect("the base twin params were validated when loaded"),
+            base.clone(),
+        ),
+    }
 }
+
+/// Standard gravity, m/s².
+const GRAVITY_M_S2: f64 = 9.806_65;
 
 impl RandomizedTwin {
     /// The first episode's twin drawn from `base` (its effects must be valid), at rest at the
     /// origin.
     pub fn new(base: TwinParams, dr: &EpisodeRandomization, rng: &mut Pcg64) -> Self {
+        let (twin, drawn) = drawn(&base, dr, rng);
         Self {
-            twin: drawn(&base, dr, rng),
+            twin,
+            drawn,
             base,
             randomization: dr.clone(),
             footprint: Footprint::default(),
@@ -87,9 +162,14 @@ impl RandomizedTwin {
     /// A new episode's twin drawn with `dr`, at rest at the origin, at the start of a control
     /// period.
     pub fn redraw(&mut self, dr: &EpisodeRandomization, rng: &mut Pcg64) {
-        self.twin = drawn(&self.base, dr, rng);
+        (self.twin, self.drawn) = drawn(&self.base, dr, rng);
         self.randomization.clone_from(dr);
         self.in_period = 0;
+    }
+
+    /// The params this episode's twin was drawn as.
+    pub fn drawn_params(&self) -> &TwinParams {
+        &self.drawn
     }
 
     /// The state (pose and body velocities).
@@ -177,6 +257,7 @@ impl RandomizedTwin {
         }
         Ok(RandomizedTwinSnapshot {
             twin,
+            drawn: self.drawn.clone(),
             randomization: self.randomization.clone(),
             in_period: self.in_period,
         })
@@ -185,6 +266,7 @@ impl RandomizedTwin {
     /// Continues from `snapshot` (the base stays this one's).
     pub fn restore(&mut self, snapshot: &RandomizedTwinSnapshot) {
         self.twin.restore(&snapshot.twin);
+        self.drawn.clone_from(&snapshot.drawn);
         self.randomization.clone_from(&snapshot.randomization);
         self.in_period = snapshot.in_period;
     }
@@ -193,7 +275,6 @@ impl RandomizedTwin {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use phantom_core::twin::effects::TransportDelay;
     use rand::SeedableRng;
 
     /// No slip, no force, no kicks: nothing to draw.
@@ -205,6 +286,68 @@ mod tests {
             force_y_n: [0.0; 2],
             impulse_probability: 0.0,
             ..EpisodeRandomization::default()
+        }
+    }
+
+    /// The wide randomization reaches every robot parameter it names, over its whole range;
+    /// a calibrated twin's interval narrows its parameter to that robot.
+    #[test]
+    fn wide_draws_span_their_ranges_and_a_calibrated_interval_narrows_one() {
+        let dr = EpisodeRandomization::wide();
+        let mut rng = Pcg64::seed_from_u64(8);
+        let mut base = TwinParams::default();
+        let mut r = RandomizedTwin::new(base.clone(), &dr, &mut rng);
+        let (mut gains, mut delays, mut forces) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..400 {
+            r.redraw(&dr, &mut rng);
+            let p = r.drawn_params();
+            for e in [
+                EffectName::OmegaGain,
+                EffectName::FirstOrderLag,
+                EffectName::TransportDelay,
+                EffectName::LrAsymmetry,
+                EffectName::YawBias,
+            ] {
+                assert!(p.effects.contains(&e), "{e:?} in the chain");
+            }
+            let lag = p
+                .effects
+                .iter()
+                .position(|e| *e == EffectName::FirstOrderLag);
+            let limit = p
+                .effects
+                .iter()
+                .position(|e| *e == EffectName::AccelerationLimit);
+            assert!(lag < limit, "the lag before the acceleration limit");
+            gains.push(p.omega_gain.gain);
+            delays.push(p.transport_delay.delay_s);
+            forces.push(p.external_force.force_x_n.hypot(p.external_force.force_y_n));
+            assert!(p.lr_asymmetry.omega_per_v_rad_m.abs() <= 0.08 / TRACK_WIDTH_M);
+        }
+        let span = |v: &[f64]| {
+            (
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            )
+        };
+        let (lo, hi) = span(&gains);
+        assert!(
+            lo < 0.25 && hi > 0.95 && lo >= 0.2 && hi <= 1.0,
+            "yaw gain {lo}..{hi}"
+        );
+        let (lo, hi) = span(&delays);
+        assert!(lo < 0.01 && hi > 0.14 && hi <= 0.15, "delay {lo}..{hi}");
+        // m g sin 8° ≈ 19.8 N on the 14.5 kg robot, plus up to 3√2 N of the force draws.
+        let (_, hi) = span(&forces);
+        assert!(hi > 15.0 && hi < 19.8 + 4.3, "force up to {hi} N");
+        // A calibrated twin pins its yaw gain: the draws stay within its interval.
+        base.uncertainty
+            .insert(EffectName::OmegaGain, "gain", [0.35, 0.37]);
+        let mut r = RandomizedTwin::new(base, &dr, &mut rng);
+        for _ in 0..50 {
+            r.redraw(&dr, &mut rng);
+            let g = r.drawn_params().omega_gain.gain;
+            assert!((0.35..=0.37).contains(&g), "calibrated gain drawn at {g}");
         }
     }
 
@@ -272,13 +415,22 @@ mod tests {
             b.substep(cmd, None, &mut rng_b);
         }
         assert_eq!(a.state(), b.state());
-        // A delay line is not held: refused.
+        // A delay line is held: a delayed twin restored mid-line continues as the original.
         let mut p = TwinParams::default();
         p.effects.push(EffectName::TransportDelay);
         p.transport_delay = TransportDelay::new(0.06);
-        let mut d = RandomizedTwin::new(p, &still(), &mut rng);
-        d.substep(cmd, None, &mut rng);
-        let e = d.snapshot().expect_err("a delay line");
-        assert!(e.to_string().contains("transport_delay"), "{e}");
+        let mut d = RandomizedTwin::new(p.clone(), &still(), &mut rng);
+        for k in 0..4 {
+            d.substep(TwinInput::new(0.2 * k as f64, 0.1), None, &mut rng);
+        }
+        let text = serde_json::to_string(&d.snapshot().expect("snapshot")).expect("json");
+        let mut e = RandomizedTwin::new(p, &still(), &mut rng);
+        e.restore(&serde_json::from_str(&text).expect("snapshot json"));
+        let mut rng_e = rng.clone();
+        for _ in 0..6 {
+            d.substep(cmd, None, &mut rng);
+            e.substep(cmd, None, &mut rng_e);
+        }
+        assert_eq!(d.state(), e.state());
     }
 }

@@ -46,7 +46,37 @@ pub struct EpisodeRandomization {
     pub obstacle_diameter_m: [f64; 2],
     /// Obstacles' largest offset from a corridor's centre line, m. Default 0.25.
     pub obstacle_lateral_offset_m: f64,
+    // The robot's dynamics: each range is drawn per episode unless the base twin gives the
+    // parameter an `uncertainty` interval (a calibrated twin from `--twin`: one robot), which
+    // is drawn instead. `null` keeps the base twin's value.
+    /// The robot's yaw-rate gain (`omega_gain.gain`: achieved over commanded yaw rate).
+    /// Default none; [`wide`](Self::wide) [0.2, 1.0]: what sysid returns across robots and
+    /// grounds (0.23–0.53 on the project's MuJoCo terrains, 0.45 on another simulator's grass).
+    pub yaw_gain: Option<[f64; 2]>,
+    /// The robot's forward-speed gain, multiplying the `v_efficiency` draw into
+    /// `wheel_slip.v_efficiency`. Default none; wide [0.7, 1.05].
+    pub speed_gain: Option<[f64; 2]>,
+    /// First-order lag time constants τ_v and τ_ω (`first_order_lag`), each drawn, s; a draw
+    /// below half the twin's step is no lag. Default none; wide [0, 0.15].
+    pub lag_tau_s: Option<[f64; 2]>,
+    /// Transport delay of the command (`transport_delay.delay_s`), s. Default none; wide [0, 0.15].
+    pub transport_delay_s: Option<[f64; 2]>,
+    /// Left/right wheel-speed asymmetry ε (the right wheels at 1 + ε of the left ones'
+    /// speed): a yaw-rate offset ε·v / track (`lr_asymmetry`, track [`TRACK_WIDTH_M`]).
+    /// Default none; wide [−0.08, 0.08].
+    pub lr_asymmetry: Option<[f64; 2]>,
+    /// Constant yaw-rate bias (`yaw_bias.bias_rad_s`), rad/s, + = pulls left. Default
+    /// none; wide [−0.05, 0.05].
+    pub yaw_bias_rad_s: Option<[f64; 2]>,
+    /// Side slope, degrees: a constant world force m·g·sin(slope) along a direction drawn
+    /// uniformly, added to `force_x_n` / `force_y_n` (m: `external_force.mass_kg`). Default
+    /// none; wide [0, 8].
+    pub side_slope_deg: Option<[f64; 2]>,
 }
+
+/// Track width the left/right asymmetry's yaw-rate offset is computed with, m (the
+/// TerraSentia's wheel centres; its chassis is about 0.35 m wide).
+pub const TRACK_WIDTH_M: f64 = 0.3;
 
 impl Default for EpisodeRandomization {
     // The row heading's ±3.14, not ±π: what the bundled models were trained and are evaluated
@@ -68,6 +98,32 @@ impl Default for EpisodeRandomization {
             row_curvature_per_m: [-0.02, 0.02],
             obstacle_diameter_m: [0.05, 0.15],
             obstacle_lateral_offset_m: 0.25,
+            yaw_gain: None,
+            speed_gain: None,
+            lag_tau_s: None,
+            transport_delay_s: None,
+            lr_asymmetry: None,
+            yaw_bias_rad_s: None,
+            side_slope_deg: None,
+        }
+    }
+}
+
+impl EpisodeRandomization {
+    /// The defaults with the robot's dynamics drawn over the robots sysid can return
+    /// (`train/params/stage2_task_wide.yaml`): yaw gain 0.2–1.0, speed gain 0.7–1.05, lags and
+    /// a transport delay of 0–0.15 s, ±8 % left/right asymmetry, a ±0.05 rad/s yaw bias and a
+    /// side slope up to 8°.
+    pub fn wide() -> Self {
+        Self {
+            yaw_gain: Some([0.2, 1.0]),
+            speed_gain: Some([0.7, 1.05]),
+            lag_tau_s: Some([0.0, 0.15]),
+            transport_delay_s: Some([0.0, 0.15]),
+            lr_asymmetry: Some([-0.08, 0.08]),
+            yaw_bias_rad_s: Some([-0.05, 0.05]),
+            side_slope_deg: Some([0.0, 8.0]),
+            ..Self::default()
         }
     }
 }
@@ -130,6 +186,20 @@ impl EpisodeRandomization {
             ("obstacle_diameter_m", self.obstacle_diameter_m, 0.0, 1.0),
         ];
         check_ranges(&ranges)?;
+        let robot = [
+            ("yaw_gain", self.yaw_gain, 0.05, 2.0),
+            ("speed_gain", self.speed_gain, 0.1, 1.5),
+            ("lag_tau_s", self.lag_tau_s, 0.0, 1.0),
+            ("transport_delay_s", self.transport_delay_s, 0.0, 1.0),
+            ("lr_asymmetry", self.lr_asymmetry, -0.5, 0.5),
+            ("yaw_bias_rad_s", self.yaw_bias_rad_s, -1.0, 1.0),
+            ("side_slope_deg", self.side_slope_deg, 0.0, 30.0),
+        ];
+        let set: Vec<_> = robot
+            .iter()
+            .filter_map(|&(n, r, lo, hi)| r.map(|r| (n, r, lo, hi)))
+            .collect();
+        check_ranges(&set)?;
         check_scalars(&[
             ("impulse_probability", self.impulse_probability, 0.0, 1.0),
             ("lidar_noise_std_m", self.lidar_noise_std_m, 0.0, 1.0),
@@ -246,6 +316,27 @@ impl TaskSettingsArgs {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_wide_file_spans_the_robots_sysid_returns() {
+        let wide = include_str!("../../params/stage2_task_wide.yaml");
+        let s = TaskSettings::parse(wide).expect("train/params/stage2_task_wide.yaml");
+        assert_eq!(
+            s,
+            TaskSettings {
+                randomization: EpisodeRandomization::wide(),
+                ..TaskSettings::default()
+            }
+        );
+        let r = &s.randomization;
+        assert_eq!(r.yaw_gain, Some([0.2, 1.0]));
+        assert_eq!(r.side_slope_deg, Some([0.0, 8.0]));
+        let e = format!(
+            "{:#}",
+            TaskSettings::parse("randomization:\n  yaw_gain: [0.0, 1.0]\n").expect_err("gain 0")
+        );
+        assert!(e.contains("yaw_gain"), "{e}");
+    }
 
     #[test]
     fn the_package_file_is_the_default_and_bad_files_say_why() {

@@ -15,8 +15,9 @@ use crate::twin::{TwinEffect, TwinInput, TwinState};
 pub struct TransportDelay {
     /// Delay, s, in [0, 2]. Default 0.
     pub delay_s: f64,
-    /// Targets of the latest steps, newest first (internal state).
-    #[serde(skip)]
+    /// Targets of the latest steps, newest first (internal state: serialized with a twin's
+    /// snapshot so a restored twin continues exactly; absent from params files).
+    #[serde(skip_serializing_if = "VecDeque::is_empty")]
     history: VecDeque<TwinInput>,
 }
 

@@ -1,0 +1,113 @@
+//! Whole Stage II runs on the grid tasks with the networks' first layer read two ways, in one
+//! run on the same machine: `--first-layer dense` (the normalised rows through the default
+//! backend: what Stage II ran before the sparse passes) and `--first-layer sparse` (the raw
+//! rows' nonzero entries, the normalisation folded into the layer). Prints whole-run
+//! env-steps/s of each (rollouts, GAE and the update epochs: what a training spends), the
+//! ratio, the share of nonzero inputs the sparse passes saw, and the two runs' last training
+//! success rates (the same networks: they differ by rounding, not by what they learn).
+//!
+//! The controller is a Stage I one of the bundled size (4-d latent, decoder `[4, 128, 128, 2]`)
+//! with random weights: the time does not depend on what the decoder learned.
+//!
+//! `cargo bench -p phantom_train --bench stage2_first_layer [-- STEPS]` (default 8192 steps
+//! per run: 4 PPO iterations of 16 envs × 128 steps)
+use std::time::Instant;
+
+mod common;
+
+use clap::Parser;
+use common::write_controller;
+use phantom_train::ppo::{self, Stage2Args};
+
+struct Run {
+    steps_per_s: f64,
+    last_success: Option<f64>,
+}
+
+fn run(root: &std::path::Path, ctrl: &str, task: &str, steps: usize, first: &str) -> Run {
+    let out = root.join(format!("{task}-{first}"));
+    let _ = std::fs::remove_dir_all(&out);
+    let args = Stage2Args::parse_from([
+        "stage2",
+        "--task",
+        task,
+        "--controller",
+        ctrl,
+        "--out",
+        out.to_str().unwrap_or_default(),
+        "--total-timesteps",
+        &steps.to_string(),
+        "--seed",
+        "1",
+        "--first-layer",
+        first,
+    ]);
+    let t = Instant::now();
+    ppo::run(&args).expect("stage2");
+    let wall = t.elapsed().as_secs_f64();
+    let metrics = std::fs::read_to_string(out.join("metrics.jsonl")).expect("metrics");
+    let lines: Vec<serde_json::Value> = metrics
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json"))
+        .collect();
+    let done = lines.len() * 16 * 128;
+    Run {
+        steps_per_s: done as f64 / wall,
+        last_success: lines.last().and_then(|l| l["charts/success_rate"].as_f64()),
+    }
+}
+
+/// Share of nonzero entries in a task's observations, over one short rollout of random
+/// commands in fresh environments.
+fn nonzero_share(task: phantom_policy::Task) -> f64 {
+    let mut envs = phantom_train::tasks::VecEnv::new(task, 16, 1, |_| {});
+    let (mut nz, mut all) = (0usize, 0usize);
+    for _ in 0..64 {
+        nz += envs.obs.iter().filter(|v| **v != 0.0).count();
+        all += envs.obs.len();
+        envs.step(&vec![[0.5f32, 0.0]; 16]);
+    }
+    nz as f64 / all as f64
+}
+
+fn main() {
+    let steps = std::env::args()
+        .skip(1)
+        .find_map(|a| a.parse::<usize>().ok())
+        .unwrap_or(8192)
+        .max(2048);
+    let root = tempfile::tempdir().expect("tempdir");
+    let ctrl = root.path().join("ctrl");
+    write_controller(&ctrl);
+    let ctrl = ctrl.to_str().expect("utf-8 path").to_string();
+    println!("Stage II whole runs, 16 envs × 128 steps per iteration, {steps} steps per run");
+    println!("| task | nonzero inputs | dense env-steps/s | sparse env-steps/s | sparse / dense | last success dense, sparse |");
+    println!("|---|---|---|---|---|---|");
+    for (task, name) in [
+        (phantom_policy::Task::UnderCanopy, "under-canopy"),
+        (phantom_policy::Task::RowChange, "row-change"),
+    ] {
+        // dense, sparse, dense, sparse: the machine's load drifts; each figure is the better
+        // of its two runs.
+        let mut best = [0.0f64; 2];
+        let mut success = [None; 2];
+        for k in 0..4 {
+            let first = ["dense", "sparse"][k % 2];
+            let r = run(root.path(), &ctrl, name, steps, first);
+            if r.steps_per_s > best[k % 2] {
+                best[k % 2] = r.steps_per_s;
+            }
+            success[k % 2] = r.last_success;
+        }
+        let show = |s: Option<f64>| s.map_or("-".to_string(), |v| format!("{v:.2}"));
+        println!(
+            "| {name} | {:.1} % | {:.0} | {:.0} | {:.2}× | {}, {} |",
+            100.0 * nonzero_share(task),
+            best[0],
+            best[1],
+            best[1] / best[0],
+            show(success[0]),
+            show(success[1]),
+        );
+    }
+}
