@@ -150,6 +150,57 @@ fn nmpc_expert_reaches_waypoints_on_mujoco_grass() {
     assert_eq!(r["exit_code"], 0, "exit code; node log:\n{}", log(&r));
 }
 
+/// Planners and waypoint managers republish an unchanged route, often at 1–10 Hz. Each
+/// republication used to restart `nmpc_expert`'s solver (with a calibrated model a 1 s limit
+/// cycle, v to 0 every second: 1 of 8 waypoints where the route sent once reached 8) and send
+/// the `waypoint` node back to the route's first point. Both nodes, bare, on the route of
+/// `nmpc_expert_reaches_waypoints_on_mujoco_grass`, republished at 10 Hz (the NMPC) and 1 and
+/// 10 Hz (the waypoint policy): the waypoints reached are those of the route sent once.
+#[test]
+fn a_route_republished_unchanged_reaches_what_the_route_sent_once_reaches() {
+    let route = [
+        "--terrain",
+        "grass",
+        "--route",
+        "[[1.5, 0.0], [3.0, 0.6], [4.2, 1.6]]",
+        "--tolerance",
+        "0.3",
+    ];
+    let run = |node: &str, hz: &str, offset: u32| {
+        let mut args = route.to_vec();
+        args.extend(["--republish-hz", hz]);
+        let r = field(
+            &format!("mujoco-republish-{node}-{hz}"),
+            node,
+            &args,
+            &[],
+            offset,
+        );
+        if hz != "0" {
+            assert!(
+                r["republished"].as_u64().unwrap_or(0) >= 3,
+                "the route was republished: {}",
+                r["republished"]
+            );
+        }
+        r["waypoints_reached"].as_u64().expect("waypoints_reached")
+    };
+    let nmpc = run("nmpc_expert", "10", 80);
+    assert_eq!(nmpc, 3, "nmpc_expert with the route republished at 10 Hz");
+    let once = run("waypoint", "0", 83);
+    assert!(
+        once >= 2,
+        "the waypoint policy with the route sent once: {once} of 3"
+    );
+    for (hz, offset) in [("1", 86), ("10", 89)] {
+        let again = run("waypoint", hz, offset);
+        assert!(
+            again >= once,
+            "waypoint, route republished at {hz} Hz: {again} of 3, sent once {once}"
+        );
+    }
+}
+
 /// The field's own check of what the tests above assert on: a robot held on a turn into the
 /// row it starts beside hits stems, and they are counted (once per contact episode).
 #[test]

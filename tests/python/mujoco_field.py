@@ -26,6 +26,8 @@ Scenarios (one per run):
     within --tolerance of it, in order; one not reached within its time limit (4 s + its leg
     / 0.3 m/s), or skipped because a later one was reached first, is missed, and the route
     left is sent again. Random routes: --waypoints N --spacing LO HI --max-turn RAD --seed S.
+    --republish-hz F: once confirmed, the route last sent is sent again unchanged at F Hz, as
+    planners and waypoint managers do.
   --rows L: four crop rows of L m along +x (0.76 m apart; the robot in the middle corridor,
     starting 0.6 m before the rows); the end is reached when the chassis centre is 0.3 m past
     the rows' end; stems hit are contact episodes between any robot geom and a stem geom
@@ -427,6 +429,9 @@ def main():
     ap.add_argument("--spacing", type=float, nargs=2, default=[1.5, 3.0])
     ap.add_argument("--max-turn", type=float, default=math.pi / 2)
     ap.add_argument("--tolerance", type=float, default=0.3)
+    ap.add_argument("--republish-hz", type=float, default=0.0,
+                    help="after the node confirms a route, send the route last sent again, "
+                         "unchanged, at this rate (as planners do); 0: never")
     ap.add_argument("--rows", type=float, default=0.0, help="row length, m (0: open ground)")
     ap.add_argument("--corridors", type=int, default=0,
                     help="a whole field of N corridors (rows of --rows m) for the field node; "
@@ -573,7 +578,10 @@ def main():
     def now_ns():
         return epoch0 + int(round(sim_t[0] * 1e9))
 
+    last_route = {"msg": None, "t": 0.0, "republished": 0}
+
     def send_route(start_xy, wps):
+        last_route["msg"] = (list(start_xy), list(wps))
         p = Path()
         p.header.frame_id = "odom"
         stamp(p, now_ns())
@@ -688,6 +696,13 @@ def main():
                     wp_state["resends_before_ack"] = wp_state.get("resends_before_ack", 0) + 1
             elif route and "ack_s" not in wp_state:
                 wp_state["ack_s"] = round(sim_t[0], 2)
+                last_route["t"] = sim_t[0]
+            elif (route and args.republish_hz > 0 and last_route["msg"]
+                  and sim_t[0] - last_route["t"] >= 1.0 / args.republish_hz):
+                # As planners and waypoint managers do: the route last sent, unchanged.
+                last_route["t"] = sim_t[0]
+                last_route["republished"] += 1
+                send_route(*last_route["msg"])
             if route:
                 a_i = wp_state["active"]
                 for j in range(a_i, len(route)):
@@ -793,6 +808,7 @@ def main():
                       waypoints=len(route), reached_at_s=reached,
                       closest_m=[round(c, 3) for c in wp_state["closest"]],
                       resends=wp_state["resends"], route_ack_s=wp_state.get("ack_s"),
+                      republished=last_route["republished"],
                       sends_before_ack=wp_state.get("resends_before_ack", 0))
     if layout:
         planned = list(range(layout.corridors))

@@ -21,6 +21,8 @@ use phantom_train::ppo::{self, Stage2Args};
 
 struct Run {
     steps_per_s: f64,
+    /// Share of the run's rollout + update time spent in the update epochs.
+    update_share: f64,
     last_success: Option<f64>,
 }
 
@@ -51,8 +53,16 @@ fn run(root: &std::path::Path, ctrl: &str, task: &str, steps: usize, first: &str
         .map(|l| serde_json::from_str(l).expect("json"))
         .collect();
     let done = lines.len() * 16 * 128;
+    let timings = std::fs::read_to_string(out.join("timings.jsonl")).expect("timings");
+    let (mut rollout, mut update) = (0.0, 0.0);
+    for l in timings.lines() {
+        let t: serde_json::Value = serde_json::from_str(l).expect("json");
+        rollout += t["rollout_s"].as_f64().expect("rollout_s");
+        update += t["update_s"].as_f64().expect("update_s");
+    }
     Run {
         steps_per_s: done as f64 / wall,
+        update_share: update / (rollout + update),
         last_success: lines.last().and_then(|l| l["charts/success_rate"].as_f64()),
     }
 }
@@ -81,7 +91,7 @@ fn main() {
     write_controller(&ctrl);
     let ctrl = ctrl.to_str().expect("utf-8 path").to_string();
     println!("Stage II whole runs, 16 envs × 128 steps per iteration, {steps} steps per run");
-    println!("| task | nonzero inputs | dense env-steps/s | sparse env-steps/s | sparse / dense | last success dense, sparse |");
+    println!("| task | nonzero inputs | dense env-steps/s (update share) | sparse env-steps/s (update share) | sparse / dense | last success dense, sparse |");
     println!("|---|---|---|---|---|---|");
     for (task, name) in [
         (phantom_policy::Task::UnderCanopy, "under-canopy"),
@@ -90,21 +100,25 @@ fn main() {
         // dense, sparse, dense, sparse: the machine's load drifts; each figure is the better
         // of its two runs.
         let mut best = [0.0f64; 2];
+        let mut share = [0.0f64; 2];
         let mut success = [None; 2];
         for k in 0..4 {
             let first = ["dense", "sparse"][k % 2];
             let r = run(root.path(), &ctrl, name, steps, first);
             if r.steps_per_s > best[k % 2] {
                 best[k % 2] = r.steps_per_s;
+                share[k % 2] = r.update_share;
             }
             success[k % 2] = r.last_success;
         }
         let show = |s: Option<f64>| s.map_or("-".to_string(), |v| format!("{v:.2}"));
         println!(
-            "| {name} | {:.1} % | {:.0} | {:.0} | {:.2}× | {}, {} |",
+            "| {name} | {:.1} % | {:.0} ({:.0} %) | {:.0} ({:.0} %) | {:.2}× | {}, {} |",
             100.0 * nonzero_share(task),
             best[0],
+            100.0 * share[0],
             best[1],
+            100.0 * share[1],
             best[1] / best[0],
             show(success[0]),
             show(success[1]),

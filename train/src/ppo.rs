@@ -689,6 +689,7 @@ pub fn run_until(
         let critic_batch = Batch::new(first, &critic_input(&b_obs, &b_ext, batch), &critic_norm);
 
         // Optimise.
+        let update_start = std::time::Instant::now();
         let mut idx: Vec<usize> = (0..batch).collect();
         let (mut pg_sum, mut v_sum, mut ent_sum, mut kl_sum, mut cf_sum, mut nmb) =
             (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
@@ -793,6 +794,7 @@ pub fn run_until(
                 break;
             }
         }
+        let update_s = update_start.elapsed().as_secs_f64();
         agent.update_norm(&b_obs);
         let nm = nmb.max(1) as f64;
         let share = |n: usize| {
@@ -827,6 +829,8 @@ pub fn run_until(
             "iteration": it,
             "rollout_env_steps_per_s": batch as f64 / rollout_s.max(1e-9),
             "env_step_share": env_step_s / rollout_s.max(1e-9),
+            "rollout_s": rollout_s,
+            "update_s": update_s,
         });
         writeln!(timings, "{timing}")?;
         pb.set_message(format!("success {sr:.2} eps {it_eps}"));

@@ -74,7 +74,8 @@ fn ensure(p: &mut TwinParams, effect: EffectName) {
 
 /// `base` with one episode's draw: the parameters with an `uncertainty` interval within it
 /// (a calibrated twin: one robot), the robot's dynamics the base does not pin down over
-/// `dr`'s ranges (the robots sysid can return), then wheel slip and the world force.
+/// `dr`'s ranges (the robots sysid can return), then wheel slip scaling the base's and a
+/// world force added to the base's.
 fn drawn(base: &TwinParams, dr: &EpisodeRandomization, rng: &mut Pcg64) -> (Twin, TwinParams) {
     let mut p = base.drawn_within_uncertainty(|range| draw(rng, range));
     // A robot parameter is drawn over its range when the range is set and the base leaves
@@ -113,13 +114,15 @@ fn drawn(base: &TwinParams, dr: &EpisodeRandomization, rng: &mut Pcg64) -> (Twin
     }
     ensure(&mut p, EffectName::WheelSlip);
     ensure(&mut p, EffectName::ExternalForce);
-    p.wheel_slip.v_efficiency = draw(rng, dr.v_efficiency);
+    // Around what the base has (a calibrated twin's identified slip and world force; the
+    // default twin has none: efficiency 1, force 0).
+    p.wheel_slip.v_efficiency *= draw(rng, dr.v_efficiency);
     if let Some(r) = dr.speed_gain {
         p.wheel_slip.v_efficiency *= draw(rng, r);
     }
-    p.wheel_slip.omega_efficiency = draw(rng, dr.omega_efficiency);
-    p.external_force.force_x_n = draw(rng, dr.force_x_n);
-    p.external_force.force_y_n = draw(rng, dr.force_y_n);
+    p.wheel_slip.omega_efficiency *= draw(rng, dr.omega_efficiency);
+    p.external_force.force_x_n += draw(rng, dr.force_x_n);
+    p.external_force.force_y_n += draw(rng, dr.force_y_n);
     if let Some(r) = dr.side_slope_deg {
         let slope = draw(rng, r).to_radians();
         let downhill = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
@@ -340,6 +343,30 @@ mod tests {
         // m g sin 8° ≈ 19.8 N on the 14.5 kg robot, plus up to 3√2 N of the force draws.
         let (_, hi) = span(&forces);
         assert!(hi > 15.0 && hi < 19.8 + 4.3, "force up to {hi} N");
+        // An identified world force and forward efficiency are randomized around, not
+        // replaced.
+        let mut slope = TwinParams::default();
+        slope.effects.push(EffectName::ExternalForce);
+        slope.external_force.force_y_n = 10.0;
+        slope.effects.push(EffectName::WheelSlip);
+        slope.wheel_slip.v_efficiency = 0.9;
+        let calm = EpisodeRandomization {
+            force_x_n: [-1.0, 1.0],
+            force_y_n: [-1.0, 1.0],
+            v_efficiency: [1.0, 1.0],
+            ..EpisodeRandomization::default()
+        };
+        for _ in 0..20 {
+            let p = RandomizedTwin::new(slope.clone(), &calm, &mut rng)
+                .drawn_params()
+                .clone();
+            assert!(
+                (9.0..=11.0).contains(&p.external_force.force_y_n),
+                "{:?}",
+                p.external_force
+            );
+            assert_eq!(p.wheel_slip.v_efficiency, 0.9);
+        }
         // A calibrated twin pins its yaw gain: the draws stay within its interval.
         base.uncertainty
             .insert(EffectName::OmegaGain, "gain", [0.35, 0.37]);
