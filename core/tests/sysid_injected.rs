@@ -52,7 +52,9 @@ fn check(name: &str, effect: EffectName, set: impl Fn(&mut TwinParams), expect: 
         b.pose_err,
         a.pose_err
     );
-    if name != "lateral_slip" {
+    // Lateral slip and a world force (on an ideal actuator, its lateral creep) move the pose,
+    // not v or ω.
+    if name != "lateral_slip" && name != "world_force" {
         assert!(
             b.v_rmse >= 3.0 * a.v_rmse || b.w_rmse >= 3.0 * a.w_rmse,
             "v {} -> {}, w {} -> {}",
@@ -174,5 +176,27 @@ fn finds_deadband() {
             p.deadband.omega_rad_s = 0.25;
         },
         &[("v_m_s", 0.12), ("omega_rad_s", 0.25)],
+    );
+}
+
+/// A side slope: a constant force fixed in the world (here 20 N along world +y with the
+/// twin's default compliance), found with its direction.
+#[test]
+fn finds_world_force() {
+    check(
+        "world_force",
+        EffectName::ExternalForce,
+        |p| p.external_force.force_y_n = 20.0,
+        &[("force_y_n", 20.0), ("lateral_compliance_m_s_n", 0.005)],
+    );
+}
+
+#[test]
+fn finds_wheel_slip() {
+    check(
+        "wheel_slip",
+        EffectName::WheelSlip,
+        |p| p.wheel_slip.v_efficiency = 0.8,
+        &[("v_efficiency", 0.8)],
     );
 }

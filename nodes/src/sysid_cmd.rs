@@ -50,6 +50,10 @@ pub struct SysidArgs {
     /// terrain). Without it the bags are pooled as one system.
     #[arg(long)]
     pub per_bag: bool,
+    /// Write the chain refitted on each time span of the recording (the drift analysis,
+    /// `SysidSettings::drift_windows` spans) as DIR/twin_window_<i>.yaml.
+    #[arg(long, value_name = "DIR")]
+    pub per_window: Option<PathBuf>,
     /// Bootstrap resamples behind each 95 % interval (0: no intervals).
     #[arg(long, default_value_t = SysidSettings::default().bootstrap_resamples)]
     pub bootstrap: usize,
@@ -213,6 +217,32 @@ pub fn run(a: SysidArgs) -> Result<()> {
             e.evidence.error_after.pose_err
         );
     }
+    for e in r.effects.iter().filter(|e| e.says.is_some()) {
+        eprintln!("{}: {}", e.name, e.says.as_deref().unwrap_or_default());
+    }
+    if let Some(d) = &r.discovery {
+        let terms: Vec<String> = (d.selected.iter())
+            .map(|(t, c)| format!("{t} {c:+.4}"))
+            .collect();
+        eprintln!(
+            "discovery: the residual regressed on its terms selects {}; Δ{} {:+.1} on validation: {}",
+            terms.join(", "),
+            r.effects.first().map_or("ic", |e| e.evidence.criterion),
+            d.delta_ic,
+            if d.kept { "added as residual_terms" } else { "not kept" }
+        );
+    }
+    if let Some(w) = &r.windowed {
+        for d in &w.drift {
+            eprintln!("drift: {}", d.text);
+        }
+        if w.drift.is_empty() {
+            eprintln!(
+                "drift: none over {} spans of the recording (every parameter's 95 % intervals overlap)",
+                w.spans.len()
+            );
+        }
+    }
     for d in &r.dropped {
         eprintln!(
             "dropped {}: no bag needs it beside the other bags' effects (Δ{} at most {:+.1}, on {})",
@@ -290,6 +320,29 @@ pub fn run(a: SysidArgs) -> Result<()> {
             a.bags.len()
         );
         std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(dir) = &a.per_window {
+        let spans = r.windowed.as_ref().map_or(&[][..], |w| &w.spans[..]);
+        anyhow::ensure!(
+            !spans.is_empty(),
+            "--per-window: the recording is too short for {} spans of >= {} fit windows each",
+            settings.drift_windows,
+            phantom_core::sysid::drift::MIN_SPAN_WINDOWS
+        );
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (i, sp) in spans.iter().enumerate() {
+            let body = serde_norway::to_string(&ParamsFile {
+                twin: RosParams {
+                    ros_parameters: &sp.twin,
+                },
+            })?;
+            let p = dir.join(format!("twin_window_{i}.yaml"));
+            let text = format!(
+                "# Twin parameters calibrated by `phantom sysid` on {:.0}-{:.0} s of the recording alone ({} fit windows).\n{body}",
+                sp.t_s[0], sp.t_s[1], sp.windows
+            );
+            std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        }
     }
     if let Some(p) = &a.plot {
         match plot(p, &out) {

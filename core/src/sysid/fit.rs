@@ -83,13 +83,13 @@ pub fn fit_weighted(
     let theta0 = theta_of(p, free);
     let bounds: Vec<Bound> = free
         .iter()
-        .flat_map(|c| c.params(p.dt_s).into_iter().map(|q| q.bound))
+        .flat_map(|c| c.params(p).into_iter().map(|q| q.bound))
         .collect();
     let with = |theta: &[f64]| {
         let mut q = p.clone();
         let mut i = 0;
         for c in free {
-            let n = c.params(p.dt_s).len();
+            let n = c.params(p).len();
             c.set(&mut q, &theta[i..i + n]);
             i += n;
         }

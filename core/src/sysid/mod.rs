@@ -30,6 +30,14 @@
 //! residual is white ([`stats`]: autocorrelation within ±1.96/√N, Ljung–Box p ≥ `alpha`, no
 //! cross-correlation with the input signals) or nothing improves.
 //!
+//! **Discovery** ([`discover`]): when the residual is still structured after the library, it
+//! is regressed on a library of terms (v, ω, commands, v·ω, |v|, direction, sin/cos heading) by
+//! greedy forward selection under the same criterion; the selected terms become the twin
+//! effect `residual_terms`, kept only if the validation criterion drops by `min_delta_ic`.
+//!
+//! **Drift** ([`drift`]): the final chain refitted on equal time spans of the recording; a
+//! parameter whose spans' 95 % intervals do not overlap is reported with its trend.
+//!
 //! **Uncertainty** ([`uncertainty`]): a 95 % interval per fitted parameter by a block bootstrap
 //! over the fit windows, for the twin file's `uncertainty:` section.
 //!
@@ -39,6 +47,8 @@
 pub mod candidates;
 pub mod data;
 pub mod diagnose;
+pub mod discover;
+pub mod drift;
 pub mod error;
 pub mod fit;
 pub mod lm;
@@ -51,6 +61,8 @@ pub mod stats;
 pub mod uncertainty;
 
 pub use data::{CmdSample, Dataset, GyroSample, OdomSample, Recording};
+pub use discover::Discovery;
+pub use drift::{Drift, SpanFit, Windowed};
 pub use error::SysidError;
 pub use per_recording::{identify_per_recording, spanning, PerRecording, RecordingFit};
 pub use report::{BagFit, Dropped, Effect as ReportEffect, ErrorSummary, Report, Unexplained};

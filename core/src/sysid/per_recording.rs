@@ -105,8 +105,11 @@ pub fn identify_per_recording(
     // Built first: a recording without data is named by its index in the input.
     let ds = Dataset::build(recordings, initial.dt_s, s)?;
     let windows = usable_windows(&ds, s)?;
+    // Discovery's terms differ from recording to recording (no one slot means one thing in
+    // all), so the recordings select from the library only.
     let selecting = SysidSettings {
         bootstrap_resamples: 0,
+        discover: false,
         ..s.clone()
     };
     let own: Vec<Outcome> = (recordings.iter().enumerate())
@@ -280,6 +283,7 @@ fn selected_effects(joint: &TwinParams, own: &[Outcome]) -> Vec<Effect> {
             evidence: strongest.evidence.clone(),
             uncertainty: Default::default(),
             selected_by: by.iter().map(|(r, _)| *r).collect(),
+            says: None,
         });
     }
     out
@@ -291,7 +295,9 @@ fn selected_effects(joint: &TwinParams, own: &[Outcome]) -> Vec<Effect> {
 pub fn spanning(joint: &[ParamEstimate], per_recording: &[RecordingFit]) -> Uncertainty {
     let mut u = Uncertainty::default();
     for j in joint {
-        if j.estimate.ci95.is_none() && per_recording.is_empty() {
+        if (j.estimate.ci95.is_none() && per_recording.is_empty())
+            || j.effect == EffectName::ResidualTerms
+        {
             continue;
         }
         let others = per_recording

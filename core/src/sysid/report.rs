@@ -57,6 +57,10 @@ pub struct Effect {
     /// helped most first (`evidence` is that one's).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub selected_by: Vec<usize>,
+    /// What it likely is, in words (`a constant force of 0.8 N toward world +y ...: a side
+    /// slope?`), for the effects whose fitted values say more than their name.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub says: Option<String>,
 }
 
 /// One recording (bag) fitted alone with the twin's chain: the effects the recordings selected
@@ -140,4 +144,12 @@ pub struct Report {
     /// without.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub dropped: Vec<Dropped>,
+    /// What discovery selected beyond the library and whether it was kept (absent when the
+    /// residual was white after the library, or discovery selected nothing).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub discovery: Option<super::discover::Discovery>,
+    /// The chain refitted on time spans of the recording and the parameters that drift
+    /// (absent with `drift_windows` < 2 or too little data).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub windowed: Option<super::drift::Windowed>,
 }

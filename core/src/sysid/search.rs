@@ -2,11 +2,13 @@
 //! refit, and repeat until the residual is white or nothing improves.
 use std::collections::BTreeMap;
 
-use crate::twin::TwinParams;
+use crate::twin::{EffectName, TwinParams};
 
 use super::candidates::{self, Candidate};
 use super::data::{Dataset, Recording};
 use super::diagnose::diagnose;
+use super::discover::discover;
+use super::drift::windowed;
 use super::error::SysidError;
 use super::fit::{channel_sigma, fit, free_of, Evaluation};
 use super::per_recording::spanning;
@@ -33,7 +35,7 @@ pub struct Outcome {
 }
 
 pub(super) fn n_params(p: &TwinParams) -> usize {
-    free_of(p).iter().map(|c| c.params(p.dt_s).len()).sum()
+    free_of(p).iter().map(|c| c.params(p).len()).sum()
 }
 
 pub(super) fn ic(e: &Evaluation, k: usize, criterion: Criterion, floor: f64) -> f64 {
@@ -116,10 +118,7 @@ pub fn identify(
         let e = Evaluation::new(&ds, &windows, &p);
         let k = n_params(&p);
         let evidence = Evidence {
-            criterion: match s.criterion {
-                Criterion::Aic => "aic",
-                Criterion::Bic => "bic",
-            },
+            criterion: criterion_name(s.criterion),
             delta_ic: d,
             delta_aic: ic(&e, k, Criterion::Aic, floor) - ic(&current, k0, Criterion::Aic, floor),
             delta_bic: ic(&e, k, Criterion::Bic, floor) - ic(&current, k0, Criterion::Bic, floor),
@@ -133,11 +132,51 @@ pub fn identify(
             evidence,
             uncertainty: BTreeMap::new(),
             selected_by: vec![],
+            says: None,
         });
         params = p;
         current = e;
     }
-    conclude(ds, windows, initial, params, found, s)
+    let mut discovery = None;
+    if s.discover && !diagnose(&ds, &windows.validation, &current.residuals, s).is_empty() {
+        if let Some((d, kept)) = discover(&ds, &windows, &params, &current, s) {
+            if let Some((p, delta_ic)) = kept {
+                let e = Evaluation::new(&ds, &windows, &p);
+                let k = n_params(&p);
+                let k0 = n_params(&params);
+                found.push(Effect {
+                    name: "residual_terms".to_string(),
+                    params: BTreeMap::new(),
+                    evidence: Evidence {
+                        criterion: criterion_name(s.criterion),
+                        delta_ic,
+                        delta_aic: ic(&e, k, Criterion::Aic, floor)
+                            - ic(&current, k0, Criterion::Aic, floor),
+                        delta_bic: ic(&e, k, Criterion::Bic, floor)
+                            - ic(&current, k0, Criterion::Bic, floor),
+                        error_before: current.summary,
+                        error_after: e.summary,
+                        ranking: BTreeMap::new(),
+                    },
+                    uncertainty: BTreeMap::new(),
+                    selected_by: vec![],
+                    says: None,
+                });
+                params = p;
+            }
+            discovery = Some(d);
+        }
+    }
+    let mut out = conclude(ds, windows, initial, params, found, s)?;
+    out.report.discovery = discovery;
+    Ok(out)
+}
+
+fn criterion_name(c: Criterion) -> &'static str {
+    match c {
+        Criterion::Aic => "aic",
+        Criterion::Bic => "bic",
+    }
 }
 
 /// The outcome of the chain `params` fitted on `ds`: every fitted parameter's estimate and
@@ -155,15 +194,19 @@ pub(super) fn conclude(
     let current = Evaluation::new(&ds, &windows, &params);
     let estimates = bootstrap(&ds, &windows, &params, s, None)?;
     params.uncertainty = spanning(&estimates, &[]);
+    intervals_into_terms(&mut params, &estimates);
     for f in &mut found {
         for e in estimates.iter().filter(|e| e.candidate == f.name) {
-            f.params.insert(e.param.to_string(), e.estimate.value);
+            let name = param_label(&params, e);
+            f.params.insert(name.clone(), e.estimate.value);
             if e.estimate.ci95.is_some() {
-                f.uncertainty.insert(e.param.to_string(), e.estimate);
+                f.uncertainty.insert(name, e.estimate);
             }
         }
+        f.says = candidates::by_name(&f.name).and_then(|c| c.describe(&params));
     }
     let unexplained = diagnose(&ds, &windows.validation, &current.residuals, s);
+    let windowed = windowed(&ds, &windows, &params, s)?;
     let report = Report {
         effects: found,
         error_before: before.summary,
@@ -172,6 +215,8 @@ pub(super) fn conclude(
         unexplained,
         per_bag: vec![],
         dropped: vec![],
+        discovery: None,
+        windowed,
     };
     Ok(Outcome {
         report,
@@ -181,4 +226,36 @@ pub(super) fn conclude(
         windows,
         estimates,
     })
+}
+
+/// The report's name of a fitted parameter: its field, or for a discovered term its
+/// `channel.feature` (`terms[0]` → `v.sin_heading`).
+pub(super) fn param_label(p: &TwinParams, e: &ParamEstimate) -> String {
+    if e.effect == EffectName::ResidualTerms {
+        if let Some(t) = slot(e).and_then(|i| p.residual_terms.terms.get(i)) {
+            return t.name();
+        }
+    }
+    e.param.to_string()
+}
+
+/// Discovered terms carry their intervals in the twin file themselves (each term, its
+/// coefficient, its interval), not in `uncertainty:` (whose entries name an effect's fields).
+pub(super) fn intervals_into_terms(p: &mut TwinParams, est: &[ParamEstimate]) {
+    for e in est.iter().filter(|e| e.effect == EffectName::ResidualTerms) {
+        if let Some(t) = slot(e).and_then(|i| p.residual_terms.terms.get_mut(i)) {
+            t.ci95 = e
+                .estimate
+                .ci95
+                .map(|[lo, hi]| [lo.min(t.coefficient), hi.max(t.coefficient)]);
+        }
+    }
+}
+
+/// The term index of a `residual_terms` parameter (`terms[3]` → 3).
+fn slot(e: &ParamEstimate) -> Option<usize> {
+    e.param
+        .strip_prefix("terms[")
+        .and_then(|r| r.strip_suffix(']'))
+        .and_then(|i| i.parse().ok())
 }

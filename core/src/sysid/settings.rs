@@ -45,7 +45,7 @@ pub struct SysidSettings {
     pub max_iterations: usize,
     /// Iterations when screening one candidate. Default 8.
     pub screen_iterations: usize,
-    /// Most effects to add. Default 4.
+    /// Most effects to add. Default 6.
     pub max_effects: usize,
     /// Criterion ranking candidates. Default `bic`.
     pub criterion: Criterion,
@@ -73,6 +73,18 @@ pub struct SysidSettings {
     pub bootstrap_iterations: usize,
     /// Seed of the bootstrap's resampling. Default 0.
     pub bootstrap_seed: u64,
+    /// After the library, fit a residual that is still structured by sparse regression and add
+    /// the terms as the twin effect `residual_terms` when they pass the criterion
+    /// ([`discover`](super::discover)). Default true.
+    pub discover: bool,
+    /// Most terms discovery selects. Default 4.
+    pub discovery_max_terms: usize,
+    /// Smallest share of its channel's fit-residual sum of squares a term must remove to be
+    /// selected. Default 0.05.
+    pub discovery_min_gain: f64,
+    /// Equal time spans of the recording the final chain is refitted on alone, to find
+    /// parameters that drift ([`drift`](super::drift)); 0 or 1 = none. Default 3.
+    pub drift_windows: usize,
 }
 
 impl Default for SysidSettings {
@@ -91,7 +103,7 @@ impl Default for SysidSettings {
             stationary_omega_rad_s: 0.05,
             max_iterations: 25,
             screen_iterations: 8,
-            max_effects: 4,
+            max_effects: 6,
             criterion: Criterion::Bic,
             min_delta_ic: 10.0,
             max_lag: 20,
@@ -103,6 +115,10 @@ impl Default for SysidSettings {
             bootstrap_resamples: 40,
             bootstrap_iterations: 6,
             bootstrap_seed: 0,
+            discover: true,
+            discovery_max_terms: 4,
+            discovery_min_gain: 0.05,
+            drift_windows: 3,
         }
     }
 }
@@ -134,6 +150,18 @@ impl SysidSettings {
             return Err(SettingsError::new(
                 "bootstrap_iterations",
                 "must be >= 1 when bootstrap_resamples > 0",
+            ));
+        }
+        if !(self.discovery_min_gain.is_finite() && (0.0..1.0).contains(&self.discovery_min_gain)) {
+            return Err(SettingsError::new(
+                "discovery_min_gain",
+                "must be in [0, 1)",
+            ));
+        }
+        if self.discovery_max_terms > crate::twin::effects::MAX_TERMS {
+            return Err(SettingsError::new(
+                "discovery_max_terms",
+                format!("must be <= {}", crate::twin::effects::MAX_TERMS),
             ));
         }
         if self.max_lag == 0 {

@@ -125,7 +125,7 @@ pub fn bootstrap(
     let mut out = Vec::with_capacity(theta.len());
     let mut i = 0;
     for c in &free {
-        for q in c.params(p.dt_s) {
+        for q in c.params(p) {
             let d = std::mem::take(&mut draws[i]);
             let ci95 = (!d.is_empty()).then(|| [quantile(d.clone(), 0.025), quantile(d, 0.975)]);
             out.push(ParamEstimate {

@@ -45,21 +45,35 @@ impl super::TwinParams {
     /// (domain randomization over what the identification could not pin down; `draw` should
     /// return a value in the range). The ranges themselves are kept. Without ranges, `draw` is
     /// never called and the twin is this one.
+    ///
+    /// Discovered `residual_terms` carry their own intervals (`ci95` per term, not a field of
+    /// the effect's sub-map): each term in use with one is drawn within it too.
     pub fn drawn_within_uncertainty(&self, mut draw: impl FnMut([f64; 2]) -> f64) -> Self {
-        if self.uncertainty.is_empty() {
-            return self.clone();
-        }
-        let Ok(mut doc) = serde_json::to_value(self) else {
-            return self.clone();
+        let mut out = if self.uncertainty.is_empty() {
+            self.clone()
+        } else {
+            let drawn = serde_json::to_value(self).ok().and_then(|mut doc| {
+                for (name, ranges) in &self.uncertainty.0 {
+                    for (field, &range) in ranges {
+                        if let Some(slot) =
+                            doc.get_mut(name.as_str()).and_then(|e| e.get_mut(field))
+                        {
+                            *slot = serde_json::Value::from(draw(range));
+                        }
+                    }
+                }
+                serde_json::from_value(doc).ok()
+            });
+            drawn.unwrap_or_else(|| self.clone())
         };
-        for (name, ranges) in &self.uncertainty.0 {
-            for (field, &range) in ranges {
-                if let Some(slot) = doc.get_mut(name.as_str()).and_then(|e| e.get_mut(field)) {
-                    *slot = serde_json::Value::from(draw(range));
+        if out.effects.contains(&EffectName::ResidualTerms) {
+            for t in &mut out.residual_terms.terms {
+                if let Some(range) = t.ci95 {
+                    t.coefficient = draw(range).clamp(range[0], range[1]);
                 }
             }
         }
-        serde_json::from_value(doc).unwrap_or_else(|_| self.clone())
+        out
     }
 }
 

@@ -15,7 +15,7 @@ impl Candidate for Deadband {
     fn effect(&self) -> EffectName {
         EffectName::Deadband
     }
-    fn params(&self, _dt_s: f64) -> Vec<Param> {
+    fn params(&self, _p: &TwinParams) -> Vec<Param> {
         vec![
             Param {
                 name: "v_m_s",

@@ -17,7 +17,7 @@ impl Candidate for Delay {
     fn effect(&self) -> EffectName {
         EffectName::TransportDelay
     }
-    fn params(&self, _dt_s: f64) -> Vec<Param> {
+    fn params(&self, _p: &TwinParams) -> Vec<Param> {
         vec![Param {
             name: "delay_s",
             bound: bound(0.0, 1.0, 0.1),

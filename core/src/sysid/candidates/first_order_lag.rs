@@ -15,7 +15,8 @@ impl Candidate for FirstOrderLag {
     fn effect(&self) -> EffectName {
         EffectName::FirstOrderLag
     }
-    fn params(&self, dt_s: f64) -> Vec<Param> {
+    fn params(&self, p: &TwinParams) -> Vec<Param> {
+        let dt_s = p.dt_s;
         vec![
             Param {
                 name: "tau_v_s",

@@ -15,7 +15,7 @@ impl Candidate for LrAsymmetry {
     fn effect(&self) -> EffectName {
         EffectName::LrAsymmetry
     }
-    fn params(&self, _dt_s: f64) -> Vec<Param> {
+    fn params(&self, _p: &TwinParams) -> Vec<Param> {
         vec![Param {
             name: "omega_per_v_rad_m",
             bound: bound(-2.0, 2.0, 0.05),

@@ -1,8 +1,11 @@
 //! The library of candidate effects, one file each. A candidate names an effect of the
 //! documented vocabulary (`delay`, `first_order_lag`, `yaw_gain`, `yaw_bias`, `lr_asymmetry`,
-//! `speed_slip`, `lateral_slip`, `saturation`, `rate_limit`, `deadband`), maps it to the twin
-//! effect that implements it, and exposes that effect's parameters to the fit (get/set on
-//! [`TwinParams`], bounds, a starting guess from the data).
+//! `speed_slip`, `lateral_slip`, `saturation`, `rate_limit`, `deadband`, `world_force`,
+//! `wheel_slip`), maps it to the twin effect that implements it, and exposes that effect's
+//! parameters to the fit (get/set on [`TwinParams`], bounds, a starting guess from the data).
+//! Every twin effect has one; `residual_terms` is not screened with the library: discovery
+//! ([`super::discover`]) builds its terms from the residual, and its candidate only fits their
+//! coefficients.
 use crate::twin::{EffectName, TwinParams};
 
 use super::data::Dataset;
@@ -15,8 +18,11 @@ mod first_order_lag;
 mod lateral_slip;
 mod lr_asymmetry;
 mod rate_limit;
+pub mod residual_terms;
 mod saturation;
 mod speed_slip;
+mod wheel_slip;
+mod world_force;
 mod yaw_bias;
 mod yaw_gain;
 
@@ -35,8 +41,9 @@ pub trait Candidate: Sync + std::fmt::Debug {
     fn name(&self) -> &'static str;
     /// The twin effect it adds.
     fn effect(&self) -> EffectName;
-    /// Its parameters, for a twin step `dt_s`.
-    fn params(&self, dt_s: f64) -> Vec<Param>;
+    /// Its parameters in `p` (their bounds may depend on the twin step `p.dt_s`; the
+    /// discovered terms' count on `p`'s terms).
+    fn params(&self, p: &TwinParams) -> Vec<Param>;
     /// Reads them from `p`.
     fn get(&self, p: &TwinParams) -> Vec<f64>;
     /// Writes them into `p`.
@@ -45,10 +52,14 @@ pub trait Candidate: Sync + std::fmt::Debug {
     fn initial(&self, p: &TwinParams, _ds: &Dataset, _windows: &Windows) -> Vec<f64> {
         self.get(p)
     }
+    /// What the fitted effect in `p` likely is, in words (default: nothing to add).
+    fn describe(&self, _p: &TwinParams) -> Option<String> {
+        None
+    }
 }
 
 /// Every candidate, in the vocabulary's order.
-pub fn library() -> [&'static dyn Candidate; 10] {
+pub fn library() -> [&'static dyn Candidate; 12] {
     [
         &delay::Delay,
         &first_order_lag::FirstOrderLag,
@@ -60,22 +71,32 @@ pub fn library() -> [&'static dyn Candidate; 10] {
         &saturation::Saturation,
         &rate_limit::RateLimit,
         &deadband::Deadband,
+        &world_force::WorldForce,
+        &wheel_slip::WheelSlip,
     ]
 }
 
-/// The candidate of a twin effect, if it has one.
+/// The candidate of a twin effect (every effect has one).
 pub fn for_effect(e: EffectName) -> Option<&'static dyn Candidate> {
-    library().into_iter().find(|c| c.effect() == e)
+    let discovered: &'static dyn Candidate = &residual_terms::ResidualTermsCandidate;
+    library()
+        .into_iter()
+        .chain(std::iter::once(discovered))
+        .find(|c| c.effect() == e)
 }
 
 /// The candidate called `name`.
 pub fn by_name(name: &str) -> Option<&'static dyn Candidate> {
-    library().into_iter().find(|c| c.name() == name)
+    let discovered: &'static dyn Candidate = &residual_terms::ResidualTermsCandidate;
+    library()
+        .into_iter()
+        .chain(std::iter::once(discovered))
+        .find(|c| c.name() == name)
 }
 
 /// Where effects go in a chain built by sysid (the stage order of the twin: command-stage
 /// effects from the wire to the motor, then rate, then body).
-const CHAIN_ORDER: [EffectName; 12] = [
+const CHAIN_ORDER: [EffectName; 13] = [
     EffectName::TransportDelay,
     EffectName::Deadband,
     EffectName::OmegaGain,
@@ -83,6 +104,7 @@ const CHAIN_ORDER: [EffectName; 12] = [
     EffectName::LrAsymmetry,
     EffectName::SpeedSlip,
     EffectName::VelocityLimit,
+    EffectName::ResidualTerms,
     EffectName::FirstOrderLag,
     EffectName::AccelerationLimit,
     EffectName::LateralSlip,

@@ -16,7 +16,7 @@ impl Candidate for RateLimit {
     fn effect(&self) -> EffectName {
         EffectName::AccelerationLimit
     }
-    fn params(&self, _dt_s: f64) -> Vec<Param> {
+    fn params(&self, _p: &TwinParams) -> Vec<Param> {
         vec![
             Param {
                 name: "a_max_m_s2",

@@ -16,7 +16,7 @@ impl Candidate for Saturation {
     fn effect(&self) -> EffectName {
         EffectName::VelocityLimit
     }
-    fn params(&self, _dt_s: f64) -> Vec<Param> {
+    fn params(&self, _p: &TwinParams) -> Vec<Param> {
         vec![
             Param {
                 name: "v_max_m_s",

@@ -15,7 +15,7 @@ impl Candidate for SpeedSlip {
     fn effect(&self) -> EffectName {
         EffectName::SpeedSlip
     }
-    fn params(&self, _dt_s: f64) -> Vec<Param> {
+    fn params(&self, _p: &TwinParams) -> Vec<Param> {
         vec![Param {
             name: "k_s_m",
             bound: bound(-1.0, 1.0, 0.05),

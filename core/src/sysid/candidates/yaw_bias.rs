@@ -15,7 +15,7 @@ impl Candidate for YawBias {
     fn effect(&self) -> EffectName {
         EffectName::YawBias
     }
-    fn params(&self, _dt_s: f64) -> Vec<Param> {
+    fn params(&self, _p: &TwinParams) -> Vec<Param> {
         vec![Param {
             name: "bias_rad_s",
             bound: bound(-1.0, 1.0, 0.05),

@@ -15,7 +15,7 @@ impl Candidate for YawGain {
     fn effect(&self) -> EffectName {
         EffectName::OmegaGain
     }
-    fn params(&self, _dt_s: f64) -> Vec<Param> {
+    fn params(&self, _p: &TwinParams) -> Vec<Param> {
         vec![Param {
             name: "gain",
             bound: bound(0.05, 2.0, 0.1),

@@ -132,4 +132,7 @@ registry! {
     lr_asymmetry => LrAsymmetry,
     speed_slip => SpeedSlip,
     lateral_slip => LateralSlip,
+    residual_terms => ResidualTerms,
 }
+
+pub use residual_terms::{Channel as TermChannel, Feature as TermFeature, Term, MAX_TERMS};

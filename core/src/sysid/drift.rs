@@ -1,0 +1,179 @@
+//! Drift: does a parameter change over the recording (a battery sagging, a ground getting
+//! wetter), where one fit would report its average?
+//!
+//! The recording's time is cut into `drift_windows` equal spans (by the time since each
+//! recording's start). The final chain is refitted on the fit windows that start in each span
+//! alone (Levenberg–Marquardt from the whole recording's estimate, the same channel weights),
+//! with a block-bootstrap interval over those windows ([`uncertainty`](super::uncertainty),
+//! `bootstrap_resamples` resamples, at least 10); a span with fewer than
+//! [`MIN_SPAN_WINDOWS`] fit windows is left out (with 10 s blocks, every third held out, and
+//! 4 s windows, a span of 40 s has about 6), and fewer than two spans is no analysis. A parameter **drifts** when two spans'
+//! 95 % intervals do not overlap; its trend is the least-squares slope of the spans' values
+//! against their mid times, `b = Σ(t−t̄)(x−x̄)/Σ(t−t̄)²`, reported per minute and as the change
+//! from the first span to the last.
+use serde::Serialize;
+
+use crate::twin::TwinParams;
+
+use super::data::Dataset;
+use super::error::SysidError;
+use super::fit::{channel_sigma, fit_weighted, free_of};
+use super::search::param_label;
+use super::settings::SysidSettings;
+use super::simulate::Windows;
+use super::uncertainty::{bootstrap, Estimate};
+
+/// Fewest fit windows a span needs to be fitted alone.
+pub const MIN_SPAN_WINDOWS: usize = 5;
+
+/// One span's fit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SpanFit {
+    /// `[start, end)`, s since the recording's start.
+    pub t_s: [f64; 2],
+    /// Fit windows in it.
+    pub windows: usize,
+    /// `candidate.param` (`yaw_gain.gain`) → value and interval.
+    pub params: std::collections::BTreeMap<String, Estimate>,
+    /// The chain refitted on this span alone (what `--per-window` writes).
+    #[serde(skip)]
+    pub twin: TwinParams,
+}
+
+/// A parameter whose spans disagree.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Drift {
+    /// `candidate.param`.
+    pub name: String,
+    /// Value per span, in time order.
+    pub values: Vec<f64>,
+    /// Least-squares slope over time, per minute.
+    pub trend_per_min: f64,
+    /// Last span's value minus the first's.
+    pub change: f64,
+    /// One line for people.
+    pub text: String,
+}
+
+/// The windowed fits and what drifts.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Windowed {
+    /// Each span's fit.
+    pub spans: Vec<SpanFit>,
+    /// The parameters whose spans' intervals do not all overlap.
+    pub drift: Vec<Drift>,
+}
+
+/// Fits `p`'s chain per span (module docs); `None` when fewer than two spans have enough fit
+/// windows, or nothing is fitted.
+pub fn windowed(
+    ds: &Dataset,
+    windows: &Windows,
+    p: &TwinParams,
+    s: &SysidSettings,
+) -> Result<Option<Windowed>, SysidError> {
+    let free = free_of(p);
+    if s.drift_windows < 2 || free.is_empty() {
+        return Ok(None);
+    }
+    let t_end = ds.t_s.iter().copied().fold(0.0, f64::max);
+    let span_s = t_end / s.drift_windows as f64;
+    if span_s <= 0.0 {
+        return Ok(None);
+    }
+    let sigma = channel_sigma(ds, p, &windows.fit, windows.warmup, s.sigma_floor);
+    let boot = SysidSettings {
+        bootstrap_resamples: s.bootstrap_resamples.max(10),
+        ..s.clone()
+    };
+    let mut spans = vec![];
+    for i in 0..s.drift_windows {
+        let (a, b) = (i as f64 * span_s, (i + 1) as f64 * span_s);
+        let fit: Vec<_> = (windows.fit.iter().copied())
+            .filter(|w| (a..b).contains(&ds.t_s[w.start]))
+            .collect();
+        // A bootstrap over fewer windows has too few distinct resamples to bound anything.
+        if fit.len() < MIN_SPAN_WINDOWS {
+            continue;
+        }
+        let ones = vec![1.0; fit.len()];
+        let (q, _) = fit_weighted(
+            ds,
+            &fit,
+            &ones,
+            windows.warmup,
+            p,
+            &free,
+            sigma,
+            s.max_iterations,
+        );
+        let span_windows = Windows {
+            fit: fit.clone(),
+            ..windows.clone()
+        };
+        let est = bootstrap(ds, &span_windows, &q, &boot, None)?;
+        spans.push(SpanFit {
+            t_s: [a, b],
+            windows: fit.len(),
+            params: est
+                .iter()
+                .map(|e| {
+                    (
+                        format!("{}.{}", e.candidate, param_label(&q, e)),
+                        e.estimate,
+                    )
+                })
+                .collect(),
+            twin: q,
+        });
+    }
+    if spans.len() < 2 {
+        return Ok(None);
+    }
+    let mut drift = vec![];
+    for name in spans[0].params.keys() {
+        let per: Vec<(f64, Estimate)> = spans
+            .iter()
+            .filter_map(|sp| Some((0.5 * (sp.t_s[0] + sp.t_s[1]), *sp.params.get(name)?)))
+            .collect();
+        let disjoint = per.iter().any(|(_, x)| {
+            per.iter().any(|(_, y)| match (x.ci95, y.ci95) {
+                (Some([_, xh]), Some([yl, _])) => xh < yl,
+                _ => false,
+            })
+        });
+        if !disjoint || per.len() < 2 {
+            continue;
+        }
+        let n = per.len() as f64;
+        let tm = per.iter().map(|(t, _)| t).sum::<f64>() / n;
+        let xm = per.iter().map(|(_, e)| e.value).sum::<f64>() / n;
+        let stt: f64 = per.iter().map(|(t, _)| (t - tm).powi(2)).sum();
+        let stx: f64 = per.iter().map(|(t, e)| (t - tm) * (e.value - xm)).sum();
+        let slope_per_min = if stt > 0.0 { 60.0 * stx / stt } else { 0.0 };
+        let values: Vec<f64> = per.iter().map(|(_, e)| e.value).collect();
+        let change = values[values.len() - 1] - values[0];
+        drift.push(Drift {
+            text: format!(
+                "{name} drifts: {} over {} spans of {span_s:.0} s (95 % intervals disjoint), \
+                 trend {slope_per_min:+.4}/min, {change:+.4} first to last{}",
+                values
+                    .iter()
+                    .map(|v| format!("{v:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(" → "),
+                per.len(),
+                if xm != 0.0 {
+                    format!(" ({:+.0} %)", 100.0 * change / values[0].abs().max(1e-12))
+                } else {
+                    String::new()
+                }
+            ),
+            name: name.clone(),
+            values,
+            trend_per_min: slope_per_min,
+            change,
+        });
+    }
+    Ok(Some(Windowed { spans, drift }))
+}
