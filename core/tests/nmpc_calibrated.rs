@@ -251,3 +251,69 @@ fn the_calibrated_nmpc_tracks_every_identified_model_at_least_as_well() {
         );
     }
 }
+
+/// Issue 27, item 4: what sysid adds beyond the library reaches the NMPC. A twin as sysid
+/// writes it for a robot on a side slope — a yaw gain and lag, a world force of 15 N falling
+/// toward +y (`world_force`) and a heading-dependent yaw pull discovery found
+/// (`residual_terms`: ω += 0.3 sin θ, v += 0.05 cos θ) — is driven along the route by the NMPC
+/// calibrated from all of it and by the NMPC calibrated from the same twin without the two new
+/// effects (what the prediction took before). With them it tracks closer (RMS distance to the
+/// path, by more than 3 mm), reaches the goal and never fails a solve.
+#[test]
+fn the_world_force_and_discovered_terms_make_the_calibrated_nmpc_track_better() {
+    use phantom_core::twin::effects::{Term, TermChannel, TermFeature};
+    use EffectName::*;
+    let mut slope = TwinParams {
+        effects: sysid_chain(&[
+            OmegaGain,
+            VelocityLimit,
+            FirstOrderLag,
+            AccelerationLimit,
+            ExternalForce,
+            ResidualTerms,
+        ]),
+        ..TwinParams::default()
+    };
+    slope.omega_gain.gain = 0.6;
+    slope.first_order_lag.tau_v_s = 0.2;
+    slope.first_order_lag.tau_omega_s = 0.1;
+    slope.external_force.force_y_n = 15.0;
+    let term = |channel, feature, coefficient| Term {
+        channel,
+        feature,
+        coefficient,
+        ci95: None,
+    };
+    slope.residual_terms.terms = vec![
+        term(TermChannel::W, TermFeature::SinHeading, 0.3),
+        term(TermChannel::V, TermFeature::CosHeading, 0.05),
+    ];
+    assert_eq!(slope.validate(), Ok(()));
+    let mut library_only = slope.clone();
+    library_only
+        .effects
+        .retain(|e| *e != ExternalForce && *e != ResidualTerms);
+    // The QP's wall-clock limit off: on a loaded machine a timed-out solve would brake, and
+    // the comparison is of the two models, not of the machine.
+    let own = NmpcSettings {
+        qp_time_limit_s: 10.0,
+        ..NmpcSettings::default()
+    };
+    let (with, without) = (own.with_twin(&slope), own.with_twin(&library_only));
+    assert_eq!(with.model.force_y_n, 15.0);
+    assert_eq!(with.model.terms.len(), 2);
+    let (a, b) = (drive(&without, &slope), drive(&with, &slope));
+    println!(
+        "slope twin: library-only model rms {:.4} m max {:.4} m t {:.1} s reached {}; \
+         with force and terms rms {:.4} m max {:.4} m t {:.1} s reached {}",
+        a.rms_m, a.max_m, a.time_s, a.reached, b.rms_m, b.max_m, b.time_s, b.reached
+    );
+    assert!(b.reached && b.failed == 0 && b.silent_zeros == 0);
+    // 3 mm: well above the few millimetres two equally good plans differ by (TOLERANCE_M).
+    assert!(
+        b.rms_m < a.rms_m - 0.003,
+        "with {:.4} m vs without {:.4} m",
+        b.rms_m,
+        a.rms_m
+    );
+}

@@ -6,10 +6,20 @@
 //!
 //! ```text
 //! a_v = v_cmd (1 − k_s |v_cmd|)                 speed slip
+//!       + τ_v F·(cos θ, sin θ)/m                a constant world-frame force (a side slope)
+//!       + Σ c_i f_i(x, u)                       discovered terms on v
 //! a_ω = g ω_cmd + b + k_a v_cmd                 yaw-rate gain, yaw bias, left/right asymmetry
+//!       + Σ c_i f_i(x, u)                       discovered terms on ω
 //! v̇ = (a_v − v) / τ_v     ω̇ = (a_ω − ω) / τ_ω   first-order lag (τ = 0: the state is a)
 //! ẋ = v cos θ    ẏ = v sin θ    θ̇ = ω
 //! ```
+//!
+//! The force enters as the twin has it, `v̇ = (a_v − v)/τ_v + F_θ/m = (a_v + τ_v F_θ/m − v)/τ_v`;
+//! it and the discovered terms (the twin's `residual_terms` on v and ω, functions of the state
+//! and the command) are evaluated at each substep's start state and held over it, so the
+//! substep stays exact in the lag, and their derivatives with respect to the state enter the
+//! Jacobian through the chain rule. The twin's lateral terms (`v_y`) are not predicted: the
+//! model has no lateral velocity.
 //!
 //! # Discretization
 //!
@@ -67,6 +77,15 @@ pub struct LagModelParams {
     pub speed_slip_s_m: f64,
     /// Transport delay from the command to the actuators, s, in [0, 2]. Default 0.
     pub delay_s: f64,
+    /// World x component of a constant external force, N. Default 0.
+    pub force_x_n: f64,
+    /// World y component of that force, N. Default 0.
+    pub force_y_n: f64,
+    /// Mass the force accelerates, kg, > 0. Default 14.5 (TerraSentia).
+    pub mass_kg: f64,
+    /// Discovered terms added to the v and ω targets (the twin's `residual_terms`; terms on
+    /// `vy` are ignored). Default none.
+    pub terms: Vec<crate::twin::effects::Term>,
 }
 
 impl Default for LagModelParams {
@@ -79,6 +98,10 @@ impl Default for LagModelParams {
             omega_per_v_rad_m: 0.0,
             speed_slip_s_m: 0.0,
             delay_s: 0.0,
+            force_x_n: 0.0,
+            force_y_n: 0.0,
+            mass_kg: 14.5,
+            terms: vec![],
         }
     }
 }
@@ -87,10 +110,12 @@ impl LagModelParams {
     /// The twin's actuator effects that the model expresses, composed in the twin's chain
     /// order (a gain listed after a bias scales the bias too). An effect left out of the chain
     /// is ideal: τ 0, gain 1, no bias, asymmetry, slip or delay. The twin's limits are the
-    /// QP's business ([`super::NmpcSettings::with_twin`]); a deadband (not differentiable at
-    /// the zero command the QP linearizes around), lateral and wheel slip and external forces
-    /// are not predicted: feedback absorbs them.
+    /// QP's business ([`super::NmpcSettings::with_twin`]); the external force and the
+    /// discovered terms on v and ω are predicted (module docs). A deadband (not
+    /// differentiable at the zero command the QP linearizes around), lateral and wheel slip
+    /// and lateral terms are not: feedback absorbs them.
     pub fn from_twin(twin: &crate::twin::TwinParams) -> Self {
+        use crate::twin::effects::TermChannel;
         use crate::twin::EffectName;
         let mut m = Self {
             tau_v_s: 0.0,
@@ -100,6 +125,7 @@ impl LagModelParams {
             omega_per_v_rad_m: 0.0,
             speed_slip_s_m: 0.0,
             delay_s: 0.0,
+            ..Self::default()
         };
         for e in &twin.effects {
             match e {
@@ -119,6 +145,17 @@ impl LagModelParams {
                 }
                 EffectName::SpeedSlip => m.speed_slip_s_m = twin.speed_slip.k_s_m,
                 EffectName::TransportDelay => m.delay_s = twin.transport_delay.delay_s,
+                EffectName::ExternalForce => {
+                    m.force_x_n = twin.external_force.force_x_n;
+                    m.force_y_n = twin.external_force.force_y_n;
+                    m.mass_kg = twin.external_force.mass_kg;
+                }
+                EffectName::ResidualTerms => {
+                    m.terms = (twin.residual_terms.terms.iter())
+                        .filter(|t| t.channel != TermChannel::Vy)
+                        .cloned()
+                        .collect();
+                }
                 _ => {}
             }
         }
@@ -136,6 +173,15 @@ impl LagModelParams {
             return Err(SettingsError::new(
                 "speed_slip_s_m",
                 format!("must be in [-1, 1], found {}", self.speed_slip_s_m),
+            ));
+        }
+        finite("force_x_n", self.force_x_n)?;
+        finite("force_y_n", self.force_y_n)?;
+        positive_finite("mass_kg", self.mass_kg)?;
+        if let Some(t) = self.terms.iter().find(|t| !t.coefficient.is_finite()) {
+            return Err(SettingsError::new(
+                "terms",
+                format!("{} has coefficient {}", t.name(), t.coefficient),
             ));
         }
         if !(self.delay_s.is_finite() && (0.0..=2.0).contains(&self.delay_s)) {
@@ -231,18 +277,52 @@ impl LagModel {
         &self.params
     }
 
-    /// The actuator target for command `u` and its Jacobian `∂a/∂u`.
-    pub fn target(&self, u: &Input) -> (Input, [[f64; NU]; NU]) {
+    /// The actuator target for command `u` at state `x`, its Jacobian `∂a/∂u` and `∂a/∂x`.
+    pub fn target(&self, x: &State, u: &Input) -> (Input, [[f64; NU]; NU], [[f64; NX]; NU]) {
+        use crate::twin::effects::{TermChannel, TermFeature as F};
         let p = &self.params;
-        let a = [
+        let mut a = [
             u[0] * (1.0 - p.speed_slip_s_m * u[0].abs()),
             p.omega_gain * u[1] + p.yaw_bias_rad_s + p.omega_per_v_rad_m * u[0],
         ];
-        let da = [
+        let mut da = [
             [1.0 - 2.0 * p.speed_slip_s_m * u[0].abs(), 0.0],
             [p.omega_per_v_rad_m, p.omega_gain],
         ];
-        (a, da)
+        let mut dx = [[0.0; NX]; NU];
+        let (sin, cos) = x[2].sin_cos();
+        if (p.force_x_n != 0.0 || p.force_y_n != 0.0) && p.tau_v_s > 0.0 {
+            let k = p.tau_v_s / p.mass_kg;
+            a[0] += k * (p.force_x_n * cos + p.force_y_n * sin);
+            dx[0][2] += k * (-p.force_x_n * sin + p.force_y_n * cos);
+        }
+        for t in &p.terms {
+            let r = match t.channel {
+                TermChannel::V => 0,
+                TermChannel::W => 1,
+                TermChannel::Vy => continue,
+            };
+            let c = t.coefficient;
+            let (v, w) = (x[3], x[4]);
+            let ui = crate::twin::TwinInput::new(u[0], u[1]);
+            a[r] += c * t.feature.value(v, w, x[2], &ui);
+            match t.feature {
+                F::One => {}
+                F::V => dx[r][3] += c,
+                F::W => dx[r][4] += c,
+                F::VCmd => da[r][0] += c,
+                F::WCmd => da[r][1] += c,
+                F::VW => {
+                    dx[r][3] += c * w;
+                    dx[r][4] += c * v;
+                }
+                F::AbsV => dx[r][3] += c * v.signum(),
+                F::SignV => dx[r][3] += c / 0.05 * (1.0 - (v / 0.05).tanh().powi(2)),
+                F::SinHeading => dx[r][2] += c * cos,
+                F::CosHeading => dx[r][2] -= c * sin,
+            }
+        }
+        (a, da, dx)
     }
 
     /// One substep of length `h` toward target `a`: the new state and its Jacobian with
@@ -310,33 +390,38 @@ impl LagModel {
     ) -> (State, Jacobian) {
         let n = substeps.max(1);
         let h = dt_s / n as f64;
-        let (a, da) = self.target(u);
         let mut x = *x;
-        // S = ∂x/∂(x₀, a), starting at [I | 0]; the chain rule through each substep.
+        // S = ∂x/∂(x₀, u), starting at [I | 0]. Each substep's target a(x, u) is held over it:
+        // ∂x⁺/∂(x₀, u) = J_x S + J_a (A_x S + A_u [0 | I]).
         let mut s = [[0.0; NX + NU]; NX];
         for (i, row) in s.iter_mut().enumerate() {
             row[i] = 1.0;
         }
         for _ in 0..n {
+            let (a, da, dx) = self.target(&x, u);
+            let mut m = [[0.0; NX + NU]; NU];
+            for (r, row) in m.iter_mut().enumerate() {
+                for (c, out) in row.iter_mut().enumerate() {
+                    let mut acc = if c >= NX { da[r][c - NX] } else { 0.0 };
+                    for (k, dxk) in dx[r].iter().enumerate() {
+                        acc += dxk * s[k][c];
+                    }
+                    *out = acc;
+                }
+            }
             let (next, j) = self.substep(&x, &a, h);
             let mut ns = [[0.0; NX + NU]; NX];
             for r in 0..NX {
                 for c in 0..NX + NU {
-                    let mut acc = if c >= NX { j[r][c] } else { 0.0 };
-                    for m in 0..NX {
-                        acc += j[r][m] * s[m][c];
+                    let mut acc = j[r][NX] * m[0][c] + j[r][NX + 1] * m[1][c];
+                    for k in 0..NX {
+                        acc += j[r][k] * s[k][c];
                     }
                     ns[r][c] = acc;
                 }
             }
             x = next;
             s = ns;
-        }
-        // ∂/∂u = ∂/∂a · ∂a/∂u.
-        for row in s.iter_mut() {
-            let (sa, sw) = (row[NX], row[NX + 1]);
-            row[NX] = sa * da[0][0] + sw * da[1][0];
-            row[NX + 1] = sa * da[0][1] + sw * da[1][1];
         }
         (x, s)
     }
@@ -382,6 +467,16 @@ impl LagModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::twin::effects::{Term, TermChannel, TermFeature};
+
+    fn term(channel: TermChannel, feature: TermFeature, coefficient: f64) -> Term {
+        Term {
+            channel,
+            feature,
+            coefficient,
+            ci95: None,
+        }
+    }
 
     /// Central differences of `f` against the Jacobian `j` (columns: the perturbed vector).
     fn check_jacobian<const C: usize>(
@@ -430,6 +525,22 @@ mod tests {
                 omega_per_v_rad_m: -0.2,
                 speed_slip_s_m: 0.15,
                 delay_s: 0.0,
+                ..LagModelParams::default()
+            },
+            // A side slope and discovered terms: targets that depend on the state.
+            LagModelParams {
+                tau_v_s: 0.1,
+                tau_omega_s: 0.05,
+                force_x_n: -3.0,
+                force_y_n: 8.0,
+                terms: vec![
+                    term(TermChannel::V, TermFeature::SinHeading, 0.05),
+                    term(TermChannel::W, TermFeature::CosHeading, -0.1),
+                    term(TermChannel::W, TermFeature::VW, 0.2),
+                    term(TermChannel::V, TermFeature::WCmd, 0.03),
+                    term(TermChannel::V, TermFeature::SignV, 0.01),
+                ],
+                ..LagModelParams::default()
             },
             // A lag much longer than the step (the series branch of the moments).
             LagModelParams {
@@ -588,7 +699,7 @@ mod tests {
         assert_eq!(p.validate(), Ok(()));
         // The model's target is the twin's command stage (the deadband is 0 wide here).
         let u = [0.8, -0.7];
-        let (a, _) = LagModel::new(p).target(&u);
+        let (a, _, _) = LagModel::new(p).target(&[0.0; NX], &u);
         let mut effects = twin.build_effects().expect("valid");
         let s = crate::twin::TwinState::default();
         let mut t = crate::twin::TwinInput::new(u[0], u[1]);
