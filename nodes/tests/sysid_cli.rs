@@ -180,6 +180,9 @@ fn sysid_cli_finds_the_effects_and_writes_report_params_and_plot() {
         "saturation",
         "rate_limit",
         "deadband",
+        "world_force",
+        "wheel_slip",
+        "residual_terms",
     ];
     let names: Vec<&str> = r["effects"]
         .as_array()

@@ -135,3 +135,129 @@ fn per_bag_ranges_span_three_terrains() {
         "{own_gains:?}"
     );
 }
+
+/// Writes a 60 s `--field` bag of the MuJoCo skid-steer with `extra` options (an effect the
+/// library may not have) and identifies it with `phantom sysid --bootstrap 0`; returns the
+/// report.
+fn identify_mujoco(dir: &Path, name: &str, seed: u32, extra: &[&str]) -> serde_json::Value {
+    let bag = dir.join(format!("{name}.mcap"));
+    let gen = Command::new(python())
+        .arg(repo().join("tests/python/mujoco_skid_steer.py"))
+        .arg(&bag)
+        .arg(seed.to_string())
+        .args(["--field", "--duration", "60"])
+        .args(extra)
+        .output()
+        .expect("run python");
+    assert!(
+        gen.status.success(),
+        "{}",
+        String::from_utf8_lossy(&gen.stderr)
+    );
+    let json = dir.join(format!("{name}.json"));
+    sysid_report(
+        &[bag.as_os_str(), "--bootstrap".as_ref(), "0".as_ref()],
+        &json,
+    )
+    .0
+}
+
+fn pose_after(r: &serde_json::Value) -> f64 {
+    r["error_after"]["pose_err"].as_f64().expect("pose_err")
+}
+
+/// The world direction (degrees, 0 = +x, 90 = +y) of the `world_force` a report found.
+fn force_direction_deg(r: &serde_json::Value) -> f64 {
+    let f = &report_effect(r, "world_force").expect("a world force is found")["params"];
+    let (x, y) = (
+        f["force_x_n"].as_f64().expect("x"),
+        f["force_y_n"].as_f64().expect("y"),
+    );
+    y.atan2(x).to_degrees().rem_euclid(360.0)
+}
+
+fn angle_between_deg(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(360.0);
+    d.min(360.0 - d)
+}
+
+/// Issue 27, developed on: a 5° side slope falling toward world +y. Sysid names it a world
+/// force toward +y (within 25°) and says "slope"; the same robot and commands on flat ground
+/// get no world force and no discovered terms (nothing spurious), and the slope's pose error
+/// after identification is printed against the flat one's.
+#[test]
+fn a_side_slope_is_found_with_its_direction_and_flat_ground_gets_nothing_added() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let slope = identify_mujoco(
+        dir.path(),
+        "slope",
+        1,
+        &["--slope-deg", "5", "--downhill-deg", "90"],
+    );
+    let flat = identify_mujoco(dir.path(), "flat", 1, &[]);
+    let deg = force_direction_deg(&slope);
+    eprintln!(
+        "slope: force toward {deg:.0}°, pose error {:.4} m; flat {:.4} m ({:.2}×)",
+        pose_after(&slope),
+        pose_after(&flat),
+        pose_after(&slope) / pose_after(&flat)
+    );
+    assert!(angle_between_deg(deg, 90.0) <= 25.0, "{deg}°");
+    let says = report_effect(&slope, "world_force").expect("world_force")["says"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(says.contains("slope") && says.contains("+y"), "{says}");
+    let before = slope["error_before"]["pose_err"].as_f64().expect("f64");
+    assert!(before >= 3.0 * pose_after(&slope), "{before}");
+    for name in ["world_force", "residual_terms"] {
+        assert!(report_effect(&flat, name).is_none(), "flat ground: {name}");
+    }
+}
+
+/// Held out of discovery's development: a 4° slope falling toward 210°, other commands
+/// (seed 3). The world force points within 25° of 210°.
+#[test]
+fn a_held_out_slope_is_found_with_its_direction() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let slope = identify_mujoco(
+        dir.path(),
+        "slope210",
+        3,
+        &["--slope-deg", "4", "--downhill-deg", "210"],
+    );
+    let deg = force_direction_deg(&slope);
+    eprintln!(
+        "slope toward 210°: force toward {deg:.0}°, pose error {:.4} m",
+        pose_after(&slope)
+    );
+    assert!(angle_between_deg(deg, 210.0) <= 25.0, "{deg}°");
+}
+
+/// Held out of discovery's development, and outside the library: odometry reported 0.15 m
+/// ahead of the chassis centre (a forward-mounted lidar odometry: v_y = 0.15·ω). Discovery adds
+/// `residual_terms` with `vy.w` within 20 % of 0.15 m, reads it as a lever arm, and the pose
+/// error after it is at most 1.5× that of the same robot and commands without the offset.
+#[test]
+fn discovery_finds_an_odometry_lever_arm() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let lever = identify_mujoco(dir.path(), "lever", 2, &["--odom-offset-m", "0.15"]);
+    let flat = identify_mujoco(dir.path(), "flat2", 2, &[]);
+    let terms = report_effect(&lever, "residual_terms").expect("residual_terms added");
+    let c = terms["params"]["vy.w"].as_f64().expect("a vy.w term");
+    eprintln!(
+        "lever arm: vy.w {c:.4} m, pose error {:.4} m against {:.4} m without the offset",
+        pose_after(&lever),
+        pose_after(&flat)
+    );
+    assert!((c - 0.15).abs() <= 0.03, "vy.w {c}");
+    let says = terms["says"].as_str().unwrap_or_default();
+    assert!(says.contains("lever arm"), "{says}");
+    assert!(
+        pose_after(&lever) <= 1.5 * pose_after(&flat),
+        "{} vs {}",
+        pose_after(&lever),
+        pose_after(&flat)
+    );
+    assert!(report_effect(&flat, "residual_terms").is_none());
+}

@@ -37,7 +37,7 @@ TERRAINS = {
 ROBOT_GROUP, LEAF_GROUP = 1, 2
 XML_TEMPLATE = f"""
 <mujoco>
-  <option timestep="0.002" integrator="implicitfast"/>
+  <option timestep="0.002" integrator="implicitfast" GRAVITY/>
   <default><geom TERRAIN condim="3"/></default>
   <worldbody>
     <geom name="floor" type="plane" size="50 50 0.1"/>
@@ -67,9 +67,22 @@ XML_TEMPLATE = f"""
 """
 
 
-def xml(terrain, world=""):
-    """The model on `terrain` (a key of TERRAINS), with extra world geoms `world` (MJCF)."""
+def gravity(slope_deg=0.0, downhill_deg=0.0, g=9.81):
+    """MJCF `gravity` attribute of a plane tilted by `slope_deg`, downhill toward the world
+    direction `downhill_deg` (0 = +x, 90 = +y): the floor stays z = 0 and gravity leans, which
+    is the same contact problem as a tilted floor under upright gravity. Empty when flat."""
+    if slope_deg == 0.0:
+        return ""
+    a, d = math.radians(slope_deg), math.radians(downhill_deg)
+    gx, gy, gz = g * math.sin(a) * math.cos(d), g * math.sin(a) * math.sin(d), -g * math.cos(a)
+    return f'gravity="{gx:.6f} {gy:.6f} {gz:.6f}"'
+
+
+def xml(terrain, world="", slope_deg=0.0, downhill_deg=0.0):
+    """The model on `terrain` (a key of TERRAINS), with extra world geoms `world` (MJCF), on a
+    side slope of `slope_deg` falling toward `downhill_deg` ([`gravity`])."""
     return (XML_TEMPLATE.replace("TERRAIN", TERRAINS[terrain])
+            .replace(" GRAVITY", (" " + gravity(slope_deg, downhill_deg)).rstrip())
             .replace(" GROUP", f' group="{ROBOT_GROUP}"').replace("WORLD", world))
 
 

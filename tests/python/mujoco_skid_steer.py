@@ -12,7 +12,12 @@ orientation), rosbag2's QoS metadata on each channel. --duration S: seconds to d
 60). --terrain grass|asphalt|granular: the ground's contact (default grass, the flat plane of
 friction 0.9 that bags/sysid_grass.mcap was recorded on; asphalt grips harder and stiffer, so
 the robot skids less readily and turns slower; granular is soft and slippery and turns more
-readily). Schemas carry the rosbag2 concatenated definitions (rosbags' Jazzy typestore), so viewers
+readily). Effects no twin candidate describes, for sysid's discovery: --slope-deg A
+--downhill-deg D: the ground is a plane tilted by A degrees, falling toward the world direction
+D (0 = +x, 90 = +y; a side slope pulls the robot downhill whatever it is commanded);
+--gain-drift F: the wheel speeds reach (1 - F·t/T) of what the base commands at time t of a
+T-second recording (a battery sagging); --odom-offset-m X: odometry reports a frame X m
+ahead of the chassis centre (a lidar odometry mounted forward: v_y = X·w in turns). Schemas carry the rosbag2 concatenated definitions (rosbags' Jazzy typestore), so viewers
 such as Foxglove decode the bag.
 """
 import argparse
@@ -36,10 +41,15 @@ def main():
     ap.add_argument("--field", action="store_true")
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--terrain", choices=sorted(TERRAINS), default="grass")
+    ap.add_argument("--slope-deg", type=float, default=0.0)
+    ap.add_argument("--downhill-deg", type=float, default=90.0)
+    ap.add_argument("--gain-drift", type=float, default=0.0)
+    ap.add_argument("--odom-offset-m", type=float, default=0.0)
     args = ap.parse_args()
     out = args.out
     rng = np.random.default_rng(args.seed)
-    model = mujoco.MjModel.from_xml_string(xml(args.terrain))
+    model = mujoco.MjModel.from_xml_string(xml(args.terrain, slope_deg=args.slope_deg,
+                                               downhill_deg=args.downhill_deg))
     data = mujoco.MjData(model)
     gyro, accel = (model.sensor(n).adr[0] for n in ("gyro", "accel"))
     odom_topic = "/dlio/odom_node/odom" if args.field else "/odom"
@@ -62,7 +72,8 @@ def main():
                     v, w = rng.uniform(-0.4, 1.0), rng.uniform(-1.5, 1.5)
             hold -= 1
             cv, cw = (0.0, 0.0) if 20.0 <= t < 26.0 else (v, w)
-            data.ctrl[:] = wheel_speeds(cv, cw)
+            supply = 1.0 - args.gain_drift * t / duration
+            data.ctrl[:] = [supply * s for s in wheel_speeds(cv, cw)]
             tw = Twist()
             tw.linear.x, tw.angular.z = float(cv), float(cw)
             msgs.append(("/cmd_vel", "geometry_msgs/msg/Twist", t0 + int(t * 1e9), tw))
@@ -85,9 +96,12 @@ def main():
             o = Odometry()
             stamp(o, ts)
             o.header.frame_id, o.child_frame_id = "odom", "base_link"
-            o.pose.pose.position.x, o.pose.pose.position.y = float(data.qpos[0]), float(data.qpos[1])
+            off = args.odom_offset_m
+            o.pose.pose.position.x = float(data.qpos[0]) + off * math.cos(yaw)
+            o.pose.pose.position.y = float(data.qpos[1]) + off * math.sin(yaw)
             o.pose.pose.orientation.w, o.pose.pose.orientation.z = math.cos(yaw / 2), math.sin(yaw / 2)
             vx, vy, wz = body_twist(data)
+            vy += off * wz
             o.twist.twist.linear.x, o.twist.twist.linear.y = float(vx), float(vy)
             o.twist.twist.angular.z = wz
             msgs.append((odom_topic, "nav_msgs/msg/Odometry", ts + 3_000_000, o))
