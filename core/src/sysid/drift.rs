@@ -7,7 +7,7 @@
 //! with a block-bootstrap interval over those windows ([`uncertainty`](super::uncertainty),
 //! `bootstrap_resamples` resamples, at least 10); a span with fewer than
 //! [`MIN_SPAN_WINDOWS`] fit windows is left out (with 10 s blocks, every third held out, and
-//! 4 s windows, a span of 40 s has about 6), and fewer than two spans is no analysis. A parameter **drifts** when two spans'
+//! 4 s windows, a span of 40 s has 4 to 7), and fewer than two spans is no analysis. A parameter **drifts** when two spans'
 //! 95 % intervals do not overlap; its trend is the least-squares slope of the spans' values
 //! against their mid times, `b = Σ(t−t̄)(x−x̄)/Σ(t−t̄)²`, reported per minute and as the change
 //! from the first span to the last.
@@ -24,7 +24,7 @@ use super::simulate::Windows;
 use super::uncertainty::{bootstrap, Estimate};
 
 /// Fewest fit windows a span needs to be fitted alone.
-pub const MIN_SPAN_WINDOWS: usize = 5;
+pub const MIN_SPAN_WINDOWS: usize = 4;
 
 /// One span's fit.
 #[derive(Debug, Clone, PartialEq, Serialize)]

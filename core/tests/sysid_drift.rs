@@ -1,0 +1,75 @@
+//! Drift (issue 27, item 3): a yaw gain that falls from 0.7 to 0.5 halfway through a 120 s
+//! recording is fitted as one average by the pooled fit; the windowed fits find it drifting
+//! downward, each span's twin carrying its own gain. The same recording with a constant gain
+//! shows no drift.
+use phantom_core::sysid::{identify, OdomSample, Recording, SysidSettings};
+use phantom_core::twin::{EffectName, TwinParams};
+
+mod sysid_common;
+
+fn gain(g: f64) -> TwinParams {
+    let mut p = TwinParams {
+        effects: vec![EffectName::OmegaGain, EffectName::FirstOrderLag],
+        ..TwinParams::default()
+    };
+    p.omega_gain.gain = g;
+    p
+}
+
+/// 120 s of the same commands (one seed); odometry from a gain of `early` before 60 s and of
+/// `late` after (the command stream does not depend on the twin, so both records share it).
+fn recording(early: f64, late: f64) -> Recording {
+    let a = sysid_common::record(&gain(early), 120.0, 5);
+    let b = sysid_common::record(&gain(late), 120.0, 5);
+    assert_eq!(a.cmd, b.cmd);
+    let t0 = a.odom[0].t_ns;
+    let half = |o: &OdomSample| o.t_ns - t0 < 60_000_000_000;
+    let odom = (a.odom.iter().filter(|o| half(o)))
+        .chain(b.odom.iter().filter(|o| !half(o)))
+        .copied()
+        .collect();
+    Recording { odom, ..a }
+}
+
+fn run(rec: Recording) -> phantom_core::sysid::Outcome {
+    let s = SysidSettings {
+        bootstrap_resamples: 20,
+        ..SysidSettings::default()
+    };
+    identify(&[rec], &gain(1.0), &s).expect("identifies")
+}
+
+#[test]
+fn a_gain_that_falls_halfway_is_reported_as_drift_and_a_constant_one_is_not() {
+    let out = run(recording(0.7, 0.5));
+    let w = out.report.windowed.as_ref().expect("windowed fits");
+    for sp in &w.spans {
+        eprintln!(
+            "{:?} s, {} windows: gain {:.4}",
+            sp.t_s, sp.windows, sp.twin.omega_gain.gain
+        );
+    }
+    assert!(w.spans.len() >= 2, "{:?}", w.spans.len());
+    let d = w
+        .drift
+        .iter()
+        .find(|d| d.name == "yaw_gain.gain")
+        .unwrap_or_else(|| panic!("no yaw gain drift in {:?}", w.drift));
+    eprintln!("{}", d.text);
+    assert!(d.trend_per_min < 0.0 && d.change < -0.1, "{d:?}");
+    let (first, last) = (&w.spans[0].twin, &w.spans[w.spans.len() - 1].twin);
+    assert!(
+        (first.omega_gain.gain - 0.7).abs() < 0.05,
+        "{}",
+        first.omega_gain.gain
+    );
+    assert!(
+        (last.omega_gain.gain - 0.5).abs() < 0.05,
+        "{}",
+        last.omega_gain.gain
+    );
+
+    let steady = run(recording(0.6, 0.6));
+    let w = steady.report.windowed.as_ref().expect("windowed fits");
+    assert!(w.drift.is_empty(), "{:?}", w.drift);
+}
