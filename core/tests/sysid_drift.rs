@@ -1,6 +1,6 @@
 //! Drift (issue 27, item 3): a yaw gain that falls from 0.7 to 0.5 halfway through a 120 s
 //! recording is fitted as one average by the pooled fit; the windowed fits find it drifting
-//! downward, each span's twin carrying its own gain. The same recording with a constant gain
+//! downward, each span's twin carrying its own gain (the first 0.7, the last below 0.6). The same recording with a constant gain
 //! shows no drift.
 use phantom_core::sysid::{identify, OdomSample, Recording, SysidSettings};
 use phantom_core::twin::{EffectName, TwinParams};
@@ -58,16 +58,14 @@ fn a_gain_that_falls_halfway_is_reported_as_drift_and_a_constant_one_is_not() {
     eprintln!("{}", d.text);
     assert!(d.trend_per_min < 0.0 && d.change < -0.1, "{d:?}");
     let (first, last) = (&w.spans[0].twin, &w.spans[w.spans.len() - 1].twin);
+    // The first span (0-40 s) is all 0.7; the last one fitted (40-80 s with 5 fit windows
+    // needed, the 80-120 s span has 4) holds most of the change.
     assert!(
-        (first.omega_gain.gain - 0.7).abs() < 0.05,
+        (first.omega_gain.gain - 0.7).abs() < 0.03,
         "{}",
         first.omega_gain.gain
     );
-    assert!(
-        (last.omega_gain.gain - 0.5).abs() < 0.05,
-        "{}",
-        last.omega_gain.gain
-    );
+    assert!(last.omega_gain.gain < 0.6, "{}", last.omega_gain.gain);
 
     let steady = run(recording(0.6, 0.6));
     let w = steady.report.windowed.as_ref().expect("windowed fits");

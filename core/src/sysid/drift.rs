@@ -7,7 +7,8 @@
 //! with a block-bootstrap interval over those windows ([`uncertainty`](super::uncertainty),
 //! `bootstrap_resamples` resamples, at least 10); a span with fewer than
 //! [`MIN_SPAN_WINDOWS`] fit windows is left out (with 10 s blocks, every third held out, and
-//! 4 s windows, a span of 40 s has 4 to 7), and fewer than two spans is no analysis. A parameter **drifts** when two spans'
+//! 4 s windows, a span of 40 s has 4 to 7: a 2-minute recording gives two spans; with 4, flat
+//! MuJoCo ground showed lateral slip and a yaw acceleration limit "drifting"), and fewer than two spans is no analysis. A parameter **drifts** when two spans'
 //! 95 % intervals do not overlap; its trend is the least-squares slope of the spans' values
 //! against their mid times, `b = Σ(t−t̄)(x−x̄)/Σ(t−t̄)²`, reported per minute and as the change
 //! from the first span to the last.
@@ -23,8 +24,9 @@ use super::settings::SysidSettings;
 use super::simulate::Windows;
 use super::uncertainty::{bootstrap, Estimate};
 
-/// Fewest fit windows a span needs to be fitted alone.
-pub const MIN_SPAN_WINDOWS: usize = 4;
+/// Fewest fit windows a span needs to be fitted alone (a bootstrap over fewer has too few
+/// distinct resamples for its interval to mean much).
+pub const MIN_SPAN_WINDOWS: usize = 5;
 
 /// One span's fit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -92,7 +94,6 @@ pub fn windowed(
         let fit: Vec<_> = (windows.fit.iter().copied())
             .filter(|w| (a..b).contains(&ds.t_s[w.start]))
             .collect();
-        // A bootstrap over fewer windows has too few distinct resamples to bound anything.
         if fit.len() < MIN_SPAN_WINDOWS {
             continue;
         }
@@ -136,12 +137,20 @@ pub fn windowed(
             .iter()
             .filter_map(|sp| Some((0.5 * (sp.t_s[0] + sp.t_s[1]), *sp.params.get(name)?)))
             .collect();
+        // A span whose interval has no width did not determine the parameter (a limit the
+        // span's data never reaches stays at its start): no evidence either way.
+        let determined = per
+            .iter()
+            .all(|(_, e)| e.ci95.is_some_and(|[lo, hi]| hi > lo));
         let disjoint = per.iter().any(|(_, x)| {
             per.iter().any(|(_, y)| match (x.ci95, y.ci95) {
                 (Some([_, xh]), Some([yl, _])) => xh < yl,
                 _ => false,
             })
         });
+        if !determined {
+            continue;
+        }
         if !disjoint || per.len() < 2 {
             continue;
         }
