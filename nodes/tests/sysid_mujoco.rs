@@ -8,7 +8,7 @@
 mod common;
 
 use common::{python, repo, report_effect, sysid_report};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
 use phantom_core::twin::{EffectName, TwinParams};
@@ -136,16 +136,15 @@ fn per_bag_ranges_span_three_terrains() {
     );
 }
 
-/// Writes a 60 s `--field` bag of the MuJoCo skid-steer with `extra` options (an effect the
-/// library may not have) and identifies it with `phantom sysid --bootstrap 0`; returns the
-/// report.
-fn identify_mujoco(dir: &Path, name: &str, seed: u32, extra: &[&str]) -> serde_json::Value {
+/// Writes `dir/<name>.mcap`, a `--field` bag of the MuJoCo skid-steer of `duration_s` with
+/// `extra` options (an effect the library may not have), and returns its path.
+fn field_bag(dir: &Path, name: &str, seed: u32, duration_s: u32, extra: &[&str]) -> PathBuf {
     let bag = dir.join(format!("{name}.mcap"));
     let gen = Command::new(python())
         .arg(repo().join("tests/python/mujoco_skid_steer.py"))
         .arg(&bag)
         .arg(seed.to_string())
-        .args(["--field", "--duration", "60"])
+        .args(["--field", "--duration", &duration_s.to_string()])
         .args(extra)
         .output()
         .expect("run python");
@@ -154,6 +153,12 @@ fn identify_mujoco(dir: &Path, name: &str, seed: u32, extra: &[&str]) -> serde_j
         "{}",
         String::from_utf8_lossy(&gen.stderr)
     );
+    bag
+}
+
+/// A 60 s [`field_bag`] identified with `phantom sysid --bootstrap 0`; returns the report.
+fn identify_mujoco(dir: &Path, name: &str, seed: u32, extra: &[&str]) -> serde_json::Value {
+    let bag = field_bag(dir, name, seed, 60, extra);
     let json = dir.join(format!("{name}.json"));
     sysid_report(
         &[bag.as_os_str(), "--bootstrap".as_ref(), "0".as_ref()],
@@ -260,4 +265,49 @@ fn discovery_finds_an_odometry_lever_arm() {
         pose_after(&flat)
     );
     assert!(report_effect(&flat, "residual_terms").is_none());
+}
+
+/// Held out of the drift analysis' development (which used twin data): wheel speeds sagging
+/// to 70 % of the command over 120 s (a battery). The forward efficiency is reported drifting
+/// downward, and `--per-window` writes one twin per span, each a valid twin file whose forward
+/// efficiency falls from span to span.
+#[test]
+fn sagging_wheel_speeds_are_reported_as_drift_and_written_per_window() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bag = field_bag(dir.path(), "drift", 4, 120, &["--gain-drift", "0.3"]);
+    let windows = dir.path().join("windows");
+    let (r, log) = sysid_report(
+        &[
+            bag.as_os_str(),
+            "--bootstrap".as_ref(),
+            "20".as_ref(),
+            "--per-window".as_ref(),
+            windows.as_os_str(),
+        ],
+        &dir.path().join("drift.json"),
+    );
+    let drift = r["windowed"]["drift"].as_array().expect("drift");
+    let eff = drift
+        .iter()
+        .find(|d| d["name"] == "wheel_slip.v_efficiency")
+        .unwrap_or_else(|| panic!("no forward-efficiency drift in {drift:?}"));
+    assert!(eff["trend_per_min"].as_f64().expect("trend") < 0.0, "{eff}");
+    assert!(
+        log.contains("drift: wheel_slip.v_efficiency drifts"),
+        "{log}"
+    );
+    let spans = r["windowed"]["spans"].as_array().expect("spans").len();
+    let eta: Vec<f64> = (0..spans)
+        .map(|i| {
+            let text = std::fs::read_to_string(windows.join(format!("twin_window_{i}.yaml")))
+                .expect("a twin per window");
+            let p = TwinParams::from_params_file(&text).expect("a valid twin file");
+            p.wheel_slip.v_efficiency
+        })
+        .collect();
+    eprintln!("forward efficiency per span: {eta:?}");
+    assert!(
+        eta.len() >= 2 && eta.windows(2).all(|w| w[1] < w[0]),
+        "{eta:?}"
+    );
 }

@@ -19,7 +19,8 @@ use crate::twin::TwinParams;
 use super::data::Dataset;
 use super::error::SysidError;
 use super::fit::{channel_sigma, fit_weighted, free_of};
-use super::search::param_label;
+use super::per_recording::spanning;
+use super::search::{intervals_into_terms, param_label};
 use super::settings::SysidSettings;
 use super::simulate::Windows;
 use super::uncertainty::{bootstrap, Estimate};
@@ -37,7 +38,8 @@ pub struct SpanFit {
     pub windows: usize,
     /// `candidate.param` (`yaw_gain.gain`) → value and interval.
     pub params: std::collections::BTreeMap<String, Estimate>,
-    /// The chain refitted on this span alone (what `--per-window` writes).
+    /// The chain refitted on this span alone, with its own intervals (what `--per-window`
+    /// writes).
     #[serde(skip)]
     pub twin: TwinParams,
 }
@@ -112,7 +114,12 @@ pub fn windowed(
             fit: fit.clone(),
             ..windows.clone()
         };
+        let mut q = q;
         let est = bootstrap(ds, &span_windows, &q, &boot, None)?;
+        // The span's twin carries its own intervals, not the whole recording's (which need not
+        // hold its values).
+        q.uncertainty = spanning(&est, &[]);
+        intervals_into_terms(&mut q, &est);
         spans.push(SpanFit {
             t_s: [a, b],
             windows: fit.len(),
