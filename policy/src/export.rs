@@ -66,6 +66,15 @@ fn attr_int(name: &str, i: i64) -> pb::AttributeProto {
     }
 }
 
+fn attr_ints(name: &str, ints: &[i64]) -> pb::AttributeProto {
+    pb::AttributeProto {
+        name: name.to_string(),
+        r#type: pb::attribute_proto::AttributeType::Ints as i32,
+        ints: ints.to_vec(),
+        ..Default::default()
+    }
+}
+
 fn attr_float(name: &str, f: f32) -> pb::AttributeProto {
     pb::AttributeProto {
         name: name.to_string(),
@@ -123,6 +132,62 @@ impl GraphBuilder {
             ..Default::default()
         });
         name.to_string()
+    }
+
+    /// Adds an int64 constant (a shape), stored as little-endian `raw_data`.
+    pub fn initializer_i64(&mut self, name: &str, dims: &[i64], data: &[i64]) -> String {
+        self.initializers.push(pb::TensorProto {
+            dims: dims.to_vec(),
+            data_type: pb::tensor_proto::DataType::Int64 as i32,
+            name: name.to_string(),
+            raw_data: data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            ..Default::default()
+        });
+        name.to_string()
+    }
+
+    /// `Reshape(x, shape)`.
+    pub fn reshape(&mut self, x: &str, shape: &[i64]) -> String {
+        let id = self.next;
+        let s = self.initializer_i64(&format!("shape{id}"), &[shape.len() as i64], shape);
+        self.node("Reshape", &[x, &s], vec![])
+    }
+
+    /// `Flatten(x, axis)`: `[N, C, H, W]` → `[N, C·H·W]` for axis 1.
+    pub fn flatten(&mut self, x: &str, axis: i64) -> String {
+        self.node("Flatten", &[x], vec![attr_int("axis", axis)])
+    }
+
+    /// `Conv(x, W, b)` over `[N, C, H, W]`: weights `[out, in, k, k]` (PyTorch's
+    /// `Conv2d` layout), square kernel, the same stride and zero padding on every side.
+    #[allow(clippy::too_many_arguments)]
+    pub fn conv2d(
+        &mut self,
+        x: &str,
+        weight: &[f32],
+        bias: &[f32],
+        out_channels: usize,
+        in_channels: usize,
+        kernel: usize,
+        stride: usize,
+        pad: usize,
+    ) -> String {
+        let id = self.next;
+        let (o, c, k) = (out_channels as i64, in_channels as i64, kernel as i64);
+        let w = self.initializer_f32(&format!("cw{id}"), &[o, c, k, k], weight);
+        let b = self.initializer_f32(&format!("cb{id}"), &[o], bias);
+        let (s, p) = (stride as i64, pad as i64);
+        self.node(
+            "Conv",
+            &[x, &w, &b],
+            vec![
+                attr_ints("kernel_shape", &[k, k]),
+                attr_ints("strides", &[s, s]),
+                attr_ints("pads", &[p, p, p, p]),
+                attr_ints("dilations", &[1, 1]),
+                attr_int("group", 1),
+            ],
+        )
     }
 
     /// `Gemm(x, W, b, transB=1)`: y = x Wᵀ + b with W in PyTorch's `[out, in]` layout.

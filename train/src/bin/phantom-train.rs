@@ -22,6 +22,9 @@ enum Command {
     Stage2(phantom_train::ppo::Stage2Args),
     /// Success and OOD-action rate of a model folder on held-out episodes in the twin.
     Eval(phantom_train::eval::EvalArgs),
+    /// The row-perception backbone: a CNN on the grid regressing the rows (real + artificial
+    /// scans), reported on the real validation split against the line fit.
+    Perception(phantom_train::perception::train_cmd::PerceptionArgs),
     /// Labelled point plots (nn_lidar_perception's layout) → a labelled-scan file, split.
     PerceptionScans(phantom_train::perception::scans_cmd::PerceptionScansArgs),
     /// Steering agreement of a model and the heuristics on labelled scans (one table).
@@ -33,6 +36,7 @@ fn main() -> ExitCode {
         Command::Stage1(args) => phantom_train::stage1::run(&args).map(|_| ()),
         Command::Stage2(args) => phantom_train::ppo::run(&args).map(|_| ()),
         Command::Eval(args) => phantom_train::eval::run(&args).map(|_| ()),
+        Command::Perception(args) => phantom_train::perception::train_cmd::run(&args).map(|_| ()),
         Command::PerceptionScans(args) => {
             phantom_train::perception::scans_cmd::run(&args).map(|_| ())
         }

@@ -29,12 +29,15 @@
 //! through the node's `GridBuilder`), the model run through the node's command path, its ω's
 //! sign against the labelled correction −heading − atan(offset / 1 m); the same for the
 //! heuristics of [`heuristics`].
+pub mod cnn;
 pub mod heuristics;
 pub mod measure;
 pub mod plots;
 pub mod project;
 pub mod scan;
 pub mod scans_cmd;
+pub mod synthetic;
+pub mod train_cmd;
 
 pub use scan::{LabelledScan, RowGeometry, RowLine, Split};
 
