@@ -187,3 +187,67 @@ fn the_measure_runs_the_node_grid_and_command_path() {
     );
     assert!(line.overall.agree >= 5, "{line:?}");
 }
+
+/// The three commands on the fixture, each with a tiny budget: plots → scans file → the
+/// measure → the CNN trained and reported on the fixture's validation scans.
+#[test]
+fn the_perception_commands_run_on_the_fixture() {
+    use phantom_train::perception::measure::{run as eval, PerceptionEvalArgs};
+    use phantom_train::perception::scans_cmd::{run as scans_cmd, PerceptionScansArgs};
+    use phantom_train::perception::train_cmd::{run as train, PerceptionArgs};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("train1.jsonl");
+    let report = scans_cmd(&PerceptionScansArgs {
+        plots: fixture().join("train1"),
+        labels: fixture().join("tags/Label_Data1.csv"),
+        out: file.clone(),
+        name: None,
+        block_len: 200,
+        validation_share: 0.2,
+        split_seed: 26,
+    })
+    .expect("perception-scans");
+    assert_eq!((report.scans, report.validation), (8, 3));
+    assert_eq!(
+        phantom_train::perception::scan::read_jsonl(&file).expect("read back"),
+        scans()
+    );
+    let r = eval(&PerceptionEvalArgs {
+        scans: file.clone(),
+        model: bundled(),
+        split: Some(Split::Validation),
+        limit: 2,
+        json: true,
+    })
+    .expect("perception-eval");
+    assert_eq!(r.scans, 2);
+    let out = dir.path().join("cnn");
+    let r = train(&PerceptionArgs {
+        scans: file,
+        out: out.clone(),
+        synthetic: 8,
+        epochs: 2,
+        batch: 4,
+        lr: 1e-3,
+        max_grad_norm: 5.0,
+        seed: 3,
+        limit_real: 0,
+    })
+    .expect("perception");
+    assert_eq!((r.real_train, r.synthetic, r.validation), (5, 8, 3));
+    assert_eq!(r.epoch_loss.len(), 2);
+    assert!(r.epoch_loss.iter().all(|l| l.is_finite()));
+    assert_eq!(r.methods[0].overall.n, 3);
+    for f in [
+        "row_geometry.onnx",
+        "row_cnn.json",
+        "perception_report.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} not written");
+    }
+    // The saved network is a consistent one.
+    let net: phantom_train::perception::cnn::RowCnn =
+        serde_json::from_str(&std::fs::read_to_string(out.join("row_cnn.json")).expect("read"))
+            .expect("a RowCnn");
+    net.trunk.validate().expect("consistent");
+}
