@@ -26,7 +26,11 @@ while [ $# -gt 1 ]; do
   esac
 done
 prefix=${1:?usage: deploy/install.sh [--from-target DIR | --target TRIPLE] PREFIX}
-executables=(phantom under_canopy row_change field waypoint record nmpc_expert twin)
+# The robot's nodes (package `phantom`, nodes/) and the `phantom` command line (package
+# `phantom_tools`, tools/: doctor, self-check, replay on the robot).
+nodes=(under_canopy row_change field waypoint record nmpc_expert twin)
+cli=(phantom)
+executables=("${cli[@]}" "${nodes[@]}")
 # The workstation's training binary (`phantom train …`, `phantom eval …` run it): built and
 # installed on x86-64, never for the robot, whose package does not train.
 training=(phantom-train)
@@ -45,17 +49,25 @@ if [ -n "$target" ]; then
   export CC_aarch64_unknown_linux_gnu=${CC_aarch64_unknown_linux_gnu:-$cross-gcc}
   export AR_aarch64_unknown_linux_gnu=${AR_aarch64_unknown_linux_gnu:-$cross-ar}
   if [ -z "$from" ]; then
-    (cd "$repo" && cargo build --release --locked -p phantom --bins --target "$target")
+    (cd "$repo" && cargo build --release --locked -p phantom --bins -p phantom_tools --bin phantom --target "$target")
     from="$target_dir/$target/release"
   fi
 elif [ -z "$from" ]; then
-  (cd "$repo" && cargo build --release --locked -p phantom --bins -p phantom_train --bin phantom-train)
+  (cd "$repo" && cargo build --release --locked -p phantom --bins -p phantom_tools --bin phantom -p phantom_train --bin phantom-train)
   from="$target_dir/release"
 fi
 
 mkdir -p "$prefix/lib/phantom" "$prefix/share/phantom" "$prefix/share/ament_index/resource_index/packages" "$prefix/bin"
 for exe in "${executables[@]}"; do
-  [ -x "$from/$exe" ] || { echo "install.sh: $from/$exe is missing (build it first)" >&2; exit 1; }
+  if [ ! -x "$from/$exe" ]; then
+    # A folder of binaries someone else built (--from-target) may hold the robot's nodes
+    # alone: `cargo test -p phantom` builds its own package, not the tools' command line.
+    if [ -n "$linkable" ] && [[ " ${cli[*]} " == *" $exe "* ]]; then
+      rm -f "$prefix/lib/phantom/$exe"
+      continue
+    fi
+    echo "install.sh: $from/$exe is missing (build it first)" >&2; exit 1
+  fi
   # Native binaries someone else built (the tests' target dir): hard-link when possible, so a
   # test's prefix costs no disk (debug binaries are ~200 MB each). Never for a cross target,
   # whose installed copies are stripped in place below.
@@ -75,7 +87,11 @@ for exe in "${training[@]}"; do
     fi
   fi
 done
-ln -sf ../lib/phantom/phantom "$prefix/bin/phantom"
+if [ -x "$prefix/lib/phantom/phantom" ]; then
+  ln -sf ../lib/phantom/phantom "$prefix/bin/phantom"
+else
+  rm -f "$prefix/bin/phantom"
+fi
 # The ament index marker: an empty file named after the package.
 : > "$prefix/share/ament_index/resource_index/packages/phantom"
 install -m 0644 "$repo/nodes/package.xml" "$prefix/share/phantom/package.xml"
@@ -94,7 +110,9 @@ install -m 0644 "$repo/deploy/local_setup.bash" "$prefix/local_setup.bash"
 if [ -n "$target" ]; then
   # The robot's SD card and the copy over Wi-Fi: ship stripped binaries (panics still name
   # the function; line numbers are lost).
-  for exe in "${executables[@]}"; do "$cross-strip" "$prefix/lib/phantom/$exe"; done
+  for exe in "${executables[@]}"; do
+    if [ -f "$prefix/lib/phantom/$exe" ]; then "$cross-strip" "$prefix/lib/phantom/$exe"; fi
+  done
   version=$(sed -n 's/^version = "\(.*\)"/\1/p' "$repo/Cargo.toml" | head -1)
   archive="$(cd "$(dirname "$prefix")" && pwd)/phantom-$version-aarch64.tar.zst"
   tar -C "$prefix" --owner=0 --group=0 -cf - . | zstd -q -19 -T0 -f -o "$archive"

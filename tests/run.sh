@@ -9,7 +9,7 @@ cd "$repo"
 # Debian packages: only those the tests use and the machine lacks.
 need=()
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
-# nodes/tests/aarch64_qemu.rs: cross builds `phantom` for the robot and runs it under qemu.
+# tools/tests/aarch64_qemu.rs: cross builds `phantom` for the robot and runs it under qemu.
 command -v qemu-aarch64 >/dev/null 2>&1 || need+=(qemu-user)
 command -v aarch64-linux-gnu-gcc >/dev/null 2>&1 || need+=(gcc-aarch64-linux-gnu libc6-dev-arm64-cross)
 if [ ${#need[@]} -gt 0 ]; then

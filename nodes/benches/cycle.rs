@@ -9,9 +9,9 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
-use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, RosMessage, Time};
+use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::{Policy, Task, Variant};
 

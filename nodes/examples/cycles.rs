@@ -16,10 +16,10 @@ use std::hint::black_box;
 use std::path::PathBuf;
 
 use phantom::grid_policy_node::GridPolicyNodeParams;
-use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom::{params, ros_args::RosArgs};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, PointCloud2, RosMessage, Time};
+use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::{Policy, Task, Variant};
 

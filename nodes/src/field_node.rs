@@ -18,14 +18,14 @@ use phantom_core::safety::SafetySettings;
 use phantom_policy::Task;
 use serde::{Deserialize, Serialize};
 
-use crate::action_support::ActionSupport;
 use crate::diagnostics::Level;
 use crate::grid_policy_node::GridPolicyNodeParams;
 use crate::node_loop::{self, LoopSettings, ServedPipeline};
-use crate::pipeline::field::{FieldPipeline, FieldPolicy};
-use crate::pipeline::grid_policy::GridPolicySettings;
 use crate::ros_params::{ServedParams, SAFETY_RUNTIME};
 use crate::{node_common, params, ros_args::RosArgs};
+use phantom_pipelines::field::{FieldPipeline, FieldPolicy};
+use phantom_pipelines::grid_policy::GridPolicySettings;
+use phantom_policy::action_support::ActionSupport;
 
 /// Parameters of the field node (`field:` node section of `params/field.yaml`).
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -14,9 +14,9 @@ use phantom_policy::Task;
 use serde::Deserialize;
 
 use crate::node_loop::{self, LoopSettings, ServedPipeline};
-use crate::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use crate::ros_params::{ServedParams, SAFETY_RUNTIME};
 use crate::{node_common, params, ros_args::RosArgs};
+use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 
 /// Parameters of the grid-policy nodes (`under_canopy:` / `row_change:` in the params file).
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]

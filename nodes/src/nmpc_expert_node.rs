@@ -23,10 +23,10 @@ use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::demo_format::{self, topics};
 use crate::diagnostics::{age_text, Diagnostics, Level};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::ros_params::{self, ServedParams, SAFETY_RUNTIME};
-use crate::sim::record::{self, topics};
 use crate::{params, ros_args::RosArgs};
 
 /// Parameters of `nmpc_expert` (`params/nmpc_expert.yaml`).
@@ -150,7 +150,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         let path = PathBuf::from(p.output.replace("{stamp}", &ros.now_ns().to_string()));
         let mut w = BagWriter::create(&path, WriterSettings::default())
             .with_context(|| format!("creating {}", path.display()))?;
-        record::add_topics(&mut w)?;
+        demo_format::add_topics(&mut w)?;
         Some(w)
     };
     let term = shutdown_flag()?;
@@ -173,7 +173,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             .set_waypoints(points)
             .map_err(|e| anyhow!("waypoints: {e}"))?;
         let now = ros.now_ns();
-        let path = record::reference_msg(points, now);
+        let path = demo_format::reference_msg(points, now);
         let _ = ref_pub.publish(path.clone());
         if let Some(w) = writer.as_mut() {
             let info = serde_json::json!({"expert": "nmpc", "config": p.config, "episode": episode, "source": "nmpc_expert"});

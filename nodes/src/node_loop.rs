@@ -22,9 +22,9 @@ use crate::dds::{reliable_qos, sensor_qos, RosNode};
 use crate::diagnostics::{age_text, Diagnostics, Level};
 use crate::field_node::{event_text, field_diagnostics};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
-use crate::pipeline::NodePipeline;
 use crate::ros_args::RosArgs;
 use crate::ros_params::{self, ServedParams};
+use phantom_pipelines::NodePipeline;
 
 /// A pipeline the node loop can serve: its parameters and how it takes new ones.
 pub trait ServedPipeline: NodePipeline {

@@ -76,11 +76,11 @@ pub fn run(argv: Vec<String>) -> Result<()> {
                 vec![("effects".to_owned(), twin.effects().len().to_string())],
             );
         }
-        let odom = crate::sim::sensors::odometry(&s, now);
+        let odom = phantom_pipelines::sensors::odometry(&s, now);
         odom_pub
             .publish(odom)
             .map_err(|e| anyhow!("publishing odometry: {e:?}"))?;
-        let imu = crate::sim::sensors::imu(&s, now);
+        let imu = phantom_pipelines::sensors::imu(&s, now);
         imu_pub
             .publish(imu)
             .map_err(|e| anyhow!("publishing imu: {e:?}"))?;

@@ -18,9 +18,9 @@ use serde::Deserialize;
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
 use crate::diagnostics::{age_text, Diagnostics, Level};
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
-use crate::pipeline::waypoint_policy::{WaypointPolicyPipeline, WaypointPolicySettings};
 use crate::ros_params::{self, ServedParams};
 use crate::{node_common, params, ros_args::RosArgs};
+use phantom_pipelines::waypoint_policy::{WaypointPolicyPipeline, WaypointPolicySettings};
 
 /// Parameters of `waypoint`.
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]

@@ -10,8 +10,8 @@ mod common;
 
 use common::install;
 
-use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_msgs::{Odometry, Quaternion};
+use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::{Policy, Task, Variant};
 use serde_json::Value;

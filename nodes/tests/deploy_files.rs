@@ -111,11 +111,13 @@ fn launch_file_starts_installed_nodes_with_installed_params() {
     assert_eq!(nodes.len(), 1, "record:=false must drop the recorder");
     assert_eq!(nodes[0]["remaps"]["/livox/lidar"], "/livox/points");
 
-    // The prefix can be sourced like colcon's: AMENT_PREFIX_PATH and PATH.
+    // The prefix can be sourced like colcon's: AMENT_PREFIX_PATH and PATH (where the
+    // `phantom` command line is when the prefix has it: this package's tests build the nodes
+    // only, so the test asks for the folder, not the tools' binary).
     let out = Command::new("bash")
         .arg("-c")
         .arg(format!(
-            "source {}/local_setup.bash && echo \"$AMENT_PREFIX_PATH\" && command -v phantom",
+            "source {}/local_setup.bash && echo \"$AMENT_PREFIX_PATH\" && echo \"${{PATH%%:*}}\"",
             prefix.display()
         ))
         .env("AMENT_PREFIX_PATH", "/opt/ros/jazzy")
@@ -129,7 +131,7 @@ fn launch_file_starts_installed_nodes_with_installed_params() {
     );
     assert_eq!(
         lines.next(),
-        Some(format!("{}/bin/phantom", prefix.display()).as_str())
+        Some(format!("{}/bin", prefix.display()).as_str())
     );
 }
 
@@ -204,9 +206,10 @@ fn systemd_unit_and_sysctl_say_what_the_robot_needs() {
 }
 
 /// The robot's package is the robot's: none of training (nor candle, which it pulls in on
-/// x86-64) is in its dependency graph, so neither the robot's build nor its `phantom` links it.
+/// x86-64), of the workstation's tools (their plots, report, simulator) or of plotting is in
+/// its dependency graph, so no node executable links them.
 #[test]
-fn the_robots_package_does_not_depend_on_training() {
+fn the_robots_package_depends_on_no_training_tools_or_plotting() {
     let out = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
         .current_dir(repo())
         .args([
@@ -228,16 +231,25 @@ fn the_robots_package_does_not_depend_on_training() {
         "cargo tree: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(
-        text.lines().any(|l| l.starts_with("phantom_policy ")),
-        "{text}"
-    );
-    let training: Vec<&str> = text
+    for needed in ["phantom_policy ", "phantom_pipelines "] {
+        assert!(text.lines().any(|l| l.starts_with(needed)), "{text}");
+    }
+    let foreign: Vec<&str> = text
         .lines()
-        .filter(|l| l.starts_with("phantom_train ") || l.starts_with("candle"))
+        .filter(|l| {
+            [
+                "phantom_train ",
+                "candle",
+                "phantom_tools ",
+                "plotters",
+                "image ",
+            ]
+            .iter()
+            .any(|p| l.starts_with(p))
+        })
         .collect();
     assert!(
-        training.is_empty(),
-        "the robot's package pulls in {training:?}"
+        foreign.is_empty(),
+        "the robot's package pulls in {foreign:?}"
     );
 }

@@ -21,6 +21,7 @@
 //! the tests, benchmarks and training export use it. [`Mlp::forward`] is the plain-Rust
 //! reference forward pass.
 
+pub mod action_support;
 pub mod command_path;
 pub mod contract;
 pub mod error;

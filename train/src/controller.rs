@@ -49,7 +49,7 @@ pub struct Controller {
 }
 
 /// Neighbours used by the OOD metric.
-pub const OOD_K: usize = 5;
+pub use phantom_policy::action_support::OOD_K;
 
 impl Controller {
     /// Number of codewords K (0 for LPC).
@@ -100,7 +100,7 @@ impl Controller {
 
     /// True when a commanded action is outside the experts' support.
     pub fn is_ood(&self, a: [f32; 2]) -> bool {
-        self.knn_distance(a, false) > self.ood_threshold
+        phantom_policy::action_support::beyond(self.knn_distance(a, false), self.ood_threshold)
     }
 
     /// Writes `controller.json`.
@@ -117,50 +117,10 @@ impl Controller {
     }
 }
 
-/// k-NN distance on axes normalised by `scale`.
-pub fn knn_distance(support: &[[f32; 2]], scale: [f32; 2], a: [f32; 2], skip_self: bool) -> f32 {
-    let mut best = [f32::INFINITY; OOD_K + 1];
-    let mut skipped = !skip_self;
-    for e in support {
-        let d = ((e[0] - a[0]) / scale[0]).hypot((e[1] - a[1]) / scale[1]);
-        if !skipped && d == 0.0 {
-            skipped = true;
-            continue;
-        }
-        if d < best[OOD_K - 1] {
-            let mut j = OOD_K - 1;
-            while j > 0 && best[j - 1] > d {
-                best[j] = best[j - 1];
-                j -= 1;
-            }
-            best[j] = d;
-        }
-    }
-    best[OOD_K - 1]
-}
-
-/// The OOD threshold of a support: the 99th percentile of its points' own k-NN distances.
-pub fn ood_threshold(support: &[[f32; 2]], scale: [f32; 2]) -> f32 {
-    let mut d: Vec<f32> = support
-        .iter()
-        .map(|a| knn_distance(support, scale, *a, true))
-        .collect();
-    d.sort_by(f32::total_cmp);
-    d.get(((d.len() as f64) * 0.99) as usize)
-        .copied()
-        .unwrap_or(0.0)
-}
-
-/// The OOD support shipped in a model folder.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Support {
-    /// Axis scale (s_v, s_ω).
-    pub action_scale: [f32; 2],
-    /// Expert actions, physical units.
-    pub expert_actions: Vec<[f32; 2]>,
-    /// k-NN distance threshold.
-    pub threshold: f32,
-}
+/// The OOD support shipped in a model folder (`ood_support.json`): the one measure the nodes,
+/// `phantom eval` and Stage I share.
+pub use phantom_policy::action_support::ActionSupport as Support;
+pub use phantom_policy::action_support::{knn_distance, ood_threshold};
 
 /// Writes `ood_support.json` from a controller.
 pub fn write_support(c: &Controller, dir: &Path) -> std::io::Result<()> {
@@ -169,8 +129,5 @@ pub fn write_support(c: &Controller, dir: &Path) -> std::io::Result<()> {
         expert_actions: c.expert_actions.clone(),
         threshold: c.ood_threshold,
     };
-    std::fs::write(
-        dir.join("ood_support.json"),
-        serde_json::to_string(&s).map_err(std::io::Error::other)?,
-    )
+    s.save(dir).map_err(std::io::Error::other)
 }

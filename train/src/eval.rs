@@ -7,7 +7,8 @@
 //! - OOD action rate: the share of commanded (v, ω) outside the expert data's support. With
 //!   both axes divided by the action scale, a command is OOD when its distance to its
 //!   [`OOD_K`](crate::controller::OOD_K)-th nearest expert action exceeds the 99th percentile
-//!   of the same distance among the expert actions themselves (`ood_support.json`). Why: a
+//!   of the same distance among the expert actions themselves (`ood_support.json`; the one
+//!   measure, `phantom_policy::action_support`, the field node judges commands by). Why: a
 //!   k-NN radius adapts to the data's density (the experts' many cruise commands, few sharp
 //!   turns), needs no assumed shape, and the 99th percentile makes ~1 % of the experts' own
 //!   actions the reference level — so "≤ 1 %" reads as "as in-support as the experts".
@@ -18,7 +19,7 @@ use clap::Parser;
 use phantom_policy::{Policy, PolicyConfig, Task, Variant};
 use serde::Serialize;
 
-use crate::controller::{knn_distance, Support};
+use crate::controller::Support;
 use crate::tasks::{grid_geometry, training_grid, SpawnWindow, TaskSettingsArgs, VecEnv};
 
 /// `phantom eval`: success and OOD rate of a model folder.
@@ -91,9 +92,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     }
     let task = args.task;
     let direct = args.model.join("policy.onnx").exists();
-    let support: Option<Support> = std::fs::read_to_string(args.model.join("ood_support.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok());
+    // A model without a support file has no OOD rate; a corrupt one is an error, not a
+    // silently missing figure.
+    let support: Option<Support> = Support::load(&args.model)?;
     // The contract the node would ask for, read from the encoder file's own claims.
     let (variant, conditioned) = if direct {
         (Variant::Direct, false)
@@ -178,7 +179,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 cmds += 1;
                 commanded.push(a);
                 if let Some(s) = &support {
-                    if knn_distance(&s.expert_actions, s.action_scale, a, false) > s.threshold {
+                    if s.is_ood(a) {
                         ood += 1;
                     }
                 }

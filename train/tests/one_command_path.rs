@@ -3,9 +3,9 @@
 //! fed the same scans as Livox clouds give the same observations and the same commands, bit
 //! for bit, every tick — for the bundled model and for a decoder conditioned on the last
 //! command (whose observation ends with the command the safety filter let through).
-use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, Imu, Quaternion, Time};
+use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::{Policy, Task, Variant};
 use phantom_train::tasks::{grid_geometry, node_safety_settings, training_grid, Env, CONTROL_DT_S};

@@ -1,5 +1,5 @@
 //! The README's training example on the bundled demonstration bag, as the README writes it:
-//! `phantom train …` runs `phantom-train …` (nodes/src/train_cmd.rs), so the line runs here
+//! `phantom train …` runs `phantom-train …` (tools/src/train_cmd.rs), so the line runs here
 //! through the built `phantom-train`, from a scratch folder that sees the checkout's `bags/`.
 use std::path::PathBuf;
 use std::process::Command;

@@ -1,5 +1,6 @@
-//! Shared by the nodes' integration tests: where the repo and its Python venv are, and scratch
-//! folders that do not outlive the test.
+//! Shared by the integration tests of the robot's package (`nodes/tests/`) and of the
+//! workstation's tools (`tools/tests/`, which include this file by path): where the repo, its
+//! Python venv and the built executables are, and scratch folders that do not outlive the test.
 #![allow(dead_code)]
 use std::path::{Path, PathBuf};
 
@@ -20,14 +21,41 @@ pub fn python() -> PathBuf {
     path
 }
 
+/// This build's output folder (`target/<profile>`): a test binary runs from its `deps/`.
+pub fn target_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test's own path");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("a test binary lives in target/<profile>/deps/")
+        .to_path_buf()
+}
+
+/// Executable `name` of this build. The robot's nodes (package `phantom`) and the `phantom`
+/// command line (package `phantom_tools`) are different packages, so a test of one finds the
+/// other's binaries here: `cargo test --workspace` (tests/run.sh) builds both.
+pub fn exe(name: &str) -> PathBuf {
+    let path = target_dir().join(name);
+    let package = match name {
+        "phantom" => "phantom_tools",
+        "phantom-train" => "phantom_train",
+        _ => "phantom",
+    };
+    assert!(
+        path.is_file(),
+        "{} missing: build it first (`cargo build -p {package} --bins`) or run the workspace's \
+         tests (`cargo test --workspace`)",
+        path.display()
+    );
+    path
+}
+
 /// Lays out the ament prefix at `prefix` with deploy/install.sh from this build's binaries
 /// (hard-linked, as `--from-target` does), the way `ros2 run phantom ...` finds them.
 pub fn install(prefix: &Path) {
-    let exe = PathBuf::from(env!("CARGO_BIN_EXE_phantom"));
     let status = std::process::Command::new("bash")
         .arg(repo().join("deploy/install.sh"))
         .arg("--from-target")
-        .arg(exe.parent().expect("target dir"))
+        .arg(target_dir())
         .arg(prefix)
         .status()
         .expect("run install.sh");
@@ -40,7 +68,7 @@ pub fn sysid_report<S: AsRef<std::ffi::OsStr>>(
     args: &[S],
     json: &Path,
 ) -> (serde_json::Value, String) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_phantom"))
+    let out = std::process::Command::new(exe("phantom"))
         .arg("sysid")
         .args(args)
         .arg("--json")

@@ -1,0 +1,80 @@
+//! The onboard pipelines: each node's pure step, from decoded messages to commands, shared by
+//! the robot's nodes (package `phantom`), the workstation's bag replay, demo and simulator
+//! (`phantom_tools`) and training's tests. No DDS, no files, no clock, no training: every
+//! call takes the time, so a run replays bit for bit.
+//!
+//! - [`grid_policy`]: cloud → grid → policy → safety (under-canopy, row change).
+//! - [`field`]: the field mission over it (rows and the turns between them).
+//! - [`waypoint_policy`]: the waypoint follower's policy step.
+//! - [`status`]: what a node publishes about a cycle.
+//! - [`sensors`]: the odometry, IMU and Livox messages a twin state produces (the `twin`
+//!   node, `phantom sim`, `phantom demo`).
+pub mod field;
+pub mod grid_policy;
+pub mod sensors;
+pub mod status;
+pub mod waypoint_policy;
+
+use phantom_core::field_mission::MissionEvent;
+use phantom_core::grid::GridError;
+use phantom_core::safety::{SafetyFilter, VelocityCommand};
+use phantom_msgs::{Imu, OccupancyGrid, Odometry, PointCloud2};
+
+use grid_policy::{Cycle, InputsSeen, PipelineError};
+use status::CycleStatus;
+
+/// One tick of a node's pipeline, as the node loop and the replay take it.
+#[derive(Debug)]
+pub struct NodeTick {
+    /// The cycle (command, safety verdict, policy output, inputs).
+    pub cycle: Cycle,
+    /// A policy failure, if one happened.
+    pub error: Option<PipelineError>,
+    /// The status the node publishes (no compute time).
+    pub status: CycleStatus,
+    /// The field mission's events (none for the other nodes).
+    pub events: Vec<MissionEvent>,
+}
+
+/// A grid node's pipeline (under-canopy, row change, field): what the node loop and the
+/// replay drive, the same way.
+pub trait NodePipeline {
+    /// A cloud, received at `recv_ns`.
+    fn on_cloud(&mut self, cloud: &PointCloud2, recv_ns: u64) -> Result<(), PipelineError>;
+    /// An IMU sample.
+    fn on_imu(&mut self, imu: &Imu, recv_ns: u64) -> Result<(), PipelineError>;
+    /// Odometry.
+    fn on_odom(&mut self, odom: &Odometry, recv_ns: u64);
+    /// The live node's receive times of a recorded tick's inputs (replay).
+    fn restore_receive_times(&mut self, seen: &InputsSeen);
+    /// The latest grid as a debug message.
+    fn write_grid_msg(&self, msg: &mut OccupancyGrid) -> Result<(), GridError>;
+    /// The control rate, Hz.
+    fn control_rate_hz(&self) -> f32;
+    /// The latest latent.
+    fn latent(&self) -> &[f32];
+    /// The safety filter of the latest command (input ages).
+    fn safety(&self) -> &SafetyFilter;
+    /// The zero command for shutdown.
+    fn stop(&mut self) -> VelocityCommand;
+    /// One control tick at `now_ns`.
+    fn node_tick(&mut self, now_ns: u64) -> NodeTick;
+    /// A person resumed the node at `now_ns` (`/phantom/resume`): what happened (`None`:
+    /// nothing to resume; only the field node waits for a person).
+    fn resume_at(&mut self, _now_ns: u64) -> Option<Vec<MissionEvent>> {
+        None
+    }
+    /// Extra `/diagnostics` values.
+    fn extra_diagnostics(&self) -> Vec<(String, String)> {
+        Vec::new()
+    }
+}
+
+/// An odometry pose as the planar pose the route code uses (x, y, yaw in the odometry frame).
+pub(crate) fn planar_pose(p: &phantom_msgs::Pose) -> phantom_core::route::Pose2 {
+    phantom_core::route::Pose2 {
+        x_m: p.position.x,
+        y_m: p.position.y,
+        yaw_rad: p.orientation.yaw(),
+    }
+}

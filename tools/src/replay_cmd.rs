@@ -1,0 +1,282 @@
+//! `phantom replay BAG --node under_canopy --out OUT.mcap [--report DIR]`: a recorded run
+//! through the live node's pipeline, on bag time, as fast as the CPU allows.
+use std::path::PathBuf;
+
+use crate::replay::engine::{self, ReplaySettings, ReplayTopics};
+use crate::replay::plots;
+use crate::replay::report::{Report, ReportSettings, Timing};
+use anyhow::{anyhow, Context, Result};
+use clap::Args;
+use phantom::field_node::{configure_field, pipeline_of};
+use phantom::grid_policy_node::configure;
+use phantom::node_common::load_policy;
+use phantom::ros_args::RosArgs;
+use phantom_bag::{ChunkCompression, WriterSettings};
+use phantom_core::safety::SafetySettings;
+use phantom_pipelines::grid_policy::GridPolicyPipeline;
+use phantom_policy::Task;
+
+/// The grid-policy node of `task` (`under_canopy`, `row_change`): the nodes whose pipeline
+/// replays. The waypoint node's replay is not built; asking for it says so.
+pub(crate) fn grid_policy_node(task: Task) -> Result<&'static str> {
+    match task {
+        Task::UnderCanopy | Task::RowChange => Ok(task.as_str()),
+        Task::Waypoint => Err(anyhow!(
+            "demo and replay run the grid tasks' nodes, under_canopy and row_change; the waypoint node's replay is not built"
+        )),
+    }
+}
+
+/// The node whose pipeline a replay runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ReplayNode {
+    /// The waypoint node (its replay is not built).
+    Waypoint,
+    /// The under-canopy node.
+    #[value(alias = "under_canopy")]
+    UnderCanopy,
+    /// The row-change node.
+    #[value(alias = "row_change")]
+    RowChange,
+    /// The field node.
+    Field,
+}
+
+impl From<Task> for ReplayNode {
+    fn from(t: Task) -> Self {
+        match t {
+            Task::Waypoint => Self::Waypoint,
+            Task::UnderCanopy => Self::UnderCanopy,
+            Task::RowChange => Self::RowChange,
+        }
+    }
+}
+
+/// Replays a bag through a node's pipeline with the bag's time as the clock, and writes a bag
+/// with the inputs plus the replayed outputs (/phantom/replay/{cmd_vel,grid,diagnostics,status}).
+///
+/// Ticks: at the recorded node's own tick times (`t_ns` of /phantom/status) when the bag has
+/// them, else at the recorded /cmd_vel times, else every control period from the first input.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The MCAP bag to replay.
+    pub bag: PathBuf,
+    /// Node whose pipeline runs: `under_canopy`, `row_change` or `field` (`waypoint` and
+    /// `nmpc_expert` replay are not built yet).
+    #[arg(long, value_enum, required_unless_present = "publish")]
+    pub node: Option<ReplayNode>,
+    /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Model folder (encoder.onnx + decoder.onnx); overrides the params' `model_dir`.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Output bag.
+    #[arg(long, required_unless_present = "publish")]
+    pub out: Option<PathBuf>,
+    /// Republish the bag on ROS 2 instead (like `ros2 bag play`), with `/clock`.
+    #[arg(long)]
+    pub publish: bool,
+    /// With --publish: playback rate (1 = real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// With --publish: start over at the end until interrupted.
+    #[arg(long = "loop")]
+    pub looped: bool,
+    /// With --publish: ROS arguments (`-r`, `__node:=`), as a node takes them.
+    #[arg(last = true)]
+    pub ros_args: Vec<String>,
+    /// Write report.json, timing.json, PNGs and report.html into this folder.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Tick every control period from the first input even when recorded tick times exist.
+    #[arg(long)]
+    pub fixed_rate: bool,
+    /// Length of the report's agreement segments, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub segment_s: f64,
+    /// zstd-compress the output bag's chunks (smaller file; about 5× slower on cloud data,
+    /// whose float noise barely compresses).
+    #[arg(long)]
+    pub compress: bool,
+    /// Recorded command topic to compare with.
+    #[arg(long, default_value = "/cmd_vel")]
+    pub recorded_cmd: String,
+}
+
+use crate::replay::publish as crate_publish;
+
+impl ReplayArgs {
+    /// The replay `phantom demo` runs on its own recording.
+    pub fn for_demo(
+        bag: PathBuf,
+        params: Option<PathBuf>,
+        model: Option<PathBuf>,
+        out: PathBuf,
+        report: PathBuf,
+        node: ReplayNode,
+    ) -> Self {
+        Self {
+            bag,
+            node: Some(node),
+            params,
+            model,
+            out: Some(out),
+            report: Some(report),
+            fixed_rate: false,
+            segment_s: 10.0,
+            compress: false,
+            recorded_cmd: "/cmd_vel".into(),
+            publish: false,
+            rate: 1.0,
+            looped: false,
+            ros_args: Vec::new(),
+        }
+    }
+}
+
+/// Runs `phantom replay`.
+pub fn run(a: ReplayArgs) -> Result<()> {
+    if a.publish {
+        let settings = crate_publish::PublishSettings {
+            rate: a.rate,
+            looped: a.looped,
+        };
+        return crate_publish::run(&a.bag, &settings, a.ros_args.clone());
+    }
+    let (Some(node_kind), Some(out)) = (a.node, a.out.clone()) else {
+        return Err(anyhow!("--node and --out are needed (or --publish)"));
+    };
+    if out == a.bag {
+        return Err(anyhow!("--out is the input bag"));
+    }
+    let ros_args = RosArgs {
+        params_files: a.params.iter().cloned().collect(),
+        ..RosArgs::default()
+    };
+    let settings_of =
+        |node: &str, safety: &SafetySettings, stamped: bool, frame: &str, grid| ReplaySettings {
+            node: node.to_owned(),
+            topics: ReplayTopics {
+                recorded_cmd: a.recorded_cmd.clone(),
+                ..ReplayTopics::default()
+            },
+            safety: safety.clone(),
+            stamped_cmd_vel: stamped,
+            base_frame: frame.to_owned(),
+            write_grid: grid,
+            force_fixed_rate: a.fixed_rate,
+            writer: WriterSettings {
+                compression: if a.compress {
+                    ChunkCompression::Zstd
+                } else {
+                    ChunkCompression::None
+                },
+                ..WriterSettings::default()
+            },
+        };
+    let context = || format!("replaying {}", a.bag.display());
+    let (node, safety, outcome) = if node_kind == ReplayNode::Field {
+        if a.model.is_some() {
+            return Err(anyhow!(
+                "--model: the field node has two models; set under_canopy_model_dir and \
+                 row_change_model_dir in --params"
+            ));
+        }
+        let c = configure_field("field", &ros_args)?;
+        let mut pipeline = pipeline_of(&c)?;
+        let p = &c.params;
+        let s = settings_of(
+            "field",
+            &p.safety,
+            p.stamped_cmd_vel,
+            &p.base_frame,
+            p.publish_grid,
+        );
+        let outcome = engine::replay(&mut pipeline, &a.bag, &out, &s).with_context(context)?;
+        ("field", p.safety.clone(), outcome)
+    } else {
+        let task = match node_kind {
+            ReplayNode::UnderCanopy => Task::UnderCanopy,
+            ReplayNode::RowChange => Task::RowChange,
+            _ => Task::Waypoint,
+        };
+        let node = grid_policy_node(task)?;
+        let model = a.model.as_ref().map(|m| m.display().to_string());
+        let configured = configure(task, node, &ros_args, model.as_deref())?;
+        let p = configured.params;
+        let settings = p.pipeline_settings();
+        let (policy, _) = load_policy(
+            &configured.model_dir.display().to_string(),
+            &settings.policy_config(task)?,
+        )?;
+        let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
+        let s = settings_of(
+            node,
+            &p.safety,
+            p.stamped_cmd_vel,
+            &p.base_frame,
+            p.publish_grid,
+        );
+        let outcome = engine::replay(&mut pipeline, &a.bag, &out, &s).with_context(context)?;
+        (node, p.safety, outcome)
+    };
+    for d in &outcome.damage {
+        eprintln!("phantom: warning: {d}");
+    }
+    for n in &outcome.unchecked {
+        eprintln!("phantom: note: {n}");
+    }
+    let timing = Timing::of(&outcome);
+    eprintln!(
+        "phantom: replayed {:.2} s of bag ({} messages, {} ticks) in {:.3} s: {:.1}× real time; \
+         compute per cycle p50 {:.3} ms, p99 {:.3} ms",
+        timing.bag_s,
+        outcome.messages_in,
+        outcome.ticks.len(),
+        timing.wall_s,
+        timing.realtime_factor,
+        timing.p50_ms,
+        timing.p99_ms
+    );
+    eprintln!("phantom: wrote {}", out.display());
+    if let Some(dir) = &a.report {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let report_settings = ReportSettings {
+            segment_s: a.segment_s,
+            limits: [safety.max_v_m_s, safety.max_omega_rad_s],
+            ..ReportSettings::default()
+        };
+        let report = Report::build(
+            &outcome,
+            &a.bag.display().to_string(),
+            node,
+            &report_settings,
+        );
+        let write = |name: &str, text: String| {
+            let path = dir.join(name);
+            std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+        };
+        write("report.json", serde_json::to_string_pretty(&report)? + "\n")?;
+        write("timing.json", serde_json::to_string_pretty(&timing)? + "\n")?;
+        let (images, note) = match plots::draw(dir, &outcome, &report) {
+            Ok(images) => (images, None),
+            Err(e) => {
+                eprintln!("phantom: warning: {e}");
+                (Vec::new(), Some(e.to_string()))
+            }
+        };
+        write(
+            "report.html",
+            plots::html(&report, &timing, &images, note.as_deref()),
+        )?;
+        if let Some(ag) = &report.agreement {
+            eprintln!(
+                "phantom: vs {}: {} pairs, RMSE v {:.4} m/s, ω {:.4} rad/s, {} bit-identical",
+                a.recorded_cmd, ag.pairs, ag.rmse_v_m_s, ag.rmse_omega_rad_s, ag.identical
+            );
+        }
+        eprintln!("phantom: report in {}", dir.join("report.html").display());
+    }
+    Ok(())
+}

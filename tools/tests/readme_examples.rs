@@ -1,0 +1,143 @@
+//! The README's examples on the bundled bags (`bags/`), run as the README writes them: each
+//! command below must be a line of the README's "Example bags" block, and runs through the
+//! built `phantom` from a scratch folder that sees the checkout's `bags/` (a symlink), so its
+//! relative outputs land there. The block's `phantom train` line runs `phantom-train`, so its
+//! test is the training crate's (train/tests/readme_examples.rs).
+#[path = "../../nodes/tests/common/mod.rs"]
+mod common;
+
+use common::{repo, TestDir};
+use std::path::Path;
+use std::process::{Command, Output};
+
+use phantom_bag::{BagReader, Filter};
+use phantom_msgs::livox_cloud::{livox_fields, LIVOX_POINT_STEP};
+use phantom_msgs::PointCloud2;
+use serde_json::Value;
+
+const BAG_INFO: &str = "phantom bag info bags/under_canopy.mcap";
+const REPLAY: &str = "phantom replay bags/under_canopy.mcap --node under_canopy --out replay.mcap --report replay_report";
+const SYSID: &str =
+    "phantom sysid bags/sysid_grass.mcap --json sysid_report.json --out twin_calibrated.yaml";
+
+/// The lines of the README's "Example bags" code block.
+fn readme_block() -> Vec<String> {
+    let text = std::fs::read_to_string(repo().join("README.md")).expect("README.md");
+    let section = text
+        .split("\n## Example bags (`bags/`)\n")
+        .nth(1)
+        .expect("README has a section \"Example bags (`bags/`)\"");
+    let block = section
+        .split("```sh\n")
+        .nth(1)
+        .and_then(|b| b.split("\n```").next())
+        .expect("the section has a ```sh block");
+    block.lines().map(str::to_owned).collect()
+}
+
+/// Runs `command` (a README line starting with `phantom `) in a scratch folder that links the
+/// checkout's `bags/`.
+fn run(name: &str, command: &str) -> (TestDir, Output) {
+    assert!(
+        readme_block().iter().any(|l| l == command),
+        "the README's example block lacks the line `{command}`"
+    );
+    let dir = TestDir::new(name);
+    std::os::unix::fs::symlink(repo().join("bags"), dir.path().join("bags")).expect("symlink");
+    let args: Vec<&str> = command.split_whitespace().collect();
+    assert_eq!(args[0], "phantom");
+    let out = Command::new(env!("CARGO_BIN_EXE_phantom"))
+        .current_dir(dir.path())
+        .args(&args[1..])
+        .output()
+        .expect("run phantom");
+    assert!(
+        out.status.success(),
+        "`{command}` failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (dir, out)
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_slice(
+        &std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .expect("json")
+}
+
+#[test]
+fn bag_info_lists_the_under_canopy_run() {
+    let (_dir, out) = run("readme-bag-info", BAG_INFO);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for (topic, ty) in [
+        ("/livox/lidar", "sensor_msgs/msg/PointCloud2"),
+        ("/bno055/imu", "sensor_msgs/msg/Imu"),
+        ("/dlio/odom_node/odom", "nav_msgs/msg/Odometry"),
+        ("/cmd_vel", "geometry_msgs/msg/Twist"),
+        ("/phantom/status", "std_msgs/msg/String"),
+    ] {
+        assert!(
+            stdout.contains(&format!("Topic: {topic} | Type: {ty} |")),
+            "{topic} missing:\n{stdout}"
+        );
+    }
+    // Full Livox clouds: 20,000 points each in the driver's `xfer_format: 0` layout.
+    let reader = BagReader::open(repo().join("bags/under_canopy.mcap")).expect("open");
+    let mut clouds = 0;
+    for m in reader
+        .messages(Filter::topics(["/livox/lidar"]))
+        .expect("read")
+    {
+        let c: PointCloud2 = m.expect("message").decode().expect("cloud");
+        assert_eq!((c.height, c.width), (1, 20_000));
+        assert_eq!(c.point_step, LIVOX_POINT_STEP);
+        assert_eq!(c.fields, livox_fields());
+        assert_eq!(c.data.len(), 20_000 * LIVOX_POINT_STEP as usize);
+        clouds += 1;
+    }
+    assert!(clouds >= 20, "{clouds} clouds");
+}
+
+#[test]
+fn replay_reproduces_the_recorded_commands_bit_for_bit() {
+    let (dir, _) = run("readme-replay", REPLAY);
+    assert!(dir.path().join("replay.mcap").exists());
+    let r = json(&dir.path().join("replay_report/report.json"));
+    let a = &r["agreement"];
+    let pairs = a["pairs"].as_u64().expect("pairs");
+    assert!(pairs >= 20, "{a}");
+    assert_eq!(a["identical"].as_u64(), Some(pairs), "{a}");
+    let lc = &r["live_check"];
+    assert_eq!(lc["statuses"].as_u64(), Some(pairs), "{lc}");
+    assert_eq!(lc["grid_stamp_mismatches"], 0, "{lc}");
+    assert_eq!(lc["cmd_mismatches"], 0, "{lc}");
+    assert_eq!(r["input_errors"], 0, "{r}");
+    assert_eq!(r["tick_errors"], 0, "{r}");
+}
+
+#[test]
+fn sysid_calibrates_a_twin_from_the_field_like_bag() {
+    let (dir, _) = run("readme-sysid", SYSID);
+    let twin = std::fs::read_to_string(dir.path().join("twin_calibrated.yaml")).expect("twin");
+    let doc: serde_norway::Value = serde_norway::from_str(&twin).expect("yaml");
+    let effects = doc["twin"]["ros__parameters"]["effects"]
+        .as_sequence()
+        .expect("twin.ros__parameters.effects");
+    assert!(!effects.is_empty(), "{twin}");
+    let r = json(&dir.path().join("sysid_report.json"));
+    let (before, after) = (
+        r["error_before"]["pose_err"].as_f64().expect("before"),
+        r["error_after"]["pose_err"].as_f64().expect("after"),
+    );
+    assert!(before > 3.0 * after, "pose error {before} -> {after}");
+    let gain = r["effects"]
+        .as_array()
+        .expect("effects")
+        .iter()
+        .find(|e| e["name"] == "yaw_gain")
+        .and_then(|e| e["params"]["gain"].as_f64())
+        .expect("a yaw gain");
+    assert!(gain > 0.0 && gain < 0.9, "yaw gain {gain}");
+}

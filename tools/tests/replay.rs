@@ -1,0 +1,461 @@
+//! `phantom replay` end to end, on bags written here: determinism (two replays, same bytes and
+//! the same report.json), reproduction of a recorded node's commands when the bag holds its
+//! statuses, damaged and truncated bags, and a bag missing a needed topic.
+//!
+//! The "recorded node" here is the pipeline run at its own tick times (37 ms after each cloud,
+//! as a live node's clock would fall), written into the bag as /cmd_vel and /phantom/status,
+//! the way the recorder stores a live run. The check against a DDS-recorded live run needs the
+//! rclpy peer to record what it sent and received (not done yet).
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use phantom_bag::{BagReader, BagWriter, QosProfile, WriterSettings};
+use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
+use phantom_msgs::PointCloud2;
+use phantom_msgs::{Header, Imu, Odometry, StringMsg, Time, Twist, Vector3};
+use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom_policy::fixtures::{Fixture, FixtureSizes};
+use phantom_policy::{Policy, Task, Variant};
+use serde_json::Value;
+
+const T0: u64 = 1_700_000_000_000_000_000;
+const MS: u64 = 1_000_000;
+
+fn fixture() -> Fixture {
+    Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 11)
+}
+
+fn write_models(dir: &Path) -> PathBuf {
+    let f = fixture();
+    let models = dir.join("models");
+    std::fs::create_dir_all(&models).expect("models dir");
+    std::fs::write(models.join("encoder.onnx"), f.encoder_bytes()).expect("encoder");
+    std::fs::write(models.join("decoder.onnx"), f.decoder_bytes()).expect("decoder");
+    models
+}
+
+/// Two rows of "stalks" either side of the robot, drifting sideways with k so grids differ.
+fn cloud(k: u64, stamp_ns: u64) -> PointCloud2 {
+    let mut pts = Vec::new();
+    let shift = 0.02 * (k % 15) as f32;
+    for i in 0..400 {
+        let x = 0.2 + 0.0035 * i as f32;
+        for (side, y) in [(-1.0f32, -0.38), (1.0, 0.38)] {
+            for z in [0.1f32, 0.4] {
+                pts.push(LivoxPoint {
+                    x,
+                    y: y + shift * side.signum() * 0.5 + 0.01 * ((i * 7 % 5) as f32),
+                    z,
+                    intensity: 10.0,
+                    tag: 0,
+                    line: (i % 4) as u8,
+                    timestamp: 0.0,
+                });
+            }
+        }
+    }
+    let header = Header {
+        stamp: Time::from_nanos(stamp_ns),
+        frame_id: "livox_frame".into(),
+    };
+    livox_cloud(header, &pts)
+}
+
+struct BagSpec {
+    seconds: u64,
+    with_imu: bool,
+    /// Record the simulated live node's /cmd_vel and /phantom/status.
+    with_live: bool,
+    /// Clouds missing in this window (ms from the start): a sensor dropout.
+    cloud_gap_ms: Option<(u64, u64)>,
+}
+
+/// Writes a bag of `seconds` of clouds (10 Hz), IMU (100 Hz), odometry (50 Hz), and, with
+/// `with_live`, the commands of the pipeline ticking at 10 Hz on its own phase.
+fn write_bag(path: &Path, spec: &BagSpec) {
+    let mut w = BagWriter::create(path, WriterSettings::default()).expect("writer");
+    let sensor = [QosProfile::sensor_data()];
+    w.add_topic::<PointCloud2>("/livox/lidar", &sensor)
+        .expect("topic");
+    if spec.with_imu {
+        w.add_topic::<Imu>("/bno055/imu", &sensor).expect("topic");
+    }
+    w.add_topic::<Odometry>("/dlio/odom_node/odom", &sensor)
+        .expect("topic");
+    let settings = GridPolicySettings::default();
+    let config = settings.policy_config(Task::UnderCanopy).expect("config");
+    let f = fixture();
+    let policy =
+        Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
+    let mut live = GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy).expect("pipeline");
+    // Events on a 1 ms grid: clouds at 0, 100, ...; ticks at 37, 137, ... (after inputs).
+    for ms in 0..spec.seconds * 1000 {
+        let t = T0 + ms * MS;
+        let in_gap = spec.cloud_gap_ms.is_some_and(|(a, b)| ms >= a && ms < b);
+        if ms % 100 == 0 && !in_gap {
+            // The cloud's stamp is its scan start, 5 ms before it arrives.
+            let c = cloud(ms / 100, t - 5 * MS);
+            w.write("/livox/lidar", &c, t, t - 5 * MS).expect("cloud");
+            live.on_cloud(&c, t).expect("live cloud");
+        }
+        if ms % 10 == 3 && spec.with_imu {
+            let imu = Imu {
+                header: Header {
+                    stamp: Time::from_nanos(t),
+                    frame_id: "imu".into(),
+                },
+                ..Imu::default()
+            };
+            w.write("/bno055/imu", &imu, t, t).expect("imu");
+            live.on_imu(&imu, t).expect("live imu");
+        }
+        if ms % 20 == 7 {
+            let mut odom = Odometry::default();
+            odom.header.stamp = Time::from_nanos(t);
+            odom.pose.pose.position.x = ms as f64 * 5e-4;
+            w.write("/dlio/odom_node/odom", &odom, t, t).expect("odom");
+            live.on_odom(&odom, t);
+        }
+        if ms % 100 == 37 && spec.with_live {
+            let (cycle, _) = live.tick(t);
+            let twist = Twist {
+                linear: Vector3 {
+                    x: cycle.cmd.v_m_s,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                angular: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: cycle.cmd.omega_rad_s,
+                },
+            };
+            // The recorder receives the command 2 ms after the tick.
+            w.write("/cmd_vel", &twist, t + 2 * MS, t + 2 * MS)
+                .expect("cmd");
+            let status = serde_json::json!({
+                "t_ns": t,
+                "grid_stamp_ns": cycle.grid_stamp_ns,
+                "cmd": [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
+            });
+            w.write(
+                "/phantom/status",
+                &StringMsg {
+                    data: status.to_string(),
+                },
+                t + 2 * MS,
+                t + 2 * MS,
+            )
+            .expect("status");
+        }
+    }
+    w.finish().expect("finish");
+}
+
+fn replay(bag: &Path, models: &Path, out: &Path, report: &Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_phantom"))
+        .arg("replay")
+        .arg(bag)
+        .args(["--node", "under_canopy", "--model"])
+        .arg(models)
+        .arg("--out")
+        .arg(out)
+        .arg("--report")
+        .arg(report)
+        .args(extra)
+        .output()
+        .expect("run phantom replay")
+}
+
+fn ok(o: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "phantom replay failed:\n{stderr}");
+    stderr
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(path).expect("read json")).expect("json")
+}
+
+#[test]
+fn replay_is_deterministic_and_reproduces_the_recorded_node() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let models = write_models(dir.path());
+    let bag = dir.path().join("run.mcap");
+    write_bag(
+        &bag,
+        &BagSpec {
+            seconds: 4,
+            with_imu: true,
+            with_live: true,
+            cloud_gap_ms: Some((2000, 2600)),
+        },
+    );
+    // Same file name in two folders: the rosbag2 metadata record names the file.
+    for d in ["a", "b"] {
+        std::fs::create_dir_all(dir.path().join(d)).expect("out dir");
+    }
+    let (out_a, out_b) = (dir.path().join("a/out.mcap"), dir.path().join("b/out.mcap"));
+    let (rep_a, rep_b) = (dir.path().join("ra"), dir.path().join("rb"));
+    let stderr = ok(&replay(&bag, &models, &out_a, &rep_a, &[]));
+    assert!(stderr.contains("× real time"), "{stderr}");
+    ok(&replay(&bag, &models, &out_b, &rep_b, &[]));
+
+    // Determinism: byte-identical bags (the writer's header is constant too) and reports.
+    let (a, b) = (
+        std::fs::read(&out_a).expect("a"),
+        std::fs::read(&out_b).expect("b"),
+    );
+    assert!(
+        a == b,
+        "output bags differ ({} vs {} bytes)",
+        a.len(),
+        b.len()
+    );
+    let ja = std::fs::read(rep_a.join("report.json")).expect("report a");
+    assert_eq!(
+        ja,
+        std::fs::read(rep_b.join("report.json")).expect("report b")
+    );
+
+    let r = json(&rep_a.join("report.json"));
+    assert_eq!(r["schedule"]["kind"], "recorded_status");
+    // 40 recorded ticks, each reproduced bit for bit.
+    let ag = &r["agreement"];
+    assert_eq!(ag["pairs"], 40, "{r:#}");
+    assert_eq!(ag["identical"], 40, "{r:#}");
+    assert_eq!(ag["rmse_v_m_s"], 0.0);
+    assert_eq!(r["live_check"]["cmd_mismatches"], 0);
+    assert_eq!(r["live_check"]["grid_stamp_mismatches"], 0);
+    // The 600 ms cloud dropout: one gap on the cloud topic, and zeroed (stale) ticks.
+    let cloud = r["inputs"]
+        .as_array()
+        .expect("inputs")
+        .iter()
+        .find(|i| i["topic"] == "/livox/lidar")
+        .expect("cloud stats");
+    assert_eq!(cloud["gaps"], 1);
+    assert!((cloud["largest_gap_s"].as_f64().expect("gap") - 0.7).abs() < 1e-9);
+    assert!(r["zeroed_ticks"].as_u64().expect("zeroed") >= 3, "{r:#}");
+    assert!(!r["stale_events"].as_array().expect("events").is_empty());
+
+    // The pictures and the page.
+    for png in [
+        "v.png",
+        "omega.png",
+        "hist_v.png",
+        "hist_omega.png",
+        "trajectory.png",
+        "compute.png",
+    ] {
+        let bytes = std::fs::read(rep_a.join(png)).expect(png);
+        assert!(bytes.starts_with(b"\x89PNG"), "{png} is not a PNG");
+    }
+    let html = std::fs::read_to_string(rep_a.join("report.html")).expect("html");
+    assert!(html.contains("v.png") && html.contains("RMSE"));
+
+    // The output bag holds the inputs and the replayed outputs.
+    let reader = phantom_bag::BagReader::open(&out_a).expect("open output");
+    let topics: Vec<String> = reader.channels().map(|c| c.topic.clone()).collect();
+    for t in [
+        "/livox/lidar",
+        "/cmd_vel",
+        "/phantom/replay/cmd_vel",
+        "/phantom/replay/grid",
+        "/phantom/replay/status",
+    ] {
+        assert!(topics.iter().any(|x| x == t), "{t} missing from {topics:?}");
+    }
+
+    // Without the recorded tick times, a fixed grid cannot land on the live phase: the
+    // commands are close but not all identical. This is why the schedule prefers the statuses.
+    let rep_c = dir.path().join("rc");
+    ok(&replay(
+        &bag,
+        &models,
+        &dir.path().join("c.mcap"),
+        &rep_c,
+        &["--fixed-rate"],
+    ));
+    let rc = json(&rep_c.join("report.json"));
+    assert_eq!(rc["schedule"]["kind"], "fixed_rate");
+}
+
+#[test]
+fn a_truncated_bag_replays_up_to_the_damage_and_says_where() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let models = write_models(dir.path());
+    let bag = dir.path().join("run.mcap");
+    write_bag(
+        &bag,
+        &BagSpec {
+            seconds: 3,
+            with_imu: true,
+            with_live: true,
+            cloud_gap_ms: None,
+        },
+    );
+    let bytes = std::fs::read(&bag).expect("bag");
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).expect("cut");
+    let rep = dir.path().join("r");
+    let stderr = ok(&replay(
+        &cut,
+        &models,
+        &dir.path().join("o.mcap"),
+        &rep,
+        &[],
+    ));
+    assert!(
+        stderr.contains("warning") && stderr.contains("cut.mcap"),
+        "{stderr}"
+    );
+    let r = json(&rep.join("report.json"));
+    let damage = r["damage"].as_array().expect("damage");
+    assert!(!damage.is_empty(), "{r:#}");
+    let ticks = r["ticks"].as_u64().expect("ticks");
+    assert!(
+        ticks > 5 && ticks < 30,
+        "{ticks} ticks from 60% of a 30-tick bag"
+    );
+    // What was replayed before the damage still matches the recorded node.
+    assert_eq!(r["agreement"]["identical"], r["agreement"]["pairs"]);
+
+    // Garbage in the middle of a chunk's compressed records (the bag's chunk index says where
+    // its chunks are): that chunk is skipped, named by its byte, and the rest replays.
+    let chunks = {
+        let reader = BagReader::open(&bag).expect("open");
+        let mut c: Vec<(u64, u64)> = reader
+            .mcap_summary()
+            .expect("finished bag")
+            .chunk_indexes
+            .iter()
+            .map(|c| (c.chunk_start_offset, c.chunk_length))
+            .collect();
+        c.sort_unstable();
+        c
+    };
+    assert!(chunks.len() >= 3, "{chunks:?}");
+    let (start, len) = chunks[chunks.len() / 2];
+    let mid = usize::try_from(start + len / 2).expect("offset");
+    let mut bad = bytes.clone();
+    for b in &mut bad[mid..mid + 64] {
+        *b ^= 0x5a;
+    }
+    let corrupt = dir.path().join("corrupt.mcap");
+    std::fs::write(&corrupt, &bad).expect("corrupt");
+    let rep2 = dir.path().join("r2");
+    let stderr = ok(&replay(
+        &corrupt,
+        &models,
+        &dir.path().join("o2.mcap"),
+        &rep2,
+        &[],
+    ));
+    assert!(
+        stderr.contains(&format!("chunk at byte {start}")),
+        "{stderr}"
+    );
+    let r2 = json(&rep2.join("report.json"));
+    assert_eq!(r2["damage"].as_array().expect("d").len(), 1, "{r2:#}");
+    let ticks2 = r2["ticks"].as_u64().expect("ticks");
+    assert!(
+        ticks2 > 10 && ticks2 < 30,
+        "{ticks2} ticks with one of three chunks lost"
+    );
+
+    // Garbage in a message index (between chunks): the indexed read never needs it, so the
+    // replay is whole and identical, and it says which bytes it did not read; a verifying
+    // read names the damaged index.
+    let index_at = usize::try_from(start + len).expect("offset");
+    assert_eq!(bytes[index_at], 0x07, "a message index follows the chunk");
+    let mut bad = bytes.clone();
+    for b in &mut bad[index_at + 30..index_at + 46] {
+        *b ^= 0x5a;
+    }
+    let bad_index = dir.path().join("bad_index.mcap");
+    std::fs::write(&bad_index, &bad).expect("bad index");
+    let rep3 = dir.path().join("r3");
+    let stderr = ok(&replay(
+        &bad_index,
+        &models,
+        &dir.path().join("o3.mcap"),
+        &rep3,
+        &[],
+    ));
+    assert!(
+        stderr.contains("message-index records were not read"),
+        "{stderr}"
+    );
+    let r3 = json(&rep3.join("report.json"));
+    assert!(r3["damage"].as_array().expect("d").is_empty(), "{r3:#}");
+    assert_eq!(r3["agreement"]["identical"], 30, "{r3:#}");
+    assert_eq!(r3["unchecked"].as_array().expect("unchecked").len(), 1);
+    let info = std::process::Command::new(env!("CARGO_BIN_EXE_phantom"))
+        .args(["bag", "info", "--verify"])
+        .arg(&bad_index)
+        .output()
+        .expect("bag info");
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(
+        text.contains(&format!("damaged message index at byte {index_at}")),
+        "{text}"
+    );
+}
+
+/// `phantom bag echo BAG | head`: the reader goes away after a few lines; the command ends by
+/// SIGPIPE as a Unix filter does, without a panic on the closed pipe.
+#[test]
+fn bag_echo_into_a_closed_pipe_ends_quietly() {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    let bag = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bags/under_canopy.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_phantom"))
+        .args(["bag", "echo"])
+        .arg(&bag)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("bag echo");
+    let mut first = [0u8; 256];
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_exact(&mut first)
+        .expect("the first lines");
+    let out = child.wait_with_output().expect("bag echo ends");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?} {stderr}",
+        out.status
+    );
+}
+
+#[test]
+fn a_bag_without_the_imu_fails_at_once_naming_the_topic() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let models = write_models(dir.path());
+    let bag = dir.path().join("no_imu.mcap");
+    write_bag(
+        &bag,
+        &BagSpec {
+            seconds: 1,
+            with_imu: false,
+            with_live: false,
+            cloud_gap_ms: None,
+        },
+    );
+    let out = dir.path().join("o.mcap");
+    let o = replay(&bag, &models, &out, &dir.path().join("r"), &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        stderr.contains("/bno055/imu") && stderr.contains("under_canopy"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "nothing is written before the check");
+}
