@@ -139,5 +139,9 @@ fn sysid_calibrates_a_twin_from_the_field_like_bag() {
         .find(|e| e["name"] == "yaw_gain")
         .and_then(|e| e["params"]["gain"].as_f64())
         .expect("a yaw gain");
-    assert!(gain > 0.0 && gain < 0.9, "yaw gain {gain}");
+    let [lo, hi] = common::GRASS_YAW_GAIN_CI95;
+    assert!(
+        (lo..=hi).contains(&gain),
+        "yaw gain {gain}, the README says [{lo}, {hi}]"
+    );
 }

@@ -27,6 +27,8 @@ fn spawn_bag(bag: &Path, seed: u32, terrain: &str, duration_s: u32) -> Child {
         .expect("run python")
 }
 
+/// The bag is made as `bags/sysid_grass.mcap` was (seed 1, `--field`; bags/README.md): the
+/// same values each time, so the gain found must be the bundled bag's, within its interval.
 #[test]
 fn sysid_finds_the_skid_of_a_mujoco_skid_steer() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -34,6 +36,7 @@ fn sysid_finds_the_skid_of_a_mujoco_skid_steer() {
     let gen = Command::new(python())
         .arg(repo().join("tests/python/mujoco_skid_steer.py"))
         .arg(&bag)
+        .args(["1", "--field"])
         .output()
         .expect("run python");
     assert!(
@@ -45,7 +48,11 @@ fn sysid_finds_the_skid_of_a_mujoco_skid_steer() {
     let gain = report_effect(&r, "yaw_gain")
         .and_then(|e| e["params"]["gain"].as_f64())
         .expect("a yaw gain is found");
-    assert!(gain > 0.0 && gain < 0.9, "yaw gain {gain}");
+    let [lo, hi] = common::GRASS_YAW_GAIN_CI95;
+    assert!(
+        (lo..=hi).contains(&gain),
+        "yaw gain {gain}, the bundled bag's is in [{lo}, {hi}]"
+    );
     let (b, a) = (
         r["error_before"]["pose_err"].as_f64().expect("f64"),
         r["error_after"]["pose_err"].as_f64().expect("f64"),

@@ -21,6 +21,11 @@ pub fn python() -> PathBuf {
     path
 }
 
+/// The yaw gain `phantom sysid` finds in `bags/sysid_grass.mcap` (MuJoCo, seed 1, `--field`;
+/// bags/README.md) and its 95 % interval, as the README states them: 0.361 [0.358, 0.366].
+/// The uncalibrated twin's 0.7 is far outside.
+pub const GRASS_YAW_GAIN_CI95: [f64; 2] = [0.358, 0.366];
+
 /// This build's output folder (`target/<profile>`): a test binary runs from its `deps/`.
 pub fn target_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("the test's own path");
