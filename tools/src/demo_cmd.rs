@@ -1,13 +1,16 @@
 //! `phantom demo`: the README's main job on embedded defaults — no robot, no ROS install.
 //!
-//! Drives the bundled under-canopy model closed loop in the twin down a few crop rows (the
+//! With no arguments it drives the whole field (`--task field`, [`crate::demo_field`]): the
+//! bundled models through the field node's pipeline, down each row and through the row change
+//! into the next, nothing placed, one continuous drive. With `--task under-canopy` it drives the
+//! bundled under-canopy model down a few crop rows, the twin placed at each row's start (the
 //! field world's stems seen by the 2D multi-channel LiDAR emulation, turned into Livox-layout
-//! clouds so they take the real cloud path), records the run to a bag exactly as the robot's
-//! recorder would (clouds, IMU, odometry, `/cmd_vel`, `/phantom/status`), then replays that bag
-//! through `phantom replay` and writes the report. The pipeline is the live node's
-//! (`GridPolicyPipeline`), so the replay must reproduce every command bit for bit. With
-//! `--task row-change` it runs the bundled row-change model instead: one left row change from
-//! 1 m before a row end, its route fixed by the first odometry pose, as on the robot.
+//! clouds so they take the real cloud path); with `--task row-change` the bundled row-change
+//! model, one left row change from 1 m before a row end, its route fixed by the first odometry
+//! pose, as on the robot. Every run is recorded to a bag exactly as the robot's recorder would
+//! (clouds, IMU, odometry, `/cmd_vel`, `/phantom/status`), then replayed through `phantom
+//! replay`, which must reproduce every command bit for bit (the pipeline is the live node's),
+//! and reported.
 use std::path::PathBuf;
 
 use anyhow::{anyhow, Context as _, Result};
@@ -36,10 +39,10 @@ pub struct DemoArgs {
     /// Where the bag, the replay and the report go.
     #[arg(long, default_value = "phantom-demo")]
     pub out_dir: PathBuf,
-    /// What to drive: `under-canopy` (down each row), `row-change` (from each row's end
-    /// into the next row on the left) or `field` (the whole field through the field node's
-    /// pipeline: rows joined by row changes, no placing).
-    #[arg(long, value_enum, default_value_t = DemoTask::UnderCanopy)]
+    /// What to drive: `field` (the whole field through the field node's pipeline: rows
+    /// joined by row changes, no placing), `under-canopy` (down each row, placed at each row's
+    /// start) or `row-change` (from a row's end into the next row on the left).
+    #[arg(long, value_enum, default_value_t = DemoTask::Field)]
     pub task: DemoTask,
     /// Model folder (default: the bundled one of the task's node).
     #[arg(long)]
@@ -80,7 +83,8 @@ pub struct DemoArgs {
     pub seed: u64,
     /// The LiDAR emulation: `planes` (the training's three horizontal planes of 180 beams,
     /// returns only) or `mid360` (a Livox Mid-360's field of view in 20,000 rays a scan, each
-    /// ray a point, a miss at the origin as the Livox driver publishes it).
+    /// ray a point, a miss at the origin as the Livox driver publishes it; `--task
+    /// under-canopy` and `row-change` only).
     #[arg(long, value_enum, default_value_t = DemoLidar::Planes)]
     pub lidar: DemoLidar,
 }

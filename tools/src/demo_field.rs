@@ -25,7 +25,7 @@ use phantom_msgs::{Imu, Odometry, PointCloud2, StringMsg, Twist};
 use phantom_pipelines::status::CycleStatus;
 use plotters::prelude::*;
 
-use crate::demo_cmd::{DemoArgs, Side};
+use crate::demo_cmd::{DemoArgs, DemoLidar, Side};
 use crate::replay_cmd::{ReplayArgs, ReplayNode};
 
 const T0_NS: u64 = 1_700_000_000_000_000_000;
@@ -60,6 +60,14 @@ fn side(s: Side) -> TurnDirection {
 
 /// Runs `phantom demo --task field`.
 pub fn run(a: &DemoArgs) -> Result<()> {
+    // The field drive scans with the training's planes (`drive_field`); refuse rather than
+    // silently drive another LiDAR than the one asked for.
+    if a.lidar == DemoLidar::Mid360 {
+        return Err(anyhow!(
+            "--lidar mid360: the field drive emulates the training's LiDAR planes only; use \
+             --task under-canopy or row-change for full Mid-360 clouds"
+        ));
+    }
     if let Some(k) = a.fields {
         return bench(a, k);
     }

@@ -31,8 +31,9 @@ enum Command {
     Doctor(doctor_cmd::DoctorArgs),
     /// Runs the experts (NMPC, row change) in the twin and writes demonstration bags.
     Sim(sim_cmd::SimArgs),
-    /// The main job on embedded defaults: drives the bundled under-canopy model in the twin down
-    /// a few rows, records the run, replays it and writes the report.
+    /// The main job on embedded defaults: drives the whole field in the twin through the field
+    /// node's pipeline with the bundled models (rows and the turns between them), records the
+    /// run, replays it bit for bit and writes the report.
     Demo(demo_cmd::DemoArgs),
     /// Trains the method (`stage1`, `stage2`): runs `phantom-train`, the workstation's
     /// training binary (`phantom train --help` prints its help).

@@ -70,7 +70,12 @@ fn demo_drives_records_replays_and_reports() {
     let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 11);
     let (models, params) = write_inputs(&dir, "under_canopy", &fixture);
     // Two rows: the replay runs the whole bag through one pipeline, so the demo must too.
-    let out = demo(&dir, &models, &params, &["--rows", "2"]);
+    let out = demo(
+        &dir,
+        &models,
+        &params,
+        &["--task", "under-canopy", "--rows", "2"],
+    );
     assert_replayed_bit_for_bit(&dir, &out);
     for f in [
         "out/demo.mcap",

@@ -1,6 +1,6 @@
 //! The field node's pipeline driven over whole fields in the twin with the bundled models
-//! (`under_canopy`, `row_change_vq`): `phantom demo --task field` joins the rows by row changes
-//! without placing the robot, and its replay reproduces every command; right row changes,
+//! (`under_canopy`, `row_change_vq`): `phantom demo` (no arguments: `--task field`) joins the
+//! rows by row changes without placing the robot, and its replay reproduces every command; right row changes,
 //! driven by the left-trained model through the mirrored command path, succeed as often as
 //! left ones, inside the experts' support.
 #[path = "../../nodes/tests/common/mod.rs"]
@@ -9,6 +9,8 @@ mod common;
 use common::repo;
 use std::process::Command;
 
+use phantom_bag::{BagReader, Filter};
+use phantom_msgs::Odometry;
 use serde_json::Value;
 
 fn phantom(args: &[&str]) -> (String, String) {
@@ -28,12 +30,36 @@ fn phantom(args: &[&str]) -> (String, String) {
     (stdout, stderr)
 }
 
+/// The largest distance between consecutive odometry poses in `bag`, m, and their count.
+fn largest_odometry_step_m(bag: &std::path::Path) -> (f64, usize) {
+    let reader = BagReader::open(bag).expect("the demo's bag opens");
+    let mut last: Option<(f64, f64)> = None;
+    let (mut largest, mut n) = (0.0_f64, 0);
+    for m in reader
+        .messages(Filter::topics(["/dlio/odom_node/odom"]))
+        .expect("odometry")
+    {
+        let odom = m
+            .expect("a whole message")
+            .decode::<Odometry>()
+            .expect("odometry");
+        let p = odom.pose.pose.position;
+        if let Some((x, y)) = last {
+            largest = largest.max((p.x - x).hypot(p.y - y));
+        }
+        last = Some((p.x, p.y));
+        n += 1;
+    }
+    (largest, n)
+}
+
+/// The README's first command: `phantom demo` with no arguments is the whole field.
 #[test]
-fn the_field_demo_drives_three_rows_joined_by_row_changes_and_replays_them_bit_for_bit() {
+fn the_demo_drives_three_rows_joined_by_row_changes_and_replays_them_bit_for_bit() {
     let dir_guard = common::TestDir::new("field-demo");
     let out_dir = dir_guard.path().join("out");
     let out_text = out_dir.display().to_string();
-    let (stdout, stderr) = phantom(&["demo", "--task", "field", "--out-dir", &out_text]);
+    let (stdout, stderr) = phantom(&["demo", "--out-dir", &out_text]);
     // One left and one right row change, no person needed, the last row's end reached.
     assert!(
         stdout.contains("field: 3 of 3 rows finished (done)")
@@ -58,6 +84,14 @@ fn the_field_demo_drives_three_rows_joined_by_row_changes_and_replays_them_bit_f
     assert_eq!(lc["grid_stamp_mismatches"], 0, "{lc}");
     let ag = &report["agreement"];
     assert_eq!(ag["identical"], ag["pairs"], "{ag}");
+    // One continuous drive: nothing placed between the rows. At 50 Hz and under 1 m/s a pose
+    // moves 2 cm a sample; placing the robot at the next row would jump ≥ the 0.76 m spacing.
+    let (step, poses) = largest_odometry_step_m(&out_dir.join("demo.mcap"));
+    assert!(poses > 1000, "{poses} odometry poses");
+    assert!(
+        step <= 0.5,
+        "the robot jumped {step:.2} m between two odometry poses"
+    );
     for f in [
         "demo.mcap",
         "replay.mcap",
