@@ -24,7 +24,9 @@ use phantom_core::twin::{Twin, TwinInput, TwinParams, TwinState};
 use phantom_core::world::row_change_path::{
     row_change_path, ROW_CHANGE_GOAL_INSIDE_M, ROW_CHANGE_GOAL_RADIUS_M, ROW_CHANGE_START_M,
 };
-use phantom_core::world::{Field, FieldSettings, Footprint, LidarEmulator, LidarSettings, Pose2};
+use phantom_core::world::{
+    Field, FieldSettings, Footprint, GoalRegion, LidarEmulator, LidarSettings, Pose2,
+};
 use phantom_msgs::{Imu, Odometry, StringMsg, Twist};
 use phantom_pipelines::grid_policy::GridPolicyPipeline;
 use phantom_policy::Task;
@@ -165,7 +167,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         p.row_change.row_end_ahead_m = ROW_CHANGE_START_M;
     }
     let settings = p.pipeline_settings();
-    let mut twin = load_twin()?;
+    let twin = load_twin()?;
     let mut rng = Pcg64Mcg::seed_from_u64(a.seed);
     let field = Field::generate(&field_settings, &mut rng).map_err(|e| anyhow!("field: {e}"))?;
     let lidar = LidarEmulator::new(match a.lidar {
@@ -187,11 +189,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
 
     // One pipeline for the whole bag, as the node and its replay run it.
     let (policy, _) = load_policy(&p.model_dir, &settings.policy_config(task)?)?;
-    let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
+    let pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
     let period = ((1.0 / f64::from(pipeline.control_rate_hz())) / STEP_S)
         .round()
         .max(1.0) as u64;
-    let (mut ranges, mut points) = (Vec::new(), Vec::new());
     let mut t_ns = T0_NS;
     let mut outcomes = Vec::new();
     let rows = match task {
@@ -208,6 +209,19 @@ pub fn run(a: DemoArgs) -> Result<()> {
                 ))
             }
         },
+    };
+    let mut drive = RowDrive {
+        twin,
+        pipeline,
+        bag: w,
+        field: &field,
+        lidar,
+        lidar_kind: a.lidar,
+        footprint,
+        rng,
+        period,
+        ranges: Vec::new(),
+        points: Vec::new(),
     };
     for row in 0..rows {
         let (start, goal) = match task {
@@ -229,91 +243,20 @@ pub fn run(a: DemoArgs) -> Result<()> {
                     .ok_or_else(|| anyhow!("row {row} has no neighbour on the left"))?,
             ),
         };
-        twin.set_state(TwinState {
+        drive.twin.set_state(TwinState {
             x_m: start.x_m,
             y_m: start.y_m,
             theta_rad: start.theta_rad,
             v_m_s: 0.0,
             omega_rad_s: 0.0,
         });
-        let mut cmd = TwinInput::default();
         let steps = (a.max_row_s / STEP_S) as u64;
-        let mut outcome = "timeout";
-        let mut driven_m = 0.0;
-        for k in 0..steps {
-            let s = *twin.state();
-            let pose = Pose2 {
-                x_m: s.x_m,
-                y_m: s.y_m,
-                theta_rad: s.theta_rad,
-            };
-            let imu = phantom_pipelines::sensors::imu(&s, t_ns);
-            w.write("/bno055/imu", &imu, t_ns, t_ns)?;
-            pipeline
-                .on_imu(&imu, t_ns)
-                .map_err(|e| anyhow!("imu: {e}"))?;
-            let odom = phantom_pipelines::sensors::odometry(&s, t_ns);
-            w.write("/dlio/odom_node/odom", &odom, t_ns, t_ns)?;
-            pipeline.on_odom(&odom, t_ns);
-            if k % period == 0 {
-                match a.lidar {
-                    DemoLidar::Planes => {
-                        lidar.scan(field.index(), &pose, &mut rng, &mut ranges, &mut points)
-                    }
-                    DemoLidar::Mid360 => {
-                        lidar.scan_ranges(field.index(), &pose, &mut rng, &mut ranges);
-                        lidar.points_with_misses(&ranges, &mut points);
-                    }
-                }
-                let cloud = phantom_pipelines::sensors::livox_cloud_of(&points, t_ns);
-                w.write("/livox/lidar", &cloud, t_ns, t_ns)?;
-                pipeline
-                    .on_cloud(&cloud, t_ns)
-                    .map_err(|e| anyhow!("cloud: {e}"))?;
-                // The node's tick comes after its inputs; 1 ms later, as a live node would.
-                let tick_ns = t_ns + 1_000_000;
-                let (cycle, err) = pipeline.tick(tick_ns);
-                if let Some(e) = err {
-                    return Err(anyhow!("policy: {e}"));
-                }
-                cmd = TwinInput::new(cycle.cmd.v_m_s, cycle.cmd.omega_rad_s);
-                let twist = Twist::planar(cmd.v_m_s, cmd.omega_rad_s);
-                w.write("/cmd_vel", &twist, tick_ns, tick_ns)?;
-                let status = phantom_pipelines::status::CycleStatus::of(&cycle, tick_ns, None);
-                w.write(
-                    "/phantom/status",
-                    &StringMsg {
-                        data: status.to_json(),
-                    },
-                    tick_ns,
-                    tick_ns,
-                )?;
-            }
-            let before = *twin.state();
-            let next = twin.step(cmd, STEP_S);
-            driven_m += (next.x_m - before.x_m).hypot(next.y_m - before.y_m);
-            t_ns += (STEP_S * 1e9) as u64;
-            if footprint.collides(
-                field.index(),
-                &Pose2 {
-                    x_m: next.x_m,
-                    y_m: next.y_m,
-                    theta_rad: next.theta_rad,
-                },
-            ) {
-                outcome = "collision";
-                break;
-            }
-            if goal.contains(next.x_m, next.y_m) {
-                outcome = "goal";
-                break;
-            }
-        }
+        let (outcome, driven_m) = drive.drive(&goal, steps, &mut t_ns)?;
         println!("row {row}: {outcome} after {driven_m:.1} m");
         outcomes.push(outcome);
         t_ns += 1_000_000_000;
     }
-    w.finish()?;
+    drive.bag.finish()?;
     let goals = outcomes.iter().filter(|o| **o == "goal").count();
     let what = match task {
         Task::UnderCanopy | Task::Waypoint => "reached the end of the row",
@@ -341,4 +284,119 @@ pub fn run(a: DemoArgs) -> Result<()> {
         a.out_dir.join("replay.mcap").display()
     );
     Ok(())
+}
+
+/// What drives the demo's rows: the twin, the node's pipeline and the bag it is recorded to,
+/// and the field as the LiDAR emulation sees it.
+struct RowDrive<'a> {
+    twin: Twin,
+    pipeline: GridPolicyPipeline,
+    bag: BagWriter,
+    field: &'a Field,
+    lidar: LidarEmulator,
+    lidar_kind: DemoLidar,
+    footprint: Footprint,
+    rng: Pcg64Mcg,
+    /// Twin steps per control tick.
+    period: u64,
+    ranges: Vec<f32>,
+    points: Vec<[f32; 3]>,
+}
+
+impl RowDrive<'_> {
+    /// Drives from the twin's current state for at most `steps` twin steps, recording every
+    /// input and tick at bag time `*t_ns_io` (advanced as it goes), until the goal is reached
+    /// or the footprint touches a stem; returns the outcome and the distance driven, m.
+    fn drive(
+        &mut self,
+        goal: &GoalRegion,
+        steps: u64,
+        t_ns_io: &mut u64,
+    ) -> Result<(&'static str, f64)> {
+        let mut t_ns = *t_ns_io;
+        let mut cmd = TwinInput::default();
+        let mut outcome = "timeout";
+        let mut driven_m = 0.0;
+        for k in 0..steps {
+            let s = *self.twin.state();
+            let pose = Pose2 {
+                x_m: s.x_m,
+                y_m: s.y_m,
+                theta_rad: s.theta_rad,
+            };
+            let imu = phantom_pipelines::sensors::imu(&s, t_ns);
+            self.bag.write("/bno055/imu", &imu, t_ns, t_ns)?;
+            self.pipeline
+                .on_imu(&imu, t_ns)
+                .map_err(|e| anyhow!("imu: {e}"))?;
+            let odom = phantom_pipelines::sensors::odometry(&s, t_ns);
+            self.bag.write("/dlio/odom_node/odom", &odom, t_ns, t_ns)?;
+            self.pipeline.on_odom(&odom, t_ns);
+            if k % self.period == 0 {
+                match self.lidar_kind {
+                    DemoLidar::Planes => self.lidar.scan(
+                        self.field.index(),
+                        &pose,
+                        &mut self.rng,
+                        &mut self.ranges,
+                        &mut self.points,
+                    ),
+                    DemoLidar::Mid360 => {
+                        self.lidar.scan_ranges(
+                            self.field.index(),
+                            &pose,
+                            &mut self.rng,
+                            &mut self.ranges,
+                        );
+                        self.lidar
+                            .points_with_misses(&self.ranges, &mut self.points);
+                    }
+                }
+                let cloud = phantom_pipelines::sensors::livox_cloud_of(&self.points, t_ns);
+                self.bag.write("/livox/lidar", &cloud, t_ns, t_ns)?;
+                self.pipeline
+                    .on_cloud(&cloud, t_ns)
+                    .map_err(|e| anyhow!("cloud: {e}"))?;
+                // The node's tick comes after its inputs; 1 ms later, as a live node would.
+                let tick_ns = t_ns + 1_000_000;
+                let (cycle, err) = self.pipeline.tick(tick_ns);
+                if let Some(e) = err {
+                    return Err(anyhow!("policy: {e}"));
+                }
+                cmd = TwinInput::new(cycle.cmd.v_m_s, cycle.cmd.omega_rad_s);
+                let twist = Twist::planar(cmd.v_m_s, cmd.omega_rad_s);
+                self.bag.write("/cmd_vel", &twist, tick_ns, tick_ns)?;
+                let status = phantom_pipelines::status::CycleStatus::of(&cycle, tick_ns, None);
+                self.bag.write(
+                    "/phantom/status",
+                    &StringMsg {
+                        data: status.to_json(),
+                    },
+                    tick_ns,
+                    tick_ns,
+                )?;
+            }
+            let before = *self.twin.state();
+            let next = self.twin.step(cmd, STEP_S);
+            driven_m += (next.x_m - before.x_m).hypot(next.y_m - before.y_m);
+            t_ns += (STEP_S * 1e9) as u64;
+            if self.footprint.collides(
+                self.field.index(),
+                &Pose2 {
+                    x_m: next.x_m,
+                    y_m: next.y_m,
+                    theta_rad: next.theta_rad,
+                },
+            ) {
+                outcome = "collision";
+                break;
+            }
+            if goal.contains(next.x_m, next.y_m) {
+                outcome = "goal";
+                break;
+            }
+        }
+        *t_ns_io = t_ns;
+        Ok((outcome, driven_m))
+    }
 }
