@@ -89,7 +89,7 @@ pub struct Tape {
     candle: Option<crate::nn_candle::CandleTape>,
 }
 
-fn dot(a: &[f32], b: &[f32]) -> f32 {
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     // Eight independent accumulators so the compiler vectorizes; fixed order, deterministic.
     let mut acc = [0.0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
@@ -106,7 +106,7 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
+pub(crate) fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
     for (y, x) in y.iter_mut().zip(x) {
         *y += alpha * x;
     }

@@ -3,7 +3,7 @@
 //! node projects a cloud, and measured (`perception-eval` on a tiny budget).
 use std::path::{Path, PathBuf};
 
-use phantom::pipeline::grid_policy::{GridPolicyPipeline, GridPolicySettings};
+use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_msgs::livox_cloud::livox_cloud;
 use phantom_msgs::{Header, Imu, Quaternion, Time};
 use phantom_policy::{read_contract, Policy, Task};
