@@ -13,7 +13,7 @@ fn stage2_once(
     variant: Variant,
     task: &str,
 ) -> (String, Vec<u8>, String) {
-    stage2_on(root, name, variant, task, "native")
+    stage2_on(root, name, variant, task, "native", "sparse")
 }
 
 fn stage2_on(
@@ -22,6 +22,7 @@ fn stage2_on(
     variant: Variant,
     task: &str,
     backend: &str,
+    first_layer: &str,
 ) -> (String, Vec<u8>, String) {
     let ctrl_dir = root.join(format!("ctrl-{name}"));
     common::write_controller(&ctrl_dir, variant);
@@ -53,6 +54,8 @@ fn stage2_on(
         "0.01",
         "--backend",
         backend,
+        "--first-layer",
+        first_layer,
     ];
     if task == "row-change" {
         argv.push("--asymmetric-critic");
@@ -100,17 +103,25 @@ fn same_seed_same_metrics_and_model() {
 
 /// Candle's matrix products are multithreaded; a seed still gives the same run, on the grid
 /// task's wide actor too, and a different one from the native backend's (rounding differs).
+/// The backend computes the dense passes (`--first-layer dense`; the sparse ones are always
+/// the hand-written loops), and the sparse passes differ from both by rounding only.
 #[test]
 fn candle_backend_same_seed_same_metrics_and_model() {
     let dir = tempfile::tempdir().expect("tempdir");
     for (v, task) in [(Variant::VqLpc, "waypoint"), (Variant::Lpc, "under-canopy")] {
-        let a = stage2_on(dir.path(), &format!("{v:?}-{task}-ca"), v, task, "candle");
-        let b = stage2_on(dir.path(), &format!("{v:?}-{task}-cb"), v, task, "candle");
+        let run = |name: &str, backend, first| {
+            stage2_on(dir.path(), &format!("{v:?}-{task}-{name}"), v, task, backend, first)
+        };
+        let a = run("ca", "candle", "dense");
+        let b = run("cb", "candle", "dense");
         assert_eq!(a.0, b.0);
         assert_eq!(a.1, b.1, "{v:?} {task}: encoder bytes differ");
         assert_eq!(a.2, b.2);
-        let n = stage2_on(dir.path(), &format!("{v:?}-{task}-n"), v, task, "native");
+        let n = run("n", "native", "dense");
         assert_ne!(a.2, n.2, "{v:?} {task}: candle's run is the native one");
+        let s = run("s", "candle", "sparse");
+        assert_eq!(s.2, run("sn", "native", "sparse").2, "sparse passes ignore the backend");
+        assert_ne!(s.2, n.2, "{v:?} {task}: the sparse run is the dense one");
     }
 }
 
