@@ -3,9 +3,9 @@
 //! node projects a cloud, and measured (`perception-eval` on a tiny budget).
 use std::path::{Path, PathBuf};
 
-use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_msgs::livox_cloud::livox_cloud;
 use phantom_msgs::{Header, Imu, Quaternion, Time};
+use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_policy::{read_contract, Policy, Task};
 use phantom_train::perception::measure::{measure, NodeModel};
 use phantom_train::perception::plots::{convert, read_labels, PlotGeometry, SplitSettings};

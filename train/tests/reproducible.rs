@@ -110,7 +110,14 @@ fn candle_backend_same_seed_same_metrics_and_model() {
     let dir = tempfile::tempdir().expect("tempdir");
     for (v, task) in [(Variant::VqLpc, "waypoint"), (Variant::Lpc, "under-canopy")] {
         let run = |name: &str, backend, first| {
-            stage2_on(dir.path(), &format!("{v:?}-{task}-{name}"), v, task, backend, first)
+            stage2_on(
+                dir.path(),
+                &format!("{v:?}-{task}-{name}"),
+                v,
+                task,
+                backend,
+                first,
+            )
         };
         let a = run("ca", "candle", "dense");
         let b = run("cb", "candle", "dense");
@@ -120,7 +127,11 @@ fn candle_backend_same_seed_same_metrics_and_model() {
         let n = run("n", "native", "dense");
         assert_ne!(a.2, n.2, "{v:?} {task}: candle's run is the native one");
         let s = run("s", "candle", "sparse");
-        assert_eq!(s.2, run("sn", "native", "sparse").2, "sparse passes ignore the backend");
+        assert_eq!(
+            s.2,
+            run("sn", "native", "sparse").2,
+            "sparse passes ignore the backend"
+        );
         assert_ne!(s.2, n.2, "{v:?} {task}: the sparse run is the dense one");
     }
 }
