@@ -219,9 +219,20 @@ impl Net {
             tape.candle = Some(graph);
             return y;
         }
+        self.forward_layers(x.to_vec(), 0, batch, tape)
+    }
+
+    /// The native passes of layers `from..` on their input `cur` (`[batch, in]`), each
+    /// layer's input pushed onto `tape`.
+    fn forward_layers(
+        &self,
+        mut cur: Vec<f32>,
+        from: usize,
+        batch: usize,
+        tape: &mut Tape,
+    ) -> Vec<f32> {
         let layers = self.sizes.len() - 1;
-        let mut cur = x.to_vec();
-        for (l, (off, i, o)) in self.offsets().enumerate() {
+        for (l, (off, i, o)) in self.offsets().enumerate().skip(from) {
             let w = &self.params[off..off + i * o];
             let b = &self.params[off + i * o..off + i * o + o];
             let mut y = vec![0.0f32; batch * o];
@@ -232,15 +243,20 @@ impl Net {
                     *yk = dot(&w[k * i..(k + 1) * i], xr) + b[k];
                 }
                 if l + 1 < layers {
-                    match self.act {
-                        Act::Tanh => yr.iter_mut().for_each(|v| *v = v.tanh()),
-                        Act::Relu => yr.iter_mut().for_each(|v| *v = v.max(0.0)),
-                    }
+                    self.activate(yr);
                 }
             }
             tape.inputs.push(std::mem::replace(&mut cur, y));
         }
         cur
+    }
+
+    /// The activation, in place.
+    fn activate(&self, y: &mut [f32]) {
+        match self.act {
+            Act::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
+            Act::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+        }
     }
 
     /// Forward without a tape (inference).
@@ -257,10 +273,21 @@ impl Net {
         if let Some(graph) = &tape.candle {
             return crate::nn_candle::backward(self, graph, dy, grad);
         }
+        self.backward_layers(tape, 0, dy.to_vec(), grad)
+    }
+
+    /// The native backward pass through layers `down_to..` (last first), from dL/dy `d`:
+    /// accumulates their dL/dθ into `grad` and returns dL/d(input of layer `down_to`).
+    fn backward_layers(
+        &self,
+        tape: &Tape,
+        down_to: usize,
+        mut d: Vec<f32>,
+        grad: &mut [f32],
+    ) -> Vec<f32> {
         let batch = tape.batch;
         let offs: Vec<_> = self.offsets().collect();
-        let mut d = dy.to_vec();
-        for l in (0..offs.len()).rev() {
+        for l in (down_to..offs.len()).rev() {
             let (off, i, o) = offs[l];
             let x = &tape.inputs[l];
             let w = &self.params[off..off + i * o];

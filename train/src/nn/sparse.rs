@@ -24,7 +24,7 @@
 //! x̂ (checked in the tests below against them and finite differences); only the rounding
 //! differs. The gradient with respect to the input is not formed: nothing upstream of the
 //! first layer learns. Everything is summed in a fixed order, so a seed gives the same bytes.
-use super::{Act, Net, Tape};
+use super::{Net, Tape};
 
 /// A batch of raw input rows, each stored as its nonzero (column, value) pairs.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -147,13 +147,6 @@ fn fold(net: &Net, norm: Normalization<'_>) -> Folded {
     Folded { w: wt, c }
 }
 
-fn activate(act: Act, y: &mut [f32]) {
-    match act {
-        Act::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
-        Act::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
-    }
-}
-
 impl Net {
     /// Forward pass of the raw rows `x`, normalised by `norm` inside the first layer:
     /// [`forward`](Net::forward) of the normalised rows, computed over their nonzero entries.
@@ -182,28 +175,10 @@ impl Net {
         }
         // The first layer's input is the sparse rows themselves: nothing to keep for it.
         tape.inputs.push(Vec::new());
-        let layers = self.sizes.len() - 1;
-        if layers > 1 {
-            activate(self.act, &mut y);
+        if self.sizes.len() > 2 {
+            self.activate(&mut y);
         }
-        let mut cur = y;
-        for (l, (off, i, o)) in self.offsets().enumerate().skip(1) {
-            let w = &self.params[off..off + i * o];
-            let b = &self.params[off + i * o..off + i * o + o];
-            let mut y = vec![0.0f32; batch * o];
-            for r in 0..batch {
-                let xr = &cur[r * i..(r + 1) * i];
-                let yr = &mut y[r * o..(r + 1) * o];
-                for (k, yk) in yr.iter_mut().enumerate() {
-                    *yk = super::dot(&w[k * i..(k + 1) * i], xr) + b[k];
-                }
-            }
-            if l + 1 < layers {
-                activate(self.act, &mut y);
-            }
-            tape.inputs.push(std::mem::replace(&mut cur, y));
-        }
-        cur
+        self.forward_layers(y, 1, batch, tape)
     }
 
     /// [`forward_sparse`](Net::forward_sparse) without a tape (inference).
@@ -224,37 +199,8 @@ impl Net {
     ) {
         let batch = tape.batch;
         assert_eq!(x.len(), batch, "the forward pass's rows");
-        let offs: Vec<_> = self.offsets().collect();
-        let mut d = dy.to_vec();
-        for l in (1..offs.len()).rev() {
-            let (off, i, o) = offs[l];
-            let xin = &tape.inputs[l];
-            let w = &self.params[off..off + i * o];
-            let mut dx = vec![0.0f32; batch * i];
-            let (gw, gb) = grad[off..off + i * o + o].split_at_mut(i * o);
-            for r in 0..batch {
-                let dr = &d[r * o..(r + 1) * o];
-                let xr = &xin[r * i..(r + 1) * i];
-                let dxr = &mut dx[r * i..(r + 1) * i];
-                for (k, &g) in dr.iter().enumerate() {
-                    if g != 0.0 {
-                        super::axpy(g, xr, &mut gw[k * i..(k + 1) * i]);
-                        super::axpy(g, &w[k * i..(k + 1) * i], dxr);
-                        gb[k] += g;
-                    }
-                }
-            }
-            // This layer's input is the previous layer's activation: chain through it.
-            match self.act {
-                Act::Tanh => dx.iter_mut().zip(xin).for_each(|(g, y)| *g *= 1.0 - y * y),
-                Act::Relu => dx.iter_mut().zip(xin).for_each(|(g, y)| {
-                    if *y <= 0.0 {
-                        *g = 0.0
-                    }
-                }),
-            }
-            d = dx;
-        }
+        // Layers 1.. as the dense pass does; what comes back is dL/d(first layer's output).
+        let d = self.backward_layers(tape, 1, dy.to_vec(), grad);
         // The first layer: Σ_r δ_rk x_rj over the nonzero entries, then the mean's share.
         let (i, o) = (self.sizes[0], self.sizes[1]);
         let mut acc = vec![0.0f32; i * o]; // [in, out]: a nonzero entry adds a contiguous row
@@ -282,6 +228,7 @@ impl Net {
 
 #[cfg(test)]
 mod tests {
+    use super::super::Act;
     use super::*;
     use rand::{RngExt, SeedableRng};
     use rand_pcg::Pcg64;
