@@ -11,28 +11,13 @@ use std::time::Instant;
 
 mod common;
 
-use clap::Parser;
-use common::write_controller;
-use phantom_train::ppo::{self, Stage2Args};
+use common::{stage2_args, write_controller};
+use phantom_train::ppo;
 
 /// Seconds per environment step of one run.
 fn run(root: &std::path::Path, ctrl: &str, task: &str, steps: usize, backend: &str) -> f64 {
     let out = root.join(format!("{task}-{backend}"));
-    let args = Stage2Args::parse_from([
-        "stage2",
-        "--task",
-        task,
-        "--controller",
-        ctrl,
-        "--out",
-        out.to_str().unwrap_or_default(),
-        "--total-timesteps",
-        &steps.to_string(),
-        "--seed",
-        "1",
-        "--backend",
-        backend,
-    ]);
+    let args = stage2_args(task, ctrl, &out, steps, &["--backend", backend]);
     let t = Instant::now();
     ppo::run(&args).expect("stage2");
     t.elapsed().as_secs_f64() / steps as f64

@@ -14,9 +14,8 @@ use std::time::Instant;
 
 mod common;
 
-use clap::Parser;
-use common::write_controller;
-use phantom_train::ppo::{self, Stage2Args};
+use common::{stage2_args, write_controller};
+use phantom_train::ppo;
 
 /// One run's lines of `file` (`metrics.jsonl` or `timings.jsonl`).
 fn lines_of(out: &std::path::Path, file: &str) -> Vec<serde_json::Map<String, serde_json::Value>> {
@@ -43,25 +42,16 @@ struct Run {
 fn run(root: &std::path::Path, ctrl: &str, task: &str, steps: usize, threads: usize) -> Run {
     let out = root.join(format!("{task}-{threads}"));
     let _ = std::fs::remove_dir_all(&out);
-    let args = Stage2Args::parse_from([
-        "stage2",
-        "--task",
-        task,
-        "--controller",
-        ctrl,
-        "--out",
-        out.to_str().unwrap_or_default(),
-        "--total-timesteps",
-        &steps.to_string(),
+    let threads = threads.to_string();
+    let extra = [
         "--num-envs",
         "16",
         "--num-steps",
         "128",
-        "--seed",
-        "1",
         "--threads",
-        &threads.to_string(),
-    ]);
+        &threads,
+    ];
+    let args = stage2_args(task, ctrl, &out, steps, &extra);
     let t = Instant::now();
     ppo::run(&args).expect("stage2");
     let whole = t.elapsed().as_secs_f64();

@@ -15,9 +15,8 @@ use std::time::Instant;
 
 mod common;
 
-use clap::Parser;
-use common::write_controller;
-use phantom_train::ppo::{self, Stage2Args};
+use common::{stage2_args, write_controller};
+use phantom_train::ppo;
 
 struct Run {
     steps_per_s: f64,
@@ -29,21 +28,7 @@ struct Run {
 fn run(root: &std::path::Path, ctrl: &str, task: &str, steps: usize, first: &str) -> Run {
     let out = root.join(format!("{task}-{first}"));
     let _ = std::fs::remove_dir_all(&out);
-    let args = Stage2Args::parse_from([
-        "stage2",
-        "--task",
-        task,
-        "--controller",
-        ctrl,
-        "--out",
-        out.to_str().unwrap_or_default(),
-        "--total-timesteps",
-        &steps.to_string(),
-        "--seed",
-        "1",
-        "--first-layer",
-        first,
-    ]);
+    let args = stage2_args(task, ctrl, &out, steps, &["--first-layer", first]);
     let t = Instant::now();
     ppo::run(&args).expect("stage2");
     let wall = t.elapsed().as_secs_f64();

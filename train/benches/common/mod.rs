@@ -21,3 +21,31 @@ pub fn write_controller(dir: &std::path::Path) {
     };
     c.save(&dir.join("controller.json")).expect("save");
 }
+
+/// `phantom train stage2` on `task` with the Stage I controller in `ctrl`, writing to `out`,
+/// for `steps` environment steps at seed 1, with `extra` flags after those.
+pub fn stage2_args(
+    task: &str,
+    ctrl: &str,
+    out: &std::path::Path,
+    steps: usize,
+    extra: &[&str],
+) -> phantom_train::ppo::Stage2Args {
+    use clap::Parser;
+    let steps = steps.to_string();
+    let mut argv = vec![
+        "stage2",
+        "--task",
+        task,
+        "--controller",
+        ctrl,
+        "--out",
+        out.to_str().unwrap_or_default(),
+        "--total-timesteps",
+        &steps,
+        "--seed",
+        "1",
+    ];
+    argv.extend_from_slice(extra);
+    phantom_train::ppo::Stage2Args::parse_from(argv)
+}
