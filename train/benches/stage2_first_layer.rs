@@ -1,10 +1,12 @@
-//! Whole Stage II runs on the grid tasks with the networks' first layer read two ways, in one
-//! run on the same machine: `--first-layer dense` (the normalised rows through the default
-//! backend: what Stage II ran before the sparse passes) and `--first-layer sparse` (the raw
-//! rows' nonzero entries, the normalisation folded into the layer). Prints whole-run
-//! env-steps/s of each (rollouts, GAE and the update epochs: what a training spends), the
-//! ratio, the share of nonzero inputs the sparse passes saw, and the two runs' last training
-//! success rates (the same networks: they differ by rounding, not by what they learn).
+//! Whole Stage II runs on the grid tasks, in one run on the same machine: `--first-layer dense`
+//! with the actor's and the critic's passes one after the other (the normalised rows through
+//! the default backend: what Stage II ran before), `--first-layer sparse` (the raw rows'
+//! nonzero entries, the normalisation folded into the layer) on one thread, and sparse with the
+//! two networks' passes side by side on two threads (`--net-threads 2`, the default on two
+//! cores). Prints whole-run env-steps/s of each (rollouts, GAE and the update epochs: what a
+//! training spends), the ratios to dense, the share of nonzero inputs the sparse passes saw,
+//! and the runs' last training success rates (the same networks: dense and sparse differ by
+//! rounding, the thread count not at all).
 //!
 //! The controller is a Stage I one of the bundled size (4-d latent, decoder `[4, 128, 128, 2]`)
 //! with random weights: the time does not depend on what the decoder learned.
@@ -25,10 +27,17 @@ struct Run {
     last_success: Option<f64>,
 }
 
-fn run(root: &std::path::Path, ctrl: &str, task: &str, steps: usize, first: &str) -> Run {
-    let out = root.join(format!("{task}-{first}"));
+fn run(
+    root: &std::path::Path,
+    ctrl: &str,
+    task: &str,
+    steps: usize,
+    config: usize,
+    flags: &[&str],
+) -> Run {
+    let out = root.join(format!("{task}-{config}"));
     let _ = std::fs::remove_dir_all(&out);
-    let args = stage2_args(task, ctrl, &out, steps, &["--first-layer", first]);
+    let args = stage2_args(task, ctrl, &out, steps, flags);
     let t = Instant::now();
     ppo::run(&args).expect("stage2");
     let wall = t.elapsed().as_secs_f64();
@@ -76,37 +85,47 @@ fn main() {
     write_controller(&ctrl);
     let ctrl = ctrl.to_str().expect("utf-8 path").to_string();
     println!("Stage II whole runs, 16 envs × 128 steps per iteration, {steps} steps per run");
-    println!("| task | nonzero inputs | dense env-steps/s (update share) | sparse env-steps/s (update share) | sparse / dense | last success dense, sparse |");
-    println!("|---|---|---|---|---|---|");
+    println!("| task | nonzero inputs | dense, 1 net thread: env-steps/s (update share) | sparse, 1 net thread | sparse, 2 net threads | sparse 1 / dense | sparse 2 / dense | last success |");
+    println!("|---|---|---|---|---|---|---|---|");
+    // What Stage II ran before the sparse passes (the dense rows through the default backend,
+    // actor then critic), the sparse passes on one thread, and side by side on two (the
+    // default where there are two cores).
+    let configs: [&[&str]; 3] = [
+        &["--first-layer", "dense", "--net-threads", "1"],
+        &["--first-layer", "sparse", "--net-threads", "1"],
+        &["--first-layer", "sparse", "--net-threads", "2"],
+    ];
     for (task, name) in [
         (phantom_policy::Task::UnderCanopy, "under-canopy"),
         (phantom_policy::Task::RowChange, "row-change"),
     ] {
-        // dense, sparse, dense, sparse: the machine's load drifts; each figure is the better
-        // of its two runs.
-        let mut best = [0.0f64; 2];
-        let mut share = [0.0f64; 2];
-        let mut success = [None; 2];
-        for k in 0..4 {
-            let first = ["dense", "sparse"][k % 2];
-            let r = run(root.path(), &ctrl, name, steps, first);
-            if r.steps_per_s > best[k % 2] {
-                best[k % 2] = r.steps_per_s;
-                share[k % 2] = r.update_share;
+        // Each configuration in turn, twice over: the machine's load drifts; each figure is
+        // the better of its two runs.
+        let mut best = [0.0f64; 3];
+        let mut share = [0.0f64; 3];
+        let mut success = [None; 3];
+        for k in 0..2 * configs.len() {
+            let c = k % configs.len();
+            let r = run(root.path(), &ctrl, name, steps, c, configs[c]);
+            if r.steps_per_s > best[c] {
+                best[c] = r.steps_per_s;
+                share[c] = r.update_share;
             }
-            success[k % 2] = r.last_success;
+            success[c] = r.last_success;
         }
         let show = |s: Option<f64>| s.map_or("-".to_string(), |v| format!("{v:.2}"));
         println!(
-            "| {name} | {:.1} % | {:.0} ({:.0} %) | {:.0} ({:.0} %) | {:.2}× | {}, {} |",
+            "| {name} | {:.1} % | {:.0} ({:.0} %) | {:.0} ({:.0} %) | {:.0} ({:.0} %) | {:.2}× | {:.2}× | {} |",
             100.0 * nonzero_share(task),
             best[0],
             100.0 * share[0],
             best[1],
             100.0 * share[1],
+            best[2],
+            100.0 * share[2],
             best[1] / best[0],
-            show(success[0]),
-            show(success[1]),
+            best[2] / best[0],
+            success.map(show).join(", "),
         );
     }
 }

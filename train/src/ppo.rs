@@ -33,11 +33,12 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 mod batch;
+mod update;
 pub use batch::FirstLayer;
 use batch::{Batch, InputNorm};
 
 use crate::controller::{Controller, Variant};
-use crate::nn::{clip_grad_norm, Act, Adam, Backend, Net, Tape};
+use crate::nn::{Act, Adam, Backend, Net};
 use crate::tasks::{
     grid_geometry, training_grid, RewardTerm, SpawnWindow, TaskSettings, TaskSettingsArgs, VecEnv,
 };
@@ -153,6 +154,12 @@ pub struct Stage2Args {
     /// through `--backend`. The same networks either way; the runs differ by rounding.
     #[arg(long, value_enum, default_value_t = FirstLayer::Sparse)]
     pub first_layer: FirstLayer,
+    /// Threads computing the actor's and the critic's passes: 2 runs the two networks side by
+    /// side in the rollout and the update (their gradients meet only at the global clip), 1
+    /// one after the other. Default: 2 on a machine with two cores or more. A run's bytes do
+    /// not depend on it.
+    #[arg(long)]
+    pub net_threads: Option<usize>,
     /// Continue the run in `--out` from its last checkpoint (written every
     /// [`CHECKPOINT_EVERY`] iterations): the agent, the optimisers' moments, the iteration and
     /// with it the learning-rate schedule, the curriculum stage and the success counters. The
@@ -340,7 +347,7 @@ pub struct Stage2Checkpoint {
 }
 
 /// `args` as a checkpoint records them: all but `--resume`, `--out` (a run's folder may be
-/// moved before it resumes) and `--threads` (the rollouts do not depend on it).
+/// moved before it resumes), `--threads` and `--net-threads` (the run does not depend on them).
 fn checkpoint_settings(args: &Stage2Args) -> String {
     format!(
         "{:?}",
@@ -351,6 +358,7 @@ fn checkpoint_settings(args: &Stage2Args) -> String {
                 threads: None,
                 ..args.task_settings.clone()
             },
+            net_threads: None,
             ..args.clone()
         }
     )
@@ -435,6 +443,9 @@ pub fn run_until(
     let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
     let task_settings = args.task_settings()?;
     let threads = args.task_settings.threads();
+    let net_threads = args
+        .net_threads
+        .map_or_else(update::NetThreads::available, update::NetThreads);
     let configure = |e: &mut crate::tasks::Env, progress_min: f64| {
         e.set_settings(&task_settings);
         set_curriculum_spawns(e, args, progress_min);
@@ -586,11 +597,16 @@ pub fn run_until(
                 b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim]
                     .copy_from_slice(&envs.critic_extras());
             }
-            let head = Batch::new(first, raw, &actor_norm).predict(&agent.actor, &actor_norm);
             let critic_rows =
                 critic_input(raw, &b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim], n_env);
-            let values =
-                Batch::new(first, &critic_rows, &critic_norm).predict(&agent.critic, &critic_norm);
+            let (head, values) = update::both(
+                net_threads,
+                || Batch::new(first, raw, &actor_norm).predict(&agent.actor, &actor_norm),
+                || {
+                    Batch::new(first, &critic_rows, &critic_norm)
+                        .predict(&agent.critic, &critic_norm)
+                },
+            );
             let mut actions = vec![[0.0f32; 2]; n_env];
             for i in 0..n_env {
                 let hd = &head[i * out_dim..(i + 1) * out_dim];
@@ -685,118 +701,33 @@ pub fn run_until(
             }
         }
         let returns: Vec<f32> = adv.iter().zip(&b_val).map(|(a, v)| a + v).collect();
-        let actor_batch = Batch::new(first, &b_obs, &actor_norm);
-        let critic_batch = Batch::new(first, &critic_input(&b_obs, &b_ext, batch), &critic_norm);
+        let (actor_batch, critic_batch) = update::both(
+            net_threads,
+            || Batch::new(first, &b_obs, &actor_norm),
+            || Batch::new(first, &critic_input(&b_obs, &b_ext, batch), &critic_norm),
+        );
 
-        // Optimise.
         let update_start = std::time::Instant::now();
-        let mut idx: Vec<usize> = (0..batch).collect();
-        let (mut pg_sum, mut v_sum, mut ent_sum, mut kl_sum, mut cf_sum, mut nmb) =
-            (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
-        for _epoch in 0..args.update_epochs {
-            let (kl_before, nmb_before) = (kl_sum, nmb);
-            crate::stage1::shuffle(&mut idx, &mut rng);
-            for rows in idx.chunks(mb) {
-                let b = rows.len();
-                let bf = b as f32;
-                let (xa, xc) = (actor_batch.gather(rows), critic_batch.gather(rows));
-                debug_assert_eq!((xa.rows(), xc.rows()), (b, b));
-                let (mut ta, mut tc) = (Tape::default(), Tape::default());
-                let head = xa.forward(&agent.actor, &actor_norm, &mut ta);
-                let v = xc.forward(&agent.critic, &critic_norm, &mut tc);
-                let mut a_mb: Vec<f32> = rows.iter().map(|&r| adv[r]).collect();
-                let am = a_mb.iter().sum::<f32>() / bf;
-                let asd = (a_mb.iter().map(|a| (a - am) * (a - am)).sum::<f32>()
-                    / (bf - 1.0).max(1.0))
-                .sqrt();
-                a_mb.iter_mut().for_each(|a| *a = (*a - am) / (asd + 1e-8));
-                let mut d_head = vec![0.0f32; b * out_dim];
-                let mut d_logstd = vec![0.0f32; agent.log_std.len()];
-                let mut dv = vec![0.0f32; b];
-                for (q, &r) in rows.iter().enumerate() {
-                    let hd = &head[q * out_dim..(q + 1) * out_dim];
-                    // New log-prob, its gradient w.r.t. the head (and log-std), entropy.
-                    let (newlogp, ent);
-                    let mut dlogp_head = vec![0.0f32; out_dim];
-                    let mut dlogp_std = vec![0.0f32; agent.log_std.len()];
-                    let mut dent_head = vec![0.0f32; out_dim];
-                    match &space {
-                        Space::Gaussian { dim, .. } => {
-                            let mut lp = 0.0f32;
-                            let mut e = 0.0f32;
-                            for j in 0..*dim {
-                                let s = agent.log_std[j];
-                                let var = (2.0 * s).exp();
-                                let diff = b_act[r * out_dim + j] - hd[j];
-                                lp += -diff * diff / (2.0 * var) - s - 0.918_938_5;
-                                dlogp_head[j] = diff / var;
-                                dlogp_std[j] = diff * diff / var - 1.0;
-                                e += s + 1.418_938_5;
-                            }
-                            newlogp = lp;
-                            ent = e;
-                        }
-                        Space::Categorical { .. } => {
-                            let p = softmax(hd);
-                            let k = b_act[r * out_dim] as usize;
-                            newlogp = p[k].max(1e-30).ln();
-                            let h: f32 = -p.iter().map(|p| p * p.max(1e-30).ln()).sum::<f32>();
-                            for j in 0..out_dim {
-                                dlogp_head[j] = f32::from(u8::from(j == k)) - p[j];
-                                dent_head[j] = -p[j] * (p[j].max(1e-30).ln() + h);
-                            }
-                            ent = h;
-                        }
-                    }
-                    let logratio = newlogp - b_logp[r];
-                    let ratio = logratio.exp();
-                    kl_sum += f64::from((ratio - 1.0) - logratio) / bf as f64;
-                    cf_sum += f64::from(u8::from((ratio - 1.0).abs() > args.clip_coef)) / bf as f64;
-                    let a = a_mb[q];
-                    let l1 = -a * ratio;
-                    let l2 = -a * ratio.clamp(1.0 - args.clip_coef, 1.0 + args.clip_coef);
-                    pg_sum += f64::from(l1.max(l2)) / bf as f64;
-                    ent_sum += f64::from(ent) / bf as f64;
-                    // dL/dlogp of the surrogate (zero where the clipped branch is taken).
-                    let g = if l1 >= l2 { -a * ratio / bf } else { 0.0 };
-                    for j in 0..out_dim {
-                        d_head[q * out_dim + j] =
-                            g * dlogp_head[j] - args.ent_coef * dent_head[j] / bf;
-                    }
-                    for j in 0..d_logstd.len() {
-                        d_logstd[j] += g * dlogp_std[j] - args.ent_coef / bf;
-                    }
-                    // Clipped value loss.
-                    let (vo, ret) = (b_val[r], returns[r]);
-                    let vc = vo + (v[q] - vo).clamp(-args.clip_coef, args.clip_coef);
-                    let (lu, lc) = ((v[q] - ret).powi(2), (vc - ret).powi(2));
-                    v_sum += f64::from(0.5 * lu.max(lc)) / bf as f64;
-                    let inside = ((v[q] - vo).abs() < args.clip_coef) as u8 as f32;
-                    dv[q] = args.vf_coef / bf
-                        * if lu >= lc {
-                            v[q] - ret
-                        } else {
-                            (vc - ret) * inside
-                        };
-                }
-                let mut ga = vec![0.0f32; agent.actor.params.len()];
-                let mut gc = vec![0.0f32; agent.critic.params.len()];
-                xa.backward(&agent.actor, &actor_norm, &ta, &d_head, &mut ga);
-                xc.backward(&agent.critic, &critic_norm, &tc, &dv, &mut gc);
-                clip_grad_norm(&mut [&mut ga, &mut gc, &mut d_logstd], args.max_grad_norm);
-                opt_a.step(&mut agent.actor.params, &ga, 1e-5);
-                opt_c.step(&mut agent.critic.params, &gc, 1e-5);
-                opt_s.step(&mut agent.log_std, &d_logstd, 1e-5);
-                nmb += 1;
-            }
-            let epoch_kl = (kl_sum - kl_before) / (nmb - nmb_before).max(1) as f64;
-            if args.target_kl.is_some_and(|t| epoch_kl > t) {
-                break;
-            }
-        }
+        let rollout = update::Rollout {
+            actor_batch: &actor_batch,
+            critic_batch: &critic_batch,
+            actor_norm: &actor_norm,
+            critic_norm: &critic_norm,
+            actions: &b_act,
+            logp: &b_logp,
+            advantages: &adv,
+            values: &b_val,
+            returns: &returns,
+        };
+        let opt = update::Optimisers {
+            actor: &mut opt_a,
+            critic: &mut opt_c,
+            log_std: &mut opt_s,
+        };
+        let stats = update::optimise(&mut agent, opt, &space, &rollout, args, mb, &mut rng);
         let update_s = update_start.elapsed().as_secs_f64();
         agent.update_norm(&b_obs);
-        let nm = nmb.max(1) as f64;
+        let nm = stats.minibatches.max(1) as f64;
         let share = |n: usize| {
             if it_eps > 0 {
                 n as f64 / it_eps as f64
@@ -818,8 +749,9 @@ pub fn run_until(
             "charts/collision_rate": share(it_coll), "charts/timeout_rate": share(it_timeout),
             "charts/reward_per_step": ret_sum / batch as f64,
             "charts/learning_rate": opt_a.lr, "charts/spawn_progress_min": progress_min,
-            "losses/policy_loss": pg_sum / nm, "losses/value_loss": v_sum / nm,
-            "losses/entropy": ent_sum / nm, "losses/approx_kl": kl_sum / nm, "losses/clipfrac": cf_sum / nm,
+            "losses/policy_loss": stats.policy_loss / nm, "losses/value_loss": stats.value_loss / nm,
+            "losses/entropy": stats.entropy / nm, "losses/approx_kl": stats.approx_kl / nm,
+            "losses/clipfrac": stats.clipfrac / nm,
         });
         for (term, sum) in RewardTerm::ALL.into_iter().zip(term_sums) {
             line[format!("rewards/{}", term.name())] = (sum / batch as f64).into();

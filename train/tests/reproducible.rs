@@ -13,7 +13,7 @@ fn stage2_once(
     variant: Variant,
     task: &str,
 ) -> (String, Vec<u8>, String) {
-    stage2_on(root, name, variant, task, "native", "sparse")
+    stage2_on(root, name, variant, task, "native", "sparse", &[])
 }
 
 fn stage2_on(
@@ -23,6 +23,7 @@ fn stage2_on(
     task: &str,
     backend: &str,
     first_layer: &str,
+    extra: &[&str],
 ) -> (String, Vec<u8>, String) {
     let ctrl_dir = root.join(format!("ctrl-{name}"));
     common::write_controller(&ctrl_dir, variant);
@@ -60,6 +61,7 @@ fn stage2_on(
     if task == "row-change" {
         argv.push("--asymmetric-critic");
     }
+    argv.extend(extra);
     let args = Stage2Args::parse_from(argv);
     let r = ppo::run(&args).expect("stage2");
     let e = eval::run(&EvalArgs::parse_from([
@@ -117,6 +119,7 @@ fn candle_backend_same_seed_same_metrics_and_model() {
                 task,
                 backend,
                 first,
+                &[],
             )
         };
         let a = run("ca", "candle", "dense");
@@ -133,6 +136,33 @@ fn candle_backend_same_seed_same_metrics_and_model() {
             "sparse passes ignore the backend"
         );
         assert_ne!(s.2, n.2, "{v:?} {task}: the sparse run is the dense one");
+    }
+}
+
+/// The actor's and the critic's passes on one thread or side by side on two: the same run, to
+/// the byte, on a Gaussian grid task and on a categorical one with the asymmetric critic.
+#[test]
+fn net_threads_do_not_change_the_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (v, task) in [
+        (Variant::Lpc, "under-canopy"),
+        (Variant::VqLpc, "row-change"),
+    ] {
+        let run = |threads: &str| {
+            stage2_on(
+                dir.path(),
+                &format!("{v:?}-{task}-t{threads}"),
+                v,
+                task,
+                "native",
+                "sparse",
+                &["--net-threads", threads],
+            )
+        };
+        let (one, two) = (run("1"), run("2"));
+        assert_eq!(one.0, two.0, "{v:?} {task}: reports differ");
+        assert_eq!(one.1, two.1, "{v:?} {task}: encoder bytes differ");
+        assert_eq!(one.2, two.2, "{v:?} {task}: metrics differ");
     }
 }
 

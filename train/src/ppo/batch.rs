@@ -74,14 +74,6 @@ impl Batch {
         }
     }
 
-    /// Rows held.
-    pub fn rows(&self) -> usize {
-        match self {
-            Batch::Dense { rows, .. } => *rows,
-            Batch::Sparse(s) => s.len(),
-        }
-    }
-
     /// The rows `rows`, in that order.
     pub fn gather(&self, rows: &[usize]) -> Self {
         match self {
