@@ -24,6 +24,7 @@ pub mod ppo;
 mod resume;
 pub mod stage1;
 pub mod tasks;
+pub mod twin_draws;
 pub mod twin_file;
 
 pub use error::SimError;

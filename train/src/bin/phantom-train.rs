@@ -20,6 +20,9 @@ enum Command {
     Stage1(phantom_train::stage1::Stage1Args),
     /// Stage II: PPO on a task with the frozen decoder as the action space (or --direct).
     Stage2(phantom_train::ppo::Stage2Args),
+    /// Robots drawn from a task params file's randomization, one twin params file each (for
+    /// `phantom sim --twin-params`: demonstrations across the robots Stage II trains on).
+    Twins(phantom_train::twin_draws::TwinsArgs),
     /// Success and OOD-action rate of a model folder on held-out episodes in the twin.
     Eval(phantom_train::eval::EvalArgs),
     /// The row-perception backbone: a CNN on the grid regressing the rows (real + artificial
@@ -35,6 +38,7 @@ fn main() -> ExitCode {
     let result = match Cli::parse().command {
         Command::Stage1(args) => phantom_train::stage1::run(&args).map(|_| ()),
         Command::Stage2(args) => phantom_train::ppo::run(&args).map(|_| ()),
+        Command::Twins(args) => phantom_train::twin_draws::run(&args).map(|_| ()),
         Command::Eval(args) => phantom_train::eval::run(&args).map(|_| ()),
         Command::Perception(args) => phantom_train::perception::train_cmd::run(&args).map(|_| ()),
         Command::PerceptionScans(args) => {
