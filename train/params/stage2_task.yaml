@@ -36,5 +36,6 @@ randomization:                 # drawn uniformly per episode from [min, max]
   lr_asymmetry: null           # right wheels at (1 + e) of the left ones' speed
   yaw_bias_rad_s: null         # yaw_bias.bias_rad_s
   side_slope_deg: null         # a world force m g sin(slope), direction drawn
+  waypoint_tolerance_m: [0.3, 0.3] # waypoint task: reached within this, m (the node's tolerance_m)
 obstacles: 0                   # obstacles per under-canopy field
 row_length_m: 6.0              # grid tasks' row length

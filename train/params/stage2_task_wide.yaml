@@ -36,5 +36,6 @@ randomization:                 # drawn uniformly per episode from [min, max]
   lr_asymmetry: [-0.08, 0.08]  # right wheels at (1 + e) of the left ones' speed
   yaw_bias_rad_s: [-0.05, 0.05] # yaw_bias.bias_rad_s
   side_slope_deg: [0.0, 8.0]   # a world force m g sin(slope), direction drawn
+  waypoint_tolerance_m: [0.1, 0.3] # waypoint task: reached within this, m (the node's tolerance_m)
 obstacles: 0                   # obstacles per under-canopy field
 row_length_m: 6.0              # grid tasks' row length

@@ -13,6 +13,7 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::rewards::RewardWeights;
+use super::waypoint::WAYPOINT_TOLERANCE_M;
 
 /// Ranges `[min, max]` drawn uniformly per episode (min = max: a constant, no draw).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,6 +73,12 @@ pub struct EpisodeRandomization {
     /// uniformly, added to `force_x_n` / `force_y_n` (m: `external_force.mass_kg`). Default
     /// none; wide [0, 8].
     pub side_slope_deg: Option<[f64; 2]>,
+    /// Waypoint task: the distance within which a waypoint counts as reached, m. Default
+    /// [0.3, 0.3] (the waypoint node's default `tolerance_m`). Drawn down to 0.1 the policy
+    /// learns to drive through a waypoint rather than past its edge, which a node run with a
+    /// tight `tolerance_m` (close waypoints, the critical configuration) needs; the policy
+    /// does not see the draw.
+    pub waypoint_tolerance_m: [f64; 2],
 }
 
 /// Track width the left/right asymmetry's yaw-rate offset is computed with, m (the
@@ -105,6 +112,7 @@ impl Default for EpisodeRandomization {
             lr_asymmetry: None,
             yaw_bias_rad_s: None,
             side_slope_deg: None,
+            waypoint_tolerance_m: [WAYPOINT_TOLERANCE_M; 2],
         }
     }
 }
@@ -113,7 +121,7 @@ impl EpisodeRandomization {
     /// The defaults with the robot's dynamics drawn over the robots sysid can return
     /// (`train/params/stage2_task_wide.yaml`): yaw gain 0.2–1.0, speed gain 0.7–1.05, lags and
     /// a transport delay of 0–0.15 s, ±8 % left/right asymmetry, a ±0.05 rad/s yaw bias and a
-    /// side slope up to 8°.
+    /// side slope up to 8°; waypoint tolerances from 0.1 m up.
     pub fn wide() -> Self {
         Self {
             yaw_gain: Some([0.2, 1.0]),
@@ -123,6 +131,7 @@ impl EpisodeRandomization {
             lr_asymmetry: Some([-0.08, 0.08]),
             yaw_bias_rad_s: Some([-0.05, 0.05]),
             side_slope_deg: Some([0.0, 8.0]),
+            waypoint_tolerance_m: [0.1, WAYPOINT_TOLERANCE_M],
             ..Self::default()
         }
     }
@@ -184,6 +193,7 @@ impl EpisodeRandomization {
             ("row_spacing_m", self.row_spacing_m, 0.4, 3.0),
             ("row_curvature_per_m", self.row_curvature_per_m, -1.0, 1.0),
             ("obstacle_diameter_m", self.obstacle_diameter_m, 0.0, 1.0),
+            ("waypoint_tolerance_m", self.waypoint_tolerance_m, 0.02, 2.0),
         ];
         check_ranges(&ranges)?;
         let robot = [

@@ -1,6 +1,6 @@
 //! The waypoint task, eq. (4): R = w_g r^g + w_t r^t. Spawn at a random pose; a waypoint
 //! 1–2.5 m ahead (legs turn by ±0.8 rad, as `phantom sim`'s routes); r^g on reaching one
-//! (within [`WAYPOINT_TOLERANCE_M`]) and the next is spawned; r^t when one is not reached within
+//! (within the episode's tolerance, [`WAYPOINT_TOLERANCE_M`] by default) and the next is spawned; r^t when one is not reached within
 //! [`WAYPOINT_DEADLINE_S`] (fail). Success: [`WAYPOINT_EPISODE_S`] without missing one.
 //! Observation: the current waypoint in the robot frame, `Route::observation` (what the
 //! waypoint node feeds).
@@ -13,9 +13,11 @@ use rand_pcg::Pcg64;
 
 use super::rewards::{RewardTerm, RewardTerms, RewardWeights};
 use super::rules::{Ending, Scene, StepFacts, TaskRules};
+use super::settings::draw;
 use super::{route_pose, CONTROL_DT_S};
 
-/// Waypoint reached within this, m.
+/// Waypoint reached within this, m, by default (the randomization's `waypoint_tolerance_m`
+/// draws it per episode).
 pub const WAYPOINT_TOLERANCE_M: f64 = 0.3;
 /// Time to reach one waypoint, s.
 pub const WAYPOINT_DEADLINE_S: f64 = 8.0;
@@ -52,7 +54,9 @@ impl TaskRules for WaypointRules {
                 p
             })
             .collect();
-        self.route = Route::new(wps, WAYPOINT_TOLERANCE_M);
+        // Drawn last, so the default (one value, no draw) leaves the episode's other draws.
+        let tolerance = draw(rng, scene.settings.randomization.waypoint_tolerance_m);
+        self.route = Route::new(wps, tolerance);
     }
 
     fn observe(&self, pose: Pose2, obs: &mut ObservationBuilder) {
