@@ -108,6 +108,9 @@ fn row_change_reference(s: &RowChangeSettings, start: &TwinState) -> Vec<[f64; 2
     pts
 }
 
+/// Longest an NMPC episode brakes at its goal before it ends without standing still, s.
+pub const GOAL_SETTLE_S: f64 = 1.0;
+
 /// Runs one episode of at most `max_duration_s`.
 pub fn run(
     spec: &ExpertSpec,
@@ -130,14 +133,24 @@ pub fn run(
             let mut expert = NmpcExpert::new(settings).map_err(|e| e.to_string())?;
             expert.set_waypoints(waypoints).map_err(|e| e.to_string())?;
             let period = ((settings.dt_s / dt_s).round() as u64).max(1);
+            let mut braking_at_goal_s = 0.0;
             for k in 0..steps {
                 let t_ns = (k as f64 * dt_s * 1e9) as u64;
                 let new_cmd = k % period == 0;
                 if new_cmd {
                     let out = expert.step(&robot(twin.state()), t_ns);
                     cmd = TwinInput::new(out.v_m_s, out.omega_rad_s);
-                    if out.status == NmpcStatus::Braking(BrakeReason::GoalReached)
-                        && twin.state().v_m_s.abs() < 0.02
+                    let at_goal = out.status == NmpcStatus::Braking(BrakeReason::GoalReached);
+                    braking_at_goal_s = if at_goal {
+                        braking_at_goal_s + settings.dt_s
+                    } else {
+                        0.0
+                    };
+                    // Done once the robot stands, or once the expert has braked at the goal
+                    // for GOAL_SETTLE_S: on a slope (a constant world force) the twin's
+                    // velocity loop settles at a creep it cannot brake out of.
+                    if at_goal
+                        && (twin.state().v_m_s.abs() < 0.02 || braking_at_goal_s >= GOAL_SETTLE_S)
                     {
                         return Ok(Episode {
                             samples,
@@ -203,5 +216,46 @@ pub fn run(
                 end: EpisodeEnd::TimedOut,
             })
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use phantom_core::expert::NmpcSettings;
+    use phantom_core::twin::TwinParams;
+
+    fn nmpc_episode(params: &TwinParams) -> Episode {
+        let spec = ExpertSpec::Nmpc {
+            config: "baseline".into(),
+            // The expert predicting with the robot it drives (`phantom sim --model-from-twin`).
+            settings: Box::new(NmpcSettings::default().with_twin(params)),
+            waypoints: vec![[1.5, 0.0], [3.0, 0.5]],
+        };
+        let mut twin = Twin::new(params).expect("twin");
+        run(&spec, &mut twin, TwinState::default(), 40.0).expect("episode")
+    }
+
+    /// On a slope the twin's velocity loop settles at a creep the expert cannot brake out of;
+    /// the episode still ends at the goal, GOAL_SETTLE_S after the expert braked there, and on
+    /// level ground it ends as soon as the robot stands.
+    #[test]
+    fn an_episode_on_a_slope_ends_at_its_goal() {
+        let level = nmpc_episode(&TwinParams::default());
+        assert_eq!(level.end, EpisodeEnd::Done);
+        let last = level.samples.last().expect("samples").state;
+        assert!(last.v_m_s.abs() < 0.05, "stands at the end: {last:?}");
+        let mut slope = TwinParams::default();
+        slope
+            .effects
+            .push(phantom_core::twin::EffectName::ExternalForce);
+        // 15 N along world +x: about a 6° slope for the 14.5 kg robot, downhill ahead.
+        slope.external_force.force_x_n = 15.0;
+        let on_slope = nmpc_episode(&slope);
+        assert_eq!(on_slope.end, EpisodeEnd::Done, "timed out on the slope");
+        let end = on_slope.samples.last().expect("samples").state;
+        let goal = [3.0, 0.5];
+        let miss = ((end.x_m - goal[0]).powi(2) + (end.y_m - goal[1]).powi(2)).sqrt();
+        assert!(miss < 0.6, "ended {miss:.2} m from the goal");
     }
 }
