@@ -248,6 +248,11 @@ impl GraphBuilder {
         self.node("Concat", xs, vec![attr_int("axis", axis)])
     }
 
+    /// `Add(a, b)` with ONNX broadcasting (`[K, 1] + [1, K]` is the `[K, K]` outer sum).
+    pub fn add(&mut self, a: &str, b: &str) -> String {
+        self.node("Add", &[a, b], vec![])
+    }
+
     /// `Gather(data, indices, axis)`: the codebook lookup.
     pub fn gather(&mut self, data: &str, indices: &str, axis: i64) -> String {
         self.node("Gather", &[data, indices], vec![attr_int("axis", axis)])

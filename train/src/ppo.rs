@@ -48,7 +48,9 @@ pub struct Stage2Args {
     /// Task.
     #[arg(long, value_enum)]
     pub task: Task,
-    /// Stage I output folder (controller.json + decoder.onnx); omit with --direct.
+    /// Stage I output folder (controller.json + decoder.onnx), or a model folder whose
+    /// decoder.onnx and ood_support.json are read back (`perception::decoder_import`); omit
+    /// with --direct.
     #[arg(long)]
     pub controller: Option<PathBuf>,
     /// Direct PPO baseline: no decoder, the policy outputs (v, ω).
@@ -164,6 +166,10 @@ pub struct Stage2Args {
     /// Task params file, field size, threads.
     #[command(flatten)]
     pub task_settings: TaskSettingsArgs,
+    /// Phantom / VQ-Phantom: the encoder on the pre-trained row CNN
+    /// (`perception::stage2_encoder`).
+    #[command(flatten)]
+    pub backbone: crate::perception::stage2_encoder::BackboneArgs,
     /// Dense reversing penalty w_a of the row-change reward (6): overrides the task params'
     /// `rewards.reversing` with −w_a.
     #[arg(long)]
@@ -401,7 +407,7 @@ pub fn run_until(
     let controller = match (&args.controller, args.direct) {
         (_, true) => None,
         (Some(dir), false) => {
-            let c = Controller::load(&dir.join("controller.json"))?;
+            let c = crate::perception::decoder_import::load_controller(dir)?;
             Some(if args.policy_last_action {
                 c.with_policy_last_action()
             } else {
@@ -443,8 +449,17 @@ pub fn run_until(
     };
     let mut envs =
         VecEnv::new(task, n_env, args.seed, |e| configure(e, progress_min)).with_threads(threads);
-    // The nodes' observation (`CommandPath`), the last command in it when conditioned.
-    let obs_dim = envs.obs_dim;
+    // The nodes' observation (`CommandPath`), the last command in it when conditioned; with a
+    // backbone, what its frozen part makes of it, computed once per observation.
+    let grid_len = envs.envs[0].grid_observation_len();
+    let backbone = args.backbone.load(envs.obs_dim, grid_len)?;
+    let obs_dim = backbone.as_ref().map_or(envs.obs_dim, |b| b.feature_dim());
+    let observe = |raw: &[f32]| -> Vec<f32> {
+        match &backbone {
+            Some(b) => b.features(raw, n_env),
+            None => raw.to_vec(),
+        }
+    };
     let out_dim = match &space {
         Space::Gaussian { dim, .. } => *dim,
         Space::Categorical { controller } => controller.codebook_size(),
@@ -471,12 +486,20 @@ pub fn run_until(
             })
             .collect()
     };
-    let mut actor = Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, &mut rng);
-    let mut critic = Net::new(&[obs_dim + ext_dim, h, h, 1], Act::Tanh, 1.0, &mut rng);
+    let (mut actor, mut critic) = match &backbone {
+        Some(b) if ext_dim == 0 => (
+            b.network(h, out_dim, 0.01, &mut rng),
+            b.network(h, 1, 1.0, &mut rng),
+        ),
+        Some(_) => anyhow::bail!("--backbone with --asymmetric-critic is not supported"),
+        None => (
+            Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, &mut rng),
+            Net::new(&[obs_dim + ext_dim, h, h, 1], Act::Tanh, 1.0, &mut rng),
+        ),
+    };
     // A grid observation with more inputs after it (the row change's waypoint, the last
     // action): each group starts with an equal share of the first layer.
-    let grid_len = envs.envs[0].grid_observation_len();
-    if grid_len > 0 && obs_dim > grid_len {
+    if backbone.is_none() && grid_len > 0 && obs_dim > grid_len {
         let mut groups = envs.envs[0].observation_builder().part_ranges();
         actor.balance_input_groups(&groups);
         if ext_dim > 0 {
@@ -501,7 +524,7 @@ pub fn run_until(
         obs_mean: vec![0.0; obs_dim],
         obs_var: vec![1.0; obs_dim],
         obs_count: 1e-4,
-        identity_norm: false,
+        identity_norm: backbone.as_ref().is_some_and(|b| b.identity_norm()),
     };
     // A resumed run's actor comes from its checkpoint (DIR may be gone by then).
     if let Some(dir) = args.init_actor.as_ref().filter(|_| !args.resume) {
@@ -579,7 +602,7 @@ pub fn run_until(
         for step in 0..n_steps {
             let row0 = step * n_env;
             // Raw observation of every env.
-            b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].copy_from_slice(&envs.obs);
+            b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].copy_from_slice(&observe(&envs.obs));
             b_done[row0..row0 + n_env].copy_from_slice(&next_done);
             let raw = &b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim];
             if ext_dim > 0 {
@@ -662,7 +685,7 @@ pub fn run_until(
         };
         let next_value = Batch::new(
             first,
-            &critic_input(&envs.obs, &next_ext, n_env),
+            &critic_input(&observe(&envs.obs), &next_ext, n_env),
             &critic_norm,
         )
         .predict(&agent.critic, &critic_norm);
@@ -851,7 +874,7 @@ pub fn run_until(
         }
     }
     pb.finish();
-    export_agent(&agent, controller.as_ref(), args, scale)?;
+    export_agent(&agent, controller.as_ref(), backbone.as_ref(), args, scale)?;
     let report = Stage2Report {
         train_success_rate: if episodes_recent > 0 {
             successes_recent as f64 / episodes_recent as f64
@@ -925,6 +948,7 @@ fn initial_actor(
 fn export_agent(
     agent: &Agent,
     controller: Option<&Controller>,
+    backbone: Option<&crate::perception::stage2_encoder::Stage2Backbone>,
     args: &Stage2Args,
     scale: [f32; 2],
 ) -> anyhow::Result<()> {
@@ -932,29 +956,39 @@ fn export_agent(
     let actor = agent.actor.with_input_normalization(&mean, &std);
     let task = args.task;
     let grid = (task != Task::Waypoint).then(|| grid_geometry(&training_grid()));
-    match controller {
-        Some(c) => {
-            crate::export::write_encoder(
-                &actor,
-                &crate::export::encoder_contract(c, task, grid),
-                &args.out.join("encoder.onnx"),
-            )?;
-            crate::export::write_decoder(c, &args.out.join("decoder.onnx"))?;
+    match (controller, backbone) {
+        (Some(c), Some(b)) => {
+            crate::perception::symmetric_export::write(b, &actor, c, task, grid, &args.out)?;
             crate::controller::write_support(c, &args.out)?;
         }
-        None => {
-            crate::export::write_direct(
-                &actor,
-                &crate::export::direct_contract(task, grid, scale),
-                &args.out.join("policy.onnx"),
-            )?;
-            if let Some(dir) = &args.controller {
-                crate::controller::write_support(
-                    &Controller::load(&dir.join("controller.json"))?,
-                    &args.out,
+        (None, Some(_)) => anyhow::bail!("--backbone needs --controller (Phantom is on a decoder)"),
+        (controller, None) => match controller {
+            Some(c) => {
+                crate::export::write_encoder(
+                    &actor,
+                    &crate::export::encoder_contract(c, task, grid),
+                    &args.out.join("encoder.onnx"),
                 )?;
+                crate::export::write_decoder(c, &args.out.join("decoder.onnx"))?;
+                crate::controller::write_support(c, &args.out)?;
             }
-        }
+            None => {
+                crate::export::write_direct(
+                    &actor,
+                    &crate::export::direct_contract(task, grid, scale),
+                    &args.out.join("policy.onnx"),
+                )?;
+                if let Some(dir) = &args.controller {
+                    crate::controller::write_support(
+                        &Controller::load(&dir.join("controller.json"))?,
+                        &args.out,
+                    )?;
+                }
+            }
+        },
+    }
+    if let Some(b) = backbone {
+        std::fs::write(args.out.join("backbone.json"), serde_json::to_string(b)?)?;
     }
     std::fs::write(args.out.join("actor.json"), serde_json::to_string(&actor)?)?;
     Ok(())

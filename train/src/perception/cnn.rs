@@ -112,8 +112,20 @@ impl RowCnn {
         let [c, h, w] = self.trunk.input;
         let mut g = GraphBuilder::new();
         let x = g.input_f32(phantom_policy::keys::tensors::OBS, &[1, (c * h * w) as i64]);
-        let mut cur = g.reshape(&x, &[1, c as i64, h as i64, w as i64]);
-        let mut in_c = c;
+        let grid = g.reshape(&x, &[1, c as i64, h as i64, w as i64]);
+        let cur = self.trunk_onnx(&mut g, &grid);
+        let y = g.mlp(&cur, head);
+        g.output_f32(&y, output, &[1, head.out_dim() as i64]);
+        for (k, v) in metadata {
+            g.metadata(k, v);
+        }
+        export::to_bytes(&g.build("phantom_row_cnn"))
+    }
+
+    /// The trunk into `g`: `grid` (`[1, B, H, W]`) → (`Conv`, `Relu`)… → `Flatten` `[1, F]`.
+    pub fn trunk_onnx(&self, g: &mut GraphBuilder, grid: &str) -> String {
+        let mut cur = grid.to_string();
+        let mut in_c = self.trunk.input[0];
         for (l, spec) in self.trunk.layers.iter().enumerate() {
             let (wt, b) = self.trunk.layer_params(l).unwrap_or((&[], &[]));
             cur = g.conv2d(
@@ -129,13 +141,7 @@ impl RowCnn {
             cur = g.activation(&cur, Activation::Relu);
             in_c = spec.out_channels;
         }
-        cur = g.flatten(&cur, 1);
-        let y = g.mlp(&cur, head);
-        g.output_f32(&y, output, &[1, head.out_dim() as i64]);
-        for (k, v) in metadata {
-            g.metadata(k, v);
-        }
-        export::to_bytes(&g.build("phantom_row_cnn"))
+        g.flatten(&cur, 1)
     }
 
     /// `row_geometry.onnx`: the backbone with its physical head, output `row_geometry`

@@ -30,12 +30,15 @@
 //! sign against the labelled correction −heading − atan(offset / 1 m); the same for the
 //! heuristics of [`heuristics`].
 pub mod cnn;
+pub mod decoder_import;
 pub mod heuristics;
 pub mod measure;
 pub mod plots;
 pub mod project;
 pub mod scan;
 pub mod scans_cmd;
+pub mod stage2_encoder;
+pub mod symmetric_export;
 pub mod synthetic;
 pub mod train_cmd;
 
