@@ -26,6 +26,12 @@ WANTED = {
     'nav_msgs': ['Odometry', 'OccupancyGrid', 'MapMetaData', 'Path'],
     'rosgraph_msgs': ['Clock'],
     'diagnostic_msgs': ['KeyValue', 'DiagnosticStatus', 'DiagnosticArray'],
+    'lifecycle_msgs': ['State', 'Transition', 'TransitionDescription', 'TransitionEvent'],
+}
+# Services: the .srv text and its .json (the request and response hashes), for the lifecycle
+# services every node serves (phantom_msgs::types::lifecycle_msgs).
+SERVICES = {
+    'lifecycle_msgs': ['ChangeState', 'GetState', 'GetAvailableStates', 'GetAvailableTransitions'],
 }
 LIVOX = ('livox_ros_driver2', ['CustomPoint', 'CustomMsg'])
 
@@ -52,6 +58,12 @@ def main() -> None:
             for ext in ('msg', 'json'):
                 shutil.copyfile(share / package / 'msg' / f'{name}.{ext}', out / f'{name}.{ext}')
         lines.append(f'| {package} | {wheel_version(venv, package)} |')
+    for package, names in SERVICES.items():
+        out = here / package / 'srv'
+        out.mkdir(parents=True, exist_ok=True)
+        for name in names:
+            for ext in ('srv', 'json'):
+                shutil.copyfile(share / package / 'srv' / f'{name}.{ext}', out / f'{name}.{ext}')
 
     package, names = LIVOX
     pkg_dir = here / package

@@ -4,8 +4,8 @@ use serde_json::Value;
 use crate::cdr::CdrError;
 use crate::message::RosMessage;
 use crate::types::{
-    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*,
-    rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
+    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, lifecycle_msgs::*,
+    livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
 };
 
 /// Calls `$m!(Type)` for every message type Phantom implements.
@@ -42,6 +42,10 @@ macro_rules! for_each_message_type {
         $m!(KeyValue);
         $m!(DiagnosticStatus);
         $m!(DiagnosticArray);
+        $m!(State);
+        $m!(Transition);
+        $m!(TransitionDescription);
+        $m!(TransitionEvent);
     };
 }
 

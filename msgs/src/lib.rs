@@ -28,6 +28,7 @@ pub use types::geometry_msgs::{
     Point, Pose, PoseStamped, PoseWithCovariance, Quaternion, Twist, TwistStamped,
     TwistWithCovariance, Vector3,
 };
+pub use types::lifecycle_msgs::{State, Transition, TransitionDescription, TransitionEvent};
 pub use types::livox_ros_driver2::{CustomMsg, CustomPoint};
 pub use types::nav_msgs::{MapMetaData, OccupancyGrid, Odometry, Path};
 pub use types::rosgraph_msgs::Clock;

@@ -8,8 +8,8 @@ use serde_json::Value;
 use crate::livox_cloud::{livox_cloud, LivoxPoint};
 use crate::message::RosMessage;
 use crate::types::{
-    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*,
-    rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
+    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, lifecycle_msgs::*,
+    livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
 };
 use crate::CdrError;
 
@@ -290,6 +290,104 @@ pub fn all() -> Result<Vec<Sample>, CdrError> {
             rsvd: [i as u8, 0, 255],
             points: (0..i * 2).map(cp).collect(),
         })?);
+        out.push(sample(&lifecycle_state(i))?);
+        out.push(sample(&lifecycle_transition(i))?);
+        out.push(sample(&lifecycle_description(i))?);
+        out.push(sample(&TransitionEvent {
+            timestamp: [0, 1_700_000_000_123_456_789, u64::MAX][i as usize],
+            transition: lifecycle_transition(i + 1),
+            start_state: lifecycle_state(i),
+            goal_state: lifecycle_state(i + 2),
+        })?);
+    }
+    Ok(out)
+}
+
+fn lifecycle_state(i: u32) -> State {
+    let (id, label) = [
+        (State::PRIMARY_STATE_UNCONFIGURED, "unconfigured"),
+        (State::TRANSITION_STATE_ERRORPROCESSING, "errorprocessing"),
+        (State::PRIMARY_STATE_UNKNOWN, ""),
+        (255, "ünïcødé"),
+    ][i as usize % 4];
+    State {
+        id,
+        label: label.to_owned(),
+    }
+}
+
+fn lifecycle_transition(i: u32) -> Transition {
+    let (id, label) = [
+        (Transition::TRANSITION_CONFIGURE, "configure"),
+        (Transition::TRANSITION_ON_ERROR_ERROR, "transition_error"),
+        (Transition::TRANSITION_CREATE, ""),
+        (Transition::TRANSITION_CALLBACK_SUCCESS, "odd"),
+    ][i as usize % 4];
+    Transition {
+        id,
+        label: label.to_owned(),
+    }
+}
+
+fn lifecycle_description(i: u32) -> TransitionDescription {
+    TransitionDescription {
+        transition: lifecycle_transition(i + 2),
+        start_state: lifecycle_state(i + 1),
+        goal_state: lifecycle_state(i + 3),
+    }
+}
+
+fn service_sample<T: ServiceHalf>(type_name: &'static str, msg: &T) -> Result<Sample, CdrError> {
+    Ok(Sample {
+        type_name,
+        cdr: msg.to_cdr()?,
+        json: serde_json::to_value(msg).map_err(|e| CdrError::Encode {
+            type_name,
+            detail: e.to_string(),
+        })?,
+    })
+}
+
+/// Both halves of every lifecycle service, several values each (`type_name` is
+/// `lifecycle_msgs/srv/Name_Request` or `_Response`).
+pub fn lifecycle_services() -> Result<Vec<Sample>, CdrError> {
+    let mut out = Vec::new();
+    for name in [
+        "lifecycle_msgs/srv/GetState_Request",
+        "lifecycle_msgs/srv/GetAvailableStates_Request",
+        "lifecycle_msgs/srv/GetAvailableTransitions_Request",
+    ] {
+        out.push(service_sample(name, &Empty::default())?);
+    }
+    for i in 0..3u32 {
+        out.push(service_sample(
+            ChangeStateRequest::TYPE_NAME,
+            &ChangeStateRequest {
+                transition: lifecycle_transition(i),
+            },
+        )?);
+        out.push(service_sample(
+            ChangeStateResponse::TYPE_NAME,
+            &ChangeStateResponse { success: i == 1 },
+        )?);
+        out.push(service_sample(
+            GetStateResponse::TYPE_NAME,
+            &GetStateResponse {
+                current_state: lifecycle_state(i),
+            },
+        )?);
+        out.push(service_sample(
+            GetAvailableStatesResponse::TYPE_NAME,
+            &GetAvailableStatesResponse {
+                available_states: (0..i * 2).map(lifecycle_state).collect(),
+            },
+        )?);
+        out.push(service_sample(
+            GetAvailableTransitionsResponse::TYPE_NAME,
+            &GetAvailableTransitionsResponse {
+                available_transitions: (0..i * 2).map(lifecycle_description).collect(),
+            },
+        )?);
     }
     Ok(out)
 }

@@ -1,7 +1,7 @@
 //! Random and truncated payloads never panic the decoder and always give a typed error.
 use phantom_msgs::types::{
-    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*,
-    rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
+    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, lifecycle_msgs::*,
+    livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
 };
 use phantom_msgs::{any, for_each_message_type, samples, CdrError, RosMessage};
 use proptest::prelude::*;

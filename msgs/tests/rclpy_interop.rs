@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use phantom_msgs::types::{
-    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*,
-    rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
+    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, lifecycle_msgs::*,
+    livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
 };
 use phantom_msgs::{for_each_message_type, samples, RosMessage};
 use serde_json::{json, Value};
@@ -54,14 +54,13 @@ fn reencode(type_name: &str, payload: &[u8]) -> Vec<u8> {
     panic!("unsupported type {type_name}");
 }
 
-#[test]
-fn every_type_matches_rclpy_byte_for_byte_in_both_directions() {
-    let samples = samples::all().expect("samples encode");
+/// Runs `rclpy_cdr_check.py` on `samples`; its per-sample results.
+fn check_with_rclpy(samples: &[samples::Sample], tag: &str) -> Vec<Value> {
     let input: Vec<Value> = samples
         .iter()
         .map(|s| json!({"type": s.type_name, "cdr_hex": hex(&s.cdr), "value": s.json}))
         .collect();
-    let dir = std::env::temp_dir().join(format!("phantom-rclpy-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("phantom-rclpy-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let (inp, out) = (dir.join("in.json"), dir.join("out.json"));
     std::fs::write(&inp, serde_json::to_vec(&input).expect("json")).expect("write input");
@@ -74,7 +73,18 @@ fn every_type_matches_rclpy_byte_for_byte_in_both_directions() {
     let results: Vec<Value> =
         serde_json::from_slice(&std::fs::read(&out).expect("read output")).expect("output json");
     assert_eq!(results.len(), samples.len());
+    results
+}
 
+/// Checks `samples` against rclpy; the types checked. Fails on any mismatch, either way:
+/// rclpy's bytes must be ours, and the peer's bytes must decode in Phantom (`reencode`) to
+/// the value we started from (compared as our own encoding, bit-exact for NaN too).
+fn assert_matches_rclpy(
+    samples: &[samples::Sample],
+    tag: &str,
+    reencode: fn(&str, &[u8]) -> Vec<u8>,
+) -> std::collections::BTreeSet<&'static str> {
+    let results = check_with_rclpy(samples, tag);
     let mut failures = Vec::new();
     let mut types = std::collections::BTreeSet::new();
     for (s, r) in samples.iter().zip(&results) {
@@ -87,8 +97,6 @@ fn every_type_matches_rclpy_byte_for_byte_in_both_directions() {
             ));
         }
         let theirs = unhex(r["peer_hex"].as_str().expect("peer_hex"));
-        // The peer's bytes decode in Phantom to the value we started from (compared as our
-        // own encoding, which is bit-exact for NaN too).
         if reencode(s.type_name, &theirs) != s.cdr {
             failures.push(format!(
                 "{}: peer bytes decode to another value",
@@ -102,10 +110,46 @@ fn every_type_matches_rclpy_byte_for_byte_in_both_directions() {
         failures.len(),
         failures.join("\n")
     );
+    types
+}
+
+#[test]
+fn every_type_matches_rclpy_byte_for_byte_in_both_directions() {
+    let samples = samples::all().expect("samples encode");
+    let types = assert_matches_rclpy(&samples, "msg", reencode);
     let supported = phantom_msgs::any::supported_type_names();
     assert_eq!(
         types.len(),
         supported.len(),
         "every supported type is checked"
     );
+}
+
+/// Decodes `payload` as the lifecycle service half `type_name` and encodes it again.
+fn reencode_service(type_name: &str, payload: &[u8]) -> Vec<u8> {
+    fn again<T: ServiceHalf>(payload: &[u8]) -> Vec<u8> {
+        T::from_cdr(payload)
+            .unwrap_or_else(|e| panic!("Phantom cannot decode the peer's {}: {e}", T::TYPE_NAME))
+            .to_cdr()
+            .expect("encode")
+    }
+    match type_name.rsplit('/').next().unwrap_or_default() {
+        "GetState_Request" | "GetAvailableStates_Request" | "GetAvailableTransitions_Request" => {
+            again::<Empty>(payload)
+        }
+        "ChangeState_Request" => again::<ChangeStateRequest>(payload),
+        "ChangeState_Response" => again::<ChangeStateResponse>(payload),
+        "GetState_Response" => again::<GetStateResponse>(payload),
+        "GetAvailableStates_Response" => again::<GetAvailableStatesResponse>(payload),
+        "GetAvailableTransitions_Response" => again::<GetAvailableTransitionsResponse>(payload),
+        other => panic!("unsupported service half {other}"),
+    }
+}
+
+#[test]
+fn lifecycle_services_match_rclpy_byte_for_byte_in_both_directions() {
+    let samples = samples::lifecycle_services().expect("samples encode");
+    let types = assert_matches_rclpy(&samples, "srv", reencode_service);
+    // Both halves of the four services.
+    assert_eq!(types.len(), 8, "{types:?}");
 }

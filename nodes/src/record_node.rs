@@ -15,8 +15,8 @@ use std::time::Duration as StdDuration;
 use anyhow::{anyhow, bail, Context as _, Result};
 use phantom_bag::{BagWriter, QosProfile as BagQos, SplitSettings, TopicId, WriterSettings};
 use phantom_msgs::types::{
-    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, livox_ros_driver2::*, nav_msgs::*,
-    rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
+    builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, lifecycle_msgs::*,
+    livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
 };
 use phantom_msgs::{for_each_message_type, RosMessage};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};

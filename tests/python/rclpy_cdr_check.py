@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Checks Phantom's CDR against rclpy's serializer (and rosbags' for the Livox types).
 
-Input (argv[1]): JSON list of {"type", "cdr_hex", "value"} written by msgs/tests/rclpy_interop.rs.
+Input (argv[1]): JSON list of {"type", "cdr_hex", "value"} written by msgs/tests/rclpy_interop.rs;
+a type is a message (`pkg/msg/Name`) or one half of a service (`pkg/srv/Name_Request`).
 For each sample:
   1. builds the message from "value" with the rclpy message class and serializes it with
      rclpy.serialization.serialize_message: Phantom's bytes must equal these, except that rclpy
@@ -31,10 +32,15 @@ SIZES = {'boolean': 1, 'octet': 1, 'char': 1, 'byte': 1, 'int8': 1, 'uint8': 1, 
 INTS = {'int8', 'uint8', 'int16', 'uint16', 'int32', 'uint32', 'int64', 'uint64', 'octet', 'char', 'byte'}
 
 
+# rosidl gives a structure with no fields this one member; rclpy's class hides it.
+EMPTY_MEMBER = 'structure_needs_at_least_one_member'
+
+
 def msg_class(type_name):
-    parts = type_name.split('/')  # pkg/msg/Name or, inside field types, pkg/Name
+    parts = type_name.split('/')  # pkg/msg/Name, pkg/srv/Name_Request or, in field types, pkg/Name
     pkg, name = parts[0], parts[-1]
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+    kind = 'srv' if len(parts) == 3 and parts[1] == 'srv' else 'msg'
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
 def scalar(base, v):
@@ -173,7 +179,10 @@ def padding(msg):
         return one(typ, v, off)
 
     def struct(v, off):
-        for name, typ in type(v).get_fields_and_field_types().items():
+        fields = type(v).get_fields_and_field_types()
+        if not fields:  # the one uint8 member rosidl adds
+            return one('uint8', 0, off)
+        for name, typ in fields.items():
             off = field(typ, getattr(v, name), off)
         return off
 
@@ -217,6 +226,10 @@ def main():
             theirs = serialize_message(msg)
             decoded = plain(deserialize_message(ours, cls))
             compare(ours, theirs, *padding(msg), peer, failures)
+            if not cls.get_fields_and_field_types():
+                if s['value'] != {EMPTY_MEMBER: 0}:
+                    failures.append(f'an empty structure written as {s["value"]}')
+                s['value'] = {}
         same(decoded, s['value'], s['type'], failures)
         results.append({'type': s['type'], 'peer': peer, 'peer_hex': theirs.hex(), 'failures': failures})
     pathlib.Path(sys.argv[2]).write_text(json.dumps(results))

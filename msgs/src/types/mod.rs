@@ -2,6 +2,7 @@
 pub mod builtin_interfaces;
 pub mod diagnostic_msgs;
 pub mod geometry_msgs;
+pub mod lifecycle_msgs;
 pub mod livox_ros_driver2;
 pub mod nav_msgs;
 pub mod rosgraph_msgs;
