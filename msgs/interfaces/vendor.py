@@ -51,19 +51,19 @@ def main() -> None:
     lines = ['# Vendored interface versions', '',
              'Copied verbatim by `vendor.py` from the `ros-jazzy-*` wheels (PyPI).', '',
              '| package | version |', '|---|---|']
-    for package, names in WANTED.items():
-        out = here / package / 'msg'
+
+    def copy(package, kind, names):
+        out = here / package / kind
         out.mkdir(parents=True, exist_ok=True)
         for name in names:
-            for ext in ('msg', 'json'):
-                shutil.copyfile(share / package / 'msg' / f'{name}.{ext}', out / f'{name}.{ext}')
+            for ext in (kind, 'json'):
+                shutil.copyfile(share / package / kind / f'{name}.{ext}', out / f'{name}.{ext}')
+
+    for package, names in WANTED.items():
+        copy(package, 'msg', names)
         lines.append(f'| {package} | {wheel_version(venv, package)} |')
     for package, names in SERVICES.items():
-        out = here / package / 'srv'
-        out.mkdir(parents=True, exist_ok=True)
-        for name in names:
-            for ext in ('srv', 'json'):
-                shutil.copyfile(share / package / 'srv' / f'{name}.{ext}', out / f'{name}.{ext}')
+        copy(package, 'srv', names)
 
     package, names = LIVOX
     pkg_dir = here / package

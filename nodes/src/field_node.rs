@@ -257,7 +257,8 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     crate::memory::return_large_blocks_to_the_os();
     let args = RosArgs::parse(argv)?;
     let c = configure_field("field", &args)?;
-    let pipeline = pipeline_of(&c)?;
+    // Configure (and an activation after driving) loads both models and builds the mission.
+    let mut make = |changed: Option<&FieldNodeParams>| node_loop::built(pipeline_of(&c)?, changed);
     let p = &c.params;
     let served = ServedParams {
         runtime: SAFETY_RUNTIME,
@@ -289,6 +290,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             c.row.model_dir.display(),
             c.turn.model_dir.display()
         ),
+        autostart: crate::params::node_level("field", &args)?.autostart,
     };
-    node_loop::serve(pipeline, p, served, &loop_settings, &args)
+    node_loop::serve(&mut make, p, served, &loop_settings, &args)
 }

@@ -162,8 +162,12 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
     } = configure(task, default_name, &args, None)?;
     let settings = p.pipeline_settings();
     let config = settings.policy_config(task)?;
-    let (policy, dir) = node_common::load_policy(&dir.display().to_string(), &config)?;
-    let pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
+    let model_dir = dir.display().to_string();
+    // Configure (and an activation after driving) loads the models and builds the pipeline.
+    let mut make = |changed: Option<&GridPolicyNodeParams>| -> Result<GridPolicyPipeline> {
+        let (policy, _) = node_common::load_policy(&model_dir, &config)?;
+        node_loop::built(GridPolicyPipeline::new(&settings, task, policy)?, changed)
+    };
     let served = ServedParams {
         runtime: SAFETY_RUNTIME,
         validate: |p: &GridPolicyNodeParams| p.safety.validate().map_err(|e| e.to_string()),
@@ -181,6 +185,7 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
             config.variant,
             config.conditioned
         ),
+        autostart: crate::params::node_level(default_name, &args)?.autostart,
     };
-    node_loop::serve(pipeline, &p, served, &loop_settings, &args)
+    node_loop::serve(&mut make, &p, served, &loop_settings, &args)
 }

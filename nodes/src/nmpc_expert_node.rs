@@ -26,6 +26,8 @@ use serde::Deserialize;
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
 use crate::demo_format::{self, topics};
 use crate::diagnostics::{age_text, Diagnostics, Level};
+use crate::lifecycle::{Callback, Outcome, Primary};
+use crate::lifecycle_server::LifecycleServer;
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::ros_params::{self, ServedParams, SAFETY_RUNTIME};
 use crate::{params, ros_args::RosArgs};
@@ -154,6 +156,22 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         demo_format::add_topics(&mut w)?;
         Some(w)
     };
+    // Managed: the expert and the demonstration bag are made at start (a bad configuration
+    // fails `ros2 run` at once); the lifecycle gates the commands, so a lifecycle manager can
+    // hand the robot between this node and another driver.
+    let mut lifecycle = LifecycleServer::new(&mut ros, &args)?;
+    let on = |c: Callback, ros: &RosNode| match c {
+        Callback::Deactivate | Callback::Shutdown(Primary::Active) => {
+            match cmd_pub.publish_zero(ros) {
+                Ok(()) => Outcome::Success,
+                Err(e) => Outcome::Error(e.to_string()),
+            }
+        }
+        _ => Outcome::Success,
+    };
+    if params::node_level("nmpc_expert", &args)?.autostart {
+        lifecycle.autostart(&ros, &mut |c: Callback| on(c, &ros))?;
+    }
     let term = shutdown_flag()?;
     let mut poll = Poll::new()?;
     poll.registry()
@@ -243,6 +261,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
                 return Err(e).context("polling subscriptions");
             }
         }
+        lifecycle.serve(&ros, &mut |c: Callback| on(c, &ros));
         while let Ok(Some((odom, info))) = odom_sub.take() {
             let now = ros.now_ns();
             diagnostics.count("odom");
@@ -289,6 +308,12 @@ pub fn run(argv: Vec<String>) -> Result<()> {
                 ),
                 Err(e) => errors.error(&ros, format!("{node_name}: new safety settings: {e}"), now),
             }
+        }
+        if !lifecycle.is_active() {
+            let values = vec![("config".to_owned(), p.config.clone())];
+            lifecycle.report_inactive(&mut diagnostics, now, values);
+            next_tick_ns = now + period_ns;
+            continue;
         }
         if now < next_tick_ns {
             continue;
@@ -378,7 +403,9 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         }
     }
     safety.stop();
-    cmd_pub.publish_zero(&ros)?;
+    if lifecycle.is_active() {
+        cmd_pub.publish_zero(&ros)?;
+    }
     if let Some(w) = writer {
         let report = w.finish()?;
         ros.log(

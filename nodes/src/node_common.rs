@@ -221,6 +221,14 @@ mod tests {
     }
 }
 
+/// How long a node's loop waits for input at `now_ns`: until its next tick (`None`: no tick
+/// pending, as while the node is not active), at most 50 ms, so the lifecycle and parameter
+/// requests are answered between waits.
+pub fn input_wait(next_tick_ns: Option<u64>, now_ns: u64) -> std::time::Duration {
+    let to_tick = next_tick_ns.map_or(u64::MAX, |next| next.saturating_sub(now_ns));
+    std::time::Duration::from_nanos(to_tick.min(50_000_000))
+}
+
 /// The timer's next tick after one at `next_ns`, handled at `now_ns`: one period on, or one
 /// period after now when the node fell behind (suspended, overloaded), skipping the missed
 /// ticks rather than bursting.

@@ -93,6 +93,41 @@ impl<T> Layered<T> {
     }
 }
 
+/// What every node takes besides its own settings, from the same layers.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NodeLevel {
+    /// Configure and activate at start (the lifecycle), so `ros2 run` drives without a
+    /// lifecycle manager; `false` leaves the node unconfigured until one configures it.
+    pub autostart: bool,
+}
+
+impl Default for NodeLevel {
+    fn default() -> Self {
+        Self { autostart: true }
+    }
+}
+
+/// The names [`NodeLevel`] takes out of a node's parameters.
+const NODE_LEVEL: &[&str] = &["autostart"];
+
+/// The node-level parameters of the node whose executable is `default_name` (module docs).
+pub fn node_level(default_name: &str, args: &RosArgs) -> Result<NodeLevel, ParamsError> {
+    let (mut tree, node, _) = layers(default_name, args)?;
+    let mut level = Mapping::new();
+    if let Value::Mapping(map) = &mut tree {
+        for name in NODE_LEVEL {
+            if let Some(v) = map.remove(*name) {
+                level.insert(Value::String((*name).to_owned()), v);
+            }
+        }
+    }
+    serde_norway::from_value(Value::Mapping(level)).map_err(|e| ParamsError::Settings {
+        node,
+        detail: e.to_string(),
+    })
+}
+
 /// Loads the settings of the node whose executable is named `default_name` (its name unless
 /// `-r __node:=` renames it) from its layers (module docs).
 pub fn load<T: DeserializeOwned>(default_name: &str, args: &RosArgs) -> Result<T, ParamsError> {
@@ -104,6 +139,29 @@ pub fn load_layered<T: DeserializeOwned>(
     default_name: &str,
     args: &RosArgs,
 ) -> Result<Layered<T>, ParamsError> {
+    let (mut tree, node, package_file) = layers(default_name, args)?;
+    if let Value::Mapping(map) = &mut tree {
+        for name in NODE_LEVEL {
+            map.remove(*name);
+        }
+    }
+    let settings = serde_norway::from_value(tree.clone()).map_err(|e| ParamsError::Settings {
+        node: node.clone(),
+        detail: e.to_string(),
+    })?;
+    Ok(Layered {
+        settings,
+        node,
+        package_file,
+        tree,
+    })
+}
+
+/// The merged parameter tree of a node's layers, its name and the package file found.
+fn layers(
+    default_name: &str,
+    args: &RosArgs,
+) -> Result<(Value, String, Option<PathBuf>), ParamsError> {
     let node = args.node_name.as_deref().unwrap_or(default_name);
     let mut tree = Value::Mapping(Mapping::new());
     let package_file =
@@ -126,16 +184,7 @@ pub fn load_layered<T: DeserializeOwned>(
         })?;
         set_dotted(&mut tree, name, parsed);
     }
-    let settings = serde_norway::from_value(tree.clone()).map_err(|e| ParamsError::Settings {
-        node: node.to_owned(),
-        detail: e.to_string(),
-    })?;
-    Ok(Layered {
-        settings,
-        node: node.to_owned(),
-        package_file,
-        tree,
-    })
+    Ok((tree, node.to_owned(), package_file))
 }
 
 /// The `ros__parameters` maps of `path` that apply to `node`, in the order they apply.
@@ -320,5 +369,30 @@ mod tests {
             .expect_err("layout")
             .to_string()
             .contains("ros__parameters"));
+    }
+
+    #[test]
+    fn autostart_is_every_nodes_and_not_its_settings() {
+        assert!(
+            node_level("uc", &RosArgs::default())
+                .expect("default")
+                .autostart
+        );
+        let off = RosArgs {
+            params: vec![("autostart".into(), "false".into())],
+            ..RosArgs::default()
+        };
+        // The settings struct, which has no such field, does not see it.
+        assert_eq!(
+            load::<Settings>("uc", &off).expect("loads"),
+            Settings::default()
+        );
+        assert!(!node_level("uc", &off).expect("off").autostart);
+        let bad = RosArgs {
+            params: vec![("autostart".into(), "maybe".into())],
+            ..RosArgs::default()
+        };
+        let e = node_level("uc", &bad).expect_err("not a bool").to_string();
+        assert!(e.contains("uc"), "{e}");
     }
 }

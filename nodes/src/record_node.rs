@@ -5,7 +5,8 @@
 //! topic → ROS type name; the default records the sensor inputs, odometry, `/cmd_vel` and the
 //! Phantom debug topics), `split_size_bytes` and `split_duration_s` (0 = off). Every subscription
 //! is best effort, which matches reliable and best-effort publishers alike. SIGINT/SIGTERM finish
-//! the bag; a SIGKILL loses at most the open chunk (≤ 1 s of data).
+//! the bag; a SIGKILL loses at most the open chunk (≤ 1 s of data). Managed (lifecycle): only an
+//! active recorder writes.
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -73,6 +74,8 @@ impl Default for RecordParams {
 trait Recorded {
     fn source(&mut self) -> &mut dyn ros2_client::dds::rustdds::mio1::event::Source;
     fn drain(&mut self, writer: &mut BagWriter, now_ns: u64) -> Result<usize>;
+    /// Takes what arrived without writing it (the recorder is not active).
+    fn discard(&mut self);
 }
 
 struct Typed<T: RosMessage> {
@@ -84,6 +87,10 @@ struct Typed<T: RosMessage> {
 impl<T: RosMessage> Recorded for Typed<T> {
     fn source(&mut self) -> &mut dyn ros2_client::dds::rustdds::mio1::event::Source {
         &mut self.sub
+    }
+
+    fn discard(&mut self) {
+        while let Ok(Some(_)) = self.sub.take() {}
     }
 
     fn drain(&mut self, writer: &mut BagWriter, now_ns: u64) -> Result<usize> {
@@ -184,6 +191,13 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             type_name,
         )?);
     }
+    // Managed: the bag is created at start; only an active recorder writes to it (a lifecycle
+    // manager pauses a recording by deactivating it), and it is finished on exit.
+    let mut lifecycle = crate::lifecycle_server::LifecycleServer::new(&mut ros, &args)?;
+    let mut on = |_: crate::lifecycle::Callback| crate::lifecycle::Outcome::Success;
+    if params::node_level("record", &args)?.autostart {
+        lifecycle.autostart(&ros, &mut on)?;
+    }
     let term = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&term))
@@ -206,9 +220,14 @@ pub fn run(argv: Vec<String>) -> Result<()> {
                 return Err(e).context("polling subscriptions");
             }
         }
+        lifecycle.serve(&ros, &mut on);
         let now_ns = ros.now_ns();
         for r in &mut recorded {
-            total += r.drain(&mut writer, now_ns)?;
+            if lifecycle.is_active() {
+                total += r.drain(&mut writer, now_ns)?;
+            } else {
+                r.discard();
+            }
         }
     }
     let report = writer.finish()?;

@@ -2,7 +2,7 @@
 //! integrates `/cmd_vel` (Twist) through the twin (`params/twin.yaml`, section `twin:`) at
 //! 50 Hz on the node's clock and publishes `/dlio/odom_node/odom` (Odometry, odom → base_link)
 //! and `/bno055/imu` (Imu: orientation, gyro). A command older than 0.5 s counts as zero, as a
-//! real base's watchdog would.
+//! real base's watchdog would. Managed (lifecycle): only an active twin moves and publishes.
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
@@ -12,6 +12,7 @@ use phantom_msgs::{Imu, Odometry, Twist};
 use ros2_client::ros2::LogLevel;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
+use crate::lifecycle::Callback;
 use crate::node_common::shutdown_flag;
 use crate::{params, ros_args::RosArgs};
 
@@ -23,7 +24,10 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let args = RosArgs::parse(argv)?;
     let node_name = args.node_name.clone().unwrap_or_else(|| "twin".to_owned());
     let p: TwinParams = params::load("twin", &args)?;
-    let mut twin = Twin::new(&p).map_err(|e| anyhow!("twin params: {e}"))?;
+    let effects = Twin::new(&p)
+        .map_err(|e| anyhow!("twin params: {e}"))?
+        .effects()
+        .len();
     let served = crate::ros_params::ServedParams {
         runtime: &[],
         validate: |_: &TwinParams| Ok(()),
@@ -35,12 +39,20 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let cmd_sub = ros.subscribe::<Twist>(&args.remap("/cmd_vel"), &reliable_qos(10))?;
     let odom_pub = ros.publisher::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?;
     let imu_pub = ros.publisher::<Imu>(&args.remap("/bno055/imu"), &sensor_qos())?;
+    // Managed: only an active twin integrates and publishes; configure (and an activation
+    // after it ran) starts it at the origin, as a robot put back at its start; cleanup drops it.
+    let mut lifecycle = crate::lifecycle_server::LifecycleServer::new(&mut ros, &args)?;
+    let mut make = |_: Option<&()>| Twin::new(&p).map_err(|e| anyhow!("twin params: {e}"));
+    let mut slot = crate::lifecycle_slot::PipelineSlot::new(&mut make);
+    if params::node_level("twin", &args)?.autostart {
+        lifecycle.autostart(&ros, &mut |c: Callback| slot.on(c, None, &ros))?;
+    }
     let term = shutdown_flag()?;
     ros.log(
         LogLevel::Info,
         &format!(
             "twin: {} effects, {} Hz, domain {}",
-            twin.effects().len(),
+            effects,
             1.0 / STEP_S,
             ros.domain_id
         ),
@@ -49,6 +61,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let mut cmd_ns = 0u64;
     let mut next_ns = ros.now_ns();
     while !term.load(Ordering::Relaxed) {
+        lifecycle.serve(&ros, &mut |c: Callback| slot.on(c, None, &ros));
         while let Ok(Some((t, _))) = cmd_sub.take() {
             if t.linear.x.is_finite() && t.angular.z.is_finite() {
                 cmd = TwinInput::new(t.linear.x, t.angular.z);
@@ -61,6 +74,11 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             continue;
         }
         next_ns += (STEP_S * 1e9) as u64;
+        let Some(twin) = slot.pipeline.as_mut().filter(|_| lifecycle.is_active()) else {
+            lifecycle.report_inactive(&mut diagnostics, now, Vec::new());
+            continue;
+        };
+        slot.drove = true;
         let input = if now.saturating_sub(cmd_ns) > CMD_TIMEOUT_NS {
             TwinInput::default()
         } else {

@@ -3,7 +3,9 @@
 //! Subscribes `/dlio/odom_node/odom` (Odometry, sensor QoS), `/phantom/waypoints`
 //! (nav_msgs/Path, followed in order) and `/goal_pose` (PoseStamped, what RViz and Foxglove
 //! send); publishes `/cmd_vel` and `/phantom/status` (String: one JSON object per cycle with the
-//! route state). SIGINT/SIGTERM publish a zero command before exit.
+//! route state). SIGINT/SIGTERM publish a zero command before exit. Managed: `configure` loads
+//! the models, only an active node publishes commands (a lifecycle manager may hand the robot
+//! between it and another driver).
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
@@ -17,10 +19,14 @@ use serde::Deserialize;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
 use crate::diagnostics::{age_text, Diagnostics, Level};
+use crate::lifecycle::Callback;
+use crate::lifecycle_server::LifecycleServer;
+use crate::lifecycle_slot::PipelineSlot;
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::ros_params::{self, ServedParams};
 use crate::{node_common, params, ros_args::RosArgs};
 use phantom_pipelines::waypoint_policy::{WaypointPolicyPipeline, WaypointPolicySettings};
+use ros2_client::{Publisher, Subscription};
 
 /// Parameters of `waypoint`.
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
@@ -103,28 +109,19 @@ pub fn configure(args: &RosArgs) -> Result<(WaypointNodeParams, String)> {
     Ok((layered.settings, layered.node))
 }
 
-/// Runs `waypoint` until SIGINT/SIGTERM.
-pub fn run(argv: Vec<String>) -> Result<()> {
-    let args = RosArgs::parse(argv)?;
-    let (p, node_name) = configure(&args)?;
-    let settings = p.pipeline();
-    let config = settings.policy_config()?;
-    let (policy, dir) = node_common::load_policy(&p.model_dir, &config)?;
-    let mut pipeline = WaypointPolicyPipeline::new(&settings, policy)?;
-    let rate_hz = f64::from(pipeline.control_rate_hz());
-    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
-        return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
-    }
-    const RUNTIME: &[&str] = &[
-        "safety.max_v_m_s",
-        "safety.max_omega_rad_s",
-        "safety.max_accel_m_s2",
-        "safety.max_angular_accel_rad_s2",
-        "safety.max_rate_dt_s",
-        "safety.odom_timeout_s",
-        "tolerance_m",
-    ];
-    let served = ServedParams {
+/// The parameters `waypoint` lets an operator change while it drives.
+const RUNTIME: &[&str] = &[
+    "safety.max_v_m_s",
+    "safety.max_omega_rad_s",
+    "safety.max_accel_m_s2",
+    "safety.max_angular_accel_rad_s2",
+    "safety.max_rate_dt_s",
+    "safety.odom_timeout_s",
+    "tolerance_m",
+];
+
+fn served() -> ServedParams<WaypointNodeParams> {
+    ServedParams {
         runtime: RUNTIME,
         validate: |p: &WaypointNodeParams| {
             p.safety.validate().map_err(|e| e.to_string())?;
@@ -137,54 +134,64 @@ pub fn run(argv: Vec<String>) -> Result<()> {
                 ))
             }
         },
-    };
-    let (options, mut live) = ros_params::node_options(&p, served);
-    let mut ros = RosNode::start_with(&node_name, &args, options)?;
-    let mut diagnostics = Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
-    let mut odom_sub =
-        ros.subscribe::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?;
-    let mut path_sub =
-        ros.subscribe::<Path>(&args.remap("/phantom/waypoints"), &reliable_qos(5))?;
-    let mut goal_sub = ros.subscribe::<PoseStamped>(&args.remap("/goal_pose"), &reliable_qos(5))?;
-    let cmd_name = args.remap("/cmd_vel");
-    let cmd_pub = CmdVelPublisher::new(&mut ros, &cmd_name, p.stamped_cmd_vel, &p.base_frame)?;
-    let status_pub =
-        ros.publisher::<StringMsg>(&args.remap("/phantom/status"), &reliable_qos(10))?;
-    let term = shutdown_flag()?;
-    let mut poll = Poll::new().context("creating the poller")?;
-    poll.registry()
-        .register(&mut odom_sub, Token(0), Interest::READABLE)?;
-    poll.registry()
-        .register(&mut path_sub, Token(1), Interest::READABLE)?;
-    poll.registry()
-        .register(&mut goal_sub, Token(2), Interest::READABLE)?;
-    let mut events = Events::with_capacity(16);
-    ros.log(
-        LogLevel::Info,
-        &format!(
-            "{node_name}: models {} ({:?}), {rate_hz} Hz, domain {}, cmd_vel on {cmd_name} ({})",
-            dir.display(),
-            config.variant,
-            ros.domain_id,
-            cmd_pub.kind()
-        ),
-    );
-    let period_ns = (1e9 / rate_hz) as u64;
-    let mut next_tick_ns = ros.now_ns() + period_ns;
-    let mut errors = ThrottledLog::default();
-    let mut last_state = RouteState::Idle;
-    while !term.load(Ordering::Relaxed) {
-        let wait = Duration::from_nanos(next_tick_ns.saturating_sub(ros.now_ns()).min(50_000_000));
-        if let Err(e) = poll.poll(&mut events, Some(wait)) {
-            if e.kind() != std::io::ErrorKind::Interrupted {
-                return Err(e).context("polling subscriptions");
-            }
-        }
-        while let Ok(Some((odom, _))) = odom_sub.take() {
+    }
+}
+
+/// The node's DDS ends.
+#[allow(missing_debug_implementations)] // ros2_client endpoints are not Debug
+struct Io {
+    odom: Subscription<Odometry>,
+    path: Subscription<Path>,
+    goal: Subscription<PoseStamped>,
+    cmd: CmdVelPublisher,
+    status: Publisher<StringMsg>,
+    poll: Poll,
+    events: Events,
+}
+
+impl Io {
+    fn new(ros: &mut RosNode, p: &WaypointNodeParams, args: &RosArgs) -> Result<Self> {
+        let mut io = Self {
+            odom: ros.subscribe::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?,
+            path: ros.subscribe::<Path>(&args.remap("/phantom/waypoints"), &reliable_qos(5))?,
+            goal: ros.subscribe::<PoseStamped>(&args.remap("/goal_pose"), &reliable_qos(5))?,
+            cmd: CmdVelPublisher::new(
+                ros,
+                &args.remap("/cmd_vel"),
+                p.stamped_cmd_vel,
+                &p.base_frame,
+            )?,
+            status: ros
+                .publisher::<StringMsg>(&args.remap("/phantom/status"), &reliable_qos(10))?,
+            poll: Poll::new().context("creating the poller")?,
+            events: Events::with_capacity(16),
+        };
+        let registry = io.poll.registry();
+        registry.register(&mut io.odom, Token(0), Interest::READABLE)?;
+        registry.register(&mut io.path, Token(1), Interest::READABLE)?;
+        registry.register(&mut io.goal, Token(2), Interest::READABLE)?;
+        Ok(io)
+    }
+
+    /// Hands odometry, routes and goals to `pipeline` (dropped while unconfigured).
+    fn drain(
+        &mut self,
+        pipeline: Option<&mut WaypointPolicyPipeline>,
+        ros: &RosNode,
+        diagnostics: &mut Diagnostics,
+        errors: &mut ThrottledLog,
+    ) {
+        let Some(pipeline) = pipeline else {
+            while let Ok(Some(_)) = self.odom.take() {}
+            while let Ok(Some(_)) = self.path.take() {}
+            while let Ok(Some(_)) = self.goal.take() {}
+            return;
+        };
+        while let Ok(Some((odom, _))) = self.odom.take() {
             diagnostics.count("odom");
             pipeline.on_odom(&odom, ros.now_ns());
         }
-        while let Ok(Some((path, _))) = path_sub.take() {
+        while let Ok(Some((path, _))) = self.path.take() {
             match pipeline.set_path(&path) {
                 Ok(RouteUpdate::Unchanged) => {}
                 Ok(RouteUpdate::Replaced) => ros.log(
@@ -194,61 +201,212 @@ pub fn run(argv: Vec<String>) -> Result<()> {
                         pipeline.route().waypoints().len()
                     ),
                 ),
-                Err(e) => errors.error(&ros, e.to_string(), ros.now_ns()),
+                Err(e) => errors.error(ros, e.to_string(), ros.now_ns()),
             }
         }
-        while let Ok(Some((goal, _))) = goal_sub.take() {
+        while let Ok(Some((goal, _))) = self.goal.take() {
             match pipeline.set_goal(&goal) {
                 Ok(RouteUpdate::Unchanged) => {}
                 Ok(RouteUpdate::Replaced) => ros.log(LogLevel::Info, "new goal"),
-                Err(e) => errors.error(&ros, e.to_string(), ros.now_ns()),
+                Err(e) => errors.error(ros, e.to_string(), ros.now_ns()),
             }
+        }
+    }
+}
+
+/// Runs `waypoint` until SIGINT/SIGTERM; managed as the grid nodes are ([`crate::node_loop`]).
+pub fn run(argv: Vec<String>) -> Result<()> {
+    let args = RosArgs::parse(argv)?;
+    let (p, node_name) = configure(&args)?;
+    let autostart = params::node_level("waypoint", &args)?.autostart;
+    let settings = p.pipeline();
+    let config = settings.policy_config()?;
+    let dir = node_common::find_model_dir(&p.model_dir)?;
+    let model_dir = dir.display().to_string();
+    let mut make = |changed: Option<&WaypointNodeParams>| -> Result<WaypointPolicyPipeline> {
+        let (policy, _) = node_common::load_policy(&model_dir, &config)?;
+        let mut pipeline = WaypointPolicyPipeline::new(&settings, policy)?;
+        if let Some(c) = changed {
+            pipeline.set_runtime(&c.pipeline())?;
+        }
+        let rate_hz = f64::from(pipeline.control_rate_hz());
+        if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
+            return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
+        }
+        Ok(pipeline)
+    };
+    let (options, mut live) = ros_params::node_options(&p, served());
+    let mut ros = RosNode::start_with(&node_name, &args, options)?;
+    let mut diagnostics = Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
+    let mut io = Io::new(&mut ros, &p, &args)?;
+    let mut lifecycle = LifecycleServer::new(&mut ros, &args)?;
+    let mut slot = PipelineSlot::new(&mut make);
+    if autostart {
+        lifecycle.autostart(&ros, &mut |c: Callback| slot.on(c, Some(&io.cmd), &ros))?;
+    }
+    let term = shutdown_flag()?;
+    ros.log(
+        LogLevel::Info,
+        &format!(
+            "{node_name}: models {} ({:?}), domain {}, cmd_vel on {} ({}), {}",
+            dir.display(),
+            config.variant,
+            ros.domain_id,
+            args.remap("/cmd_vel"),
+            io.cmd.kind(),
+            lifecycle.state_label()
+        ),
+    );
+    let mut ticker = Ticker {
+        node: node_name.clone(),
+        model_dir: model_dir.clone(),
+        next_ns: None,
+        errors: ThrottledLog::default(),
+        last_state: RouteState::Idle,
+    };
+    while !term.load(Ordering::Relaxed) {
+        let wait = ticker.wait(ros.now_ns(), lifecycle.is_active());
+        if let Err(e) = io.poll.poll(&mut io.events, Some(wait)) {
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e).context("polling subscriptions");
+            }
+        }
+        lifecycle.serve(&ros, &mut |c: Callback| slot.on(c, Some(&io.cmd), &ros));
+        io.drain(
+            slot.pipeline.as_mut(),
+            &ros,
+            &mut diagnostics,
+            &mut ticker.errors,
+        );
+        if let Some(changed) = live.changed() {
+            ticker.apply(slot.pipeline.as_mut(), &changed, &ros);
+            slot.changed = Some(changed);
         }
         let now_ns = ros.now_ns();
-        if let Some(changed) = live.changed() {
-            match pipeline.set_runtime(&changed.pipeline()) {
-                Ok(()) => ros.log(
-                    LogLevel::Info,
-                    &format!(
-                        "{node_name}: now v ≤ {} m/s, |ω| ≤ {} rad/s, tolerance {} m",
-                        changed.safety.max_v_m_s,
-                        changed.safety.max_omega_rad_s,
-                        changed.tolerance_m
-                    ),
-                ),
-                Err(e) => errors.error(&ros, format!("{node_name}: new settings: {e}"), now_ns),
+        match slot.pipeline.as_mut() {
+            Some(pipeline) if lifecycle.is_active() => {
+                if ticker.due(pipeline, now_ns) {
+                    ticker.tick(pipeline, now_ns, &io, &ros, &mut diagnostics);
+                    slot.drove = true;
+                }
+            }
+            _ => {
+                ticker.next_ns = None;
+                let values = vec![("model_dir".to_owned(), ticker.model_dir.clone())];
+                lifecycle.report_inactive(&mut diagnostics, now_ns, values);
             }
         }
-        if now_ns < next_tick_ns {
-            continue;
+    }
+    if lifecycle.is_active() {
+        if let Some(p) = slot.pipeline.as_mut() {
+            p.stop();
         }
+        io.cmd.stop(&ros, &node_name)
+    } else {
+        // Another node may be driving: an inactive node's zero would fight it.
+        ros.log(
+            LogLevel::Info,
+            &format!("{node_name}: stopped ({})", lifecycle.state_label()),
+        );
+        Ok(())
+    }
+}
+
+/// The control ticks of the active node.
+#[derive(Debug)]
+struct Ticker {
+    node: String,
+    model_dir: String,
+    /// The next tick, ns (`None` until the first active cycle).
+    next_ns: Option<u64>,
+    errors: ThrottledLog,
+    last_state: RouteState,
+}
+
+impl Ticker {
+    fn wait(&self, now_ns: u64, active: bool) -> Duration {
+        node_common::input_wait(self.next_ns.filter(|_| active), now_ns)
+    }
+
+    /// Whether a tick is due at `now_ns` (moving the timer on when it is).
+    fn due(&mut self, pipeline: &WaypointPolicyPipeline, now_ns: u64) -> bool {
+        let period_ns = (1e9 / f64::from(pipeline.control_rate_hz())) as u64;
+        let next = *self.next_ns.get_or_insert(now_ns + period_ns);
+        if now_ns < next {
+            return false;
+        }
+        self.next_ns = Some(node_common::next_tick_ns(next, now_ns, period_ns));
+        true
+    }
+
+    /// New runtime parameters for the pipeline.
+    fn apply(
+        &mut self,
+        pipeline: Option<&mut WaypointPolicyPipeline>,
+        changed: &WaypointNodeParams,
+        ros: &RosNode,
+    ) {
+        let Some(pipeline) = pipeline else { return };
+        match pipeline.set_runtime(&changed.pipeline()) {
+            Ok(()) => ros.log(
+                LogLevel::Info,
+                &format!(
+                    "{}: now v ≤ {} m/s, |ω| ≤ {} rad/s, tolerance {} m",
+                    self.node,
+                    changed.safety.max_v_m_s,
+                    changed.safety.max_omega_rad_s,
+                    changed.tolerance_m
+                ),
+            ),
+            Err(e) => self.errors.error(
+                ros,
+                format!("{}: new settings: {e}", self.node),
+                ros.now_ns(),
+            ),
+        }
+    }
+
+    /// One tick: the command, `/diagnostics` and `/phantom/status`.
+    fn tick(
+        &mut self,
+        pipeline: &mut WaypointPolicyPipeline,
+        now_ns: u64,
+        io: &Io,
+        ros: &RosNode,
+        diagnostics: &mut Diagnostics,
+    ) {
         let started = Instant::now();
         let (cycle, error) = pipeline.tick(now_ns);
         let compute_ms = started.elapsed().as_secs_f64() * 1e3;
         diagnostics.count("tick");
         diagnostics.compute_ms(compute_ms);
         if let Some(e) = &error {
-            errors.error(&ros, e.to_string(), now_ns);
+            self.errors.error(ros, e.to_string(), now_ns);
         }
-        if cycle.status.is_zeroed() && cycle.route != RouteState::Idle {
-            errors.warn_as(
-                &ros,
+        let holding = cycle.status.is_zeroed() && cycle.route != RouteState::Idle;
+        if holding {
+            self.errors.warn_as(
+                ros,
                 "zeroed",
-                format!("{node_name}: command {}", cycle.status),
+                format!("{}: command {}", self.node, cycle.status),
                 now_ns,
             );
         }
         if diagnostics.due(now_ns) {
             let (level, message) = if error.is_some() {
                 (Level::Error, "policy step failed".to_owned())
-            } else if cycle.status.is_zeroed() && cycle.route != RouteState::Idle {
+            } else if holding {
                 (Level::Warn, format!("holding still: {}", cycle.status))
             } else {
                 (Level::Ok, state_json(&cycle.route).to_string())
             };
             let values = vec![
-                ("model_dir".to_owned(), dir.display().to_string()),
-                ("control_rate_hz".to_owned(), format!("{rate_hz}")),
+                ("model_dir".to_owned(), self.model_dir.clone()),
+                ("lifecycle".to_owned(), "active".to_owned()),
+                (
+                    "control_rate_hz".to_owned(),
+                    format!("{}", pipeline.control_rate_hz()),
+                ),
                 ("safety".to_owned(), cycle.status.to_string()),
                 (
                     "odom_age_s".to_owned(),
@@ -257,14 +415,14 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             ];
             diagnostics.publish(now_ns, level, message, values);
         }
-        if let Err(e) = cmd_pub.publish(cycle.cmd, now_ns) {
+        if let Err(e) = io.cmd.publish(cycle.cmd, now_ns) {
             // A slow reader backs up the reliable writer; drop this command, not the node.
-            errors.error(&ros, e.to_string(), now_ns);
+            self.errors.error(ros, e.to_string(), now_ns);
         }
-        if cycle.route == RouteState::Done && last_state != RouteState::Done {
+        if cycle.route == RouteState::Done && self.last_state != RouteState::Done {
             ros.log(LogLevel::Info, "route done");
         }
-        last_state = cycle.route;
+        self.last_state = cycle.route;
         let status = serde_json::json!({
             "t_ns": now_ns,
             "route": state_json(&cycle.route),
@@ -273,11 +431,8 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             "safety": cycle.status.to_string(),
             "compute_ms": compute_ms,
         });
-        let _ = status_pub.publish(StringMsg {
+        let _ = io.status.publish(StringMsg {
             data: status.to_string(),
         });
-        next_tick_ns = node_common::next_tick_ns(next_tick_ns, now_ns, period_ns);
     }
-    pipeline.stop();
-    cmd_pub.stop(&ros, &node_name)
 }
