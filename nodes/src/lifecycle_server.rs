@@ -68,7 +68,13 @@ pub struct LifecycleServer {
     events: Publisher<TransitionEvent>,
     /// The last callback's reason for not succeeding (for `/diagnostics`).
     last_refusal: Option<String>,
+    /// When the requests are next looked at, ns: a loop that wakes for every IMU sample
+    /// would otherwise poll four readers a hundred times a second.
+    next_look_ns: u64,
 }
+
+/// How often pending requests are looked at: a person or a manager does not notice 50 ms.
+const LOOK_PERIOD_NS: u64 = 50_000_000;
 
 fn server<Req, Resp>(
     ros: &mut RosNode,
@@ -137,6 +143,7 @@ impl LifecycleServer {
             )?,
             events: ros.publisher::<TransitionEvent>(&event_topic, &reliable_qos(10))?,
             last_refusal: None,
+            next_look_ns: 0,
         })
     }
 
@@ -258,6 +265,11 @@ impl LifecycleServer {
 
     /// Answers the pending lifecycle requests, running `node`'s callbacks for changes.
     pub fn serve(&mut self, ros: &RosNode, node: &mut dyn Managed) {
+        let now_ns = ros.now_ns();
+        if now_ns < self.next_look_ns {
+            return;
+        }
+        self.next_look_ns = now_ns + LOOK_PERIOD_NS;
         let mut requests = Vec::new();
         answer_all(&self.get_state, "get_state", ros, |_| GetStateResponse {
             current_state: self.machine.state(),
