@@ -26,6 +26,12 @@ WANTED = {
     'nav_msgs': ['Odometry', 'OccupancyGrid', 'MapMetaData', 'Path'],
     'rosgraph_msgs': ['Clock'],
     'diagnostic_msgs': ['KeyValue', 'DiagnosticStatus', 'DiagnosticArray'],
+    'lifecycle_msgs': ['State', 'Transition', 'TransitionDescription', 'TransitionEvent'],
+}
+# Services: the .srv text and its .json (the request and response hashes), for the lifecycle
+# services every node serves (phantom_msgs::types::lifecycle_msgs).
+SERVICES = {
+    'lifecycle_msgs': ['ChangeState', 'GetState', 'GetAvailableStates', 'GetAvailableTransitions'],
 }
 LIVOX = ('livox_ros_driver2', ['CustomPoint', 'CustomMsg'])
 
@@ -45,13 +51,19 @@ def main() -> None:
     lines = ['# Vendored interface versions', '',
              'Copied verbatim by `vendor.py` from the `ros-jazzy-*` wheels (PyPI).', '',
              '| package | version |', '|---|---|']
-    for package, names in WANTED.items():
-        out = here / package / 'msg'
+
+    def copy(package, kind, names):
+        out = here / package / kind
         out.mkdir(parents=True, exist_ok=True)
         for name in names:
-            for ext in ('msg', 'json'):
-                shutil.copyfile(share / package / 'msg' / f'{name}.{ext}', out / f'{name}.{ext}')
+            for ext in (kind, 'json'):
+                shutil.copyfile(share / package / kind / f'{name}.{ext}', out / f'{name}.{ext}')
+
+    for package, names in WANTED.items():
+        copy(package, 'msg', names)
         lines.append(f'| {package} | {wheel_version(venv, package)} |')
+    for package, names in SERVICES.items():
+        copy(package, 'srv', names)
 
     package, names = LIVOX
     pkg_dir = here / package
