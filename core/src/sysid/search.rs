@@ -86,16 +86,24 @@ pub fn identify(
     }
     let mut current = Evaluation::new(&ds, &windows, &params);
     let mut found: Vec<Effect> = vec![];
-    while found.len() < s.max_effects
-        && !diagnose(&ds, &windows.validation, &current.residuals, s).is_empty()
-    {
+    loop {
+        let diagnosis = diagnose(&ds, &windows.validation, &current.residuals, s);
+        if found.len() >= s.max_effects || diagnosis.is_empty() {
+            break;
+        }
+        let evident = |c: &dyn Candidate| {
+            c.evidence().is_empty()
+                || diagnosis
+                    .iter()
+                    .any(|u| u.signal.is_some_and(|sig| c.evidence().contains(&sig)))
+        };
         let sig = sigma(&params);
         let k0 = n_params(&params);
         let ic0 = ic(&current, k0, s.criterion, floor);
         let mut ranking = BTreeMap::new();
         let mut best: Option<(f64, &'static dyn Candidate, TwinParams)> = None;
         for cand in candidates::library() {
-            if params.effects.contains(&cand.effect()) {
+            if params.effects.contains(&cand.effect()) || !evident(cand) {
                 continue;
             }
             let mut p = params.clone();

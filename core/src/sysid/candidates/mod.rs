@@ -52,6 +52,13 @@ pub trait Candidate: Sync + std::fmt::Debug {
     fn initial(&self, p: &TwinParams, _ds: &Dataset, _windows: &Windows) -> Vec<f64> {
         self.get(p)
     }
+    /// Signals of the diagnosis ([`super::diagnose::SIGNALS`]) the validation residual must be
+    /// correlated with before this candidate is screened (default none: always screened). An
+    /// effect fixed in the world is only looked for where the residual follows the heading:
+    /// with four free parameters it otherwise fits chance heading structure on flat ground.
+    fn evidence(&self) -> &'static [&'static str] {
+        &[]
+    }
     /// What the fitted effect in `p` likely is, in words (default: nothing to add).
     fn describe(&self, _p: &TwinParams) -> Option<String> {
         None

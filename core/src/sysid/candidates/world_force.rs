@@ -5,10 +5,20 @@ use crate::sysid::data::Dataset;
 use crate::sysid::simulate::Windows;
 use crate::twin::{EffectName, TwinParams};
 
-/// `v̇ += F·(cos θ, sin θ)/m`, `v_y += compliance·F·(−sin θ, cos θ)` (the twin's
+/// `v̇ += F·(cos θ, sin θ)/m`, `v_x += c (1 + k|ω|) F·(cos θ, sin θ)`,
+/// `v_y += c (1 + k|ω|) F·(−sin θ, cos θ)` (the twin's
 /// [`ExternalForce`](crate::twin::effects::ExternalForce), its mass held). The fit finds the
-/// force's world components, and so its direction, and how far the tyres let the body creep
-/// sideways under it; evidence: residuals correlated with the heading's sine and cosine.
+/// force's world components, and so its direction, and how far the servos and tyres let the
+/// body creep along and across its heading under it, more so in a skid turn; evidence:
+/// residuals correlated with the heading's sine and cosine.
+///
+/// One compliance `c = c_long = c_lat` is fitted: on 60 s of the MuJoCo skid-steer on a 5°
+/// slope the two fitted apart came out alike (4.9e-4 and 4.4e-4 m/s/N), and the extra freedom
+/// let the same recording on flat ground pass the criterion with a spurious 0.6 N force.
+///
+/// Velocities alone fix the creep `c·F` and the direction, not the force's size: a stiff servo
+/// under a large force creeps as a soft one under a small force. The size reported is the one
+/// this model (its mass, the acceleration through the lag) takes.
 #[derive(Debug)]
 pub struct WorldForce;
 
@@ -30,30 +40,62 @@ impl Candidate for WorldForce {
                 bound: bound(-300.0, 300.0, 1.0),
             },
             Param {
-                name: "lateral_compliance_m_s_n",
+                name: "compliance_m_s_n",
                 bound: bound(0.0, 0.2, 0.002),
+            },
+            Param {
+                name: "turn_creep_s_rad",
+                bound: bound(0.0, 50.0, 1.0),
             },
         ]
     }
     fn get(&self, p: &TwinParams) -> Vec<f64> {
         let f = &p.external_force;
-        vec![f.force_x_n, f.force_y_n, f.lateral_compliance_m_s_n]
+        vec![
+            f.force_x_n,
+            f.force_y_n,
+            f.lateral_compliance_m_s_n,
+            f.turn_creep_s_rad,
+        ]
     }
     fn set(&self, p: &mut TwinParams, x: &[f64]) {
-        p.external_force.force_x_n = x[0];
-        p.external_force.force_y_n = x[1];
-        p.external_force.lateral_compliance_m_s_n = x[2];
+        let f = &mut p.external_force;
+        f.force_x_n = x[0];
+        f.force_y_n = x[1];
+        f.lateral_compliance_m_s_n = x[2];
+        f.longitudinal_compliance_m_s_n = x[2];
+        f.turn_creep_s_rad = x[3];
     }
-    /// A small force toward +x: at exactly zero the compliance has no gradient.
+    /// A small force toward +x, and creeps away from their zero bound: at exactly zero force
+    /// the compliances have no gradient, and at zero compliance the turn growth has none.
     fn initial(&self, p: &TwinParams, _ds: &Dataset, _windows: &Windows) -> Vec<f64> {
-        vec![0.5, 0.0, p.external_force.lateral_compliance_m_s_n]
+        let f = &p.external_force;
+        vec![
+            0.5,
+            0.0,
+            f.lateral_compliance_m_s_n,
+            f.turn_creep_s_rad.max(1.0),
+        ]
+    }
+    /// Measured: the 5° MuJoCo slope's residual follows the heading (|ρ| 0.25–0.6) before the
+    /// force is added; the same commands on flat ground passed the criterion with a spurious
+    /// 0.6 N force when it was screened there too.
+    fn evidence(&self) -> &'static [&'static str] {
+        &["heading_sin", "heading_cos"]
     }
     fn describe(&self, p: &TwinParams) -> Option<String> {
         let f = &p.external_force;
+        let size = f.force_x_n.hypot(f.force_y_n);
+        // The creep at full force, straight and at 1 rad/s: what the velocities measured.
+        let creep = |c: f64| (c * size, c * size * (1.0 + f.turn_creep_s_rad));
+        let (long, long_turn) = creep(f.longitudinal_compliance_m_s_n);
+        let (lat, lat_turn) = creep(f.lateral_compliance_m_s_n);
         Some(format!(
-            "a constant force of {:.2} N toward {} in the world frame: a side slope falling that \
-             way (or a tow, or wind)? (as the twin's force model, m = {} kg, takes it)",
-            f.force_x_n.hypot(f.force_y_n),
+            "a constant force toward {} in the world frame: a side slope falling that way (or a \
+             tow, or wind)? Driving straight the robot creeps {long:.3} m/s faster heading \
+             along it and {lat:.3} m/s sideways heading across it, turning at 1 rad/s \
+             {long_turn:.3} and {lat_turn:.3} m/s; {size:.2} N as the twin's force model \
+             (m = {} kg) takes it",
             world_direction(f.force_x_n, f.force_y_n),
             f.mass_kg
         ))
