@@ -7,6 +7,7 @@
 //! ```text
 //! a_v = v_cmd (1 − k_s |v_cmd|)                 speed slip
 //!       + τ_v F·(cos θ, sin θ)/m                a constant world-frame force (a side slope)
+//!       + c (1 + k |ω|) F·(cos θ, sin θ)        the creep that force causes (servo yield)
 //!       + Σ c_i f_i(x, u)                       discovered terms on v
 //! a_ω = g ω_cmd + b + k_a v_cmd                 yaw-rate gain, yaw bias, left/right asymmetry
 //!       + Σ c_i f_i(x, u)                       discovered terms on ω
@@ -83,6 +84,12 @@ pub struct LagModelParams {
     pub force_y_n: f64,
     /// Mass the force accelerates, kg, > 0. Default 14.5 (TerraSentia).
     pub mass_kg: f64,
+    /// Forward creep per newton of that force along the heading, m/s/N, ≥ 0 (the twin's
+    /// `external_force.longitudinal_compliance_m_s_n`: the servos yield under the load).
+    /// Default 0.
+    pub force_creep_m_s_n: f64,
+    /// Growth of that creep per rad/s of yaw rate, s/rad, ≥ 0 (skid turns slide). Default 0.
+    pub force_turn_creep_s_rad: f64,
     /// Discovered terms added to the v and ω targets (the twin's `residual_terms`; terms on
     /// `vy` are ignored). Default none.
     pub terms: Vec<crate::twin::effects::Term>,
@@ -101,6 +108,8 @@ impl Default for LagModelParams {
             force_x_n: 0.0,
             force_y_n: 0.0,
             mass_kg: 14.5,
+            force_creep_m_s_n: 0.0,
+            force_turn_creep_s_rad: 0.0,
             terms: vec![],
         }
     }
@@ -149,6 +158,8 @@ impl LagModelParams {
                     m.force_x_n = twin.external_force.force_x_n;
                     m.force_y_n = twin.external_force.force_y_n;
                     m.mass_kg = twin.external_force.mass_kg;
+                    m.force_creep_m_s_n = twin.external_force.longitudinal_compliance_m_s_n;
+                    m.force_turn_creep_s_rad = twin.external_force.turn_creep_s_rad;
                 }
                 EffectName::ResidualTerms => {
                     m.terms = (twin.residual_terms.terms.iter())
@@ -178,6 +189,8 @@ impl LagModelParams {
         finite("force_x_n", self.force_x_n)?;
         finite("force_y_n", self.force_y_n)?;
         positive_finite("mass_kg", self.mass_kg)?;
+        nonnegative_finite("force_creep_m_s_n", self.force_creep_m_s_n)?;
+        nonnegative_finite("force_turn_creep_s_rad", self.force_turn_creep_s_rad)?;
         if let Some(t) = self.terms.iter().find(|t| !t.coefficient.is_finite()) {
             return Err(SettingsError::new(
                 "terms",
@@ -295,6 +308,17 @@ impl LagModel {
             let k = p.tau_v_s / p.mass_kg;
             a[0] += k * (p.force_x_n * cos + p.force_y_n * sin);
             dx[0][2] += k * (-p.force_x_n * sin + p.force_y_n * cos);
+        }
+        if (p.force_x_n != 0.0 || p.force_y_n != 0.0) && p.force_creep_m_s_n > 0.0 {
+            // The twin's creep is in the odometry's forward speed (its body stage); here it
+            // shifts the target, which the measured speed the NMPC starts from already holds.
+            let w = x[4];
+            let turn = 1.0 + p.force_turn_creep_s_rad * w.abs();
+            let along = p.force_x_n * cos + p.force_y_n * sin;
+            let across = -p.force_x_n * sin + p.force_y_n * cos;
+            a[0] += p.force_creep_m_s_n * turn * along;
+            dx[0][2] += p.force_creep_m_s_n * turn * across;
+            dx[0][4] += p.force_creep_m_s_n * p.force_turn_creep_s_rad * w.signum() * along;
         }
         for t in &p.terms {
             let r = match t.channel {
@@ -533,6 +557,8 @@ mod tests {
                 tau_omega_s: 0.05,
                 force_x_n: -3.0,
                 force_y_n: 8.0,
+                force_creep_m_s_n: 0.002,
+                force_turn_creep_s_rad: 4.0,
                 terms: vec![
                     term(TermChannel::V, TermFeature::SinHeading, 0.05),
                     term(TermChannel::W, TermFeature::CosHeading, -0.1),
