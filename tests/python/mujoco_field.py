@@ -26,6 +26,9 @@ Scenarios (one per run):
     within --tolerance of it, in order; one not reached within its time limit (4 s + its leg
     / 0.3 m/s), or skipped because a later one was reached first, is missed, and the route
     left is sent again. Random routes: --waypoints N --spacing LO HI --max-turn RAD --seed S.
+    The outcome adds the cross-track error (`track_err_mean_m`, `_rms_m`, `_max_m`): the
+    chassis centre's distance, at the odometry rate, to the leg being driven (from the
+    waypoint before, or the start, to the next one).
     --republish-hz F: once confirmed, the route last sent is sent again unchanged at F Hz, as
     planners and waypoint managers do.
   --rows L: four crop rows of L m along +x (0.76 m apart; the robot in the middle corridor,
@@ -43,6 +46,9 @@ Scenarios (one per run):
     phases in order, recoveries and interventions with their reasons, each row entry and the
     corridor the robot was really in) and the simulator's (each stay in a corridor and the
     stretch of it covered, the rows driven end to end in order, stems hit by node phase).
+
+--slope-deg A --downhill-deg D tilts the ground as `mujoco_skid_steer.py` does (the slope
+recordings' world, for the NMPC in closed loop with the twin sysid identified from them).
 
 --drive V W holds one command with no node (a check of the world itself, e.g. that stems
 driven into are counted). The node is started from its installed executable (`--node PREFIX/lib/phantom/NAME`, then its
@@ -337,6 +343,14 @@ class FieldTruth:
                 "rows_end_to_end": in_order, "row_changes_ok": max(in_order - 1, 0)}
 
 
+def seg_dist(p, a, b):
+    """Distance from point `p` to the segment a-b (2-D)."""
+    ax, ay = b[0] - a[0], b[1] - a[1]
+    n2 = ax * ax + ay * ay
+    t = 0.0 if n2 == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * ax + (p[1] - a[1]) * ay) / n2))
+    return math.dist(p, (a[0] + t * ax, a[1] + t * ay))
+
+
 class Field:
     """The world: model, data, the lidar, stem bookkeeping."""
 
@@ -353,7 +367,8 @@ class Field:
         elif args.rows:
             parts, stems = crop_rows(rng, args.rows, leaves=not args.no_leaves)
         self.model = mujoco.MjModel.from_xml_string(
-            xml(args.terrain, "\n".join(p[3] for p in parts)))
+            xml(args.terrain, "\n".join(p[3] for p in parts), slope_deg=args.slope_deg,
+                downhill_deg=args.downhill_deg))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.dt = m.opt.timestep
@@ -443,6 +458,10 @@ def main():
     ap.add_argument("--headland", type=float, default=3.0,
                     help="open ground beyond either row end the robot may use, m")
     ap.add_argument("--no-leaves", action="store_true")
+    ap.add_argument("--slope-deg", type=float, default=0.0,
+                    help="the ground tilted by this many degrees (as mujoco_skid_steer.py)")
+    ap.add_argument("--downhill-deg", type=float, default=90.0,
+                    help="world direction the slope falls toward (0 = +x, 90 = +y)")
     ap.add_argument("--lidar-range", type=float, default=4.0,
                     help="farthest return, m (default 4; 40 on open ground)")
     ap.add_argument("--duration", type=float, default=0.0,
@@ -614,6 +633,7 @@ def main():
         still = {"at": (-0.6, 0.0), "since": 0.0}
         hits_by_phase = {}
     traj, lag = [], {"max_s": 0.0, "sum": 0.0, "n": 0, "over_50ms": 0}
+    track = {"sum": 0.0, "sq": 0.0, "n": 0, "max": 0.0}
     scans = {"published": 0, "skipped_busy": 0, "cast_ms": [], "returns": []}
     worker = {"thread": None, "out": None}
     per_imu, per_odom, per_scan = (int(round(1 / (h * dt))) for h in (IMU_HZ, ODOM_HZ, SCAN_HZ))
@@ -705,6 +725,15 @@ def main():
                 send_route(*last_route["msg"])
             if route:
                 a_i = wp_state["active"]
+                if a_i < len(route):
+                    # Cross-track error: distance to the leg being driven (from the waypoint
+                    # before, or the start), the tracking figure beside waypoints reached.
+                    track_err = seg_dist((x, y), route[a_i - 1] if a_i else [0.0, 0.0],
+                                         route[a_i])
+                    track["sum"] += track_err
+                    track["sq"] += track_err * track_err
+                    track["n"] += 1
+                    track["max"] = max(track["max"], track_err)
                 for j in range(a_i, len(route)):
                     wp_state["closest"][j] = min(wp_state["closest"][j], math.dist((x, y), route[j]))
                 hit = next((j for j in range(a_i, len(route))
@@ -807,6 +836,9 @@ def main():
         result.update(waypoints_reached=sum(1 for r in reached if r not in (None, False)),
                       waypoints=len(route), reached_at_s=reached,
                       closest_m=[round(c, 3) for c in wp_state["closest"]],
+                      track_err_mean_m=round(track["sum"] / max(track["n"], 1), 4),
+                      track_err_rms_m=round(math.sqrt(track["sq"] / max(track["n"], 1)), 4),
+                      track_err_max_m=round(track["max"], 4),
                       resends=wp_state["resends"], route_ack_s=wp_state.get("ack_s"),
                       republished=last_route["republished"],
                       sends_before_ack=wp_state.get("resends_before_ack", 0))

@@ -57,6 +57,13 @@ def controllers(args, twin):
     return out
 
 
+def slope_args(args):
+    """The simulator's slope options (the calibration bag and every episode share them)."""
+    if not args.slope_deg:
+        return []
+    return ["--slope-deg", str(args.slope_deg), "--downhill-deg", str(args.downhill_deg)]
+
+
 def calibrate(args, terrain, work):
     """A 60 s open-loop bag of this simulator on `terrain`, then `phantom sysid` on it: the
     twin file (and the report's headline numbers)."""
@@ -64,7 +71,8 @@ def calibrate(args, terrain, work):
                          work / f"sysid_{terrain}.json")
     subprocess.run([sys.executable, str(HERE / "mujoco_skid_steer.py"), str(bag),
                     str(args.seed), "--field", "--terrain", terrain,
-                    "--duration", str(args.calib_s)], check=True, stdout=subprocess.DEVNULL)
+                    "--duration", str(args.calib_s)] + slope_args(args),
+                   check=True, stdout=subprocess.DEVNULL)
     r = subprocess.run([str(args.prefix / "lib/phantom/phantom"), "sysid", str(bag), "--out",
                         str(twin), "--json", str(report)], capture_output=True, text=True)
     if r.returncode != 0:
@@ -79,7 +87,7 @@ def calibrate(args, terrain, work):
 def episode(args, work, tag, node, node_args, field_args):
     """One run of mujoco_field.py around `node`; its JSON outcome."""
     out = work / f"{tag}.json"
-    cmd = ([sys.executable, str(HERE / "mujoco_field.py")] + field_args
+    cmd = ([sys.executable, str(HERE / "mujoco_field.py")] + field_args + slope_args(args)
            + ["--node", str(args.prefix / "lib/phantom" / node), "--json", str(out), "--"]
            + node_args)
     t = time.monotonic()
@@ -151,6 +159,9 @@ def cell(results, key):
     errs = len(results) - len(ok)
     if key == "waypoints":
         s = f"{sum(r['waypoints_reached'] for r in ok)}/{sum(r['waypoints'] for r in ok)}"
+        errs_m = [r["track_err_rms_m"] for r in ok if "track_err_rms_m" in r]
+        if errs_m:
+            s += f", {sum(errs_m) / len(errs_m):.3f} m"
     else:
         s = f"{sum(r['end_reached'] for r in ok)}/{len(ok)} ends, {sum(r['stems_hit'] for r in ok)} hits"
     return s + (f" ({errs} failed)" if errs else "")
@@ -175,6 +186,11 @@ def main():
     ap.add_argument("--row-change-model-dir",
                     help="field: the field node's row-change model (default: bare, its own)")
     ap.add_argument("--no-calibrated", action="store_true", help="skip nmpc_cal (no sysid)")
+    ap.add_argument("--slope-deg", type=float, default=0.0,
+                    help="every world (calibration bag and episodes) on a side slope of this "
+                         "many degrees (mujoco_skid_steer.py / mujoco_field.py --slope-deg)")
+    ap.add_argument("--downhill-deg", type=float, default=90.0,
+                    help="world direction the slope falls toward (0 = +x, 90 = +y)")
     ap.add_argument("--runs", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--calib-s", type=float, default=60.0)
@@ -242,6 +258,10 @@ def main():
     wp_scens = [s for s in args.scenario if s in SCENARIOS]
     if wp_scens:
         names = [n for n, _, _ in controllers(args, None if args.no_calibrated else "x")]
+        lines.append("waypoints reached, cross-track RMS from the legs (mean of the runs)"
+                     + (f"; ground tilted {args.slope_deg:g}° falling toward {args.downhill_deg:g}°"
+                        if args.slope_deg else ""))
+        lines.append("")
         lines.append("| scenario | terrain | " + " | ".join(names) + " |")
         lines.append("|---|---|" + "---|" * len(names))
         for scen in wp_scens:
