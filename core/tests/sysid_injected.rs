@@ -16,7 +16,13 @@ fn truth(effect: EffectName, set: impl Fn(&mut TwinParams)) -> TwinParams {
     p
 }
 
-fn check(name: &str, effect: EffectName, set: impl Fn(&mut TwinParams), expect: &[(&str, f64)]) {
+/// Returns the found effect's parameters.
+fn check(
+    name: &str,
+    effect: EffectName,
+    set: impl Fn(&mut TwinParams),
+    expect: &[(&str, f64)],
+) -> std::collections::BTreeMap<String, f64> {
     let truth = truth(effect, set);
     let rec = record(&truth, 60.0, 7);
     let start = TwinParams {
@@ -64,6 +70,7 @@ fn check(name: &str, effect: EffectName, set: impl Fn(&mut TwinParams), expect: 
             a.w_rmse
         );
     }
+    r.effects[0].params.clone()
 }
 
 #[test]
@@ -180,15 +187,22 @@ fn finds_deadband() {
 }
 
 /// A side slope: a constant force fixed in the world (here 20 N along world +y with the
-/// twin's default compliance), found with its direction.
+/// twin's default compliance), found with its direction and the lateral creep it causes,
+/// `c_lat·F` = 0.1 m/s. The force's size alone is weakly identified (the creep fixes `c·F`;
+/// only the acceleration `F/m`, small on an ideal actuator, separates them): measured 22.4 N.
 #[test]
 fn finds_world_force() {
-    check(
+    let p = check(
         "world_force",
         EffectName::ExternalForce,
         |p| p.external_force.force_y_n = 20.0,
-        &[("force_y_n", 20.0), ("lateral_compliance_m_s_n", 0.005)],
+        &[],
     );
+    let (fx, fy) = (p["force_x_n"], p["force_y_n"]);
+    let creep = p["lateral_compliance_m_s_n"] * fx.hypot(fy);
+    assert!((creep - 0.1).abs() <= 0.01, "creep {creep} m/s, truth 0.1");
+    assert!(fx.atan2(fy).abs() <= 0.1, "force ({fx}, {fy}) not along +y");
+    assert!((fy - 20.0).abs() <= 0.25 * 20.0, "force_y_n {fy}, truth 20");
 }
 
 #[test]

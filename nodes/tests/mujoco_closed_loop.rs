@@ -302,3 +302,85 @@ fn field_node_drives_a_mujoco_row_and_its_row_change_is_reported_as_it_went() {
         }
     }
 }
+
+/// Issue 27's closed-loop goal, on the slope recording's world: the ground tilted 5° falling
+/// toward world +y (`--slope-deg 5 --downhill-deg 90`, as `tools/tests/sysid_mujoco.rs`'s
+/// slope bag). The twin reaches the NMPC only through a bag and sysid: a 60 s open-loop bag of
+/// this simulator on that slope (`mujoco_skid_steer.py 1 --field`), `phantom sysid --out`, and
+/// `nmpc_expert -p model_from_twin:=true -p twin_params:=<it>`; never MuJoCo's own parameters.
+/// On one seeded route of 6 waypoints the calibrated NMPC reaches at least as many as the
+/// shipped one and keeps within 10 % of its cross-track RMS or better (the margin: two
+/// real-time runs of one controller differ by a few percent).
+///
+/// The QP's wall-clock limit is raised to 1 s: a debug build on a loaded machine exceeds the
+/// shipped 0.1 s and the node brakes, which measures the machine, not the model
+/// (`qp_max_iterations` still bounds each solve). `transfer_bench.py --slope-deg 5
+/// --scenario waypoints --terrain grass --runs 5` measures the full figure on release builds.
+#[test]
+fn calibrated_nmpc_tracks_a_mujoco_slope_at_least_as_well() {
+    let dir = TestDir::new("mujoco-slope-nmpc");
+    let prefix = dir.path().join("install");
+    install(&prefix);
+    let slope = ["--slope-deg", "5", "--downhill-deg", "90"];
+    let bag = dir.path().join("slope.mcap");
+    let gen = Command::new(python())
+        .arg(repo().join("tests/python/mujoco_skid_steer.py"))
+        .arg(&bag)
+        .args(["1", "--field"])
+        .args(slope)
+        .output()
+        .expect("run python");
+    assert!(
+        gen.status.success(),
+        "{}",
+        String::from_utf8_lossy(&gen.stderr)
+    );
+    let twin = dir.path().join("twin_slope.yaml");
+    let sysid = Command::new(prefix.join("lib/phantom/phantom"))
+        .arg("sysid")
+        .arg(&bag)
+        .args(["--bootstrap", "0", "--out"])
+        .arg(&twin)
+        .output()
+        .expect("run phantom sysid");
+    let said = String::from_utf8_lossy(&sysid.stderr);
+    assert!(sysid.status.success(), "{said}");
+    assert!(said.contains("found world_force"), "{said}");
+    let mut world = vec![
+        "--terrain",
+        "grass",
+        "--waypoints",
+        "6",
+        "--seed",
+        "7",
+        "--tolerance",
+        "0.3",
+    ];
+    world.extend(slope);
+    let exe = prefix.join("lib/phantom/nmpc_expert");
+    let budget = ["-p", "configs.baseline.qp_time_limit_s:=1.0"];
+    let twin_arg = format!("twin_params:={}", twin.display());
+    let mut calibrated = budget.to_vec();
+    calibrated.extend(["-p", "model_from_twin:=true", "-p", &twin_arg]);
+    let run = |node_args: &[&str], offset: u32| {
+        let r = field_run(dir.path(), Some((&exe, node_args)), &world, offset);
+        assert!(
+            r["error"].is_null(),
+            "{}; node log:\n{}",
+            r["error"],
+            log(&r)
+        );
+        (
+            r["waypoints_reached"].as_u64().expect("waypoints_reached"),
+            r["track_err_rms_m"].as_f64().expect("track_err_rms_m"),
+        )
+    };
+    let (reached_0, err_0) = run(&budget, 110);
+    let (reached_1, err_1) = run(&calibrated, 113);
+    eprintln!(
+        "slope 5°: shipped NMPC {reached_0}/6 reached, cross-track RMS {err_0:.3} m; \
+         calibrated {reached_1}/6, {err_1:.3} m"
+    );
+    assert!(reached_1 >= reached_0, "{reached_1} < {reached_0}");
+    assert!(err_1 <= 1.1 * err_0, "{err_1} m vs {err_0} m");
+}

@@ -197,8 +197,8 @@ fn angle_between_deg(a: f64, b: f64) -> f64 {
 /// Issue 27, developed on: a 5° side slope falling toward world +y. Sysid names it a world
 /// force toward +y (within 25°) and says "slope"; the same robot and commands on flat ground
 /// get no world force and no discovered terms (nothing spurious), and the slope's pose error
-/// after identification is at most 1.5× the flat one's (measured 0.0158 against 0.0106 m,
-/// 1.49×: the force's creep growing in skid turns; 1.9× with the force as an acceleration
+/// after identification is at most 1.5× the flat one's (measured 0.0156 against 0.0106 m,
+/// 1.47×: the force's creep growing in skid turns; 1.9× with the force as an acceleration
 /// only).
 #[test]
 fn a_side_slope_is_found_with_its_direction_and_flat_ground_gets_nothing_added() {
@@ -238,7 +238,7 @@ fn a_side_slope_is_found_with_its_direction_and_flat_ground_gets_nothing_added()
 
 /// Held out of discovery's development: a 4° slope falling toward 210°, other commands
 /// (seed 3). The world force points within 25° of 210°; the same commands on flat ground get
-/// none. Its pose error after identification is 1.77× the flat one's (0.0182 against
+/// none. Its pose error after identification is 1.56× the flat one's (0.0161 against
 /// 0.0103 m; 2.3× with the force as an acceleration only): above the issue's 1.5×, so what is
 /// asserted is that it stays within 2×.
 #[test]

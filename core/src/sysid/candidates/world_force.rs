@@ -5,16 +5,17 @@ use crate::sysid::data::Dataset;
 use crate::sysid::simulate::Windows;
 use crate::twin::{EffectName, TwinParams};
 
-/// `v̇ += F·(cos θ, sin θ)/m`, `v_x += c (1 + k|ω|) F·(cos θ, sin θ)`,
-/// `v_y += c (1 + k|ω|) F·(−sin θ, cos θ)` (the twin's
+/// `v̇ += F·(cos θ, sin θ)/m`, `v_x += c_long (1 + k|ω|) F·(cos θ, sin θ)`,
+/// `v_y += c_lat (1 + k|ω|) F·(−sin θ, cos θ)` (the twin's
 /// [`ExternalForce`](crate::twin::effects::ExternalForce), its mass held). The fit finds the
 /// force's world components, and so its direction, and how far the servos and tyres let the
 /// body creep along and across its heading under it, more so in a skid turn; evidence:
 /// residuals correlated with the heading's sine and cosine.
 ///
-/// One compliance `c = c_long = c_lat` is fitted: on 60 s of the MuJoCo skid-steer on a 5°
-/// slope the two fitted apart came out alike (4.9e-4 and 4.4e-4 m/s/N), and the extra freedom
-/// let the same recording on flat ground pass the criterion with a spurious 0.6 N force.
+/// The two compliances are fitted apart: tied, a twin's own force (a lateral creep only, as
+/// training draws it) is no longer expressible and its pose error stays 2.4× above the fit's.
+/// Their freedom is why the candidate needs the heading in the residual first
+/// ([`Candidate::evidence`]).
 ///
 /// Velocities alone fix the creep `c·F` and the direction, not the force's size: a stiff servo
 /// under a large force creeps as a soft one under a small force. The size reported is the one
@@ -40,7 +41,11 @@ impl Candidate for WorldForce {
                 bound: bound(-300.0, 300.0, 1.0),
             },
             Param {
-                name: "compliance_m_s_n",
+                name: "lateral_compliance_m_s_n",
+                bound: bound(0.0, 0.2, 0.002),
+            },
+            Param {
+                name: "longitudinal_compliance_m_s_n",
                 bound: bound(0.0, 0.2, 0.002),
             },
             Param {
@@ -55,6 +60,7 @@ impl Candidate for WorldForce {
             f.force_x_n,
             f.force_y_n,
             f.lateral_compliance_m_s_n,
+            f.longitudinal_compliance_m_s_n,
             f.turn_creep_s_rad,
         ]
     }
@@ -63,8 +69,8 @@ impl Candidate for WorldForce {
         f.force_x_n = x[0];
         f.force_y_n = x[1];
         f.lateral_compliance_m_s_n = x[2];
-        f.longitudinal_compliance_m_s_n = x[2];
-        f.turn_creep_s_rad = x[3];
+        f.longitudinal_compliance_m_s_n = x[3];
+        f.turn_creep_s_rad = x[4];
     }
     /// A small force toward +x, and creeps away from their zero bound: at exactly zero force
     /// the compliances have no gradient, and at zero compliance the turn growth has none.
@@ -74,6 +80,7 @@ impl Candidate for WorldForce {
             0.5,
             0.0,
             f.lateral_compliance_m_s_n,
+            f.longitudinal_compliance_m_s_n.max(1e-3),
             f.turn_creep_s_rad.max(1.0),
         ]
     }
