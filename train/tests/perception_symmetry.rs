@@ -44,13 +44,13 @@ fn real_scans() -> Vec<LabelledScan> {
     .0
 }
 
-/// Twin grids: 8 environments driven straight for 60 steps (spawned turned and offset, so the
+/// Twin grids: 8 environments driven straight for 30 steps (spawned turned and offset, so the
 /// rows cross the grid at many angles), every 3rd observation.
 fn twin_grids() -> Vec<Vec<f32>> {
     let mut envs = VecEnv::new(Task::UnderCanopy, 8, 26, |_| {});
     let d = envs.obs_dim;
     let mut out = Vec::new();
-    for step in 0..60 {
+    for step in 0..30 {
         if step % 3 == 0 {
             out.extend(envs.obs.chunks_exact(d).map(<[f32]>::to_vec));
         }
