@@ -20,6 +20,8 @@ import sys
 import time
 
 import rclpy
+
+import ros_service
 from ament_index_python.packages import get_package_prefix
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -56,17 +58,7 @@ def read_bags(workdir):
     return {'files': files, 'mcap': counts_mcap, 'rosbags': counts_rosbags}
 
 
-def call(node, srv_type, name, request, timeout=10.0):
-    client = node.create_client(srv_type, name)
-    if not client.wait_for_service(timeout_sec=30.0):
-        raise RuntimeError(f'no service {name}')
-    future = client.call_async(request)
-    deadline = time.time() + timeout
-    while not future.done() and time.time() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    if not future.done():
-        raise RuntimeError(f'{name}: no answer')
-    return future.result()
+call = ros_service.call
 
 
 def value_of(v):

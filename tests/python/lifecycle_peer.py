@@ -20,6 +20,8 @@ import sys
 import time
 
 import rclpy
+
+import ros_service
 from ament_index_python.packages import get_package_prefix
 from geometry_msgs.msg import Twist
 from lifecycle_msgs.msg import Transition, TransitionEvent
@@ -29,16 +31,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 
 def call(node, srv_type, name, request, timeout=20.0):
-    client = node.create_client(srv_type, name)
-    if not client.wait_for_service(timeout_sec=60.0):
-        raise RuntimeError(f'no service {name}')
-    future = client.call_async(request)
-    deadline = time.time() + timeout
-    while not future.done() and time.time() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    if not future.done():
-        raise RuntimeError(f'{name}: no answer')
-    return future.result()
+    """A service call with 20 s to answer and 60 s for the service to appear."""
+    return ros_service.call(node, srv_type, name, request, timeout=timeout, wait=60.0)
 
 
 def spin_for(node, seconds):
