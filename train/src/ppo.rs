@@ -747,7 +747,16 @@ pub fn run_until(
             critic: &mut opt_c,
             log_std: &mut opt_s,
         };
-        let stats = update::optimise(&mut agent, opt, &space, &rollout, args, mb, &mut rng);
+        let stats = update::optimise(
+            &mut agent,
+            opt,
+            &space,
+            &rollout,
+            args,
+            net_threads,
+            mb,
+            &mut rng,
+        );
         let update_s = update_start.elapsed().as_secs_f64();
         agent.update_norm(&b_obs);
         let nm = stats.minibatches.max(1) as f64;

@@ -92,13 +92,15 @@ struct Coefs {
     vf: f32,
 }
 
-/// Runs the update's epochs over `rollout` in minibatches of `mb` rows, shuffled by `rng`.
+/// Runs the update's epochs over `rollout` in minibatches of `mb` rows, shuffled by `rng`, the
+/// two networks' passes on `threads`.
 pub fn optimise(
     agent: &mut Agent,
     opt: Optimisers<'_>,
     space: &Space<'_>,
     rollout: &Rollout<'_>,
     args: &Stage2Args,
+    threads: NetThreads,
     mb: usize,
     rng: &mut Pcg64,
 ) -> UpdateStats {
@@ -107,9 +109,6 @@ pub fn optimise(
         ent: args.ent_coef,
         vf: args.vf_coef,
     };
-    let threads = args
-        .net_threads
-        .map_or_else(NetThreads::available, NetThreads);
     let mut idx: Vec<usize> = (0..rollout.advantages.len()).collect();
     let mut stats = UpdateStats::default();
     for _epoch in 0..args.update_epochs {
