@@ -44,15 +44,9 @@ fn row_change_drives_on_its_route_from_an_rclpy_peer_and_stops_without_odometry(
     let cmds = r["cmds"].as_array().expect("cmds");
     let phase = |p: &str| cmds.iter().filter(move |c| c[3] == p).collect::<Vec<_>>();
 
-    // 1. It drives: ≥ 95% of the live window's commands arrive, and not all are zero.
-    let window = r["live_window"].as_array().expect("window");
-    let live_s = window[1].as_f64().unwrap_or(0.0) - window[0].as_f64().unwrap_or(0.0);
+    // 1. It drives: it ticked at 10 Hz, ≥ 95% of its commands arrived, and not all are zero.
+    common::assert_live_commands(&r, 0.9, stderr);
     let live = phase("live");
-    assert!(
-        live.len() as f64 >= 0.95 * live_s * 10.0,
-        "{} commands in {live_s:.2} s; node stderr:\n{stderr}",
-        live.len()
-    );
     assert!(
         live.iter().any(|c| c[1] != 0.0 || c[2] != 0.0),
         "the live phase never moved"

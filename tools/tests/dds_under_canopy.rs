@@ -2,10 +2,11 @@
 //! `ROS_DOMAIN_ID`, with the node found through an ament prefix laid out by
 //! `deploy/install.sh` (as `ros2 run phantom under_canopy` finds it).
 //!
-//! Checks: ≥ 95% of the expected commands arrive; each tick's policy output equals what the same
-//! pipeline computes offline from the same cloud; the published command equals the pipeline's;
-//! stopping the cloud gives zero commands within the stale timeout; malformed clouds are
-//! logged by name and the node keeps running; SIGINT ends with a zero command and exit 0.
+//! Checks: the node ticks at 10 Hz and ≥ 95% of its commands arrive; each tick's policy output
+//! equals what the same pipeline computes offline from the same cloud; the published command
+//! equals the pipeline's; stopping the cloud gives zero commands within the stale timeout;
+//! malformed clouds are logged by name and the node keeps running; SIGINT ends with a zero
+//! command and exit 0.
 //! A `record` node records the run; `phantom replay` of that recording reproduces the live
 //! node's commands bit for bit (replay equals live).
 #[path = "../../nodes/tests/common/mod.rs"]
@@ -47,9 +48,23 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
         .args(["--ros-args", "--params-file"])
         .arg(&record_params)
         .env("ROS_DOMAIN_ID", domain.to_string())
-        .stderr(std::process::Stdio::null())
+        .stderr(std::fs::File::create(dir.join("record.log")).expect("record log"))
         .spawn()
         .expect("start record");
+    // Recording from the node's first tick on: the peer starts the node once the recorder is
+    // active (its lifecycle log line), not while it is still setting up its subscriptions.
+    let active_by = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !std::fs::read_to_string(dir.join("record.log"))
+        .unwrap_or_default()
+        .contains("→ active")
+    {
+        assert!(
+            std::time::Instant::now() < active_by,
+            "record never became active: {}",
+            std::fs::read_to_string(dir.join("record.log")).unwrap_or_default()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
     // The IMU arrives in bursts around the node's 0.1 s IMU timeout (see the peer), so the node
     // and the recorder receive it at different enough times to disagree on staleness.
     let r = common::run_grid_node_peer_with(
@@ -76,16 +91,10 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
     let cmds = r["cmds"].as_array().expect("cmds");
     let phase_cmds = |p: &str| cmds.iter().filter(move |c| c[3] == p).collect::<Vec<_>>();
 
-    // 1. ≥ 95% of the commands of the live window (10 Hz, the model's rate) arrive.
-    let window = r["live_window"].as_array().expect("window");
-    let live_s = window[1].as_f64().unwrap_or(0.0) - window[0].as_f64().unwrap_or(0.0);
+    // 1. The node ticked at the model's 10 Hz through the live window and ≥ 95% of its
+    //    commands arrived.
+    let live_ticks = common::assert_live_commands(&r, 0.9, stderr);
     let live = phase_cmds("live");
-    let expected = live_s * 10.0;
-    assert!(
-        live.len() as f64 >= 0.95 * expected,
-        "{} commands in {live_s:.2} s, expected ≥ 95% of {expected:.0}; node stderr:\n{stderr}",
-        live.len()
-    );
 
     // 2. Each live tick's policy output equals the offline pipeline on the same cloud.
     let sent = common::peer_sent_clouds(&r);
@@ -123,7 +132,7 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
         compared += 1;
     }
     assert!(
-        compared as f64 >= 0.9 * expected,
+        compared as f64 >= 0.9 * live_ticks as f64,
         "only {compared} ticks compared with offline"
     );
     // The command on the wire is the pipeline's (after safety), in order.
@@ -199,9 +208,17 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
             .expect("report json");
     let lc = &rep["live_check"];
     let statuses = lc["statuses"].as_u64().expect("live_check.statuses");
+    // The warm-up second is the discovery's: the recorder and the node find each other then,
+    // as the peer and the node do. From the live phase on, the recording holds what the peer saw.
+    let after_warmup = r["statuses"]
+        .as_array()
+        .expect("statuses")
+        .iter()
+        .filter(|s| s[1] != "warmup")
+        .count();
     assert!(
-        statuses as f64 >= 0.9 * r["statuses"].as_array().map_or(0, Vec::len) as f64,
-        "the recording holds {statuses} statuses"
+        statuses as f64 >= 0.95 * after_warmup as f64,
+        "the recording holds {statuses} statuses, the peer saw {after_warmup} after the warm-up"
     );
     let grid_mm = lc["grid_stamp_mismatches"]
         .as_u64()

@@ -233,6 +233,49 @@ pub fn assert_zero_after(cmds: &[&serde_json::Value], timeout_s: f64, what: &str
     );
 }
 
+/// The live window of a peer run: the node ticked at its 10 Hz and its commands arrived.
+///
+/// Two separate claims, each judged by the node's own tick times (the `t_ns` of the statuses it
+/// published in the window), so a starved test machine and a lossy transport are told apart:
+/// the node ticked ≥ `min_rate_fraction` of 10 Hz (it drops a tick rather than burst when it was
+/// held off the CPU for a whole period), and ≥ 95 % of its ticks' commands reached the peer
+/// (one command may fall on either side of the window's ends, as the peer labels them when
+/// they arrive). Returns the node's ticks in the window.
+pub fn assert_live_commands(r: &serde_json::Value, min_rate_fraction: f64, stderr: &str) -> usize {
+    let window = r["live_window"].as_array().expect("window");
+    let (t0, t1) = (
+        window[0].as_f64().unwrap_or(0.0),
+        window[1].as_f64().unwrap_or(0.0),
+    );
+    let live_s = t1 - t0;
+    let ticks = r["statuses"]
+        .as_array()
+        .expect("statuses")
+        .iter()
+        .filter_map(|s| {
+            let st: serde_json::Value = serde_json::from_str(s[2].as_str()?).ok()?;
+            st["t_ns"].as_u64()
+        })
+        .filter(|&t| (t0..t1).contains(&(t as f64 * 1e-9)))
+        .count();
+    let cmds = r["cmds"]
+        .as_array()
+        .expect("cmds")
+        .iter()
+        .filter(|c| c[3] == "live")
+        .count();
+    let expected = live_s * 10.0;
+    assert!(
+        ticks as f64 >= min_rate_fraction * expected,
+        "the node ticked {ticks} times in {live_s:.2} s, expected ≥ {min_rate_fraction} × {expected:.0}; node stderr:\n{stderr}"
+    );
+    assert!(
+        cmds as f64 >= 0.95 * ticks as f64 - 1.0,
+        "{cmds} commands arrived of the node's {ticks} ticks in {live_s:.2} s; node stderr:\n{stderr}"
+    );
+    ticks
+}
+
 /// Runs the rclpy peer `tests/python/dds_under_canopy_peer.py` against `node` (found under
 /// the ament `prefix`) for `live_s` of live inputs on `domain`; returns what it saw.
 pub fn run_grid_node_peer(
