@@ -3,7 +3,8 @@
 //! run encoder + decoder and the safety filter. The models are the 3 × 64 × 64 fixture
 //! (the grid's default size, 12288-256-256-8 encoder, known weights), or with `--bundled` the
 //! bundled `models/under_canopy` with `params/under_canopy.yaml` (3 × 24 × 24), loaded as the
-//! node loads them.
+//! node loads them; `--bundled DIR` loads another model folder (`models/phantom`, a path) with
+//! the same params.
 //!
 //!   cargo build --release -p phantom --example cycles
 //!   valgrind --tool=callgrind --callgrind-out-file=/dev/null target/release/examples/cycles 0
@@ -56,7 +57,9 @@ fn main() -> anyhow::Result<()> {
         &points,
     );
     let payload = cloud.to_cdr()?;
-    let (settings, policy) = if std::env::args().any(|a| a == "--bundled") {
+    let argv: Vec<String> = std::env::args().collect();
+    let bundled = argv.iter().position(|a| a == "--bundled");
+    let (settings, policy) = if let Some(at) = bundled {
         let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
         let file = repo.join("params/under_canopy.yaml");
         let args = RosArgs::parse(
@@ -68,7 +71,9 @@ fn main() -> anyhow::Result<()> {
         let p: GridPolicyNodeParams = params::load("under_canopy", &args)?;
         let settings = p.pipeline_settings();
         let config = settings.policy_config(Task::UnderCanopy)?;
-        let dir = repo.join("models/under_canopy");
+        let dir = argv
+            .get(at + 1)
+            .map_or_else(|| repo.join("models/under_canopy"), PathBuf::from);
         let policy = Policy::load(
             &dir.join("encoder.onnx"),
             &dir.join("decoder.onnx"),

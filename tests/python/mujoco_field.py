@@ -384,8 +384,9 @@ class Field:
         assert LEAF_GROUP != ROBOT_GROUP
         if args.rows:
             # Start 0.6 m before the rows, on the corridor's centre line (± a few cm, a few
-            # hundredths of a radian: as a person lines the robot up).
-            y0, th0 = rng.uniform(-0.03, 0.03), rng.uniform(-0.05, 0.05)
+            # hundredths of a radian: as a person lines the robot up), or turned off the rows
+            # by --spawn-yaw.
+            y0, th0 = rng.uniform(-0.03, 0.03), args.spawn_yaw + rng.uniform(-0.05, 0.05)
             self.data.qpos[0:3] = [-0.6, y0, CHASSIS_Z]
             self.data.qpos[3:7] = [math.cos(th0 / 2), 0, 0, math.sin(th0 / 2)]
             self.lidar.prefetch_near(-0.6, y0)
@@ -458,6 +459,8 @@ def main():
     ap.add_argument("--headland", type=float, default=3.0,
                     help="open ground beyond either row end the robot may use, m")
     ap.add_argument("--no-leaves", action="store_true")
+    ap.add_argument("--spawn-yaw", type=float, default=0.0,
+                    help="rows: the robot's start heading off the rows, rad (+ = left)")
     ap.add_argument("--slope-deg", type=float, default=0.0,
                     help="the ground tilted by this many degrees (as mujoco_skid_steer.py)")
     ap.add_argument("--downhill-deg", type=float, default=90.0,

@@ -176,10 +176,12 @@ def main():
     ap.add_argument("--field-rows", type=int, default=3, help="field: corridors to drive")
     ap.add_argument("--field-row-m", type=float, default=ROW_M, help="field: row length, m")
     ap.add_argument("--row-spacing", type=float, default=0.76,
-                    help="field: row spacing, m (the field's and the node's)")
+                    help="field and rows: row spacing, m (the field's, and the field node's)")
     ap.add_argument("--first-turn", choices=["left", "right"], default="left")
     ap.add_argument("--no-leaves", action="store_true",
                     help="field and rows: crop rows without leaf clutter")
+    ap.add_argument("--spawn-yaw", type=float, default=0.0,
+                    help="rows: start turned this far off the rows, rad (left, then right)")
     ap.add_argument("--model-dir", nargs="+", default=["waypoint", "waypoint_vq"],
                     help="waypoint-node models (a folder under share/phantom/models, or a path)")
     ap.add_argument("--canopy-model-dir", help="under_canopy model (default: bare, its own)")
@@ -230,7 +232,10 @@ def main():
                     node_args = ([] if not args.canopy_model_dir
                                  else ["-p", f"model_dir:={args.canopy_model_dir}"])
                     plan = [("under_canopy", "under_canopy", node_args)]
-                    field = (["--terrain", terrain, "--seed", str(seed), "--rows", str(ROW_M)]
+                    # Turned off the rows by ±--spawn-yaw, left on even runs, right on odd.
+                    yaw = args.spawn_yaw * (1 if run % 2 == 0 else -1)
+                    field = (["--terrain", terrain, "--seed", str(seed), "--rows", str(ROW_M),
+                              "--row-spacing", str(args.row_spacing), "--spawn-yaw", str(yaw)]
                              + (["--no-leaves"] if args.no_leaves else []))
                 else:
                     sc = SCENARIOS[scen]
@@ -272,12 +277,15 @@ def main():
                              + " |")
     if "rows" in args.scenario:
         lines.append("")
-        lines.append(f"| under-canopy, {ROW_M:g} m rows | terrain | rows to the end | stems hit |")
+        lines.append(f"| under-canopy, {ROW_M:g} m rows {args.row_spacing:g} m apart"
+                     f"{', no leaves' if args.no_leaves else ''}"
+                     f"{f', spawned ±{args.spawn_yaw:g} rad' if args.spawn_yaw else ''} | "
+                     "terrain | rows to the end | stems hit |")
         lines.append("|---|---|---|---|")
         for terrain in args.terrain:
             rs = [r for r in table.get(("rows", terrain), {}).get("under_canopy", [])
                   if not r.get("error")]
-            lines.append(f"| under_canopy | {terrain} | {sum(r['end_reached'] for r in rs)}/"
+            lines.append(f"| {args.canopy_model_dir or 'under_canopy'} | {terrain} | {sum(r['end_reached'] for r in rs)}/"
                          f"{len(rs)} | {sum(r['stems_hit'] for r in rs)} |")
     if "field" in args.scenario:
         lines.append("")

@@ -11,6 +11,7 @@ rewards:                       # reward per occurrence of each term; 0 switches 
   collision: -1.0              # grid tasks: a stem or obstacle touched, ends the episode (r^c)
   goal_reached: 1.0            # grid tasks: the goal region reached, ends the episode (r^g)
   time_out: -1.0               # grid tasks: time limit passed or strayed from the route (r^t)
+  out_of_support: 0.0          # each step whose decoded command no expert gave (ood_support.json)
 randomization:                 # drawn uniformly per episode from [min, max]
   v_efficiency: [0.85, 1.0]    # wheel slip of forward speed
   omega_efficiency: [0.8, 1.0] # wheel slip of yaw rate
@@ -37,5 +38,7 @@ randomization:                 # drawn uniformly per episode from [min, max]
   yaw_bias_rad_s: [-0.05, 0.05] # yaw_bias.bias_rad_s
   side_slope_deg: [0.0, 8.0]   # a world force m g sin(slope), direction drawn
   waypoint_tolerance_m: [0.1, 0.3] # waypoint task: reached within this, m (the node's tolerance_m)
+  spawn_lateral_m: 0.08        # under-canopy: spawn offset from the corridor's centre, up to, m
+  spawn_heading_rad: 0.15      # under-canopy: spawn heading off the rows, up to, rad
 obstacles: 0                   # obstacles per under-canopy field
 row_length_m: 6.0              # grid tasks' row length

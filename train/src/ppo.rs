@@ -448,6 +448,12 @@ pub fn run_until(
     let mut progress_min = args.spawn_curriculum.clamp(0.0, 0.95);
     let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
     let task_settings = args.task_settings()?;
+    // Judged here, not in the environment: the decoder is PPO's. Off (0) costs nothing.
+    let ood_weight = task_settings.rewards.out_of_support;
+    anyhow::ensure!(
+        ood_weight == 0.0 || controller.is_some(),
+        "rewards.out_of_support needs a decoder's support: the direct baseline has none"
+    );
     let threads = args.task_settings.threads();
     let net_threads = args
         .net_threads
@@ -609,7 +615,7 @@ pub fn run_until(
         let (mut it_succ, mut it_eps, mut ret_sum) = (0usize, 0usize, 0.0f64);
         let mut term_sums = [0.0f64; RewardTerm::ALL.len()];
         let (rollout_start, mut env_step_s) = (std::time::Instant::now(), 0.0f64);
-        let (mut it_coll, mut it_timeout) = (0usize, 0usize);
+        let (mut it_coll, mut it_timeout, mut it_ood) = (0usize, 0usize, 0usize);
         for step in 0..n_steps {
             let row0 = step * n_env;
             // Raw observation of every env.
@@ -631,6 +637,7 @@ pub fn run_until(
                 },
             );
             let mut actions = vec![[0.0f32; 2]; n_env];
+            let mut out_of_support = vec![false; n_env];
             for i in 0..n_env {
                 let hd = &head[i * out_dim..(i + 1) * out_dim];
                 b_val[row0 + i] = values[i];
@@ -668,6 +675,8 @@ pub fn run_until(
                     }
                 };
                 actions[i] = [raw[0] * scale[0], raw[1] * scale[1]];
+                out_of_support[i] =
+                    ood_weight != 0.0 && controller.as_ref().is_some_and(|c| c.is_ood(actions[i]));
             }
             let env_start = std::time::Instant::now();
             let outs = envs.step(&actions);
@@ -676,9 +685,12 @@ pub fn run_until(
                 for (sum, term) in term_sums.iter_mut().zip(RewardTerm::ALL) {
                     *sum += f64::from(outs[i].rewards.of(term));
                 }
-                b_rew[row0 + i] = outs[i].reward;
+                let ood_penalty = if out_of_support[i] { ood_weight } else { 0.0 };
+                term_sums[RewardTerm::OutOfSupport as usize] += f64::from(ood_penalty);
+                it_ood += usize::from(out_of_support[i]);
+                b_rew[row0 + i] = outs[i].reward + ood_penalty;
                 next_done[i] = if outs[i].done { 1.0 } else { 0.0 };
-                ret_sum += f64::from(outs[i].reward);
+                ret_sum += f64::from(b_rew[row0 + i]);
                 if outs[i].done {
                     episodes += 1;
                     it_eps += 1;
@@ -785,6 +797,9 @@ pub fn run_until(
             "losses/entropy": stats.entropy / nm, "losses/approx_kl": stats.approx_kl / nm,
             "losses/clipfrac": stats.clipfrac / nm,
         });
+        if ood_weight != 0.0 {
+            line["charts/out_of_support_rate"] = (it_ood as f64 / batch as f64).into();
+        }
         for (term, sum) in RewardTerm::ALL.into_iter().zip(term_sums) {
             line[format!("rewards/{}", term.name())] = (sum / batch as f64).into();
         }

@@ -192,3 +192,48 @@ fn lpc_head_starts_at_the_posterior_scale() {
         "the model cards' σ₀ = e^−1"
     );
 }
+
+/// `rewards.out_of_support`: Stage II charges each step whose decoded command is outside the
+/// controller's support, logs the term and the share, and a weight of 0 leaves the run as it was
+/// (no share logged, the term 0).
+#[test]
+fn the_out_of_support_term_is_charged_per_step_outside_the_support() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let params = dir.path().join("ood.yaml");
+    std::fs::write(&params, "rewards:\n  out_of_support: -0.5\n").expect("params");
+    let params = params.to_str().unwrap_or_default();
+    let metric = |metrics: &str, key: &str| -> Vec<f64> {
+        metrics
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("json"))
+            .filter_map(|v| v[key].as_f64())
+            .collect()
+    };
+    for v in [Variant::Lpc, Variant::VqLpc] {
+        let (_, _, charged) = stage2_on(
+            dir.path(),
+            &format!("{v:?}-ood"),
+            v,
+            "waypoint",
+            "native",
+            "sparse",
+            &["--task-params", params],
+        );
+        let share = metric(&charged, "charts/out_of_support_rate");
+        let term = metric(&charged, "rewards/out_of_support");
+        assert_eq!(share.len(), 2, "{v:?}: the share per iteration");
+        // The fixture's decoder and its six expert actions: most of its commands are outside.
+        assert!(share.iter().all(|s| *s > 0.0), "{v:?}: share {share:?}");
+        for (s, t) in share.iter().zip(&term) {
+            assert!(
+                (t - (-0.5 * s)).abs() < 1e-6,
+                "{v:?}: term {t} for share {s}"
+            );
+        }
+        let (_, _, off) = stage2_once(dir.path(), &format!("{v:?}-off"), v, "waypoint");
+        assert!(metric(&off, "charts/out_of_support_rate").is_empty());
+        assert!(metric(&off, "rewards/out_of_support")
+            .iter()
+            .all(|t| *t == 0.0));
+    }
+}

@@ -22,11 +22,15 @@ pub enum RewardTerm {
     GoalReached,
     /// Grid tasks, r^t: the time limit passed or the robot strayed from its route (terminal).
     TimeOut,
+    /// Every task: per step whose decoded command lies outside the demonstrations' support
+    /// (the `ood_support.json` measure). Stage II earns it, not the environment: only PPO
+    /// knows the decoder the command came from.
+    OutOfSupport,
 }
 
 impl RewardTerm {
     /// Every term, in the order a step adds them.
-    pub const ALL: [RewardTerm; 7] = [
+    pub const ALL: [RewardTerm; 8] = [
         RewardTerm::WaypointReached,
         RewardTerm::WaypointMissed,
         RewardTerm::Reversing,
@@ -34,6 +38,7 @@ impl RewardTerm {
         RewardTerm::Collision,
         RewardTerm::GoalReached,
         RewardTerm::TimeOut,
+        RewardTerm::OutOfSupport,
     ];
 
     /// The term's name in params files and logs.
@@ -46,6 +51,7 @@ impl RewardTerm {
             RewardTerm::Collision => "collision",
             RewardTerm::GoalReached => "goal_reached",
             RewardTerm::TimeOut => "time_out",
+            RewardTerm::OutOfSupport => "out_of_support",
         }
     }
 }
@@ -72,6 +78,10 @@ pub struct RewardWeights {
     /// wait in the headland rather than risk the row's mouth (measured: 20 % training success
     /// after 250k steps, every failure a time-out).
     pub time_out: f32,
+    /// Default 0 (the thesis' sparse rewards). Negative: the thesis' "dense reward intended to
+    /// penalize unexpected actions", made general — a policy trained across robots the
+    /// demonstrations never drove finds latents whose decoded commands no expert gave.
+    pub out_of_support: f32,
 }
 
 impl Default for RewardWeights {
@@ -84,6 +94,7 @@ impl Default for RewardWeights {
             collision: -1.0,
             goal_reached: 1.0,
             time_out: -1.0,
+            out_of_support: 0.0,
         }
     }
 }
@@ -99,6 +110,7 @@ impl RewardWeights {
             RewardTerm::Collision => self.collision,
             RewardTerm::GoalReached => self.goal_reached,
             RewardTerm::TimeOut => self.time_out,
+            RewardTerm::OutOfSupport => self.out_of_support,
         }
     }
 

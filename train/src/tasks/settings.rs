@@ -79,6 +79,13 @@ pub struct EpisodeRandomization {
     /// tight `tolerance_m` (close waypoints, the critical configuration) needs; the policy
     /// does not see the draw.
     pub waypoint_tolerance_m: [f64; 2],
+    /// Under-canopy: the spawn's largest offset across the corridor from its centre line, m.
+    /// Default 0.08.
+    pub spawn_lateral_m: f64,
+    /// Under-canopy: the spawn's largest heading off the rows, rad. Default 0.15: the bundled
+    /// models' training spawns. Real scans are often turned further (half of the labelled
+    /// `train1` scans beyond 0.15 rad), and a policy steers from its spawns' range only.
+    pub spawn_heading_rad: f64,
 }
 
 /// Track width the left/right asymmetry's yaw-rate offset is computed with, m (the
@@ -113,6 +120,8 @@ impl Default for EpisodeRandomization {
             yaw_bias_rad_s: None,
             side_slope_deg: None,
             waypoint_tolerance_m: [WAYPOINT_TOLERANCE_M; 2],
+            spawn_lateral_m: 0.08,
+            spawn_heading_rad: 0.15,
         }
     }
 }
@@ -220,6 +229,8 @@ impl EpisodeRandomization {
                 0.0,
                 1.0,
             ),
+            ("spawn_lateral_m", self.spawn_lateral_m, 0.001, 1.0),
+            ("spawn_heading_rad", self.spawn_heading_rad, 0.001, 1.5),
         ])
     }
 }

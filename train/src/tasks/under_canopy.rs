@@ -26,7 +26,14 @@ impl TaskRules for UnderCanopyRules {
         let entry = field.corridor_entry(k, 0.5);
         self.goal = field.end_of_row_goal(k, 0.5, 0.4);
         self.time_limit_s = (scene.settings.row_length_m + 1.0) / ROW_SPEED_M_S;
-        place_near(scene.twin, entry, 0.08, 0.15, rng);
+        let dr = &scene.settings.randomization;
+        place_near(
+            scene.twin,
+            entry,
+            dr.spawn_lateral_m,
+            dr.spawn_heading_rad,
+            rng,
+        );
         *scene.field = Some(field);
     }
 
