@@ -13,12 +13,20 @@
 //! The frozen decoder is not equivariant in its latent, so the combination happens on actions:
 //!
 //! - `encoder.onnx` runs the backbone and the policy head on `g` and on `g'` (an ONNX `Gather`
-//!   of the grid's rows reversed) and outputs both: LPC `latent_mean = [z(g), z(g')]` (2M);
-//!   VQ-LPC `logits[i·K + j] = l(g)_i + l(g')_j` (K²), whose argmax is the pair of the two
-//!   argmaxes, so the node's argmax picks (i, j) with i and j each branch's own choice.
+//!   of the grid's rows reversed) and outputs both: LPC `latent_mean = [z(g), z(g')]` (2M).
 //! - `decoder.onnx` is the frozen Stage I decoder applied to each half, block-diagonally
 //!   ([`symmetric_decoder`]), its last layer fused with the combination: v = ½(v₁ + v₂),
-//!   ω = ½(ω₁ − ω₂). VQ-LPC's codebook becomes the K² pairs `[c_i, c_j]`.
+//!   ω = ½(ω₁ − ω₂).
+//!
+//! VQ-LPC pairs each codeword with its mirror ([`mirror_matching`]: an involution m of the
+//! codes, `dec(c_m(i))` nearest `M dec(c_i)`, each code in one pair). The encoder's logits are
+//! `s(g)_i = l(g)_i + l(g')_m(i)` (K, a `Gather` of the mirror branch's), so
+//! `s(g')_m(i) = s(g)_i` and the node's argmax on g' is the mirror code of its argmax on g; code
+//! i decodes to ½(dec(c_i) + M dec(c_m(i))) (the codebook's rows become `[c_i, c_m(i)]`). The
+//! mean of two commands that mirror each other stays where the experts drove (on the bundled
+//! codebook, 30 of the 32 paired codes); the means of any two codewords, which a product of the
+//! two branches' own choices commands, are outside the experts' support for 123 of the 1,024
+//! pairs, and a VQ-Phantom exported that way commanded outside it 28 % of the time in the twin.
 //!
 //! Only unconditioned decoders: a conditioned one would need the last action mirrored for the
 //! second half, and the bundled under-canopy controllers are not conditioned.
@@ -97,33 +105,63 @@ pub fn symmetric_decoder(dec: &Mlp) -> Result<Mlp, SymmetricExportError> {
     })
 }
 
-/// The K² codeword pairs `[c_i, c_j]` at row `i·K + j` of a `[K, D]` codebook.
-pub fn codeword_pairs(codebook: &[f32], d: usize) -> Vec<f32> {
-    let k = codebook.len().checked_div(d).unwrap_or(0);
-    let mut out = Vec::with_capacity(2 * k * k * d);
+/// The codes' mirror pairing: an involution m (m(m(i)) = i) pairing each code with the one
+/// whose command is nearest its mirror, `|dec(c_m(i)) − M dec(c_i)|` in units of the action
+/// scale. Greedy over all pairs (a code may be its own mirror: a straight command), nearest
+/// first (ties: lower indices first).
+pub fn mirror_matching(c: &Controller) -> Vec<usize> {
+    let k = c.codebook.len().checked_div(c.latent_dim).unwrap_or(0);
+    let actions: Vec<[f32; 2]> = (0..k).map(|i| c.decode_code(i, [0.0; 2])).collect();
+    let mut candidates = Vec::with_capacity(k * (k + 1) / 2);
     for i in 0..k {
-        for j in 0..k {
-            out.extend_from_slice(&codebook[i * d..(i + 1) * d]);
-            out.extend_from_slice(&codebook[j * d..(j + 1) * d]);
+        for j in i..k {
+            let (a, b) = (actions[i], actions[j]);
+            candidates.push(((a[0] - b[0]).hypot(a[1] + b[1]), i, j));
         }
     }
-    out
+    candidates.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    let mut m = vec![usize::MAX; k];
+    for (_, i, j) in candidates {
+        if m[i] == usize::MAX && m[j] == usize::MAX {
+            m[i] = j;
+            m[j] = i;
+        }
+    }
+    m
 }
 
-/// The contracts of the symmetric pair: the controller's, with the doubled latent (2M or 2D)
-/// and, for VQ-LPC, the K² pair codes.
+/// The paired codebook: row i is `[c_i, c_m(i)]`.
+pub fn mirror_pairs(codebook: &[f32], d: usize, m: &[usize]) -> Vec<f32> {
+    m.iter()
+        .enumerate()
+        .flat_map(|(i, &j)| {
+            codebook[i * d..(i + 1) * d]
+                .iter()
+                .chain(&codebook[j * d..(j + 1) * d])
+                .copied()
+        })
+        .collect()
+}
+
+/// The contracts of the symmetric pair: the controller's, with the doubled latent (2M, or the
+/// 2D of a paired codeword).
 pub fn contracts(c: &Controller, task: Task, grid: Option<GridGeometry>) -> [ModelContract; 2] {
     let mut enc = crate::export::encoder_contract(c, task, grid);
     let mut dec = crate::export::decoder_contract(c);
     for m in [&mut enc, &mut dec] {
         m.latent_dim = Some(2 * c.latent_dim);
-        m.codebook_size = m.codebook_size.map(|k| k * k);
     }
     [enc, dec]
 }
 
-/// The encoder graph: backbone + `actor` (normalisation baked) on the grid and its mirror.
-pub fn encoder_graph(backbone: &Stage2Backbone, actor: &Net, contract: &ModelContract) -> Vec<u8> {
+/// The encoder graph: backbone + `actor` (normalisation baked) on the grid and its mirror;
+/// VQ-LPC's logits combined through the codes' mirror pairing `m`.
+pub fn encoder_graph(
+    backbone: &Stage2Backbone,
+    actor: &Net,
+    contract: &ModelContract,
+    m: &[usize],
+) -> Vec<u8> {
     let [c, h, w] = backbone.cnn.trunk.input;
     let mut g = GraphBuilder::new();
     let x = g.input_f32(tensors::OBS, &[1, (c * h * w) as i64]);
@@ -146,12 +184,11 @@ pub fn encoder_graph(backbone: &Stage2Backbone, actor: &Net, contract: &ModelCon
     let (y, ym) = (branch(&grid), branch(&mirrored));
     match contract.variant {
         Variant::VqLpc => {
-            let k = out as i64;
-            let col = g.reshape(&y, &[k, 1]);
-            let row = g.reshape(&ym, &[1, k]);
-            let sum = g.add(&col, &row);
-            let logits = g.reshape(&sum, &[1, k * k]);
-            g.output_f32(&logits, tensors::LOGITS, &[1, k * k]);
+            let pairing: Vec<i64> = m.iter().map(|&j| j as i64).collect();
+            let pairing = g.initializer_i64("mirror_codes", &[out as i64], &pairing);
+            let paired = g.gather(&ym, &pairing, 1);
+            let logits = g.add(&y, &paired);
+            g.output_f32(&logits, tensors::LOGITS, &[1, out as i64]);
         }
         _ => {
             let z = g.concat(&[&y, &ym], 1);
@@ -176,10 +213,11 @@ pub fn write(
     }
     let [enc, dec] = contracts(c, task, grid);
     let decoder = symmetric_decoder(&c.decoder.to_mlp())?;
-    let pairs =
-        (c.variant.contract() == Variant::VqLpc).then(|| codeword_pairs(&c.codebook, c.latent_dim));
+    let vq = c.variant.contract() == Variant::VqLpc;
+    let m = if vq { mirror_matching(c) } else { Vec::new() };
+    let pairs = vq.then(|| mirror_pairs(&c.codebook, c.latent_dim, &m));
     let path = dir.join("encoder.onnx");
-    std::fs::write(&path, encoder_graph(backbone, actor, &enc))
+    std::fs::write(&path, encoder_graph(backbone, actor, &enc, &m))
         .map_err(|source| SymmetricExportError::Write { path, source })?;
     let path = dir.join("decoder.onnx");
     export::write(&export::decoder(&decoder, pairs.as_deref(), &dec), &path)
@@ -246,6 +284,7 @@ mod tests {
             &config,
         )
         .expect("the nodes' loader takes it");
+        let pairing = mirror_matching(&c);
         let (mut worst_sym, mut worst_ref) = (0.0f32, 0.0f32);
         // The trained policy's own mirror error: large, so the export's is the construction's.
         let mut raw_asymmetry = 0.0f32;
@@ -277,7 +316,23 @@ mod tests {
             };
             let (p, pm) = (pi(&g), pi(&gm));
             raw_asymmetry = raw_asymmetry.max((p[1] + pm[1]).abs() * 3.1);
-            let want = [0.5 * (p[0] + pm[0]) * 1.2, 0.5 * (p[1] - pm[1]) * 3.1];
+            let want = match variant {
+                CVariant::Lpc => [0.5 * (p[0] + pm[0]) * 1.2, 0.5 * (p[1] - pm[1]) * 3.1],
+                // argmax_i l(g)_i + l(g')_m(i), decoded as the pair's mean.
+                CVariant::VqLpc => {
+                    let (y, ym) = (
+                        actor.predict(&b.features(&g, 1), 1),
+                        actor.predict(&b.features(&gm, 1), 1),
+                    );
+                    let s = |i: usize| y[i] + ym[pairing[i]];
+                    let i = (0..y.len()).fold(0, |k, j| if s(j) > s(k) { j } else { k });
+                    let (a, b) = (
+                        c.decode_code(i, [0.0; 2]),
+                        c.decode_code(pairing[i], [0.0; 2]),
+                    );
+                    [0.5 * (a[0] + b[0]) * 1.2, 0.5 * (a[1] - b[1]) * 3.1]
+                }
+            };
             worst_ref = worst_ref
                 .max((a.v_m_s - want[0]).abs())
                 .max((a.omega_rad_s - want[1]).abs());
@@ -303,8 +358,29 @@ mod tests {
     }
 
     #[test]
-    fn an_exported_vq_phantom_is_mirror_symmetric_and_picks_each_branchs_codeword() {
+    fn an_exported_vq_phantom_is_mirror_symmetric_and_picks_the_best_mirror_pair() {
         check(CVariant::VqLpc, BackboneMode::Frozen);
+    }
+
+    #[test]
+    fn the_mirror_matching_is_an_involution_pairing_the_nearest_mirrors() {
+        let mut rng = Pcg64::seed_from_u64(5);
+        let c = controller(CVariant::VqLpc, &mut rng);
+        let m = mirror_matching(&c);
+        assert_eq!(m.len(), 8);
+        assert!((0..8).all(|i| m[m[i]] == i), "not an involution: {m:?}");
+        // The nearest mirror pair of all is matched.
+        let a: Vec<[f32; 2]> = (0..8).map(|i| c.decode_code(i, [0.0; 2])).collect();
+        let d = |i: usize, j: usize| (a[i][0] - a[j][0]).hypot(a[i][1] + a[j][1]);
+        let (mut best, mut bi) = (f32::INFINITY, 0);
+        for i in 0..8 {
+            for j in i..8 {
+                if d(i, j) < best {
+                    (best, bi) = (d(i, j), i);
+                }
+            }
+        }
+        assert_eq!(d(bi, m[bi]), best);
     }
 
     #[test]
