@@ -16,8 +16,8 @@
 use std::hint::black_box;
 use std::path::PathBuf;
 
-use phantom::grid_policy_node::GridPolicyNodeParams;
-use phantom::{params, ros_args::RosArgs};
+use phantom::grid_policy_node::configure;
+use phantom::ros_args::RosArgs;
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, PointCloud2, RosMessage, Time};
 use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
@@ -68,15 +68,22 @@ fn main() -> anyhow::Result<()> {
                 .into_iter()
                 .chain([file.display().to_string()]),
         )?;
-        let p: GridPolicyNodeParams = params::load("under_canopy", &args)?;
-        let settings = p.pipeline_settings();
-        let config = settings.policy_config(Task::UnderCanopy)?;
         let dir = argv
             .get(at + 1)
             .map_or_else(|| repo.join("models/under_canopy"), PathBuf::from);
+        // As the node configures itself: its params, then what the model states about itself
+        // (grid size, bands, variant).
+        let configured = configure(
+            Task::UnderCanopy,
+            "under_canopy",
+            &args,
+            Some(&dir.display().to_string()),
+        )?;
+        let settings = configured.params.pipeline_settings();
+        let config = settings.policy_config(Task::UnderCanopy)?;
         let policy = Policy::load(
-            &dir.join("encoder.onnx"),
-            &dir.join("decoder.onnx"),
+            &configured.model_dir.join("encoder.onnx"),
+            &configured.model_dir.join("decoder.onnx"),
             &config,
         )?;
         (settings, policy)
@@ -98,7 +105,12 @@ fn main() -> anyhow::Result<()> {
         if let Some(e) = err {
             return Err(e.into());
         }
-        sum += cycle.cmd.v_m_s + cycle.cmd.omega_rad_s;
+        // The policy's output, not the command: with no odometry the safety filter holds the
+        // command at zero, while the networks still run every cycle.
+        let out = cycle
+            .policy
+            .ok_or_else(|| anyhow::anyhow!("the policy did not run ({:?})", cycle.status))?;
+        sum += f64::from(out.v_m_s + out.omega_rad_s);
         t_ns += 100_000_000;
     }
     println!("{n} cycles, checksum {sum:.6}");

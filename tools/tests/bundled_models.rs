@@ -45,11 +45,14 @@ fn the_under_canopy_node_loads_the_bundled_under_canopy_model_by_default() {
 
 /// Every folder of `models/`: the node of its task, the variant and conditioning its model
 /// card gives to set, and that the node accepts it with them.
-const BUNDLED: [(&str, &str, &str, bool); 6] = [
+const BUNDLED: [(&str, &str, &str, bool); 9] = [
     ("waypoint", "waypoint", "lpc", false),
     ("waypoint", "waypoint_vq", "vq-lpc", false),
+    ("waypoint", "waypoint_wide", "lpc", true),
     ("under_canopy", "under_canopy", "lpc", false),
     ("under_canopy", "under_canopy_vq", "vq-lpc", false),
+    ("under_canopy", "phantom", "lpc", false),
+    ("under_canopy", "vq_phantom", "vq-lpc", false),
     ("row_change", "row_change", "lpc", false),
     ("row_change", "row_change_vq", "vq-lpc", false),
 ];

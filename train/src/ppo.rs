@@ -134,6 +134,10 @@ pub struct Stage2Args {
     /// params' `rewards.route_waypoint`.
     #[arg(long)]
     pub route_waypoint_reward: Option<f32>,
+    /// Reward for each step whose decoded command lies outside the demonstrations' support
+    /// (negative: a penalty). Overrides the task params' `rewards.out_of_support`.
+    #[arg(long, allow_hyphen_values = true)]
+    pub out_of_support_reward: Option<f32>,
     /// Start the actor from another Stage II model's actor (`DIR/actor.json`, trained on the
     /// same frozen decoder, `DIR/decoder.onnx` byte for byte): its inputs become this task's
     /// last ones, the others start ignored (zero weights), and the observation normalisation
@@ -249,6 +253,9 @@ impl Stage2Args {
         }
         if let Some(r) = self.route_waypoint_reward {
             s.rewards.route_waypoint = r;
+        }
+        if let Some(r) = self.out_of_support_reward {
+            s.rewards.out_of_support = r;
         }
         s.validate()?;
         Ok(s)

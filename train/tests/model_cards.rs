@@ -133,7 +133,10 @@ fn check(card: &str, claim: &Claim, n: usize) -> Vec<String> {
     .args;
     let episodes_claimed = args.episodes as f64;
     args.episodes = n;
+    // The card's paths are the checkout's, as a user types them from it.
     args.model = repo().join(&args.model);
+    args.twin = args.twin.map(|t| repo().join(t));
+    args.task_settings.task_params = args.task_settings.task_params.map(|p| repo().join(p));
     args.json = true;
     let measured = run(&args).unwrap_or_else(|e| panic!("{card}: `{}`: {e:#}", claim.command));
     let measured = serde_json::to_value(&measured).expect("report as JSON");
@@ -178,11 +181,14 @@ fn card(name: &str) {
 }
 
 /// The cards the tests below check: every model folder's.
-const CARDS: [&str; 6] = [
+const CARDS: [&str; 9] = [
     "waypoint",
     "waypoint_vq",
+    "waypoint_wide",
     "under_canopy",
     "under_canopy_vq",
+    "phantom",
+    "vq_phantom",
     "row_change",
     "row_change_vq",
 ];
@@ -247,4 +253,19 @@ fn row_change() {
 #[test]
 fn row_change_vq() {
     card("row_change_vq");
+}
+
+#[test]
+fn phantom() {
+    card("phantom");
+}
+
+#[test]
+fn vq_phantom() {
+    card("vq_phantom");
+}
+
+#[test]
+fn waypoint_wide() {
+    card("waypoint_wide");
 }
