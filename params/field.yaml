@@ -5,7 +5,7 @@
 # the grid).
 field:
   ros__parameters:
-    under_canopy_model_dir: under_canopy   # in a row
+    under_canopy_model_dir: phantom        # in a row (LPC-Occupancy: under_canopy)
     row_change_model_dir: row_change_vq    # between rows (VQ-LPC: OOD 0.0; the LPC row_change is 77 % OOD)
     stamped_cmd_vel: false
     base_frame: base_link

@@ -9,7 +9,7 @@
 # at start-up with both values named.
 under_canopy:
   ros__parameters:
-    model_dir: under_canopy        # folder with encoder.onnx + decoder.onnx (under share/phantom/models if relative)
+    model_dir: phantom             # folder with encoder.onnx + decoder.onnx (under share/phantom/models if relative; LPC-Occupancy: under_canopy)
     stamped_cmd_vel: false         # geometry_msgs/TwistStamped instead of Twist on /cmd_vel
     base_frame: base_link
     publish_grid: true             # /phantom/grid after each cloud

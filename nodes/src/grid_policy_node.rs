@@ -66,9 +66,12 @@ impl GridPolicyNodeParams {
 
     /// The bundled model a node of `task` runs when `model_dir` is empty.
     pub fn bundled_model(task: Task) -> &'static str {
+        // Phantom: the real-scan backbone's model, the best on real scans and in the wide twin
+        // (README, "Phantom and VQ-Phantom: the measures").
         match task {
             Task::RowChange => "row_change_vq",
-            _ => "under_canopy",
+            Task::UnderCanopy => "phantom",
+            Task::Waypoint => "waypoint",
         }
     }
 }

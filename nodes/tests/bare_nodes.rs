@@ -37,7 +37,7 @@ fn grid_node_runs_bare(node: &str, offset: u32) {
         if node == "row_change" {
             "row_change_vq"
         } else {
-            "under_canopy"
+            "phantom"
         }
     );
     assert!(
@@ -82,7 +82,7 @@ fn field_runs_bare_with_its_bundled_models_and_says_it_is_stuck_on_static_odomet
     let r = common::run_grid_node_peer(&dir, "field", 6, Path::new(""), domain(9), &prefix);
     let stderr = r["stderr"].as_str().unwrap_or_default();
     for model in [
-        "share/phantom/models/under_canopy",
+        "share/phantom/models/phantom",
         "share/phantom/models/row_change_vq",
     ] {
         assert!(
@@ -366,7 +366,7 @@ fn parameter_services_and_diagnostics_answer_rclpy() {
     let v = &r["values"];
     assert_eq!(v["grid.resolution_m"], 0.125, "{v}");
     assert_eq!(v["grid.cells_x"], 24, "{v}");
-    assert_eq!(v["model_dir"], "under_canopy", "{v}");
+    assert_eq!(v["model_dir"], "phantom", "{v}");
     assert_eq!(v["safety.max_v_m_s"], 1.2, "{v}");
     assert_eq!(
         v["grid.height_bands_m"],

@@ -35,12 +35,12 @@ fn the_row_change_node_loads_the_bundled_vq_lpc_row_change_model_by_default() {
 }
 
 #[test]
-fn the_under_canopy_node_loads_the_bundled_under_canopy_model_by_default() {
+fn the_under_canopy_node_loads_the_bundled_phantom_model_by_default() {
     let table = doctor("under_canopy", 53);
     assert_eq!(status_of(&table, "params under_canopy").0, "OK", "{table}");
     let (st, detail) = status_of(&table, "models");
     assert_eq!(st, "OK", "{table}");
-    assert!(detail.contains("models/under_canopy:"), "{detail}");
+    assert!(detail.contains("models/phantom:"), "{detail}");
 }
 
 /// Every folder of `models/`: the node of its task, the variant and conditioning its model

@@ -110,13 +110,23 @@ fn the_demo_drives_three_rows_joined_by_row_changes_and_replays_them_bit_for_bit
 #[test]
 fn a_drive_with_an_intervention_replays_with_its_resume_bit_for_bit() {
     // A randomized field with rows curved beyond the training's (seed 100, end slope up to
-    // ±0.4): the under-canopy policy drifts into a row after a turn, the recovery does not
-    // clear it, a person puts the robot back and resumes (/phantom/resume in the bag).
+    // ±0.4): LPC-Occupancy drifts into a row after a turn, the recovery does not clear it, a
+    // person puts the robot back and resumes (/phantom/resume in the bag). The default
+    // Phantom drives this field with no intervention, so the rows' model is set here.
     let dir_guard = common::TestDir::new("field-intervention");
     let out_dir = dir_guard.path().join("out");
     let out_text = out_dir.display().to_string();
+    let params = dir_guard.path().join("field_lpc_occupancy.yaml");
+    std::fs::write(
+        &params,
+        "field:\n  ros__parameters:\n    under_canopy_model_dir: under_canopy\n",
+    )
+    .expect("params");
+    let params_text = params.display().to_string();
     let (stdout, stderr) = phantom(&[
         "demo",
+        "--params",
+        &params_text,
         "--task",
         "field",
         "--randomize",
