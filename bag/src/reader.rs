@@ -715,6 +715,59 @@ impl Messages {
         load_chunk(&mut self.scanner, &mut self.decoder, offset)
     }
 
+    /// A message record outside any chunk (an unchunked bag), queued when it passes the
+    /// filter; what the damage policy returns when it is malformed.
+    fn lone_message(
+        &mut self,
+        offset: u64,
+        end: u64,
+        body: &[u8],
+    ) -> Option<Result<BagMessage, BagError>> {
+        self.report.good_bytes = end;
+        if body.len() < 22 {
+            let err = self
+                .scanner
+                .corrupt(offset, "message record too short".into());
+            return self.damage(err, true);
+        }
+        // Reuse the chunk splitter by framing the lone record as a chunk body.
+        let mut framed = Vec::with_capacity(body.len() + 9);
+        framed.push(op::MESSAGE);
+        framed.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        framed.extend_from_slice(body);
+        let c = DecodedChunk {
+            messages: vec![chunk::ChunkMessage {
+                header: mcap::records::MessageHeader {
+                    channel_id: u16::from_le_bytes([body[0], body[1]]),
+                    sequence: u32::from_le_bytes([body[2], body[3], body[4], body[5]]),
+                    log_time: u64::from_le_bytes(body[6..14].try_into().unwrap_or_default()),
+                    publish_time: u64::from_le_bytes(body[14..22].try_into().unwrap_or_default()),
+                },
+                start: 9 + 22,
+                end: framed.len(),
+            }],
+            buf: Arc::new(framed),
+            inline: Vec::new(),
+        };
+        match self.accepted(&c) {
+            Ok(acc) if !acc.is_empty() => {
+                let id = c.messages[0].header.channel_id;
+                if let Some(ch) = self.channels.get(&id).cloned() {
+                    let m = self.make(&ch, &c, 0);
+                    if let Source::Linear { pending, .. } = &mut self.source {
+                        pending.push_back(m);
+                    }
+                }
+            }
+            Ok(_) => {}
+            Err(e) => {
+                let err = self.scanner.corrupt(offset, e);
+                return self.damage(err, true);
+            }
+        }
+        None
+    }
+
     fn next_linear(&mut self) -> Option<Result<BagMessage, BagError>> {
         loop {
             if let Source::Linear { pending, .. } = &mut self.source {
@@ -830,56 +883,8 @@ impl Messages {
                     }
                 },
                 op::MESSAGE => {
-                    self.report.good_bytes = end;
-                    if body.len() < 22 {
-                        let err = self
-                            .scanner
-                            .corrupt(offset, "message record too short".into());
-                        if let Some(out) = self.damage(err, true) {
-                            return Some(out);
-                        }
-                        continue;
-                    }
-                    // Reuse the chunk splitter by framing the lone record as a chunk body.
-                    let mut framed = Vec::with_capacity(body.len() + 9);
-                    framed.push(op::MESSAGE);
-                    framed.extend_from_slice(&(body.len() as u64).to_le_bytes());
-                    framed.extend_from_slice(&body);
-                    let c = DecodedChunk {
-                        messages: vec![chunk::ChunkMessage {
-                            header: mcap::records::MessageHeader {
-                                channel_id: u16::from_le_bytes([body[0], body[1]]),
-                                sequence: u32::from_le_bytes([body[2], body[3], body[4], body[5]]),
-                                log_time: u64::from_le_bytes(
-                                    body[6..14].try_into().unwrap_or_default(),
-                                ),
-                                publish_time: u64::from_le_bytes(
-                                    body[14..22].try_into().unwrap_or_default(),
-                                ),
-                            },
-                            start: 9 + 22,
-                            end: framed.len(),
-                        }],
-                        buf: Arc::new(framed),
-                        inline: Vec::new(),
-                    };
-                    match self.accepted(&c) {
-                        Ok(acc) if !acc.is_empty() => {
-                            let id = c.messages[0].header.channel_id;
-                            if let Some(ch) = self.channels.get(&id).cloned() {
-                                let m = self.make(&ch, &c, 0);
-                                if let Source::Linear { pending, .. } = &mut self.source {
-                                    pending.push_back(m);
-                                }
-                            }
-                        }
-                        Ok(_) => {}
-                        Err(e) => {
-                            let err = self.scanner.corrupt(offset, e);
-                            if let Some(out) = self.damage(err, true) {
-                                return Some(out);
-                            }
-                        }
+                    if let Some(out) = self.lone_message(offset, end, &body) {
+                        return Some(out);
                     }
                 }
                 op::METADATA => {

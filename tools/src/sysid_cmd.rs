@@ -143,54 +143,10 @@ struct RosParams<'a> {
     ros_parameters: &'a TwinParams,
 }
 
-/// Runs `phantom sysid`.
-pub fn run(a: SysidArgs) -> Result<()> {
-    let initial = match &a.params {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            TwinParams::from_params_file(&text)
-                .with_context(|| format!("twin params {}", p.display()))?
-        }
-        None => TwinParams {
-            effects: vec![],
-            ..TwinParams::default()
-        },
-    };
-    let recs = a
-        .bags
-        .iter()
-        .map(|b| read_bag(b, &a))
-        .collect::<Result<Vec<_>>>()?;
-    let settings = SysidSettings {
-        bootstrap_resamples: a.bootstrap,
-        ..SysidSettings::default()
-    };
-    // The core names the setting; on this command line it is a flag.
-    let hint = |e: SysidError| match e {
-        SysidError::TooFewBlocks { .. } => anyhow::anyhow!("{e} [`--bootstrap 0` here]"),
-        e => e.into(),
-    };
-    let (mut out, fits): (Outcome, Vec<RecordingFit>) = if a.per_bag {
-        let each = identify_per_recording(&recs, &initial, &settings)
-            .map_err(hint)
-            .with_context(|| {
-                let bags: Vec<String> = (a.bags.iter().enumerate())
-                    .map(|(i, b)| format!("recording {i} = {}", b.display()))
-                    .collect();
-                format!(
-                    "identifying each bag alone (--per-bag; {})",
-                    bags.join(", ")
-                )
-            })?;
-        (each.outcome, each.recordings)
-    } else {
-        (identify(&recs, &initial, &settings).map_err(hint)?, vec![])
-    };
-    out.report.per_bag = fits
-        .iter()
-        .map(|f| f.report(a.bags.get(f.recording).map(|b| b.display().to_string())))
-        .collect();
+/// What sysid found, in words, on stderr: each effect with its evidence and what it likely is,
+/// discovery, drift, dropped effects, intervals, each bag alone, the validation errors and
+/// what is left unexplained.
+fn print_report(a: &SysidArgs, out: &Outcome, fits: &[RecordingFit], settings: &SysidSettings) {
     let r = &out.report;
     let bag_name = |i: usize| {
         a.bags
@@ -291,10 +247,11 @@ pub fn run(a: SysidArgs) -> Result<()> {
     for u in &r.unexplained {
         eprintln!("unexplained: {}", u.text);
     }
-    if let Some(p) = &a.json {
-        std::fs::write(p, serde_json::to_string_pretty(r)? + "\n")
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
+}
+
+/// The calibrated twin file (`--out`) and, with `--per-window`, one twin per time span.
+fn write_twins(a: &SysidArgs, out: &Outcome, settings: &SysidSettings) -> Result<()> {
+    let r = &out.report;
     if let Some(p) = &a.out {
         let body = serde_norway::to_string(&ParamsFile {
             twin: RosParams {
@@ -344,6 +301,64 @@ pub fn run(a: SysidArgs) -> Result<()> {
             std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
         }
     }
+    Ok(())
+}
+
+/// Runs `phantom sysid`.
+pub fn run(a: SysidArgs) -> Result<()> {
+    let initial = match &a.params {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            TwinParams::from_params_file(&text)
+                .with_context(|| format!("twin params {}", p.display()))?
+        }
+        None => TwinParams {
+            effects: vec![],
+            ..TwinParams::default()
+        },
+    };
+    let recs = a
+        .bags
+        .iter()
+        .map(|b| read_bag(b, &a))
+        .collect::<Result<Vec<_>>>()?;
+    let settings = SysidSettings {
+        bootstrap_resamples: a.bootstrap,
+        ..SysidSettings::default()
+    };
+    // The core names the setting; on this command line it is a flag.
+    let hint = |e: SysidError| match e {
+        SysidError::TooFewBlocks { .. } => anyhow::anyhow!("{e} [`--bootstrap 0` here]"),
+        e => e.into(),
+    };
+    let (mut out, fits): (Outcome, Vec<RecordingFit>) = if a.per_bag {
+        let each = identify_per_recording(&recs, &initial, &settings)
+            .map_err(hint)
+            .with_context(|| {
+                let bags: Vec<String> = (a.bags.iter().enumerate())
+                    .map(|(i, b)| format!("recording {i} = {}", b.display()))
+                    .collect();
+                format!(
+                    "identifying each bag alone (--per-bag; {})",
+                    bags.join(", ")
+                )
+            })?;
+        (each.outcome, each.recordings)
+    } else {
+        (identify(&recs, &initial, &settings).map_err(hint)?, vec![])
+    };
+    out.report.per_bag = fits
+        .iter()
+        .map(|f| f.report(a.bags.get(f.recording).map(|b| b.display().to_string())))
+        .collect();
+    print_report(&a, &out, &fits, &settings);
+    let r = &out.report;
+    if let Some(p) = &a.json {
+        std::fs::write(p, serde_json::to_string_pretty(r)? + "\n")
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    write_twins(&a, &out, &settings)?;
     if let Some(p) = &a.plot {
         match plot(p, &out) {
             Ok(()) => {}

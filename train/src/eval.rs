@@ -85,23 +85,19 @@ fn histogram(xs: impl Iterator<Item = f32>, lo: f32, hi: f32) -> Vec<f64> {
     h.iter().map(|v| v / f64::max(n, 1.0)).collect()
 }
 
-/// Runs the evaluation.
-pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
-    if !args.json {
-        println!("eval args: {args:?}");
-    }
-    let task = args.task;
-    let direct = args.model.join("policy.onnx").exists();
-    // A model without a support file has no OOD rate; a corrupt one is an error, not a
-    // silently missing figure.
-    let support: Option<Support> = Support::load(&args.model)?;
+/// The policy in `model`: a direct `policy.onnx`, or the encoder and decoder with the variant
+/// and conditioning the encoder's contract states (each combination tried in turn, so a
+/// model of another task is refused naming the field that differs). With whether it is
+/// direct and whether its decoder is conditioned.
+fn load_policy(model: &std::path::Path, task: Task) -> anyhow::Result<(Policy, bool, bool)> {
+    let direct = model.join("policy.onnx").exists();
     // The contract the node would ask for, read from the encoder file's own claims.
     let (variant, conditioned) = if direct {
         (Variant::Direct, false)
     } else {
         let d = phantom_policy::Policy::load(
-            &args.model.join("encoder.onnx"),
-            &args.model.join("decoder.onnx"),
+            &model.join("encoder.onnx"),
+            &model.join("decoder.onnx"),
             &probe_config(task, Variant::Lpc, false),
         );
         match d {
@@ -115,8 +111,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                     (Variant::VqLpc, true),
                 ] {
                     if Policy::load(
-                        &args.model.join("encoder.onnx"),
-                        &args.model.join("decoder.onnx"),
+                        &model.join("encoder.onnx"),
+                        &model.join("decoder.onnx"),
                         &probe_config(task, v, c),
                     )
                     .is_ok()
@@ -126,21 +122,56 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                     }
                 }
                 found.ok_or_else(|| {
-                    anyhow::anyhow!("{} does not hold a {task:?} model", args.model.display())
+                    anyhow::anyhow!("{} does not hold a {task:?} model", model.display())
                 })?
             }
         }
     };
     let cfg = probe_config(task, variant, conditioned);
-    let mut policy = if direct {
-        Policy::load_single(&args.model.join("policy.onnx"), &cfg)?
+    let policy = if direct {
+        Policy::load_single(&model.join("policy.onnx"), &cfg)?
     } else {
         Policy::load(
-            &args.model.join("encoder.onnx"),
-            &args.model.join("decoder.onnx"),
+            &model.join("encoder.onnx"),
+            &model.join("decoder.onnx"),
             &cfg,
         )?
     };
+    Ok((policy, direct, conditioned))
+}
+
+/// The policy's and the experts' command histograms (`--histograms`), 20 bins over the
+/// action range.
+fn write_histograms(
+    path: &std::path::Path,
+    support: Option<&Support>,
+    commanded: &[[f32; 2]],
+) -> anyhow::Result<()> {
+    let (vmax, wmax) = support.map_or((1.2, 3.0), |s| (s.action_scale[0], s.action_scale[1]));
+    let ex = support
+        .map(|s| s.expert_actions.clone())
+        .unwrap_or_default();
+    let h = serde_json::json!({
+        "v_range_m_s": [-vmax, vmax], "omega_range_rad_s": [-wmax, wmax], "bins": 20,
+        "policy_v": histogram(commanded.iter().map(|a| a[0]), -vmax, vmax),
+        "expert_v": histogram(ex.iter().map(|a| a[0]), -vmax, vmax),
+        "policy_omega": histogram(commanded.iter().map(|a| a[1]), -wmax, wmax),
+        "expert_omega": histogram(ex.iter().map(|a| a[1]), -wmax, wmax),
+    });
+    std::fs::write(path, serde_json::to_string_pretty(&h)?)?;
+    Ok(())
+}
+
+/// Runs the evaluation.
+pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
+    if !args.json {
+        println!("eval args: {args:?}");
+    }
+    let task = args.task;
+    // A model without a support file has no OOD rate; a corrupt one is an error, not a
+    // silently missing figure.
+    let support: Option<Support> = Support::load(&args.model)?;
+    let (mut policy, direct, conditioned) = load_policy(&args.model, task)?;
     let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
     let task_settings = args.task_settings.settings()?;
     task_settings.validate()?;
@@ -208,21 +239,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         timeout_rate: timeouts as f64 / eps.max(1) as f64,
     };
     if let Some(path) = &args.histograms {
-        let (vmax, wmax) = support
-            .as_ref()
-            .map_or((1.2, 3.0), |s| (s.action_scale[0], s.action_scale[1]));
-        let ex = support
-            .as_ref()
-            .map(|s| s.expert_actions.clone())
-            .unwrap_or_default();
-        let h = serde_json::json!({
-            "v_range_m_s": [-vmax, vmax], "omega_range_rad_s": [-wmax, wmax], "bins": 20,
-            "policy_v": histogram(commanded.iter().map(|a| a[0]), -vmax, vmax),
-            "expert_v": histogram(ex.iter().map(|a| a[0]), -vmax, vmax),
-            "policy_omega": histogram(commanded.iter().map(|a| a[1]), -wmax, wmax),
-            "expert_omega": histogram(ex.iter().map(|a| a[1]), -wmax, wmax),
-        });
-        std::fs::write(path, serde_json::to_string_pretty(&h)?)?;
+        write_histograms(path, support.as_ref(), &commanded)?;
     }
     if args.json {
         println!(

@@ -164,6 +164,46 @@ fn input_at(u: &[Input], past: &[Input], j: isize) -> Input {
 #[error("the NMPC QP could not be set up: {0}")]
 pub struct OcpBuildError(pub String);
 
+/// P (upper triangle) of the QP over `nz` variables and an `n`-interval horizon: ½zᵀPz
+/// carries every squared term of the cost (stage and terminal tracking, effort, rate).
+fn cost_hessian(s: &NmpcSettings, n: usize, nz: usize) -> CscMatrix<f64> {
+    let (mut pr, mut pc, mut pv) = (Vec::new(), Vec::new(), Vec::new());
+    let stage_w = [s.w_position, s.w_position, s.w_heading, s.w_speed];
+    let term_w = [
+        s.w_terminal_position,
+        s.w_terminal_position,
+        s.w_terminal_heading,
+        s.w_terminal_speed,
+    ];
+    let effort = [s.w_v_cmd, s.w_omega_cmd];
+    let rate = [s.w_dv_cmd, s.w_domega_cmd];
+    for k in 0..=n {
+        let w = if k == n { &term_w } else { &stage_w };
+        for (i, &wi) in w.iter().enumerate() {
+            if wi > 0.0 {
+                pr.push(xi(k) + i);
+                pc.push(xi(k) + i);
+                pv.push(2.0 * wi);
+            }
+        }
+        if k == n {
+            break;
+        }
+        for j in 0..NU {
+            let rate_terms = if k + 1 < n { 2.0 } else { 1.0 };
+            pr.push(ui(k) + j);
+            pc.push(ui(k) + j);
+            pv.push(2.0 * effort[j] + 2.0 * rate[j] * rate_terms);
+            if k > 0 && rate[j] > 0.0 {
+                pr.push(ui(k - 1) + j);
+                pc.push(ui(k) + j);
+                pv.push(-2.0 * rate[j]);
+            }
+        }
+    }
+    csc(nz, nz, &pr, &pc, &pv).0
+}
+
 /// Sorts triplets `(row, col)` into CSC order; returns the matrix and, for each triplet, the
 /// index of its value in `nzval`.
 fn csc(
@@ -250,42 +290,7 @@ impl Ocp {
         let (a, slot) = csc(m, nz, &ar, &ac, &av);
         let jac_slot: Vec<Option<usize>> = jac_trip.iter().map(|t| t.map(|t| slot[t])).collect();
 
-        // P (upper triangle): ½zᵀPz carries every squared term of the cost.
-        let (mut pr, mut pc, mut pv) = (Vec::new(), Vec::new(), Vec::new());
-        let stage_w = [s.w_position, s.w_position, s.w_heading, s.w_speed];
-        let term_w = [
-            s.w_terminal_position,
-            s.w_terminal_position,
-            s.w_terminal_heading,
-            s.w_terminal_speed,
-        ];
-        let effort = [s.w_v_cmd, s.w_omega_cmd];
-        let rate = [s.w_dv_cmd, s.w_domega_cmd];
-        for k in 0..=n {
-            let w = if k == n { &term_w } else { &stage_w };
-            for (i, &wi) in w.iter().enumerate() {
-                if wi > 0.0 {
-                    pr.push(xi(k) + i);
-                    pc.push(xi(k) + i);
-                    pv.push(2.0 * wi);
-                }
-            }
-            if k == n {
-                break;
-            }
-            for j in 0..NU {
-                let rate_terms = if k + 1 < n { 2.0 } else { 1.0 };
-                pr.push(ui(k) + j);
-                pc.push(ui(k) + j);
-                pv.push(2.0 * effort[j] + 2.0 * rate[j] * rate_terms);
-                if k > 0 && rate[j] > 0.0 {
-                    pr.push(ui(k - 1) + j);
-                    pc.push(ui(k) + j);
-                    pv.push(-2.0 * rate[j]);
-                }
-            }
-        }
-        let (p, _) = csc(nz, nz, &pr, &pc, &pv);
+        let p = cost_hessian(&s, n, nz);
 
         let mut b = vec![0.0; m];
         let ub = [s.v_max_m_s, s.omega_max_rad_s];

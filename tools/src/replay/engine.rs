@@ -279,55 +279,65 @@ fn parse_status(m: &phantom_bag::BagMessage) -> Option<RecordedStatus> {
     })
 }
 
-/// The labels of the diagnostics array, as the live node writes them.
-/// Replays `bag` through `pipeline` into `out`.
-pub fn replay<P: NodePipeline>(
-    pipeline: &mut P,
-    bag: &Path,
-    out: &Path,
-    settings: &ReplaySettings,
-) -> Result<ReplayOutcome, ReplayError> {
-    let reader = BagReader::open(bag)?;
-    let topics = &settings.topics;
-    let mut types: BTreeMap<String, String> = reader
-        .channels()
-        .map(|c| (c.topic.clone(), c.type_name.clone()))
-        .collect();
-    let check = |types: &BTreeMap<String, String>| -> Result<(), ReplayError> {
-        for (topic, type_name) in required_topics(settings) {
-            match types.get(topic) {
-                None => {
-                    return Err(ReplayError::MissingTopic {
-                        bag: bag.to_owned(),
-                        topic: topic.to_owned(),
-                        type_name,
-                        node: settings.node.clone(),
-                        available: types.keys().cloned().collect::<Vec<_>>().join(", "),
-                    })
-                }
-                Some(actual) if actual != type_name => {
-                    return Err(ReplayError::WrongType {
-                        bag: bag.to_owned(),
-                        topic: topic.to_owned(),
-                        actual: actual.clone(),
-                        expected: type_name,
-                        node: settings.node.clone(),
-                    })
-                }
-                Some(_) => {}
-            }
+impl ReplayOutcome {
+    /// Nothing replayed yet, the ticks to come from `schedule`.
+    fn empty(schedule: ScheduleSource) -> Self {
+        Self {
+            ticks: Vec::new(),
+            compute_ns: Vec::new(),
+            recorded_cmds: Vec::new(),
+            recorded_status: Vec::new(),
+            input_times: BTreeMap::new(),
+            trajectory: Vec::new(),
+            input_errors: Vec::new(),
+            tick_errors: Vec::new(),
+            schedule,
+            messages_in: 0,
+            messages_out: 0,
+            span_ns: None,
+            damage: Vec::new(),
+            unchecked: Vec::new(),
+            wall_s: 0.0,
         }
-        Ok(())
-    };
-    let started = Instant::now();
-    // With a summary the topics are known now: fail before reading anything.
-    if reader.mcap_summary().is_some() {
-        check(&types)?;
     }
-    let period_ns = (1e9 / f64::from(pipeline.control_rate_hz())).round() as u64;
-    let mut recorded = Recorded::new(topics);
-    // A finished bag's statistics say which recorded topics hold messages: one pass.
-    let counts = reader
+}
+
+/// The topics `settings`' node needs, each in `types` (the bag's topics) with its type.
+fn check_topics(
+    types: &BTreeMap<String, String>,
+    settings: &ReplaySettings,
+    bag: &Path,
+) -> Result<(), ReplayError> {
+    for (topic, type_name) in required_topics(settings) {
+        match types.get(topic) {
+            None => {
+                return Err(ReplayError::MissingTopic {
+                    bag: bag.to_owned(),
+                    topic: topic.to_owned(),
+                    type_name,
+                    node: settings.node.clone(),
+                    available: types.keys().cloned().collect::<Vec<_>>().join(", "),
+                })
+            }
+            Some(actual) if actual != type_name => {
+                return Err(ReplayError::WrongType {
+                    bag: bag.to_owned(),
+                    topic: topic.to_owned(),
+                    actual: actual.clone(),
+                    expected: type_name,
+                    node: settings.node.clone(),
+                })
+            }
+            Some(_) => {}
+        }
+    }
+    Ok(())
+}
+
+/// A finished bag's statistics: the messages on the recorded status and command topics
+/// (which of them gives the tick times is then known in one pass); `None` without a summary.
+fn recorded_counts(reader: &BagReader, topics: &ReplayTopics) -> Option<(u64, u64)> {
+    reader
         .mcap_summary()
         .and_then(|s| s.stats.as_ref())
         .map(|stats| {
@@ -345,56 +355,20 @@ pub fn replay<P: NodePipeline>(
                     .sum()
             };
             (count(&topics.recorded_status), count(&topics.recorded_cmd))
-        });
-    let mut damage_pass1 = None;
-    let (source, window_ns) = if let Some((statuses, cmds)) = counts {
-        let source = if settings.force_fixed_rate {
-            TickSource::Fixed
-        } else if statuses > 0 {
-            TickSource::Status
-        } else if cmds > 0 {
-            TickSource::CmdVel
-        } else {
-            TickSource::Fixed
-        };
-        (source, LOOKAHEAD_NS)
-    } else {
-        // No summary: read the recorded topics to the end first.
-        let pass1_topics = vec![topics.recorded_cmd.clone(), topics.recorded_status.clone()];
-        let mut pass1 = reader.messages_tolerant(Filter::topics(pass1_topics))?;
-        for m in pass1.by_ref() {
-            recorded.learn(&m?);
-        }
-        for c in pass1.channels() {
-            types
-                .entry(c.topic.clone())
-                .or_insert_with(|| c.type_name.clone());
-        }
-        check(&types)?;
-        if !pass1.report().is_clean() {
-            damage_pass1 = Some(pass1.report().clone());
-        }
-        let source = if settings.force_fixed_rate {
-            TickSource::Fixed
-        } else if !recorded.statuses.is_empty() {
-            TickSource::Status
-        } else if !recorded.cmds.is_empty() {
-            TickSource::CmdVel
-        } else {
-            TickSource::Fixed
-        };
-        recorded.collecting = false;
-        (source, 0)
-    };
-    recorded.schedule_from(source);
+        })
+}
 
-    let mut writer = BagWriter::create(out, settings.writer.clone())?;
+/// The replay's output topics in `writer`: command, grid, diagnostics and status.
+fn add_output_topics(
+    writer: &mut BagWriter,
+    stamped_cmd_vel: bool,
+) -> Result<[String; 4], ReplayError> {
     let reliable = [QosProfile::reliable()];
     let cmd_topic = format!("{OUTPUT_PREFIX}/cmd_vel");
     let grid_topic = format!("{OUTPUT_PREFIX}/grid");
     let diag_topic = format!("{OUTPUT_PREFIX}/diagnostics");
     let status_topic = format!("{OUTPUT_PREFIX}/status");
-    if settings.stamped_cmd_vel {
+    if stamped_cmd_vel {
         writer.add_topic::<TwistStamped>(&cmd_topic, &reliable)?;
     } else {
         writer.add_topic::<Twist>(&cmd_topic, &reliable)?;
@@ -402,32 +376,118 @@ pub fn replay<P: NodePipeline>(
     writer.add_topic::<OccupancyGrid>(&grid_topic, &reliable)?;
     writer.add_topic::<Float32MultiArray>(&diag_topic, &reliable)?;
     writer.add_topic::<StringMsg>(&status_topic, &reliable)?;
+    Ok([cmd_topic, grid_topic, diag_topic, status_topic])
+}
 
-    let mut outcome = ReplayOutcome {
-        ticks: Vec::new(),
-        compute_ns: Vec::new(),
-        recorded_cmds: Vec::new(),
-        recorded_status: Vec::new(),
-        input_times: BTreeMap::new(),
-        trajectory: Vec::new(),
-        input_errors: Vec::new(),
-        tick_errors: Vec::new(),
-        schedule: match source {
-            TickSource::Status => ScheduleSource::RecordedStatus {
-                topic: topics.recorded_status.clone(),
-            },
-            TickSource::CmdVel => ScheduleSource::RecordedCmdVel {
-                topic: topics.recorded_cmd.clone(),
-            },
-            TickSource::Fixed => ScheduleSource::FixedRate { period_ns },
-        },
-        messages_in: 0,
-        messages_out: 0,
-        span_ns: None,
-        damage: Vec::new(),
-        unchecked: Vec::new(),
-        wall_s: 0.0,
+/// A bag without a summary: its recorded commands and statuses read to the end into
+/// `recorded` (the tick times), the topics checked once their channels are known; the tick
+/// source, and the damage this pass met.
+fn first_pass(
+    reader: &BagReader,
+    recorded: &mut Recorded<'_>,
+    types: &mut BTreeMap<String, String>,
+    settings: &ReplaySettings,
+    bag: &Path,
+) -> Result<(TickSource, Option<phantom_bag::ReadReport>), ReplayError> {
+    let topics = &settings.topics;
+    let pass1_topics = vec![topics.recorded_cmd.clone(), topics.recorded_status.clone()];
+    let mut pass1 = reader.messages_tolerant(Filter::topics(pass1_topics))?;
+    for m in pass1.by_ref() {
+        recorded.learn(&m?);
+    }
+    for c in pass1.channels() {
+        types
+            .entry(c.topic.clone())
+            .or_insert_with(|| c.type_name.clone());
+    }
+    check_topics(types, settings, bag)?;
+    let damage = (!pass1.report().is_clean()).then(|| pass1.report().clone());
+    let source = TickSource::choose(
+        settings.force_fixed_rate,
+        !recorded.statuses.is_empty(),
+        !recorded.cmds.is_empty(),
+    );
+    recorded.collecting = false;
+    Ok((source, damage))
+}
+
+/// `m` written unchanged to `writer`, its topic added as the bag had it on first use.
+fn copy_through(
+    writer: &mut BagWriter,
+    copied: &mut BTreeMap<u16, phantom_bag::TopicId>,
+    m: &phantom_bag::BagMessage,
+) -> Result<(), ReplayError> {
+    let id = match copied.get(&m.channel.id) {
+        Some(&id) => id,
+        None => {
+            let c = &m.channel;
+            let id = writer.add_raw_topic(RawTopic::copy_of(c))?;
+            copied.insert(c.id, id);
+            id
+        }
     };
+    writer.write_raw(id, m.data(), m.log_time, m.publish_time)?;
+    Ok(())
+}
+
+/// The fixed-rate ticks from `next` up to, not at, `before` into `pending`; `next` is left at
+/// the first one not queued.
+fn queue_fixed_ticks(
+    pending: &mut BTreeSet<u64>,
+    next: &mut Option<u64>,
+    period_ns: u64,
+    before: u64,
+) {
+    while let Some(tick) = next.filter(|&k| k < before) {
+        pending.insert(tick);
+        *next = Some(tick + period_ns);
+    }
+}
+
+/// The labels of the diagnostics array, as the live node writes them.
+/// Replays `bag` through `pipeline` into `out`.
+pub fn replay<P: NodePipeline>(
+    pipeline: &mut P,
+    bag: &Path,
+    out: &Path,
+    settings: &ReplaySettings,
+) -> Result<ReplayOutcome, ReplayError> {
+    let reader = BagReader::open(bag)?;
+    let topics = &settings.topics;
+    let mut types: BTreeMap<String, String> = reader
+        .channels()
+        .map(|c| (c.topic.clone(), c.type_name.clone()))
+        .collect();
+    let started = Instant::now();
+    // With a summary the topics are known now: fail before reading anything.
+    if reader.mcap_summary().is_some() {
+        check_topics(&types, settings, bag)?;
+    }
+    let period_ns = (1e9 / f64::from(pipeline.control_rate_hz())).round() as u64;
+    let mut recorded = Recorded::new(topics);
+    // A finished bag's statistics say which recorded topics hold messages: one pass.
+    let (source, window_ns, damage_pass1) = match recorded_counts(&reader, topics) {
+        Some((statuses, cmds)) => {
+            let f = settings.force_fixed_rate;
+            (
+                TickSource::choose(f, statuses > 0, cmds > 0),
+                LOOKAHEAD_NS,
+                None,
+            )
+        }
+        // No summary: read the recorded topics to the end first.
+        None => {
+            let (source, damage) = first_pass(&reader, &mut recorded, &mut types, settings, bag)?;
+            (source, 0, damage)
+        }
+    };
+    recorded.schedule_from(source);
+
+    let mut writer = BagWriter::create(out, settings.writer.clone())?;
+    let [cmd_topic, grid_topic, diag_topic, status_topic] =
+        add_output_topics(&mut writer, settings.stamped_cmd_vel)?;
+
+    let mut outcome = ReplayOutcome::empty(source.schedule(topics, period_ns));
     let fixed = source == TickSource::Fixed;
     let mut next_fixed: Option<u64> = None;
 
@@ -458,16 +518,7 @@ pub fn replay<P: NodePipeline>(
             // The outputs of an earlier replay: ours replace them.
             continue;
         }
-        let id = match copied.get(&m.channel.id) {
-            Some(&id) => id,
-            None => {
-                let c = &m.channel;
-                let id = writer.add_raw_topic(RawTopic::copy_of(c))?;
-                copied.insert(c.id, id);
-                id
-            }
-        };
-        writer.write_raw(id, m.data(), t, m.publish_time)?;
+        copy_through(&mut writer, &mut copied, &m)?;
         outcome.messages_out += 1;
         if topic == topics.resume {
             feeder.resumes.push_back(t);
@@ -493,10 +544,7 @@ pub fn replay<P: NodePipeline>(
             feeder.push(k, queued);
         }
         if fixed {
-            while let Some(tick) = next_fixed.filter(|&k| k < t) {
-                recorded.pending.insert(tick);
-                next_fixed = Some(tick + period_ns);
-            }
+            queue_fixed_ticks(&mut recorded.pending, &mut next_fixed, period_ns, t);
         }
         feeder.read_to(t);
         run_ready(
@@ -512,10 +560,8 @@ pub fn replay<P: NodePipeline>(
     // Ticks up to the last message read (not past it: after damage there is no input).
     let last = outcome.span_ns.map_or(0, |s| s.1);
     if fixed {
-        while let Some(tick) = next_fixed.filter(|&k| k <= last) {
-            recorded.pending.insert(tick);
-            next_fixed = Some(tick + period_ns);
-        }
+        let before = last.saturating_add(1);
+        queue_fixed_ticks(&mut recorded.pending, &mut next_fixed, period_ns, before);
     }
     run_ready(
         &mut recorded,
@@ -526,17 +572,17 @@ pub fn replay<P: NodePipeline>(
         &mut ctx,
         Some(last),
     )?;
-    outcome.damage = damage_text(stream.messages.report(), &bag.display().to_string());
-    outcome.unchecked = stream
-        .messages
-        .report()
+    let read = stream.messages.report();
+    let what = bag.display().to_string();
+    outcome.damage = damage_text(read, &what);
+    if let (true, Some(report)) = (outcome.damage.is_empty(), &damage_pass1) {
+        outcome.damage = damage_text(report, &what);
+    }
+    outcome.unchecked = read
         .unread_note()
-        .map(|n| format!("{}: {n}", bag.display()))
+        .map(|n| format!("{what}: {n}"))
         .into_iter()
         .collect();
-    if let (true, Some(report)) = (outcome.damage.is_empty(), &damage_pass1) {
-        outcome.damage = damage_text(report, &bag.display().to_string());
-    }
     outcome.recorded_cmds = recorded.cmds;
     outcome.recorded_status = recorded.statuses;
     writer.finish()?;
@@ -953,6 +999,35 @@ enum TickSource {
     Status,
     CmdVel,
     Fixed,
+}
+
+impl TickSource {
+    /// The recorded statuses' times when there are any, else the commands', else a fixed rate
+    /// (always with `force_fixed`).
+    fn choose(force_fixed: bool, statuses: bool, cmds: bool) -> Self {
+        if force_fixed {
+            Self::Fixed
+        } else if statuses {
+            Self::Status
+        } else if cmds {
+            Self::CmdVel
+        } else {
+            Self::Fixed
+        }
+    }
+
+    /// The report's name for this source: the topic the ticks come from, or the period.
+    fn schedule(self, topics: &ReplayTopics, period_ns: u64) -> ScheduleSource {
+        match self {
+            Self::Status => ScheduleSource::RecordedStatus {
+                topic: topics.recorded_status.clone(),
+            },
+            Self::CmdVel => ScheduleSource::RecordedCmdVel {
+                topic: topics.recorded_cmd.clone(),
+            },
+            Self::Fixed => ScheduleSource::FixedRate { period_ns },
+        }
+    }
 }
 
 /// What the bag recorded of the live node: its commands and statuses (for the report) and,

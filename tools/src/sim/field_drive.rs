@@ -227,6 +227,42 @@ impl Contacts {
     }
 }
 
+/// The person's help after intervention `i`: the robot back on the centre line of the row it
+/// was in (a wait in a row change: they finish the turn, into the next row's mouth), at rest.
+fn put_back(
+    pipeline: &FieldPipeline,
+    twin: &mut Twin,
+    world: &FieldWorld,
+    i: &Intervention,
+) -> Result<()> {
+    let st = pipeline.mission().status();
+    let pose = if i.phase == "row_change" {
+        let l = world.field.settings().row_length_m;
+        let (end, inward) = if st.row.is_multiple_of(2) {
+            (l, -1.0)
+        } else {
+            (0.0, 1.0)
+        };
+        world.placed(
+            st.corridor + pipeline.mission().settings().skip + 1,
+            st.row + 1,
+            end + inward,
+        )
+    } else {
+        let s = twin.state();
+        world.placed(st.corridor, st.row, world.field_x(s.x_m, s.y_m))
+    }
+    .ok_or_else(|| anyhow!("no corridor to put the robot back in after {i:?}"))?;
+    twin.set_state(TwinState {
+        x_m: pose.x_m,
+        y_m: pose.y_m,
+        theta_rad: pose.theta_rad,
+        v_m_s: 0.0,
+        omega_rad_s: 0.0,
+    });
+    Ok(())
+}
+
 /// Drives `world` with `pipeline` in `twin`, handing every message to `sink`, until the
 /// mission is done or a limit is reached.
 pub fn drive_field(
@@ -262,33 +298,7 @@ pub fn drive_field(
     let mut help: Option<Intervention> = None;
     for k in 0..steps {
         if let Some(i) = help.take() {
-            // The person: the robot back on the centre line of the row it was in (a wait in
-            // a row change: they finish the turn, into the next row's mouth), then resume.
-            let st = pipeline.mission().status();
-            let pose = if i.phase == "row_change" {
-                let l = world.field.settings().row_length_m;
-                let (end, inward) = if st.row.is_multiple_of(2) {
-                    (l, -1.0)
-                } else {
-                    (0.0, 1.0)
-                };
-                world.placed(
-                    st.corridor + pipeline.mission().settings().skip + 1,
-                    st.row + 1,
-                    end + inward,
-                )
-            } else {
-                let s = twin.state();
-                world.placed(st.corridor, st.row, world.field_x(s.x_m, s.y_m))
-            }
-            .ok_or_else(|| anyhow!("no corridor to put the robot back in after {i:?}"))?;
-            twin.set_state(TwinState {
-                x_m: pose.x_m,
-                y_m: pose.y_m,
-                theta_rad: pose.theta_rad,
-                v_m_s: 0.0,
-                omega_rad_s: 0.0,
-            });
+            put_back(pipeline, twin, world, &i)?;
             let odom = phantom_pipelines::sensors::odometry(twin.state(), t_ns);
             sink(Sample::Odom(&odom, t_ns))?;
             pipeline.on_odom(&odom, t_ns);

@@ -12,6 +12,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Parser;
+use phantom_core::grid::GridSettings;
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -99,6 +100,77 @@ fn sample(p: &mut ScanProjector, s: &LabelledScan) -> anyhow::Result<Sample> {
         obs,
         target: targets(&s.geometry()?),
     })
+}
+
+/// The row CNN's ONNX metadata: its role, the grid it reads (as the policy contract states a
+/// grid) and its output.
+fn onnx_metadata(grid: &GridSettings) -> Vec<(String, String)> {
+    let bands = grid.height_bands_m.len();
+    let (nx, ny) = (grid.cells_x, grid.cells_y);
+    let geometry = crate::tasks::grid_geometry(grid);
+    let frame = crate::tasks::grid_frame(grid);
+    vec![
+        ("phantom.role".to_string(), "row_geometry".to_string()),
+        (
+            "phantom.obs.layout".into(),
+            format!("grid[{bands}x{nx}x{ny}]"),
+        ),
+        ("phantom.obs.units".into(), "grid:occupancy_0_1".into()),
+        (
+            "phantom.grid.resolution_m".into(),
+            geometry.resolution_m.to_string(),
+        ),
+        (
+            "phantom.grid.origin_m".into(),
+            format!("{},{}", frame.origin_x_m, frame.origin_y_m),
+        ),
+        ("phantom.grid.height_bands_m".into(), frame.bands_text()),
+        (
+            "phantom.output".into(),
+            "row_geometry[3]: heading_rad,offset_m,spacing_m".into(),
+        ),
+    ]
+}
+
+/// The real validation scans through the CNN and the line fit on the same grids, each scan
+/// and its mirror: the labelled geometry and each method's outcome.
+fn validate(
+    net: &RowCnn,
+    projector: &mut ScanProjector,
+    val: &[&LabelledScan],
+    grid: &GridSettings,
+) -> anyhow::Result<(Vec<RowGeometry>, Vec<Outcome>, Vec<Outcome>)> {
+    let fit = LineFitSettings::default();
+    let (mut truth, mut cnn, mut line) = (Vec::new(), Vec::new(), Vec::new());
+    let mut obs =
+        vec![0.0f32; grid.cells_x as usize * grid.cells_y as usize * grid.height_bands_m.len()];
+    for s in val {
+        truth.push(s.geometry()?);
+        let mut estimate =
+            |scan: &LabelledScan| -> anyhow::Result<(RowGeometry, Option<RowGeometry>)> {
+                projector.project(scan, &mut obs)?;
+                let [h, o, sp] = RowCnn::geometry(&net.predict(&obs, 1));
+                let g = RowGeometry {
+                    heading_rad: h,
+                    offset_m: o,
+                    spacing_m: sp,
+                };
+                Ok((g, fit_rows(&occupied_cells(&obs, grid), &fit)))
+            };
+        let (c, l) = estimate(s)?;
+        let (cm, lm) = estimate(&s.mirrored())?;
+        cnn.push(Outcome {
+            steer: Some(c.correction_rad()),
+            mirrored: Some(cm.correction_rad()),
+            rows: Some(c),
+        });
+        line.push(Outcome {
+            steer: l.map(|g| g.correction_rad()),
+            mirrored: lm.map(|g| g.correction_rad()),
+            rows: l,
+        });
+    }
+    Ok((truth, cnn, line))
 }
 
 /// Trains, reports and writes the model.
@@ -197,36 +269,7 @@ pub fn run(args: &PerceptionArgs) -> anyhow::Result<PerceptionReport> {
     }
     bar.finish_and_clear();
 
-    // The real validation split: the CNN and the line fit on the same grids.
-    let fit = LineFitSettings::default();
-    let (mut truth, mut cnn, mut line) = (Vec::new(), Vec::new(), Vec::new());
-    let mut obs = vec![0.0f32; d];
-    for s in &val {
-        truth.push(s.geometry()?);
-        let mut estimate =
-            |scan: &LabelledScan| -> anyhow::Result<(RowGeometry, Option<RowGeometry>)> {
-                projector.project(scan, &mut obs)?;
-                let [h, o, sp] = RowCnn::geometry(&net.predict(&obs, 1));
-                let g = RowGeometry {
-                    heading_rad: h,
-                    offset_m: o,
-                    spacing_m: sp,
-                };
-                Ok((g, fit_rows(&occupied_cells(&obs, &grid), &fit)))
-            };
-        let (c, l) = estimate(s)?;
-        let (cm, lm) = estimate(&s.mirrored())?;
-        cnn.push(Outcome {
-            steer: Some(c.correction_rad()),
-            mirrored: Some(cm.correction_rad()),
-            rows: Some(c),
-        });
-        line.push(Outcome {
-            steer: l.map(|g| g.correction_rad()),
-            mirrored: lm.map(|g| g.correction_rad()),
-            rows: l,
-        });
-    }
+    let (truth, cnn, line) = validate(&net, &mut projector, &val, &grid)?;
     let report = PerceptionReport {
         real_train,
         synthetic: args.synthetic,
@@ -248,29 +291,7 @@ pub fn run(args: &PerceptionArgs) -> anyhow::Result<PerceptionReport> {
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let geometry = crate::tasks::grid_geometry(&grid);
-    let frame = crate::tasks::grid_frame(&grid);
-    let metadata = vec![
-        ("phantom.role".to_string(), "row_geometry".to_string()),
-        (
-            "phantom.obs.layout".into(),
-            format!("grid[{bands}x{nx}x{ny}]"),
-        ),
-        ("phantom.obs.units".into(), "grid:occupancy_0_1".into()),
-        (
-            "phantom.grid.resolution_m".into(),
-            geometry.resolution_m.to_string(),
-        ),
-        (
-            "phantom.grid.origin_m".into(),
-            format!("{},{}", frame.origin_x_m, frame.origin_y_m),
-        ),
-        ("phantom.grid.height_bands_m".into(), frame.bands_text()),
-        (
-            "phantom.output".into(),
-            "row_geometry[3]: heading_rad,offset_m,spacing_m".into(),
-        ),
-    ];
+    let metadata = onnx_metadata(&grid);
     let onnx = args.out.join("row_geometry.onnx");
     std::fs::write(&onnx, net.to_onnx(&metadata))
         .with_context(|| format!("writing {}", onnx.display()))?;

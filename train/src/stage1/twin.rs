@@ -373,6 +373,37 @@ fn usable(episodes: &[ExpertEpisode], pick: &[usize]) -> Vec<usize> {
         .collect()
 }
 
+/// Saves the run as it stands after epoch `epoch` ended (`done` frames, `in_batch` of them
+/// not yet stepped); true when `ck` says the run stops here.
+fn save_checkpoint(
+    ro: &Rollout<'_>,
+    ck: &Checkpoints,
+    m: &Model,
+    tr: &Trainer,
+    data: &TrainData<'_>,
+    rng: &Pcg64,
+    (done, in_batch, epoch): (usize, usize, usize),
+) -> anyhow::Result<bool> {
+    let (agents, robots) = ro.snapshot()?;
+    let c = Stage1Checkpoint {
+        settings: ck.settings.clone(),
+        data: ck.data,
+        next_epoch: epoch,
+        model: m.clone(),
+        trainer: tr.clone(),
+        train: data.train.to_vec(),
+        rng: rng.clone(),
+        twin: Some(TwinCheckpoint {
+            agents,
+            robots,
+            done,
+            in_batch,
+            epochs: epoch,
+        }),
+    };
+    ck.save(&c)
+}
+
 /// Trains `m` in the twin on the episodes `train_episodes` (see the module docs), from
 /// `resume` when given, checkpointing every [`CHECKPOINT_EVERY`] epochs; returns the last
 /// validation (reconstruction MSE, RMSE of v and ω, codes used) on `data.val`, or `None`
@@ -511,28 +542,12 @@ pub(crate) fn train(
             epoch += 1;
         }
         ro.step();
-        if epoch_ends && epoch % CHECKPOINT_EVERY == 0 {
-            let (agents, robots) = ro.snapshot()?;
-            let c = Stage1Checkpoint {
-                settings: ck.settings.clone(),
-                data: ck.data,
-                next_epoch: epoch,
-                model: m.clone(),
-                trainer: tr.clone(),
-                train: data.train.to_vec(),
-                rng: rng.clone(),
-                twin: Some(TwinCheckpoint {
-                    agents,
-                    robots,
-                    done,
-                    in_batch,
-                    epochs: epoch,
-                }),
-            };
-            if ck.save(&c)? {
-                pb.abandon();
-                return Ok(None);
-            }
+        if epoch_ends
+            && epoch % CHECKPOINT_EVERY == 0
+            && save_checkpoint(&ro, ck, m, tr, data, rng, (done, in_batch, epoch))?
+        {
+            pb.abandon();
+            return Ok(None);
         }
     }
     pb.finish();
