@@ -519,25 +519,16 @@ pub fn run_on(
     run_on_until(args, ds, t0, None)?.context("the run stopped before its end")
 }
 
-/// [`run_on`], stopping as [`run_until`] does.
-pub fn run_on_until(
-    args: &Stage1Args,
-    ds: &dataset::Dataset,
-    t0: std::time::Instant,
-    stop_after: Option<usize>,
-) -> anyhow::Result<Option<Stage1Report>> {
-    args.backend.available()?;
-    std::fs::create_dir_all(&args.out)?;
-    anyhow::ensure!(ds.len() > 10, "only {} samples in the bags", ds.len());
+/// What Stage I scales by: the action scale (the experts' largest |v| and |ω|, rounded up to
+/// 0.1) and the inputs' normalisation (training only: this encoder is discarded after Stage I).
+fn scaling_of(ds: &dataset::Dataset) -> Scaling {
     let n = ds.len();
-    // Action scale: the experts' largest |v| and |ω|, rounded up to 0.1.
     let mut scale = [0.1f32; 2];
     for a in ds.actions.chunks_exact(2) {
         for k in 0..2 {
             scale[k] = scale[k].max((a[k].abs() * 10.0).ceil() / 10.0);
         }
     }
-    // Input normalisation (training only: this encoder is discarded after Stage I).
     let (mut mean, mut std) = (vec![0.0f64; INPUT_DIM], vec![0.0f64; INPUT_DIM]);
     for x in ds.inputs.chunks_exact(INPUT_DIM) {
         x.iter()
@@ -549,11 +540,237 @@ pub fn run_on_until(
             .enumerate()
             .for_each(|(j, v)| std[j] += (f64::from(*v) - mean[j]).powi(2) / n as f64);
     }
-    let scaling = Scaling {
+    Scaling {
         std: std.iter().map(|v| (v.sqrt() as f32).max(1e-3)).collect(),
         mean: mean.iter().map(|v| *v as f32).collect(),
         action: scale,
+    }
+}
+
+/// The untrained encoder and decoder (and, for VQ-LPC, the codebook seeded at the encoder's
+/// outputs for random training samples).
+fn new_model(args: &Stage1Args, inputs: &[f32], train: &[usize], rng: &mut Pcg64) -> Model {
+    let (d, h) = (args.latent_dim, args.hidden);
+    let vq = args.variant == Variant::VqLpc;
+    let enc_out = if vq { d } else { 2 * d };
+    let dec_in = d + if args.conditioned { 2 } else { 0 };
+    let mut m = Model {
+        enc: Net::new(&[INPUT_DIM, h, h, enc_out], Act::Tanh, 1.0, rng).on(args.backend),
+        dec: Net::new(&[dec_in, h, h, 2], Act::Tanh, 1.0, rng).on(args.backend),
+        codebook: Vec::new(),
     };
+    if vq {
+        // Seed the codebook at encoder outputs of random samples.
+        let rows: Vec<usize> = (0..args.codebook_size)
+            .map(|_| train[rng.random_range(0..train.len())])
+            .collect();
+        let x = gather(inputs, INPUT_DIM, &rows);
+        m.codebook = m.enc.predict(&x, rows.len());
+    }
+    m
+}
+
+/// Behaviour cloning: epochs `first_epoch..args.epochs` over the training split (its order
+/// reshuffled each epoch), a metrics line per epoch, a checkpoint every [`CHECKPOINT_EVERY`];
+/// returns the last epoch's validation (`last_val` when no epoch is left), or `None` when `ck`
+/// stopped the run at a checkpoint.
+#[allow(clippy::too_many_arguments)]
+fn train_bc(
+    m: &mut Model,
+    tr: &mut Trainer,
+    args: &Stage1Args,
+    data: &twin::TrainData<'_>,
+    metrics: &mut std::fs::File,
+    rng: &mut Pcg64,
+    ck: &Checkpoints,
+    scale: [f32; 2],
+    first_epoch: usize,
+    mut last_val: (f64, [f64; 2], usize),
+) -> anyhow::Result<Option<(f64, [f64; 2], usize)>> {
+    let mut train = data.train.to_vec();
+    let steps_per_epoch = train.len().div_ceil(args.batch_size);
+    let pb = ProgressBar::new((args.epochs * steps_per_epoch) as u64);
+    pb.set_style(ProgressStyle::with_template(
+        "stage1 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
+    )?);
+    pb.set_position((first_epoch.min(args.epochs) * steps_per_epoch) as u64);
+    for epoch in first_epoch..args.epochs {
+        shuffle(&mut train, rng);
+        (tr.sum_recon, tr.sum_latent) = (0.0, 0.0);
+        for rows in train.chunks(args.batch_size) {
+            let b = rows.len();
+            let x = gather(data.inputs, INPUT_DIM, rows);
+            let y = gather(data.targets, 2, rows);
+            let ap = gather(data.prevs, 2, rows);
+            tr.accumulate(m, args, x, &y, &ap, b, b as f32, rng);
+            tr.step(m, args, 1.0);
+            pb.inc(1);
+        }
+        tr.restart_dead_codes(m, args, data.inputs, &train, rng);
+        last_val = validate(
+            m,
+            args,
+            data.inputs,
+            data.targets,
+            data.prevs,
+            data.val,
+            scale,
+        );
+        let line = serde_json::json!({
+            "epoch": epoch,
+            "losses/recon": tr.sum_recon / steps_per_epoch as f64,
+            "losses/latent": tr.sum_latent / steps_per_epoch as f64,
+            "losses/val_recon": last_val.0,
+            "charts/val_rmse_v": last_val.1[0],
+            "charts/val_rmse_omega": last_val.1[1],
+            "charts/codes_used": last_val.2,
+        });
+        use std::io::Write;
+        writeln!(metrics, "{line}")?;
+        pb.set_message(format!(
+            "recon {:.4} val {:.4}",
+            tr.sum_recon / steps_per_epoch as f64,
+            last_val.0
+        ));
+        if (epoch + 1) % CHECKPOINT_EVERY == 0 {
+            let c = Stage1Checkpoint {
+                settings: ck.settings.clone(),
+                data: ck.data,
+                next_epoch: epoch + 1,
+                model: m.clone(),
+                trainer: tr.clone(),
+                train: train.clone(),
+                rng: rng.clone(),
+                twin: None,
+            };
+            if ck.save(&c)? {
+                pb.abandon();
+                return Ok(None);
+            }
+        }
+    }
+    pb.finish();
+    Ok(Some(last_val))
+}
+
+/// Whether expert episode `e` is held out (`--holdout-every`: every k-th episode).
+fn is_held_out(args: &Stage1Args, e: usize) -> bool {
+    args.holdout_every > 0 && e % args.holdout_every == args.holdout_every - 1
+}
+
+/// The validation and training sample rows, in a seeded shuffled order: the samples of the
+/// held-out episodes against the rest, or the first `--val-fraction` against the rest.
+fn split_samples(
+    args: &Stage1Args,
+    ds: &dataset::Dataset,
+    rng: &mut Pcg64,
+) -> (Vec<usize>, Vec<usize>) {
+    let n = ds.len();
+    let mut order: Vec<usize> = (0..n).collect();
+    shuffle(&mut order, rng);
+    if args.holdout_every > 0 {
+        order
+            .iter()
+            .partition(|&&i| is_held_out(args, ds.sample_episode[i]))
+    } else {
+        let n_val = ((n as f64) * args.val_fraction) as usize;
+        let (val, train) = order.split_at(n_val);
+        (val.to_vec(), train.to_vec())
+    }
+}
+
+/// The frozen decoder as Stage II's action space, with its out-of-support check: a seeded
+/// subsample of the expert actions.
+fn controller_of(
+    m: &Model,
+    args: &Stage1Args,
+    ds: &dataset::Dataset,
+    scale: [f32; 2],
+    rng: &mut Pcg64,
+) -> Controller {
+    let mut idx: Vec<usize> = (0..ds.len()).collect();
+    shuffle(&mut idx, rng);
+    let support: Vec<[f32; 2]> = idx
+        .iter()
+        .take(args.support_size)
+        .map(|&i| [ds.actions[2 * i], ds.actions[2 * i + 1]])
+        .collect();
+    Controller {
+        variant: args.variant,
+        conditioned: args.conditioned,
+        latent_dim: args.latent_dim,
+        codebook: m.codebook.clone(),
+        decoder: m.dec.clone(),
+        action_scale: scale,
+        ood_threshold: ood_threshold(&support, scale),
+        expert_actions: support,
+    }
+}
+
+/// `controller.json`, the networks with their input normalisation (`checkpoint.json`) and
+/// the decoder in the model contract (`decoder.onnx`), in `args.out`.
+fn write_outputs(
+    m: &Model,
+    controller: &Controller,
+    scaling: &Scaling,
+    args: &Stage1Args,
+) -> anyhow::Result<()> {
+    controller.save(&args.out.join("controller.json"))?;
+    std::fs::write(
+        args.out.join("checkpoint.json"),
+        serde_json::to_string(
+            &serde_json::json!({"encoder": m.enc, "decoder": m.dec, "codebook": m.codebook, "input_mean": scaling.mean, "input_std": scaling.std}),
+        )?,
+    )?;
+    crate::export::write_decoder(controller, &args.out.join("decoder.onnx"))?;
+    Ok(())
+}
+
+impl Stage1Report {
+    /// The report of a run on `ds` that validated at `last_val` (reconstruction MSE, RMSE of
+    /// v and ω, codes used) with `coverage`, started at `t0`.
+    fn of(
+        ds: &dataset::Dataset,
+        last_val: (f64, [f64; 2], usize),
+        coverage: LatentCoverage,
+        mode: Stage1Mode,
+        closed_loop: Option<twin::ClosedLoop>,
+        t0: std::time::Instant,
+    ) -> Self {
+        Self {
+            samples: ds.len(),
+            episodes: ds.episodes,
+            val_recon: last_val.0,
+            val_rmse: last_val.1,
+            codes_used: last_val.2,
+            posterior_ood_rate: coverage.posterior_ood_rate,
+            prior_ood_rate: coverage.prior_ood_rate,
+            prior_miss_rate: coverage.prior_miss_rate,
+            prior_miss_rate_turning: coverage.prior_miss_rate_turning,
+            val_rmse_omega_turning: coverage.val_rmse_omega_turning,
+            val_turning_samples: coverage.val_turning_samples,
+            posterior_mean_abs_p99: coverage.posterior_mean_abs_p99,
+            posterior_sigma_mean: coverage.posterior_sigma_mean,
+            mode,
+            closed_loop,
+            wall_s: t0.elapsed().as_secs_f64(),
+        }
+    }
+}
+
+/// [`run_on`], stopping as [`run_until`] does.
+pub fn run_on_until(
+    args: &Stage1Args,
+    ds: &dataset::Dataset,
+    t0: std::time::Instant,
+    stop_after: Option<usize>,
+) -> anyhow::Result<Option<Stage1Report>> {
+    args.backend.available()?;
+    std::fs::create_dir_all(&args.out)?;
+    anyhow::ensure!(ds.len() > 10, "only {} samples in the bags", ds.len());
+    let n = ds.len();
+    let scaling = scaling_of(ds);
+    let scale = scaling.action;
     let inputs: Vec<f32> = ds
         .inputs
         .chunks_exact(INPUT_DIM)
@@ -568,39 +785,14 @@ pub fn run_on_until(
     let prevs = raw(&ds.prev_actions);
 
     let mut rng = Pcg64::seed_from_u64(args.seed);
-    let mut order: Vec<usize> = (0..n).collect();
-    shuffle(&mut order, &mut rng);
-    let held_out =
-        |e: usize| args.holdout_every > 0 && e % args.holdout_every == args.holdout_every - 1;
-    let (val, mut train): (Vec<usize>, Vec<usize>) = if args.holdout_every > 0 {
-        order.iter().partition(|&&i| held_out(ds.sample_episode[i]))
-    } else {
-        let n_val = ((n as f64) * args.val_fraction) as usize;
-        let (val, train) = order.split_at(n_val);
-        (val.to_vec(), train.to_vec())
-    };
+    let held_out = |e: usize| is_held_out(args, e);
+    let (val, mut train) = split_samples(args, ds, &mut rng);
     anyhow::ensure!(
         !train.is_empty(),
         "no training samples left after the hold-out"
     );
 
-    let (d, h) = (args.latent_dim, args.hidden);
-    let vq = args.variant == Variant::VqLpc;
-    let enc_out = if vq { d } else { 2 * d };
-    let dec_in = d + if args.conditioned { 2 } else { 0 };
-    let mut m = Model {
-        enc: Net::new(&[INPUT_DIM, h, h, enc_out], Act::Tanh, 1.0, &mut rng).on(args.backend),
-        dec: Net::new(&[dec_in, h, h, 2], Act::Tanh, 1.0, &mut rng).on(args.backend),
-        codebook: Vec::new(),
-    };
-    if vq {
-        // Seed the codebook at encoder outputs of random samples.
-        let rows: Vec<usize> = (0..args.codebook_size)
-            .map(|_| train[rng.random_range(0..train.len())])
-            .collect();
-        let x = gather(&inputs, INPUT_DIM, &rows);
-        m.codebook = m.enc.predict(&x, rows.len());
-    }
+    let mut m = new_model(args, &inputs, &train, &mut rng);
     let mut tr = Trainer::new(&m, args);
     let ck = Checkpoints {
         path: args.out.join(CHECKPOINT_FILE),
@@ -632,7 +824,6 @@ pub fn run_on_until(
     );
     let mut metrics =
         crate::resume::open_metrics(&args.out.join("metrics.jsonl"), "epoch", first_epoch)?;
-    let steps_per_epoch = train.len().div_ceil(args.batch_size);
     // What the last epoch's validation gave: a pure function of the model, so a resumed run
     // recomputes it rather than checkpointing it.
     let mut last_val = if first_epoch > 0 {
@@ -640,73 +831,36 @@ pub fn run_on_until(
     } else {
         (0.0, [0.0; 2], 0)
     };
+    let data = twin::TrainData {
+        inputs: &inputs,
+        targets: &targets,
+        prevs: &prevs,
+        train: &train,
+        val: &val,
+    };
     match args.mode {
         Stage1Mode::Bc => {
-            let pb = ProgressBar::new((args.epochs * steps_per_epoch) as u64);
-            pb.set_style(ProgressStyle::with_template(
-                "stage1 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
-            )?);
-            pb.set_position((first_epoch.min(args.epochs) * steps_per_epoch) as u64);
-            for epoch in first_epoch..args.epochs {
-                shuffle(&mut train, &mut rng);
-                (tr.sum_recon, tr.sum_latent) = (0.0, 0.0);
-                for rows in train.chunks(args.batch_size) {
-                    let b = rows.len();
-                    let x = gather(&inputs, INPUT_DIM, rows);
-                    let y = gather(&targets, 2, rows);
-                    let ap = gather(&prevs, 2, rows);
-                    tr.accumulate(&m, args, x, &y, &ap, b, b as f32, &mut rng);
-                    tr.step(&mut m, args, 1.0);
-                    pb.inc(1);
-                }
-                tr.restart_dead_codes(&mut m, args, &inputs, &train, &mut rng);
-                last_val = validate(&m, args, &inputs, &targets, &prevs, &val, scale);
-                let line = serde_json::json!({
-                    "epoch": epoch,
-                    "losses/recon": tr.sum_recon / steps_per_epoch as f64,
-                    "losses/latent": tr.sum_latent / steps_per_epoch as f64,
-                    "losses/val_recon": last_val.0,
-                    "charts/val_rmse_v": last_val.1[0],
-                    "charts/val_rmse_omega": last_val.1[1],
-                    "charts/codes_used": last_val.2,
-                });
-                use std::io::Write;
-                writeln!(metrics, "{line}")?;
-                pb.set_message(format!(
-                    "recon {:.4} val {:.4}",
-                    tr.sum_recon / steps_per_epoch as f64,
-                    last_val.0
-                ));
-                if (epoch + 1) % CHECKPOINT_EVERY == 0 {
-                    let c = Stage1Checkpoint {
-                        settings: ck.settings.clone(),
-                        data: ck.data,
-                        next_epoch: epoch + 1,
-                        model: m.clone(),
-                        trainer: tr.clone(),
-                        train: train.clone(),
-                        rng: rng.clone(),
-                        twin: None,
-                    };
-                    if ck.save(&c)? {
-                        pb.abandon();
-                        return Ok(None);
-                    }
-                }
-            }
-            pb.finish();
+            let bc = train_bc(
+                &mut m,
+                &mut tr,
+                args,
+                &data,
+                &mut metrics,
+                &mut rng,
+                &ck,
+                scale,
+                first_epoch,
+                last_val,
+            )?;
+            let Some(v) = bc else {
+                return Ok(None);
+            };
+            last_val = v;
         }
         Stage1Mode::Twin => {
             let episodes: Vec<usize> = (0..ds.expert_episodes.len())
                 .filter(|e| !held_out(*e))
                 .collect();
-            let data = twin::TrainData {
-                inputs: &inputs,
-                targets: &targets,
-                prevs: &prevs,
-                train: &train,
-                val: &val,
-            };
             let trained = twin::train(
                 &mut m,
                 &mut tr,
@@ -738,51 +892,10 @@ pub fn run_on_until(
         None
     };
 
-    // The OOD support: a seeded subsample of the expert actions.
-    let mut idx: Vec<usize> = (0..n).collect();
-    shuffle(&mut idx, &mut rng);
-    let support: Vec<[f32; 2]> = idx
-        .iter()
-        .take(args.support_size)
-        .map(|&i| [ds.actions[2 * i], ds.actions[2 * i + 1]])
-        .collect();
-    let controller = Controller {
-        variant: args.variant,
-        conditioned: args.conditioned,
-        latent_dim: d,
-        codebook: m.codebook.clone(),
-        decoder: m.dec.clone(),
-        action_scale: scale,
-        ood_threshold: ood_threshold(&support, scale),
-        expert_actions: support,
-    };
+    let controller = controller_of(&m, args, ds, scale, &mut rng);
     let coverage = latent_coverage(&m, &controller, args, &inputs, &targets, &prevs, &val);
-    controller.save(&args.out.join("controller.json"))?;
-    std::fs::write(
-        args.out.join("checkpoint.json"),
-        serde_json::to_string(
-            &serde_json::json!({"encoder": m.enc, "decoder": m.dec, "codebook": m.codebook, "input_mean": scaling.mean, "input_std": scaling.std}),
-        )?,
-    )?;
-    crate::export::write_decoder(&controller, &args.out.join("decoder.onnx"))?;
-    let report = Stage1Report {
-        samples: n,
-        episodes: ds.episodes,
-        val_recon: last_val.0,
-        val_rmse: last_val.1,
-        codes_used: last_val.2,
-        posterior_ood_rate: coverage.posterior_ood_rate,
-        prior_ood_rate: coverage.prior_ood_rate,
-        prior_miss_rate: coverage.prior_miss_rate,
-        prior_miss_rate_turning: coverage.prior_miss_rate_turning,
-        val_rmse_omega_turning: coverage.val_rmse_omega_turning,
-        val_turning_samples: coverage.val_turning_samples,
-        posterior_mean_abs_p99: coverage.posterior_mean_abs_p99,
-        posterior_sigma_mean: coverage.posterior_sigma_mean,
-        mode: args.mode,
-        closed_loop,
-        wall_s: t0.elapsed().as_secs_f64(),
-    };
+    write_outputs(&m, &controller, &scaling, args)?;
+    let report = Stage1Report::of(ds, last_val, coverage, args.mode, closed_loop, t0);
     std::fs::write(
         args.out.join("stage1_report.json"),
         serde_json::to_string_pretty(&report)?,
