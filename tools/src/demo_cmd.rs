@@ -243,13 +243,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
                     .ok_or_else(|| anyhow!("row {row} has no neighbour on the left"))?,
             ),
         };
-        drive.twin.set_state(TwinState {
-            x_m: start.x_m,
-            y_m: start.y_m,
-            theta_rad: start.theta_rad,
-            v_m_s: 0.0,
-            omega_rad_s: 0.0,
-        });
+        drive.twin.set_state(TwinState::at_rest(start));
         let steps = (a.max_row_s / STEP_S) as u64;
         let (outcome, driven_m) = drive.drive(&goal, steps, &mut t_ns)?;
         println!("row {row}: {outcome} after {driven_m:.1} m");

@@ -16,6 +16,19 @@ pub struct TwinState {
     pub omega_rad_s: f64,
 }
 
+impl TwinState {
+    /// Standing still at `pose` (a spawn, or a robot put back by hand).
+    pub fn at_rest(pose: crate::world::Pose2) -> Self {
+        Self {
+            x_m: pose.x_m,
+            y_m: pose.y_m,
+            theta_rad: pose.theta_rad,
+            v_m_s: 0.0,
+            omega_rad_s: 0.0,
+        }
+    }
+}
+
 impl From<&TwinState> for crate::expert::RobotState {
     /// What an expert driving the twin sees: its true pose and body velocities.
     fn from(s: &TwinState) -> Self {

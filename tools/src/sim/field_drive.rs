@@ -253,13 +253,7 @@ fn put_back(
         world.placed(st.corridor, st.row, world.field_x(s.x_m, s.y_m))
     }
     .ok_or_else(|| anyhow!("no corridor to put the robot back in after {i:?}"))?;
-    twin.set_state(TwinState {
-        x_m: pose.x_m,
-        y_m: pose.y_m,
-        theta_rad: pose.theta_rad,
-        v_m_s: 0.0,
-        omega_rad_s: 0.0,
-    });
+    twin.set_state(TwinState::at_rest(pose));
     Ok(())
 }
 
@@ -279,13 +273,7 @@ pub fn drive_field(
         .round()
         .max(1.0) as u64;
     let start = world.start();
-    twin.set_state(TwinState {
-        x_m: start.x_m,
-        y_m: start.y_m,
-        theta_rad: start.theta_rad,
-        v_m_s: 0.0,
-        omega_rad_s: 0.0,
-    });
+    twin.set_state(TwinState::at_rest(start));
     let footprint = Footprint::default();
     let mut stems = Contacts::new(world.field.stems());
     let mut obstacles = Contacts::new(world.field.obstacles());

@@ -176,13 +176,7 @@ pub(crate) fn place_near(
         y_m: at.y_m + cos * lat,
         theta_rad: at.theta_rad + rng.random_range(-yaw_max_rad..yaw_max_rad),
     };
-    twin.set_state(TwinState {
-        x_m: pose.x_m,
-        y_m: pose.y_m,
-        theta_rad: pose.theta_rad,
-        v_m_s: 0.0,
-        omega_rad_s: 0.0,
-    });
+    twin.set_state(TwinState::at_rest(pose));
     pose
 }
 
@@ -288,7 +282,7 @@ impl Env {
     pub fn grid_observation_len(&self) -> usize {
         match self.task {
             Task::Waypoint => 0,
-            _ => self.grid.grid().observation_len(),
+            Task::UnderCanopy | Task::RowChange => self.grid.grid().observation_len(),
         }
     }
 
