@@ -607,15 +607,7 @@ fn train_bc(
             pb.inc(1);
         }
         tr.restart_dead_codes(m, args, data.inputs, &train, rng);
-        last_val = validate(
-            m,
-            args,
-            data.inputs,
-            data.targets,
-            data.prevs,
-            data.val,
-            scale,
-        );
+        last_val = data.validate(m, args, scale);
         let line = serde_json::json!({
             "epoch": epoch,
             "losses/recon": tr.sum_recon / steps_per_epoch as f64,

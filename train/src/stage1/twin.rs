@@ -96,6 +96,26 @@ pub(crate) struct TrainData<'a> {
     pub(crate) val: &'a [usize],
 }
 
+impl TrainData<'_> {
+    /// [`validate`] on these validation rows: reconstruction MSE, RMSE of v and ω, codes used.
+    pub(crate) fn validate(
+        &self,
+        m: &Model,
+        args: &Stage1Args,
+        scale: [f32; 2],
+    ) -> (f64, [f64; 2], usize) {
+        validate(
+            m,
+            args,
+            self.inputs,
+            self.targets,
+            self.prevs,
+            self.val,
+            scale,
+        )
+    }
+}
+
 /// Where an agent is along its expert episode.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 struct Agent {
@@ -460,17 +480,7 @@ pub(crate) fn train(
     )?);
     pb.set_position(done.min(total) as u64);
     let scale = scaling.action;
-    let val = |m: &Model| {
-        validate(
-            m,
-            args,
-            data.inputs,
-            data.targets,
-            data.prevs,
-            data.val,
-            scale,
-        )
-    };
+    let val = |m: &Model| data.validate(m, args, scale);
     let mut last_val = val(m);
     (tr.sum_recon, tr.sum_latent) = (0.0, 0.0);
     while done < total {
