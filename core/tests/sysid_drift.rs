@@ -45,8 +45,8 @@ fn a_gain_that_falls_halfway_is_reported_as_drift_and_a_constant_one_is_not() {
     let w = out.report.windowed.as_ref().expect("windowed fits");
     for sp in &w.spans {
         eprintln!(
-            "{:?} s, {} windows: gain {:.4}",
-            sp.t_s, sp.windows, sp.twin.omega_gain.gain
+            "{:?} s, {} windows: gain {:.4}, held-out pose error whole/own {:?}",
+            sp.t_s, sp.windows, sp.twin.omega_gain.gain, sp.pose_err_whole_own
         );
     }
     assert!(w.spans.len() >= 2, "{:?}", w.spans.len());
@@ -66,6 +66,14 @@ fn a_gain_that_falls_halfway_is_reported_as_drift_and_a_constant_one_is_not() {
         first.omega_gain.gain
     );
     assert!(last.omega_gain.gain < 0.6, "{}", last.omega_gain.gain);
+    // Each span's twin judged on its span's held-out starts, beside the average twin. A step
+    // change inside a span (here at 60 s, in the 40-80 s span) is not what a span's twin
+    // captures: there the average predicts as well or better, and the report shows it.
+    let pw = w.piecewise.expect("held-out starts in the spans");
+    eprintln!("{pw:?}");
+    let per_span: usize = w.spans.iter().map(|sp| sp.validation_starts).sum();
+    assert!(pw.starts >= 10 && pw.starts == per_span, "{pw:?}");
+    assert!(pw.span_pose_err > 0.0 && pw.whole_pose_err > 0.0, "{pw:?}");
 
     let steady = run(recording(0.6, 0.6));
     let w = steady.report.windowed.as_ref().expect("windowed fits");

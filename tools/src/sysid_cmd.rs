@@ -198,6 +198,12 @@ fn print_report(a: &SysidArgs, out: &Outcome, fits: &[RecordingFit], settings: &
                 w.spans.len()
             );
         }
+        if let Some(pw) = &w.piecewise {
+            eprintln!(
+                "drift: each span's twin on its span's held-out starts: pose error at {} s {:.3} m (the whole recording's twin {:.3} m, {} starts)",
+                settings.horizon_s, pw.span_pose_err, pw.whole_pose_err, pw.starts
+            );
+        }
     }
     for d in &r.dropped {
         eprintln!(

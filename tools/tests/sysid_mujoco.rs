@@ -299,7 +299,8 @@ fn discovery_finds_an_odometry_lever_arm() {
 /// Held out of the drift analysis' development (which used twin data): wheel speeds sagging
 /// to 70 % of the command over 120 s (a battery). The forward efficiency is reported drifting
 /// downward, and `--per-window` writes one twin per span, each a valid twin file whose forward
-/// efficiency falls from span to span.
+/// efficiency falls from span to span, and on each span's held-out starts its twin predicts
+/// better than the average twin.
 #[test]
 fn sagging_wheel_speeds_are_reported_as_drift_and_written_per_window() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -323,6 +324,18 @@ fn sagging_wheel_speeds_are_reported_as_drift_and_written_per_window() {
     assert!(eff["trend_per_min"].as_f64().expect("trend") < 0.0, "{eff}");
     assert!(
         log.contains("drift: wheel_slip.v_efficiency drifts"),
+        "{log}"
+    );
+    // The spans' twins on their own spans' held-out starts: about half the average twin's
+    // error (0.013 against 0.026 m when written).
+    let pw = &r["windowed"]["piecewise"];
+    let (span, whole) = (
+        pw["span_pose_err"].as_f64().expect("span_pose_err"),
+        pw["whole_pose_err"].as_f64().expect("whole_pose_err"),
+    );
+    assert!(span < 0.75 * whole, "{pw}");
+    assert!(
+        log.contains("each span's twin on its span's held-out starts"),
         "{log}"
     );
     let spans = r["windowed"]["spans"].as_array().expect("spans").len();

@@ -12,17 +12,22 @@
 //! 95 % intervals do not overlap; its trend is the least-squares slope of the spans' values
 //! against their mid times, `b = Σ(t−t̄)(x−x̄)/Σ(t−t̄)²`, reported per minute and as the change
 //! from the first span to the last.
+//!
+//! Each span's twin is also judged where it was not fitted: on the validation starts that fall
+//! in its span, the mean position error at the horizon with the span's twin against the whole
+//! recording's twin on the same starts ([`PiecewiseError`]). That is what `--per-window`'s
+//! twins are worth over the one average: on a drifting robot the average is wrong at both ends.
 use serde::Serialize;
 
 use crate::twin::TwinParams;
 
 use super::data::Dataset;
 use super::error::SysidError;
-use super::fit::{channel_sigma, fit_weighted, free_of};
+use super::fit::{channel_sigma, effects_of, fit_weighted, free_of};
 use super::per_recording::spanning;
 use super::search::{intervals_into_terms, param_label};
 use super::settings::SysidSettings;
-use super::simulate::Windows;
+use super::simulate::{pose_errors, Window, Windows};
 use super::uncertainty::{bootstrap, Estimate};
 
 /// Fewest fit windows a span needs to be fitted alone (a bootstrap over fewer has too few
@@ -42,6 +47,23 @@ pub struct SpanFit {
     /// writes).
     #[serde(skip)]
     pub twin: TwinParams,
+    /// Validation starts (pose-error horizons) in this span.
+    pub validation_starts: usize,
+    /// Mean position error at the horizon from those starts, m: with the whole recording's
+    /// twin, and with this span's (`None`: no start in the span).
+    pub pose_err_whole_own: Option<[f64; 2]>,
+}
+
+/// The spans' twins on the validation starts of their own spans, against the whole
+/// recording's twin on the same starts.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PiecewiseError {
+    /// Validation starts in the fitted spans.
+    pub starts: usize,
+    /// Mean position error at the horizon with the whole recording's twin, m.
+    pub whole_pose_err: f64,
+    /// The same with each start's span twin, m.
+    pub span_pose_err: f64,
 }
 
 /// A parameter whose spans disagree.
@@ -66,6 +88,9 @@ pub struct Windowed {
     pub spans: Vec<SpanFit>,
     /// The parameters whose spans' intervals do not all overlap.
     pub drift: Vec<Drift>,
+    /// The spans' twins against the whole recording's on held-out starts (`None`: no span has
+    /// a validation start).
+    pub piecewise: Option<PiecewiseError>,
 }
 
 /// Fits `p`'s chain per span (module docs); `None` when fewer than two spans have enough fit
@@ -132,12 +157,15 @@ pub fn windowed(
                     )
                 })
                 .collect(),
+            validation_starts: 0,
+            pose_err_whole_own: None,
             twin: q,
         });
     }
     if spans.len() < 2 {
         return Ok(None);
     }
+    let piecewise = piecewise_error(ds, windows, p, &mut spans);
     let mut drift = vec![];
     for name in spans[0].params.keys() {
         let per: Vec<(f64, Estimate)> = spans
@@ -191,5 +219,48 @@ pub fn windowed(
             change,
         });
     }
-    Ok(Some(Windowed { spans, drift }))
+    Ok(Some(Windowed {
+        spans,
+        drift,
+        piecewise,
+    }))
+}
+
+/// The windows of `w` that start in `[a, b)` s.
+fn in_span(w: &[Window], ds: &Dataset, a: f64, b: f64) -> Vec<Window> {
+    w.iter()
+        .copied()
+        .filter(|w| (a..b).contains(&ds.t_s[w.start]))
+        .collect()
+}
+
+/// [`PiecewiseError`] over the fitted spans, each span's share written into it.
+fn piecewise_error(
+    ds: &Dataset,
+    windows: &Windows,
+    whole: &TwinParams,
+    spans: &mut [SpanFit],
+) -> Option<PiecewiseError> {
+    let whole_effects = effects_of(whole);
+    let (mut n, mut whole_sum, mut own_sum) = (0, 0.0, 0.0);
+    for sp in spans {
+        let starts = in_span(&windows.horizon, ds, sp.t_s[0], sp.t_s[1]);
+        let w: f64 = pose_errors(ds, &whole_effects, &starts, windows.warmup)
+            .iter()
+            .sum();
+        let o: f64 = pose_errors(ds, &effects_of(&sp.twin), &starts, windows.warmup)
+            .iter()
+            .sum();
+        sp.validation_starts = starts.len();
+        if !starts.is_empty() {
+            let k = starts.len() as f64;
+            sp.pose_err_whole_own = Some([w / k, o / k]);
+        }
+        (n, whole_sum, own_sum) = (n + starts.len(), whole_sum + w, own_sum + o);
+    }
+    (n > 0).then(|| PiecewiseError {
+        starts: n,
+        whole_pose_err: whole_sum / n as f64,
+        span_pose_err: own_sum / n as f64,
+    })
 }

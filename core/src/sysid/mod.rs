@@ -62,7 +62,7 @@ pub mod uncertainty;
 
 pub use data::{CmdSample, Dataset, GyroSample, OdomSample, Recording};
 pub use discover::Discovery;
-pub use drift::{Drift, SpanFit, Windowed};
+pub use drift::{Drift, PiecewiseError, SpanFit, Windowed};
 pub use error::SysidError;
 pub use per_recording::{identify_per_recording, spanning, PerRecording, RecordingFit};
 pub use report::{BagFit, Dropped, Effect as ReportEffect, ErrorSummary, Report, Unexplained};
