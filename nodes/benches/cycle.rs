@@ -92,11 +92,12 @@ fn over_dds(fixture: &Fixture) {
         format!("under_canopy:\n  ros__parameters:\n    model_dir: {}\n    tick_on_cloud: true\n    publish_grid: false\n", dir.display()),
     )
     .expect("params");
-    // The bundled model (3x24x24 grid, models/under_canopy) with its params' grid.
+    // The node's default model (models/phantom, params/under_canopy.yaml); the node takes the
+    // grid from the model.
     let bundled = dir.join("bundled.yaml");
     std::fs::write(
         &bundled,
-        format!("under_canopy:\n  ros__parameters:\n    model_dir: {}\n    tick_on_cloud: true\n    publish_grid: false\n    grid: {{resolution_m: 0.125, cells_x: 24, cells_y: 24, origin_x_m: -1.5, origin_y_m: -1.5}}\n", repo.join("models/under_canopy").display()),
+        format!("under_canopy:\n  ros__parameters:\n    model_dir: {}\n    tick_on_cloud: true\n    publish_grid: false\n", repo.join("models/phantom").display()),
     )
     .expect("params");
     let mut results = Vec::new();
@@ -149,7 +150,7 @@ fn over_dds(fixture: &Fixture) {
         f(node, "peak_rss_kib") / 1024.0
     );
     println!(
-        "  with the bundled model (grid 3x24x24, models/under_canopy): p50 {:6.2} ms  p99 {:6.2} ms  ({} of {} answered), peak RSS {:.1} MB",
+        "  with the default model (models/phantom, its 3x24x24 grid): p50 {:6.2} ms  p99 {:6.2} ms  ({} of {} answered), peak RSS {:.1} MB",
         f(small, "p50_ms"),
         f(small, "p99_ms"),
         small["answered"],
