@@ -252,6 +252,22 @@ fn the_calibrated_nmpc_tracks_every_identified_model_at_least_as_well() {
     }
 }
 
+/// A twin as sysid writes it with a yaw gain of 0.6, a lag (τ_v, τ_ω), the twin's limits and
+/// `extra` effects.
+fn limited_twin(extra: &[EffectName], tau_v_s: f64, tau_omega_s: f64) -> TwinParams {
+    use EffectName::*;
+    let mut effects = vec![OmegaGain, VelocityLimit, FirstOrderLag, AccelerationLimit];
+    effects.extend(extra);
+    let mut p = TwinParams {
+        effects: sysid_chain(&effects),
+        ..TwinParams::default()
+    };
+    p.omega_gain.gain = 0.6;
+    p.first_order_lag.tau_v_s = tau_v_s;
+    p.first_order_lag.tau_omega_s = tau_omega_s;
+    p
+}
+
 /// Issue 27, item 4: what sysid adds beyond the library reaches the NMPC. A twin as sysid
 /// writes it for a robot on a side slope — a yaw gain and lag, a world force of 15 N falling
 /// toward +y (`world_force`) and a heading-dependent yaw pull discovery found
@@ -263,20 +279,7 @@ fn the_calibrated_nmpc_tracks_every_identified_model_at_least_as_well() {
 fn the_world_force_and_discovered_terms_make_the_calibrated_nmpc_track_better() {
     use phantom_core::twin::effects::{Term, TermChannel, TermFeature};
     use EffectName::*;
-    let mut slope = TwinParams {
-        effects: sysid_chain(&[
-            OmegaGain,
-            VelocityLimit,
-            FirstOrderLag,
-            AccelerationLimit,
-            ExternalForce,
-            ResidualTerms,
-        ]),
-        ..TwinParams::default()
-    };
-    slope.omega_gain.gain = 0.6;
-    slope.first_order_lag.tau_v_s = 0.2;
-    slope.first_order_lag.tau_omega_s = 0.1;
+    let mut slope = limited_twin(&[ExternalForce, ResidualTerms], 0.2, 0.1);
     slope.external_force.force_y_n = 15.0;
     let term = |channel, feature, coefficient| Term {
         channel,
@@ -316,4 +319,55 @@ fn the_world_force_and_discovered_terms_make_the_calibrated_nmpc_track_better() 
         b.rms_m,
         a.rms_m
     );
+}
+
+/// Issue 27, item 4, for what moves the robot sideways or slower than its wheels: a twin as
+/// sysid writes it for a skid-steer whose odometry frame sits ahead of its turning centre
+/// (discovery's lever arm, `residual_terms` v_y += 0.15 ω), that slides outward in turns
+/// (`lateral_slip`) and whose body moves at 80 % of its wheels' speed and 85 % of their yaw
+/// rate (`wheel_slip`), driven by the NMPC calibrated from all of it and by the NMPC
+/// calibrated from the same twin without those three (what the prediction took before they
+/// reached it). With them it tracks closer and reaches the goal sooner or as soon.
+#[test]
+fn lateral_motion_and_wheel_slip_make_the_calibrated_nmpc_track_better() {
+    use phantom_core::twin::effects::{Term, TermChannel, TermFeature};
+    use EffectName::*;
+    let mut skid = limited_twin(&[ResidualTerms, LateralSlip, WheelSlip], 0.15, 0.08);
+    skid.residual_terms.terms = vec![Term {
+        channel: TermChannel::Vy,
+        feature: TermFeature::W,
+        coefficient: 0.15,
+        ci95: None,
+    }];
+    skid.lateral_slip.k_s = -0.08;
+    skid.wheel_slip.v_efficiency = 0.8;
+    skid.wheel_slip.omega_efficiency = 0.85;
+    assert_eq!(skid.validate(), Ok(()));
+    let mut library_only = skid.clone();
+    library_only
+        .effects
+        .retain(|e| ![ResidualTerms, LateralSlip, WheelSlip].contains(e));
+    let own = NmpcSettings {
+        qp_time_limit_s: 10.0,
+        ..NmpcSettings::default()
+    };
+    let (with, without) = (own.with_twin(&skid), own.with_twin(&library_only));
+    assert_eq!(
+        (with.model.v_efficiency, with.model.lateral_slip_s),
+        (0.8, -0.08)
+    );
+    let (a, b) = (drive(&without, &skid), drive(&with, &skid));
+    println!(
+        "skid twin: without lateral motion and wheel slip rms {:.4} m max {:.4} m t {:.1} s \
+         reached {}; with them rms {:.4} m max {:.4} m t {:.1} s reached {}",
+        a.rms_m, a.max_m, a.time_s, a.reached, b.rms_m, b.max_m, b.time_s, b.reached
+    );
+    assert!(b.reached && b.failed == 0 && b.silent_zeros == 0);
+    assert!(
+        b.rms_m < a.rms_m - 0.003,
+        "with {:.4} m vs without {:.4} m",
+        b.rms_m,
+        a.rms_m
+    );
+    assert!(b.time_s <= a.time_s + 0.2, "{} vs {} s", b.time_s, a.time_s);
 }

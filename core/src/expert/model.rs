@@ -12,15 +12,23 @@
 //! a_ω = g ω_cmd + b + k_a v_cmd                 yaw-rate gain, yaw bias, left/right asymmetry
 //!       + Σ c_i f_i(x, u)                       discovered terms on ω
 //! v̇ = (a_v − v) / τ_v     ω̇ = (a_ω − ω) / τ_ω   first-order lag (τ = 0: the state is a)
-//! ẋ = v cos θ    ẏ = v sin θ    θ̇ = ω
+//! v_y = η_v (Σ c_i f_i(x) + k_y v ω) + c_y (1 + k |ω|) F·(−sin θ, cos θ)
+//!                                               lateral terms, lateral slip, sideways creep
+//! ẋ = v cos θ − v_y sin θ    ẏ = v sin θ + v_y cos θ    θ̇ = ω
 //! ```
+//!
+//! The state's v and ω are what odometry measures, the body's. Wheel slip (`η_v`, `η_ω`: the
+//! body moves at a fraction of what the wheels do) scales the wheels' targets into the body's,
+//! `a = η (a_wheels)`, the lag being the same; the creep is added after it, as sysid's chain
+//! orders the body stage (discovered terms and lateral slip, then wheel slip, then the force).
+//! The terms' and the creep's v and ω are the wheels', `v/η_v` and `ω/η_ω`.
 //!
 //! The force enters as the twin has it, `v̇ = (a_v − v)/τ_v + F_θ/m = (a_v + τ_v F_θ/m − v)/τ_v`;
 //! it and the discovered terms (the twin's `residual_terms` on v and ω, functions of the state
 //! and the command) are evaluated at each substep's start state and held over it, so the
 //! substep stays exact in the lag, and their derivatives with respect to the state enter the
-//! Jacobian through the chain rule. The twin's lateral terms (`v_y`) are not predicted: the
-//! model has no lateral velocity.
+//! Jacobian through the chain rule. The lateral velocity `v_y` is evaluated the same way, at
+//! each substep's start state, and held over it.
 //!
 //! # Discretization
 //!
@@ -90,8 +98,20 @@ pub struct LagModelParams {
     pub force_creep_m_s_n: f64,
     /// Growth of that creep per rad/s of yaw rate, s/rad, ≥ 0 (skid turns slide). Default 0.
     pub force_turn_creep_s_rad: f64,
-    /// Discovered terms added to the v and ω targets (the twin's `residual_terms`; terms on
-    /// `vy` are ignored). Default none.
+    /// Sideways creep per newton of that force across the heading, m/s/N, ≥ 0 (the twin's
+    /// `external_force.lateral_compliance_m_s_n`). Default 0.
+    pub force_lateral_creep_m_s_n: f64,
+    /// Lateral slip: lateral velocity per (v·ω), s (the twin's `lateral_slip.k_s`), |k| ≤ 1.
+    /// Default 0.
+    pub lateral_slip_s: f64,
+    /// Body speed per wheel speed, η_v in (0, 1.5] (the twin's `wheel_slip.v_efficiency`).
+    /// Default 1.
+    pub v_efficiency: f64,
+    /// Body yaw rate per wheel yaw rate, η_ω in (0, 1.5] (`wheel_slip.omega_efficiency`).
+    /// Default 1.
+    pub omega_efficiency: f64,
+    /// Discovered terms added to the v and ω targets and to the lateral velocity (the twin's
+    /// `residual_terms`). Default none.
     pub terms: Vec<crate::twin::effects::Term>,
 }
 
@@ -110,6 +130,10 @@ impl Default for LagModelParams {
             mass_kg: 14.5,
             force_creep_m_s_n: 0.0,
             force_turn_creep_s_rad: 0.0,
+            force_lateral_creep_m_s_n: 0.0,
+            lateral_slip_s: 0.0,
+            v_efficiency: 1.0,
+            omega_efficiency: 1.0,
             terms: vec![],
         }
     }
@@ -119,12 +143,11 @@ impl LagModelParams {
     /// The twin's actuator effects that the model expresses, composed in the twin's chain
     /// order (a gain listed after a bias scales the bias too). An effect left out of the chain
     /// is ideal: τ 0, gain 1, no bias, asymmetry, slip or delay. The twin's limits are the
-    /// QP's business ([`super::NmpcSettings::with_twin`]); the external force and the
-    /// discovered terms on v and ω are predicted (module docs). A deadband (not
-    /// differentiable at the zero command the QP linearizes around), lateral and wheel slip
-    /// and lateral terms are not: feedback absorbs them.
+    /// QP's business ([`super::NmpcSettings::with_twin`]); the external force, wheel and
+    /// lateral slip and the discovered terms are predicted (module docs, in sysid's body-stage
+    /// order whatever the chain's). A deadband (not differentiable at the zero command the QP
+    /// linearizes around) is not: feedback absorbs it.
     pub fn from_twin(twin: &crate::twin::TwinParams) -> Self {
-        use crate::twin::effects::TermChannel;
         use crate::twin::EffectName;
         let mut m = Self {
             tau_v_s: 0.0,
@@ -160,12 +183,13 @@ impl LagModelParams {
                     m.mass_kg = twin.external_force.mass_kg;
                     m.force_creep_m_s_n = twin.external_force.longitudinal_compliance_m_s_n;
                     m.force_turn_creep_s_rad = twin.external_force.turn_creep_s_rad;
+                    m.force_lateral_creep_m_s_n = twin.external_force.lateral_compliance_m_s_n;
                 }
-                EffectName::ResidualTerms => {
-                    m.terms = (twin.residual_terms.terms.iter())
-                        .filter(|t| t.channel != TermChannel::Vy)
-                        .cloned()
-                        .collect();
+                EffectName::ResidualTerms => m.terms = twin.residual_terms.terms.clone(),
+                EffectName::LateralSlip => m.lateral_slip_s = twin.lateral_slip.k_s,
+                EffectName::WheelSlip => {
+                    m.v_efficiency = twin.wheel_slip.v_efficiency;
+                    m.omega_efficiency = twin.wheel_slip.omega_efficiency;
                 }
                 _ => {}
             }
@@ -191,6 +215,21 @@ impl LagModelParams {
         positive_finite("mass_kg", self.mass_kg)?;
         nonnegative_finite("force_creep_m_s_n", self.force_creep_m_s_n)?;
         nonnegative_finite("force_turn_creep_s_rad", self.force_turn_creep_s_rad)?;
+        nonnegative_finite("force_lateral_creep_m_s_n", self.force_lateral_creep_m_s_n)?;
+        if !(self.lateral_slip_s.is_finite() && self.lateral_slip_s.abs() <= 1.0) {
+            return Err(SettingsError::new(
+                "lateral_slip_s",
+                format!("must be in [-1, 1], found {}", self.lateral_slip_s),
+            ));
+        }
+        // The twin's own bounds on the efficiencies (the same field names).
+        crate::twin::TwinEffect::validate(
+            &crate::twin::effects::WheelSlip {
+                v_efficiency: self.v_efficiency,
+                omega_efficiency: self.omega_efficiency,
+            },
+            1.0,
+        )?;
         if let Some(t) = self.terms.iter().find(|t| !t.coefficient.is_finite()) {
             return Err(SettingsError::new(
                 "terms",
@@ -273,6 +312,54 @@ impl Quadrature {
     }
 }
 
+/// The wheels' speeds a term reads, `v = x₃/η_v`, `w = x₄/η_ω`, at a model state.
+struct WheelSpeeds {
+    v: f64,
+    w: f64,
+    ev: f64,
+    ew: f64,
+}
+
+impl WheelSpeeds {
+    /// Adds a term's `c·∂f/∂x` to `dx` (through `v = x₃/η_v`, `w = x₄/η_ω`) and its `c·∂f/∂u`
+    /// to `du` (none for the lateral terms, which cannot read the command).
+    fn add_partials(
+        &self,
+        t: &crate::twin::effects::Term,
+        sin: f64,
+        cos: f64,
+        dx: &mut [f64; NX],
+        du: Option<&mut [f64; NU]>,
+    ) {
+        use crate::twin::effects::TermFeature as F;
+        let (c, v, w) = (t.coefficient, self.v, self.w);
+        let (dv, dw) = (c / self.ev, c / self.ew);
+        match t.feature {
+            F::One => {}
+            F::V => dx[3] += dv,
+            F::W => dx[4] += dw,
+            F::VCmd => {
+                if let Some(du) = du {
+                    du[0] += c;
+                }
+            }
+            F::WCmd => {
+                if let Some(du) = du {
+                    du[1] += c;
+                }
+            }
+            F::VW => {
+                dx[3] += dv * w;
+                dx[4] += dw * v;
+            }
+            F::AbsV => dx[3] += dv * v.signum(),
+            F::SignV => dx[3] += dv / 0.05 * (1.0 - (v / 0.05).tanh().powi(2)),
+            F::SinHeading => dx[2] += c * cos,
+            F::CosHeading => dx[2] -= c * sin,
+        }
+    }
+}
+
 /// The prediction model with its discretization.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LagModel {
@@ -290,10 +377,13 @@ impl LagModel {
         &self.params
     }
 
-    /// The actuator target for command `u` at state `x`, its Jacobian `∂a/∂u` and `∂a/∂x`.
+    /// The actuator target for command `u` at state `x` (the body's: the wheels' target scaled
+    /// by wheel slip, then the force's creep), its Jacobian `∂a/∂u` and `∂a/∂x`.
     pub fn target(&self, x: &State, u: &Input) -> (Input, [[f64; NU]; NU], [[f64; NX]; NU]) {
-        use crate::twin::effects::{TermChannel, TermFeature as F};
+        use crate::twin::effects::TermChannel;
         let p = &self.params;
+        let (ev, ew) = (p.v_efficiency, p.omega_efficiency);
+        let (v, w) = (x[3] / ev, x[4] / ew);
         let mut a = [
             u[0] * (1.0 - p.speed_slip_s_m * u[0].abs()),
             p.omega_gain * u[1] + p.yaw_bias_rad_s + p.omega_per_v_rad_m * u[0],
@@ -304,49 +394,70 @@ impl LagModel {
         ];
         let mut dx = [[0.0; NX]; NU];
         let (sin, cos) = x[2].sin_cos();
-        if (p.force_x_n != 0.0 || p.force_y_n != 0.0) && p.tau_v_s > 0.0 {
+        let forced = p.force_x_n != 0.0 || p.force_y_n != 0.0;
+        if forced && p.tau_v_s > 0.0 {
             let k = p.tau_v_s / p.mass_kg;
             a[0] += k * (p.force_x_n * cos + p.force_y_n * sin);
             dx[0][2] += k * (-p.force_x_n * sin + p.force_y_n * cos);
         }
-        if (p.force_x_n != 0.0 || p.force_y_n != 0.0) && p.force_creep_m_s_n > 0.0 {
-            // The twin's creep is in the odometry's forward speed (its body stage); here it
-            // shifts the target, which the measured speed the NMPC starts from already holds.
-            let w = x[4];
-            let turn = 1.0 + p.force_turn_creep_s_rad * w.abs();
-            let along = p.force_x_n * cos + p.force_y_n * sin;
-            let across = -p.force_x_n * sin + p.force_y_n * cos;
-            a[0] += p.force_creep_m_s_n * turn * along;
-            dx[0][2] += p.force_creep_m_s_n * turn * across;
-            dx[0][4] += p.force_creep_m_s_n * p.force_turn_creep_s_rad * w.signum() * along;
-        }
+        let ui = crate::twin::TwinInput::new(u[0], u[1]);
         for t in &p.terms {
             let r = match t.channel {
                 TermChannel::V => 0,
                 TermChannel::W => 1,
                 TermChannel::Vy => continue,
             };
-            let c = t.coefficient;
-            let (v, w) = (x[3], x[4]);
-            let ui = crate::twin::TwinInput::new(u[0], u[1]);
-            a[r] += c * t.feature.value(v, w, x[2], &ui);
-            match t.feature {
-                F::One => {}
-                F::V => dx[r][3] += c,
-                F::W => dx[r][4] += c,
-                F::VCmd => da[r][0] += c,
-                F::WCmd => da[r][1] += c,
-                F::VW => {
-                    dx[r][3] += c * w;
-                    dx[r][4] += c * v;
-                }
-                F::AbsV => dx[r][3] += c * v.signum(),
-                F::SignV => dx[r][3] += c / 0.05 * (1.0 - (v / 0.05).tanh().powi(2)),
-                F::SinHeading => dx[r][2] += c * cos,
-                F::CosHeading => dx[r][2] -= c * sin,
-            }
+            a[r] += t.coefficient * t.feature.value(v, w, x[2], &ui);
+            let wheels = WheelSpeeds { v, w, ev, ew };
+            wheels.add_partials(t, sin, cos, &mut dx[r], Some(&mut da[r]));
+        }
+        for (r, eta) in [(0, ev), (1, ew)] {
+            a[r] *= eta;
+            da[r].iter_mut().for_each(|d| *d *= eta);
+            dx[r].iter_mut().for_each(|d| *d *= eta);
+        }
+        if forced && p.force_creep_m_s_n > 0.0 {
+            // The twin's creep is in the odometry's forward speed (its body stage); here it
+            // shifts the target, which the measured speed the NMPC starts from already holds.
+            let turn = 1.0 + p.force_turn_creep_s_rad * w.abs();
+            let along = p.force_x_n * cos + p.force_y_n * sin;
+            let across = -p.force_x_n * sin + p.force_y_n * cos;
+            a[0] += p.force_creep_m_s_n * turn * along;
+            dx[0][2] += p.force_creep_m_s_n * turn * across;
+            dx[0][4] += p.force_creep_m_s_n * p.force_turn_creep_s_rad * w.signum() * along / ew;
         }
         (a, da, dx)
+    }
+
+    /// The lateral velocity at state `x` and its derivative with respect to `x` (module docs).
+    fn lateral(&self, x: &State) -> (f64, [f64; NX]) {
+        use crate::twin::effects::TermChannel;
+        let p = &self.params;
+        let (ev, ew) = (p.v_efficiency, p.omega_efficiency);
+        let (v, w) = (x[3] / ev, x[4] / ew);
+        let (sin, cos) = x[2].sin_cos();
+        let mut vy = p.lateral_slip_s * v * w;
+        let mut d = [0.0; NX];
+        d[3] = p.lateral_slip_s * w / ev;
+        d[4] = p.lateral_slip_s * v / ew;
+        let wheels = WheelSpeeds { v, w, ev, ew };
+        let none = crate::twin::TwinInput::default();
+        for t in p.terms.iter().filter(|t| t.channel == TermChannel::Vy) {
+            vy += t.coefficient * t.feature.value(v, w, x[2], &none);
+            wheels.add_partials(t, sin, cos, &mut d, None);
+        }
+        vy *= ev;
+        d.iter_mut().for_each(|d| *d *= ev);
+        if (p.force_x_n != 0.0 || p.force_y_n != 0.0) && p.force_lateral_creep_m_s_n > 0.0 {
+            let turn = 1.0 + p.force_turn_creep_s_rad * w.abs();
+            let along = p.force_x_n * cos + p.force_y_n * sin;
+            let across = -p.force_x_n * sin + p.force_y_n * cos;
+            let c = p.force_lateral_creep_m_s_n;
+            vy += c * turn * across;
+            d[2] -= c * turn * along;
+            d[4] += c * p.force_turn_creep_s_rad * w.signum() * across / ew;
+        }
+        (vy, d)
     }
 
     /// One substep of length `h` toward target `a`: the new state and its Jacobian with
@@ -355,6 +466,9 @@ impl LagModel {
         let p = &self.params;
         let (ev, _) = lag_factors(h, p.tau_v_s);
         let qv = Quadrature::new(h, p.tau_v_s);
+        // The lateral velocity, held over the substep: ∫ v_y (−sin θ, cos θ) dt by Simpson's.
+        let (vy, dvy) = self.lateral(x);
+        let (mut sin_sum, mut cos_sum) = (0.0, 0.0);
         let (dv0, dw0) = (x[3] - a[0], x[4] - a[1]);
         let mut j = [[0.0; NX + NU]; NX];
         let (mut px, mut py) = (x[0], x[1]);
@@ -371,11 +485,13 @@ impl LagModel {
             let (dw_dv0, dw_dav) = (h * qv.mu[i], h * (SIMPSON[i] - qv.mu[i]));
             // ∂θ_i / ∂(θ₀, ω₀, a_ω).
             let dth = [1.0, phi, t - phi];
-            px += w * c;
-            py += w * s;
+            let hs = h * SIMPSON[i];
+            px += w * c - vy * hs * s;
+            py += w * s + vy * hs * c;
+            (sin_sum, cos_sum) = (sin_sum + hs * s, cos_sum + hs * c);
             for (col, d) in [(2, dth[0]), (4, dth[1]), (NX + 1, dth[2])] {
-                j[0][col] -= w * s * d;
-                j[1][col] += w * c * d;
+                j[0][col] -= (w * s + vy * hs * c) * d;
+                j[1][col] += (w * c - vy * hs * s) * d;
             }
             j[0][3] += dw_dv0 * c;
             j[1][3] += dw_dv0 * s;
@@ -385,6 +501,10 @@ impl LagModel {
                 theta_h = theta;
                 phi_h = phi;
             }
+        }
+        for (k, d) in dvy.iter().enumerate() {
+            j[0][k] -= sin_sum * d;
+            j[1][k] += cos_sum * d;
         }
         let (ew, _) = lag_factors(h, p.tau_omega_s);
         j[2][2] = 1.0;
@@ -565,6 +685,28 @@ mod tests {
                     term(TermChannel::W, TermFeature::VW, 0.2),
                     term(TermChannel::V, TermFeature::WCmd, 0.03),
                     term(TermChannel::V, TermFeature::SignV, 0.01),
+                ],
+                ..LagModelParams::default()
+            },
+            // Wheel slip, lateral slip, a sideways creep and lateral terms: a lateral velocity
+            // that depends on the state.
+            LagModelParams {
+                tau_v_s: 0.08,
+                tau_omega_s: 0.04,
+                force_x_n: 4.0,
+                force_y_n: -6.0,
+                force_creep_m_s_n: 0.003,
+                force_lateral_creep_m_s_n: 0.004,
+                force_turn_creep_s_rad: 3.0,
+                lateral_slip_s: -0.05,
+                v_efficiency: 0.85,
+                omega_efficiency: 0.9,
+                terms: vec![
+                    term(TermChannel::Vy, TermFeature::W, 0.146),
+                    term(TermChannel::Vy, TermFeature::VW, -0.1),
+                    term(TermChannel::Vy, TermFeature::CosHeading, 0.02),
+                    term(TermChannel::V, TermFeature::V, 0.05),
+                    term(TermChannel::W, TermFeature::AbsV, -0.04),
                 ],
                 ..LagModelParams::default()
             },
