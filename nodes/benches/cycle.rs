@@ -4,13 +4,15 @@
 //! against an rclpy relay that only republishes, with the node's peak resident memory.
 //!
 //! `cargo bench -p phantom --bench cycle` (add `-- --no-dds` for the in-process part only).
+#[path = "common/bench_cloud.rs"]
+mod bench_cloud;
+
 use std::hint::black_box;
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
-use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
-use phantom_msgs::{Header, RosMessage, Time};
+use phantom_msgs::RosMessage;
 use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::{Policy, Task, Variant};
@@ -21,30 +23,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn in_process(fixture: &Fixture) {
-    let points: Vec<LivoxPoint> = (0..20_000u32)
-        .map(|i| {
-            let f = i as f32;
-            LivoxPoint {
-                x: (f * 0.37).sin() * 1.5,
-                y: (f * 0.11).cos() * 1.5,
-                z: (f * 0.05).sin() * 0.6 + 0.2,
-                intensity: 9.0,
-                tag: 0,
-                line: (i % 4) as u8,
-                timestamp: 1.7e18 + f64::from(i),
-            }
-        })
-        .collect();
-    let cloud = livox_cloud(
-        Header {
-            stamp: Time {
-                sec: 10,
-                nanosec: 0,
-            },
-            frame_id: "livox_frame".into(),
-        },
-        &points,
-    );
+    let cloud = bench_cloud::bench_cloud();
     let payload = cloud.to_cdr().expect("encode");
     let mut copy = vec![0u8; payload.len()];
     let settings = GridPolicySettings::default();

@@ -13,13 +13,15 @@
 //! The difference of the two totals over 20 is the cost of one cycle without the setup
 //! (model building and loading, cloud generation). `deploy/qemu/count_insns.sh` does the same
 //! for the aarch64 build under qemu-aarch64. Prints a checksum so nothing is optimized out.
+#[path = "../benches/common/bench_cloud.rs"]
+mod bench_cloud;
+
 use std::hint::black_box;
 use std::path::PathBuf;
 
 use phantom::grid_policy_node::configure;
 use phantom::ros_args::RosArgs;
-use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
-use phantom_msgs::{Header, PointCloud2, RosMessage, Time};
+use phantom_msgs::{PointCloud2, RosMessage};
 use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::{Policy, Task, Variant};
@@ -32,30 +34,7 @@ fn main() -> anyhow::Result<()> {
         None => 100,
     };
     // The same cloud and models as nodes/benches/cycle.rs.
-    let points: Vec<LivoxPoint> = (0..20_000u32)
-        .map(|i| {
-            let f = i as f32;
-            LivoxPoint {
-                x: (f * 0.37).sin() * 1.5,
-                y: (f * 0.11).cos() * 1.5,
-                z: (f * 0.05).sin() * 0.6 + 0.2,
-                intensity: 9.0,
-                tag: 0,
-                line: (i % 4) as u8,
-                timestamp: 1.7e18 + f64::from(i),
-            }
-        })
-        .collect();
-    let cloud = livox_cloud(
-        Header {
-            stamp: Time {
-                sec: 10,
-                nanosec: 0,
-            },
-            frame_id: "livox_frame".into(),
-        },
-        &points,
-    );
+    let cloud = bench_cloud::bench_cloud();
     let payload = cloud.to_cdr()?;
     let argv: Vec<String> = std::env::args().collect();
     let bundled = argv.iter().position(|a| a == "--bundled");
