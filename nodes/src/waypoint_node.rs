@@ -25,6 +25,7 @@ use crate::lifecycle_slot::PipelineSlot;
 use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
 use crate::ros_params::{self, ServedParams};
 use crate::{node_common, params, ros_args::RosArgs};
+use phantom_pipelines::status::CycleStatus;
 use phantom_pipelines::waypoint_policy::{WaypointPolicyPipeline, WaypointPolicySettings};
 use ros2_client::{Publisher, Subscription};
 
@@ -83,14 +84,12 @@ impl WaypointNodeParams {
     }
 }
 
-fn state_json(route: &RouteState) -> serde_json::Value {
-    match route {
-        RouteState::Idle => serde_json::json!({"state": "idle"}),
-        RouteState::Following { index, distance_m } => {
-            serde_json::json!({"state": "following", "index": index, "distance_m": distance_m})
-        }
-        RouteState::Done => serde_json::json!({"state": "done"}),
-    }
+/// The route part of a status as the diagnostics message (`{"state":"done"}`).
+fn route_text(status: &CycleStatus) -> String {
+    status
+        .route
+        .and_then(|r| serde_json::to_string(&r).ok())
+        .unwrap_or_default()
 }
 
 /// The waypoint node's parameters (its layers, module `params`) with the variant and
@@ -107,6 +106,21 @@ pub fn configure(args: &RosArgs) -> Result<(WaypointNodeParams, String)> {
     layered.settings.variant = variant;
     layered.settings.conditioned = conditioned;
     Ok((layered.settings, layered.node))
+}
+
+/// The node's pipeline for `p`: its models loaded and checked against the configuration
+/// (what the live node makes on `configure`, and its replay).
+pub fn pipeline_of(p: &WaypointNodeParams) -> Result<WaypointPolicyPipeline> {
+    let settings = p.pipeline();
+    let dir = node_common::find_model_dir(&p.model_dir)?;
+    let (policy, _) =
+        node_common::load_policy(&dir.display().to_string(), &settings.policy_config()?)?;
+    let pipeline = WaypointPolicyPipeline::new(&settings, policy)?;
+    let rate_hz = f64::from(pipeline.control_rate_hz());
+    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
+        return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
+    }
+    Ok(pipeline)
 }
 
 /// The parameters `waypoint` lets an operator change while it drives.
@@ -219,19 +233,13 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let args = RosArgs::parse(argv)?;
     let (p, node_name) = configure(&args)?;
     let autostart = params::node_level("waypoint", &args)?.autostart;
-    let settings = p.pipeline();
-    let config = settings.policy_config()?;
+    let config = p.pipeline().policy_config()?;
     let dir = node_common::find_model_dir(&p.model_dir)?;
     let model_dir = dir.display().to_string();
     let mut make = |changed: Option<&WaypointNodeParams>| -> Result<WaypointPolicyPipeline> {
-        let (policy, _) = node_common::load_policy(&model_dir, &config)?;
-        let mut pipeline = WaypointPolicyPipeline::new(&settings, policy)?;
+        let mut pipeline = pipeline_of(&p)?;
         if let Some(c) = changed {
             pipeline.set_runtime(&c.pipeline())?;
-        }
-        let rate_hz = f64::from(pipeline.control_rate_hz());
-        if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
-            return Err(anyhow!("model control rate {rate_hz} Hz is not usable"));
         }
         Ok(pipeline)
     };
@@ -378,17 +386,18 @@ impl Ticker {
         let started = Instant::now();
         let (cycle, error) = pipeline.tick(now_ns);
         let compute_ms = started.elapsed().as_secs_f64() * 1e3;
+        let status = cycle.status_at(now_ns, Some(compute_ms));
         diagnostics.count("tick");
         diagnostics.compute_ms(compute_ms);
         if let Some(e) = &error {
             self.errors.error(ros, e.to_string(), now_ns);
         }
-        let holding = cycle.status.is_zeroed() && cycle.route != RouteState::Idle;
+        let holding = cycle.tick.status.is_zeroed() && cycle.route != RouteState::Idle;
         if holding {
             self.errors.warn_as(
                 ros,
                 "zeroed",
-                format!("{}: command {}", self.node, cycle.status),
+                format!("{}: command {}", self.node, cycle.tick.status),
                 now_ns,
             );
         }
@@ -396,9 +405,9 @@ impl Ticker {
             let (level, message) = if error.is_some() {
                 (Level::Error, "policy step failed".to_owned())
             } else if holding {
-                (Level::Warn, format!("holding still: {}", cycle.status))
+                (Level::Warn, format!("holding still: {}", cycle.tick.status))
             } else {
-                (Level::Ok, state_json(&cycle.route).to_string())
+                (Level::Ok, route_text(&status))
             };
             let values = vec![
                 ("model_dir".to_owned(), self.model_dir.clone()),
@@ -407,7 +416,7 @@ impl Ticker {
                     "control_rate_hz".to_owned(),
                     format!("{}", pipeline.control_rate_hz()),
                 ),
-                ("safety".to_owned(), cycle.status.to_string()),
+                ("safety".to_owned(), cycle.tick.status.to_string()),
                 (
                     "odom_age_s".to_owned(),
                     age_text(pipeline.safety().input_age_ns(SafetyInput::Odom, now_ns)),
@@ -415,7 +424,7 @@ impl Ticker {
             ];
             diagnostics.publish(now_ns, level, message, values);
         }
-        if let Err(e) = io.cmd.publish(cycle.cmd, now_ns) {
+        if let Err(e) = io.cmd.publish(cycle.tick.cmd, now_ns) {
             // A slow reader backs up the reliable writer; drop this command, not the node.
             self.errors.error(ros, e.to_string(), now_ns);
         }
@@ -423,16 +432,8 @@ impl Ticker {
             ros.log(LogLevel::Info, "route done");
         }
         self.last_state = cycle.route;
-        let status = serde_json::json!({
-            "t_ns": now_ns,
-            "route": state_json(&cycle.route),
-            "policy": cycle.policy.map(|o| [o.v_m_s, o.omega_rad_s]),
-            "cmd": [cycle.cmd.v_m_s, cycle.cmd.omega_rad_s],
-            "safety": cycle.status.to_string(),
-            "compute_ms": compute_ms,
-        });
         let _ = io.status.publish(StringMsg {
-            data: status.to_string(),
+            data: status.to_json(),
         });
     }
 }

@@ -298,6 +298,12 @@ impl FieldPipeline {
 }
 
 impl NodePipeline for FieldPipeline {
+    fn inputs(&self) -> &'static [super::NodeInput] {
+        super::GRID_INPUTS
+    }
+    fn needs(&self) -> &'static [super::NodeInput] {
+        &[super::NodeInput::Cloud]
+    }
     /// Both pipelines build their grid.
     fn on_cloud(&mut self, cloud: &PointCloud2, recv_ns: u64) -> Result<(), PipelineError> {
         self.row.on_cloud(cloud, recv_ns)?;

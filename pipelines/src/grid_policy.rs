@@ -124,6 +124,22 @@ pub enum PipelineError {
     /// A row change's route could not be fixed (the robot stops).
     #[error("row change route refused: {0}")]
     Route(SettingsError),
+    /// The waypoint node could not use a route or a goal (it keeps the one it had).
+    #[error(transparent)]
+    Waypoints(super::waypoint_policy::WaypointError),
+    /// The NMPC expert refused a route (it keeps the one it had).
+    #[error("waypoints refused: {0}")]
+    Reference(#[from] phantom_core::expert::ReferenceError),
+}
+
+impl From<super::waypoint_policy::WaypointError> for PipelineError {
+    /// A policy failure is the policy's, whichever node it happened in.
+    fn from(e: super::waypoint_policy::WaypointError) -> Self {
+        match e {
+            super::waypoint_policy::WaypointError::Policy(p) => Self::Policy(p),
+            other => Self::Waypoints(other),
+        }
+    }
 }
 
 /// The latest message of one input the pipeline took: its header stamp and when it arrived.
@@ -144,6 +160,20 @@ pub struct InputsSeen {
     pub imu: Option<InputSeen>,
     /// The latest finite odometry pose.
     pub odom: Option<InputSeen>,
+    /// How many route messages the pipeline has taken (the waypoint and NMPC nodes; absent
+    /// from the grid nodes' statuses). Routes often carry no stamp, so a replay finds a
+    /// tick's route by this count.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub routes: Option<RoutesTaken>,
+}
+
+/// The route messages a pipeline has taken since it was made, per topic.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct RoutesTaken {
+    /// nav_msgs/Path routes (`/phantom/waypoints`).
+    pub paths: u64,
+    /// Single goals (`/goal_pose`).
+    pub goals: u64,
 }
 
 impl InputsSeen {
@@ -464,6 +494,12 @@ impl GridPolicyPipeline {
 }
 
 impl super::NodePipeline for GridPolicyPipeline {
+    fn inputs(&self) -> &'static [super::NodeInput] {
+        super::GRID_INPUTS
+    }
+    fn needs(&self) -> &'static [super::NodeInput] {
+        &[super::NodeInput::Cloud]
+    }
     fn on_cloud(&mut self, cloud: &PointCloud2, recv_ns: u64) -> Result<(), PipelineError> {
         Self::on_cloud(self, cloud, recv_ns)
     }

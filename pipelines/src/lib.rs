@@ -6,19 +6,23 @@
 //! - [`grid_policy`]: cloud → grid → policy → safety (under-canopy, row change).
 //! - [`field`]: the field mission over it (rows and the turns between them).
 //! - [`waypoint_policy`]: the waypoint follower's policy step.
+//! - [`nmpc_expert`]: the NMPC expert's step (odometry and routes in, safe command out).
 //! - [`status`]: what a node publishes about a cycle.
 //! - [`sensors`]: the odometry, IMU and Livox messages a twin state produces (the `twin`
 //!   node, `phantom sim`, `phantom demo`).
 pub mod field;
 pub mod grid_policy;
+pub mod nmpc_expert;
 pub mod sensors;
 pub mod status;
+#[cfg(test)]
+mod test_msgs;
 pub mod waypoint_policy;
 
 use phantom_core::field_mission::MissionEvent;
 use phantom_core::grid::GridError;
 use phantom_core::safety::{SafetyFilter, VelocityCommand};
-use phantom_msgs::{Imu, OccupancyGrid, Odometry, PointCloud2};
+use phantom_msgs::{Imu, OccupancyGrid, Odometry, Path, PointCloud2, PoseStamped};
 
 use grid_policy::{Cycle, InputsSeen, PipelineError};
 use status::CycleStatus;
@@ -36,19 +40,59 @@ pub struct NodeTick {
     pub events: Vec<MissionEvent>,
 }
 
-/// A grid node's pipeline (under-canopy, row change, field): what the node loop and the
-/// replay drive, the same way.
+/// A message a node's pipeline takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeInput {
+    /// The Livox cloud (`/livox/lidar`).
+    Cloud,
+    /// The IMU (`/bno055/imu`).
+    Imu,
+    /// Odometry (`/dlio/odom_node/odom`).
+    Odom,
+    /// A route (`/phantom/waypoints`, nav_msgs/Path).
+    Path,
+    /// A single goal (`/goal_pose`, PoseStamped).
+    Goal,
+}
+
+/// What the grid nodes take: the cloud (levelled by the IMU sample before it), the IMU and
+/// odometry.
+pub(crate) const GRID_INPUTS: &[NodeInput] = &[NodeInput::Cloud, NodeInput::Imu, NodeInput::Odom];
+
+/// A node's pipeline (under-canopy, row change, field, waypoint, NMPC expert): what the node
+/// and the replay drive, the same way. A pipeline is handed only the inputs its
+/// [`NodePipeline::inputs`] lists; the others' methods keep their default (nothing taken).
 pub trait NodePipeline {
+    /// The inputs this node subscribes to, in the order the live node takes a cycle's
+    /// messages.
+    fn inputs(&self) -> &'static [NodeInput];
+    /// The inputs without which a recording cannot be replayed (the safety filter's required
+    /// inputs come on top).
+    fn needs(&self) -> &'static [NodeInput];
     /// A cloud, received at `recv_ns`.
-    fn on_cloud(&mut self, cloud: &PointCloud2, recv_ns: u64) -> Result<(), PipelineError>;
+    fn on_cloud(&mut self, _cloud: &PointCloud2, _recv_ns: u64) -> Result<(), PipelineError> {
+        Ok(())
+    }
     /// An IMU sample.
-    fn on_imu(&mut self, imu: &Imu, recv_ns: u64) -> Result<(), PipelineError>;
+    fn on_imu(&mut self, _imu: &Imu, _recv_ns: u64) -> Result<(), PipelineError> {
+        Ok(())
+    }
     /// Odometry.
     fn on_odom(&mut self, odom: &Odometry, recv_ns: u64);
+    /// A route (`/phantom/waypoints`).
+    fn on_path(&mut self, _path: &Path, _recv_ns: u64) -> Result<(), PipelineError> {
+        Ok(())
+    }
+    /// A single goal (`/goal_pose`).
+    fn on_goal(&mut self, _goal: &PoseStamped, _recv_ns: u64) -> Result<(), PipelineError> {
+        Ok(())
+    }
     /// The live node's receive times of a recorded tick's inputs (replay).
     fn restore_receive_times(&mut self, seen: &InputsSeen);
-    /// The latest grid as a debug message.
-    fn write_grid_msg(&self, msg: &mut OccupancyGrid) -> Result<(), GridError>;
+    /// The latest grid as a debug message (a pipeline without a grid leaves `msg` as it is).
+    fn write_grid_msg(&self, _msg: &mut OccupancyGrid) -> Result<(), GridError> {
+        Ok(())
+    }
     /// The control rate, Hz.
     fn control_rate_hz(&self) -> f32;
     /// The latest latent.

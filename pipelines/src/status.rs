@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use phantom_core::field_mission::FieldStatus;
+use phantom_core::route::RouteState;
 
 use super::field::FieldCycle;
 use super::grid_policy::{Cycle, InputsSeen};
@@ -42,6 +43,43 @@ pub struct CycleStatus {
     /// driving, if it is not (absent from the other nodes' statuses).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub field: Option<FieldStatus>,
+    /// The waypoint node only: progress along its route.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route: Option<RouteStatus>,
+    /// The NMPC expert only: the solver's outcome (`None` before any odometry).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver: Option<String>,
+    /// The NMPC expert only: solves that failed since it started.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solve_failures: Option<u64>,
+}
+
+/// Progress along a route, as `/phantom/status` carries it (`{"state": "following",
+/// "index": 1, "distance_m": 0.8}`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "state", rename_all = "lowercase")]
+pub enum RouteStatus {
+    /// No route (or no pose yet).
+    Idle,
+    /// Heading for waypoint `index`, `distance_m` away.
+    Following {
+        /// Index of the current waypoint.
+        index: usize,
+        /// Distance to it, m.
+        distance_m: f64,
+    },
+    /// Every waypoint reached.
+    Done,
+}
+
+impl From<RouteState> for RouteStatus {
+    fn from(r: RouteState) -> Self {
+        match r {
+            RouteState::Idle => Self::Idle,
+            RouteState::Following { index, distance_m } => Self::Following { index, distance_m },
+            RouteState::Done => Self::Done,
+        }
+    }
 }
 
 impl CycleStatus {
@@ -57,6 +95,9 @@ impl CycleStatus {
             compute_ms,
             inputs: Some(cycle.inputs),
             field: None,
+            route: None,
+            solver: None,
+            solve_failures: None,
         }
     }
 

@@ -512,6 +512,26 @@ pub struct PolicyConfig {
     pub action_scale: Option<[f32; 2]>,
 }
 
+impl PolicyConfig {
+    /// The contract of the waypoint task's models: the waypoint (and the last action when
+    /// `conditioned`) in, no grid; the control rate and action scale are the model's.
+    pub fn waypoint(variant: Variant, conditioned: bool) -> Self {
+        let obs = crate::ObservationSpec::new(Task::Waypoint, &GridGeometry::NONE, conditioned);
+        PolicyConfig {
+            task: Task::Waypoint,
+            variant,
+            conditioned,
+            obs_dim: obs.len,
+            obs_layout: obs.layout,
+            obs_units: obs.units,
+            grid: None,
+            grid_frame: None,
+            control_rate_hz: None,
+            action_scale: None,
+        }
+    }
+}
+
 impl Default for PolicyConfig {
     /// The under-canopy node's defaults: 3 height bands × 64 × 64 cells at 5 cm, LPC, 10 Hz.
     fn default() -> Self {

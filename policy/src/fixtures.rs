@@ -3,7 +3,7 @@
 
 use crate::contract::{GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant};
 use crate::export;
-use crate::mlp::{Activation, Mlp, SplitMix64};
+use crate::mlp::{Activation, Dense, Mlp, SplitMix64};
 use crate::observation::ObservationSpec;
 
 /// Network sizes of a fixture.
@@ -194,6 +194,58 @@ impl Fixture {
             codebook,
             action_scale,
             config,
+            encoder_contract,
+            decoder_contract,
+        }
+    }
+
+    /// A known linear waypoint controller as an LPC pair: the encoder's latent is the
+    /// waypoint in the robot frame (x forward, y left, m), the decoder commands v = 0.6·x and
+    /// ω = 2.5·y, at 10 Hz. A waypoint node's behaviour with it is decided by the node's
+    /// plumbing (frames, route progress, safety), not by training.
+    pub fn waypoint_linear() -> Self {
+        let linear = |w: [f32; 4]| Mlp {
+            layers: vec![Dense {
+                in_dim: 2,
+                out_dim: 2,
+                weight: w.to_vec(),
+                bias: vec![0.0, 0.0],
+            }],
+            activation: Activation::Relu,
+        };
+        let obs = ObservationSpec::new(Task::Waypoint, &GridGeometry::NONE, false);
+        let encoder_contract = ModelContract {
+            role: Role::Encoder,
+            variant: Variant::Lpc,
+            conditioned: false,
+            task: Some(Task::Waypoint),
+            obs_dim: Some(obs.len),
+            obs_layout: Some(obs.layout.clone()),
+            obs_units: Some(obs.units.clone()),
+            latent_dim: Some(2),
+            codebook_size: None,
+            action_scale: None,
+            control_rate_hz: 10.0,
+            grid: None,
+            grid_frame: None,
+        };
+        let decoder_contract = ModelContract {
+            role: Role::Decoder,
+            task: None,
+            obs_dim: None,
+            obs_layout: None,
+            obs_units: None,
+            action_scale: Some([1.0, 1.0]),
+            ..encoder_contract.clone()
+        };
+        Self {
+            variant: Variant::Lpc,
+            conditioned: false,
+            encoder: linear([1.0, 0.0, 0.0, 1.0]),
+            decoder: linear([0.6, 0.0, 0.0, 2.5]),
+            codebook: Vec::new(),
+            action_scale: [1.0, 1.0],
+            config: PolicyConfig::waypoint(Variant::Lpc, false),
             encoder_contract,
             decoder_contract,
         }
