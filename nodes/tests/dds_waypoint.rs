@@ -10,60 +10,12 @@ mod common;
 use common::repo;
 use std::process::Command;
 
-use phantom_policy::export;
-use phantom_policy::{Activation, Dense, Mlp, ModelContract, Role, Task, Variant};
-
-fn linear(w: [f32; 4]) -> Mlp {
-    Mlp {
-        layers: vec![Dense {
-            in_dim: 2,
-            out_dim: 2,
-            weight: w.to_vec(),
-            bias: vec![0.0, 0.0],
-        }],
-        activation: Activation::Relu,
-    }
-}
-
 #[test]
 fn waypoint_follows_a_path_then_a_goal_in_closed_loop() {
     let python = common::python();
     let dir_guard = common::TestDir::new("dds-wp");
     let dir = dir_guard.path().to_path_buf();
-    let enc = ModelContract {
-        role: Role::Encoder,
-        variant: Variant::Lpc,
-        conditioned: false,
-        task: Some(Task::Waypoint),
-        obs_dim: Some(2),
-        obs_layout: Some("waypoint[2]".into()),
-        obs_units: Some("waypoint:m".into()),
-        latent_dim: Some(2),
-        codebook_size: None,
-        action_scale: None,
-        control_rate_hz: 10.0,
-        grid: None,
-        grid_frame: None,
-    };
-    let dec = ModelContract {
-        role: Role::Decoder,
-        task: None,
-        obs_dim: None,
-        obs_layout: None,
-        obs_units: None,
-        action_scale: Some([1.0, 1.0]),
-        ..enc.clone()
-    };
-    export::write(
-        &export::encoder(&linear([1.0, 0.0, 0.0, 1.0]), &enc),
-        &dir.join("encoder.onnx"),
-    )
-    .expect("encoder");
-    export::write(
-        &export::decoder(&linear([0.6, 0.0, 0.0, 2.5]), None, &dec),
-        &dir.join("decoder.onnx"),
-    )
-    .expect("decoder");
+    common::write_waypoint_models(&dir);
     let params = dir.join("params.yaml");
     std::fs::write(
         &params,

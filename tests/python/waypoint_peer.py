@@ -5,7 +5,8 @@ nav_msgs/Path on /phantom/waypoints, then a single PoseStamped on /goal_pose.
 
 argv: OUT_JSON EXE PARAMS (an empty PARAMS starts the node bare, as `ros2 run` does; the
 environment's PHANTOM_NODE_ARGS, space-separated, are added after `--ros-args`;
-PHANTOM_PEER_SECONDS caps the run, default 40 s). Records the
+PHANTOM_PEER_SECONDS caps the run, default 40 s; PHANTOM_PEER_REPUBLISH_S, if set, republishes
+the unchanged path every that many seconds until the goal is sent, as planners do). Records the
 trajectory, the commands and /phantom/status.
 """
 import json
@@ -52,6 +53,8 @@ def main():
     x = y = th = 0.0
     dt = 0.02
     sent_path = sent_goal = False
+    republish_s = float(os.environ.get('PHANTOM_PEER_REPUBLISH_S', '0'))
+    path_msg, path_sent_at = None, 0.0
     t_start = time.time()
     t_next = t_start
     phase_done = {}
@@ -73,6 +76,9 @@ def main():
         o.twist.twist.linear.x, o.twist.twist.angular.z = cmd[0], cmd[1]
         odom_pub.publish(o)
         traj.append([now - t_start, x, y, th, cmd[0], cmd[1]])
+        if path_msg is not None and not sent_goal and republish_s > 0 and now - path_sent_at >= republish_s:
+            path_pub.publish(path_msg)
+            path_sent_at = now
         if not sent_path and now - t_start > 0.5:
             p = Path()
             p.header.frame_id = 'odom'
@@ -84,6 +90,7 @@ def main():
                 p.poses.append(ps)
             path_pub.publish(p)
             sent_path = True
+            path_msg, path_sent_at = p, now
         last = statuses[-1].get('route', {}).get('state') if statuses else None
         if sent_path and not sent_goal and last == 'done' and 'route' not in phase_done:
             phase_done['route'] = now - t_start

@@ -1,5 +1,6 @@
 //! `phantom replay BAG --node under_canopy --out OUT.mcap [--report DIR]`: a recorded run
-//! through the live node's pipeline, on bag time, as fast as the CPU allows.
+//! through the live node's pipeline, on bag time, as fast as the CPU allows. Every node that
+//! drives replays: `under_canopy`, `row_change`, `field`, `waypoint` and `nmpc_expert`.
 use std::path::PathBuf;
 
 use crate::replay::engine::{self, ReplaySettings, ReplayTopics};
@@ -11,18 +12,21 @@ use phantom::field_node::{configure_field, pipeline_of};
 use phantom::grid_policy_node::configure;
 use phantom::node_common::load_policy;
 use phantom::ros_args::RosArgs;
+use phantom::{nmpc_expert_node, waypoint_node};
 use phantom_bag::{ChunkCompression, WriterSettings};
 use phantom_core::safety::SafetySettings;
 use phantom_pipelines::grid_policy::GridPolicyPipeline;
+use phantom_pipelines::NodePipeline;
 use phantom_policy::Task;
 
-/// The grid-policy node of `task` (`under_canopy`, `row_change`): the nodes whose pipeline
-/// replays. The waypoint node's replay is not built; asking for it says so.
+/// The grid-policy node of `task` (`under_canopy`, `row_change`), the nodes `phantom demo`
+/// drives; the waypoint task is refused (its demonstrations are `phantom sim`'s).
 pub(crate) fn grid_policy_node(task: Task) -> Result<&'static str> {
     match task {
         Task::UnderCanopy | Task::RowChange => Ok(task.as_str()),
         Task::Waypoint => Err(anyhow!(
-            "demo and replay run the grid tasks' nodes, under_canopy and row_change; the waypoint node's replay is not built"
+            "demo runs the grid tasks' nodes, under_canopy and row_change (and the field); \
+             the waypoint task has no demo"
         )),
     }
 }
@@ -30,8 +34,11 @@ pub(crate) fn grid_policy_node(task: Task) -> Result<&'static str> {
 /// The node whose pipeline a replay runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ReplayNode {
-    /// The waypoint node (its replay is not built).
+    /// The waypoint node (odometry and routes).
     Waypoint,
+    /// The NMPC expert (odometry and routes).
+    #[value(alias = "nmpc_expert")]
+    NmpcExpert,
     /// The under-canopy node.
     #[value(alias = "under_canopy")]
     UnderCanopy,
@@ -61,8 +68,8 @@ impl From<Task> for ReplayNode {
 pub struct ReplayArgs {
     /// The MCAP bag to replay.
     pub bag: PathBuf,
-    /// Node whose pipeline runs: `under_canopy`, `row_change` or `field` (`waypoint` and
-    /// `nmpc_expert` replay are not built yet).
+    /// Node whose pipeline runs: `under_canopy`, `row_change`, `field`, `waypoint` or
+    /// `nmpc_expert` (the node's own params, as `--params` gives them).
     #[arg(long, value_enum, required_unless_present = "publish")]
     pub node: Option<ReplayNode>,
     /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
@@ -135,27 +142,24 @@ impl ReplayArgs {
     }
 }
 
-/// Runs `phantom replay`.
-pub fn run(a: ReplayArgs) -> Result<()> {
-    if a.publish {
-        let settings = crate_publish::PublishSettings {
-            rate: a.rate,
-            looped: a.looped,
-        };
-        return crate_publish::run(&a.bag, &settings, a.ros_args.clone());
-    }
-    let (Some(node_kind), Some(out)) = (a.node, a.out.clone()) else {
-        return Err(anyhow!("--node and --out are needed (or --publish)"));
-    };
-    if out == a.bag {
-        return Err(anyhow!("--out is the input bag"));
-    }
-    let ros_args = RosArgs {
-        params_files: a.params.iter().cloned().collect(),
-        ..RosArgs::default()
-    };
-    let settings_of =
-        |node: &str, safety: &SafetySettings, stamped: bool, frame: &str, grid| ReplaySettings {
+/// How a node's replay writes its outputs and compares: its settings, from the arguments.
+struct Output<'a> {
+    a: &'a ReplayArgs,
+    out: &'a std::path::Path,
+}
+
+impl Output<'_> {
+    /// Replays the bag through `pipeline`, the node `node` configured with `safety`, its
+    /// command stamped or not and in `frame`, writing the grid or not.
+    fn replay<P: NodePipeline>(
+        &self,
+        pipeline: &mut P,
+        node: &'static str,
+        safety: &SafetySettings,
+        (stamped, frame, grid): (bool, &str, bool),
+    ) -> Result<Replayed> {
+        let a = self.a;
+        let settings = ReplaySettings {
             node: node.to_owned(),
             topics: ReplayTopics {
                 recorded_cmd: a.recorded_cmd.clone(),
@@ -175,52 +179,94 @@ pub fn run(a: ReplayArgs) -> Result<()> {
                 ..WriterSettings::default()
             },
         };
-    let context = || format!("replaying {}", a.bag.display());
-    let (node, safety, outcome) = if node_kind == ReplayNode::Field {
-        if a.model.is_some() {
-            return Err(anyhow!(
-                "--model: the field node has two models; set under_canopy_model_dir and \
-                 row_change_model_dir in --params"
-            ));
+        let outcome = engine::replay(pipeline, &a.bag, self.out, &settings)
+            .with_context(|| format!("replaying {}", a.bag.display()))?;
+        Ok((node, safety.clone(), outcome))
+    }
+}
+
+/// The node replayed, its safety settings (the report's limits) and what the replay gave.
+type Replayed = (&'static str, SafetySettings, engine::ReplayOutcome);
+
+/// Sets up `kind`'s pipeline as the node does from `ros_args` (and `--model`) and replays.
+fn replay_node(kind: ReplayNode, ros_args: &RosArgs, o: &Output<'_>) -> Result<Replayed> {
+    let model = o.a.model.as_ref().map(|m| m.display().to_string());
+    match kind {
+        ReplayNode::Field => {
+            if model.is_some() {
+                return Err(anyhow!(
+                    "--model: the field node has two models; set under_canopy_model_dir and \
+                     row_change_model_dir in --params"
+                ));
+            }
+            let c = configure_field("field", ros_args)?;
+            let p = &c.params;
+            let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), p.publish_grid);
+            o.replay(&mut pipeline_of(&c)?, "field", &p.safety, shape)
         }
-        let c = configure_field("field", &ros_args)?;
-        let mut pipeline = pipeline_of(&c)?;
-        let p = &c.params;
-        let s = settings_of(
-            "field",
-            &p.safety,
-            p.stamped_cmd_vel,
-            &p.base_frame,
-            p.publish_grid,
-        );
-        let outcome = engine::replay(&mut pipeline, &a.bag, &out, &s).with_context(context)?;
-        ("field", p.safety.clone(), outcome)
-    } else {
-        let task = match node_kind {
-            ReplayNode::UnderCanopy => Task::UnderCanopy,
-            ReplayNode::RowChange => Task::RowChange,
-            _ => Task::Waypoint,
+        ReplayNode::UnderCanopy | ReplayNode::RowChange => {
+            let task = if kind == ReplayNode::RowChange {
+                Task::RowChange
+            } else {
+                Task::UnderCanopy
+            };
+            let node = task.as_str();
+            let configured = configure(task, node, ros_args, model.as_deref())?;
+            let p = configured.params;
+            let settings = p.pipeline_settings();
+            let (policy, _) = load_policy(
+                &configured.model_dir.display().to_string(),
+                &settings.policy_config(task)?,
+            )?;
+            let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
+            let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), p.publish_grid);
+            o.replay(&mut pipeline, node, &p.safety, shape)
+        }
+        ReplayNode::Waypoint => {
+            let mut ros_args = ros_args.clone();
+            if let Some(m) = model {
+                ros_args.params.push(("model_dir".into(), m));
+            }
+            let (p, _) = waypoint_node::configure(&ros_args)?;
+            let mut pipeline = waypoint_node::pipeline_of(&p)?;
+            let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), false);
+            o.replay(&mut pipeline, "waypoint", &p.safety, shape)
+        }
+        ReplayNode::NmpcExpert => {
+            if model.is_some() {
+                return Err(anyhow!(
+                    "--model: the NMPC expert has no model; its configuration is in --params"
+                ));
+            }
+            let (p, name) = nmpc_expert_node::configure(ros_args)?;
+            let mut pipeline = nmpc_expert_node::pipeline_of(&p, &name)?;
+            let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), false);
+            o.replay(&mut pipeline, "nmpc_expert", &p.safety, shape)
+        }
+    }
+}
+
+/// Runs `phantom replay`.
+pub fn run(a: ReplayArgs) -> Result<()> {
+    if a.publish {
+        let settings = crate_publish::PublishSettings {
+            rate: a.rate,
+            looped: a.looped,
         };
-        let node = grid_policy_node(task)?;
-        let model = a.model.as_ref().map(|m| m.display().to_string());
-        let configured = configure(task, node, &ros_args, model.as_deref())?;
-        let p = configured.params;
-        let settings = p.pipeline_settings();
-        let (policy, _) = load_policy(
-            &configured.model_dir.display().to_string(),
-            &settings.policy_config(task)?,
-        )?;
-        let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
-        let s = settings_of(
-            node,
-            &p.safety,
-            p.stamped_cmd_vel,
-            &p.base_frame,
-            p.publish_grid,
-        );
-        let outcome = engine::replay(&mut pipeline, &a.bag, &out, &s).with_context(context)?;
-        (node, p.safety, outcome)
+        return crate_publish::run(&a.bag, &settings, a.ros_args.clone());
+    }
+    let (Some(node_kind), Some(out)) = (a.node, a.out.clone()) else {
+        return Err(anyhow!("--node and --out are needed (or --publish)"));
     };
+    if out == a.bag {
+        return Err(anyhow!("--out is the input bag"));
+    }
+    let ros_args = RosArgs {
+        params_files: a.params.iter().cloned().collect(),
+        ..RosArgs::default()
+    };
+    let output = Output { a: &a, out: &out };
+    let (node, safety, outcome) = replay_node(node_kind, &ros_args, &output)?;
     for d in &outcome.damage {
         eprintln!("phantom: warning: {d}");
     }

@@ -13,6 +13,7 @@
 mod common;
 
 use common::install;
+use std::path::Path;
 use std::process::Command;
 
 use phantom_pipelines::grid_policy::{GridPolicyPipeline, GridPolicySettings};
@@ -187,21 +188,12 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
     //    once the replay's rate limiter has the live history (the first recorded ticks may
     //    come from a node that has been running before the recorder matched).
     let report_dir = dir.join("replay-report");
-    let replay = Command::new(env!("CARGO_BIN_EXE_phantom"))
-        .args(["replay"])
-        .arg(&recording)
-        .args(["--node", "under_canopy", "--params"])
-        .arg(&params)
-        .arg("--out")
-        .arg(dir.join("replay.mcap"))
-        .arg("--report")
-        .arg(&report_dir)
-        .output()
-        .expect("phantom replay");
-    assert!(
-        replay.status.success(),
-        "phantom replay failed: {}",
-        String::from_utf8_lossy(&replay.stderr)
+    common::replay_ok(
+        &recording,
+        "under_canopy",
+        &params,
+        &dir.join("replay.mcap"),
+        &[Path::new("--report"), &report_dir],
     );
     let rep: Value =
         serde_json::from_slice(&std::fs::read(report_dir.join("report.json")).expect("report"))

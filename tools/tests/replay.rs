@@ -459,3 +459,40 @@ fn a_bag_without_the_imu_fails_at_once_naming_the_topic() {
     );
     assert!(!out.exists(), "nothing is written before the check");
 }
+
+#[test]
+fn a_bag_without_odometry_fails_for_the_route_nodes_naming_the_topic() {
+    // The waypoint node and the NMPC expert steer by odometry: a bag of clouds and IMU alone
+    // (an under-canopy sensor log) cannot be replayed through them.
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("no_odom.mcap");
+    let mut w = BagWriter::create(&bag, WriterSettings::default()).expect("writer");
+    let sensor = [QosProfile::sensor_data()];
+    w.add_topic::<PointCloud2>("/livox/lidar", &sensor)
+        .expect("topic");
+    w.add_topic::<Imu>("/bno055/imu", &sensor).expect("topic");
+    for k in 0..5 {
+        let t = T0 + k * 100 * MS;
+        w.write("/livox/lidar", &cloud(k, t), t, t).expect("cloud");
+        w.write("/bno055/imu", &Imu::default(), t, t).expect("imu");
+    }
+    w.finish().expect("finish");
+    for node in ["waypoint", "nmpc_expert"] {
+        let out = dir.path().join(format!("{node}.mcap"));
+        let o = Command::new(env!("CARGO_BIN_EXE_phantom"))
+            .arg("replay")
+            .arg(&bag)
+            .args(["--node", node, "--out"])
+            .arg(&out)
+            .output()
+            .expect("run phantom replay");
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{node}: {stderr}");
+        assert!(
+            stderr.contains("no topic /dlio/odom_node/odom") && stderr.contains(node),
+            "{node}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{node}: {stderr}");
+        assert!(!out.exists(), "{node}: nothing is written before the check");
+    }
+}

@@ -325,3 +325,29 @@ pub fn run_grid_node_peer_with(
     );
     r
 }
+
+/// The known linear waypoint controller ([`phantom_policy::fixtures::Fixture::waypoint_linear`])
+/// as `encoder.onnx` and `decoder.onnx` in `dir`.
+pub fn write_waypoint_models(dir: &Path) {
+    let f = phantom_policy::fixtures::Fixture::waypoint_linear();
+    std::fs::write(dir.join("encoder.onnx"), f.encoder_bytes()).expect("encoder");
+    std::fs::write(dir.join("decoder.onnx"), f.decoder_bytes()).expect("decoder");
+}
+
+/// Runs `phantom replay BAG --node NODE --params PARAMS --out OUT` with `extra` arguments after
+/// them and asserts that it succeeded; its log.
+pub fn replay_ok(bag: &Path, node: &str, params: &Path, out: &Path, extra: &[&Path]) -> String {
+    let replay = std::process::Command::new(exe("phantom"))
+        .arg("replay")
+        .arg(bag)
+        .args(["--node", node, "--params"])
+        .arg(params)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("phantom replay");
+    let stderr = String::from_utf8_lossy(&replay.stderr).into_owned();
+    assert!(replay.status.success(), "phantom replay failed: {stderr}");
+    stderr
+}

@@ -30,15 +30,15 @@ use std::time::Instant;
 use phantom_bag::{BagError, BagReader, BagWriter, Filter, QosProfile, RawTopic, WriterSettings};
 use phantom_core::safety::{SafetyInput, SafetySettings};
 use phantom_msgs::{
-    Float32MultiArray, Header, Imu, OccupancyGrid, Odometry, PointCloud2, RosMessage, StringMsg,
-    Time, Twist, TwistStamped,
+    Float32MultiArray, Header, Imu, OccupancyGrid, Odometry, Path as PathMsg, PointCloud2,
+    PoseStamped, RosMessage, StringMsg, Time, Twist, TwistStamped,
 };
 
 use super::schedule::ScheduleSource;
 use phantom::grid_policy_node::diag_layout;
 use phantom_pipelines::grid_policy::InputsSeen;
 use phantom_pipelines::status::CycleStatus;
-use phantom_pipelines::NodePipeline;
+use phantom_pipelines::{NodeInput, NodePipeline};
 
 /// Prefix of the replay's own output topics, so they sit beside the recorded ones.
 pub const OUTPUT_PREFIX: &str = "/phantom/replay";
@@ -56,6 +56,10 @@ pub struct ReplayTopics {
     pub imu: String,
     /// Odometry.
     pub odom: String,
+    /// Routes (nav_msgs/Path).
+    pub path: String,
+    /// Single goals (PoseStamped).
+    pub goal: String,
     /// The recorded command (Twist or TwistStamped) to compare against.
     pub recorded_cmd: String,
     /// The recorded node's status (JSON with `t_ns`), the preferred tick source.
@@ -70,6 +74,8 @@ impl Default for ReplayTopics {
             cloud: "/livox/lidar".into(),
             imu: "/bno055/imu".into(),
             odom: "/dlio/odom_node/odom".into(),
+            path: "/phantom/waypoints".into(),
+            goal: "/goal_pose".into(),
             recorded_cmd: "/cmd_vel".into(),
             recorded_status: "/phantom/status".into(),
             resume: "/phantom/resume".into(),
@@ -213,14 +219,23 @@ impl ReplayOutcome {
     }
 }
 
-fn required_topics(s: &ReplaySettings) -> Vec<(&str, &'static str)> {
-    let mut need = vec![(s.topics.cloud.as_str(), PointCloud2::TYPE_NAME)];
-    for input in &s.safety.required_inputs {
-        let t = match input {
-            SafetyInput::Cloud => continue,
-            SafetyInput::Imu => (s.topics.imu.as_str(), Imu::TYPE_NAME),
-            SafetyInput::Odom => (s.topics.odom.as_str(), Odometry::TYPE_NAME),
+/// The topics a replay of `pipeline` cannot do without: what the node needs, and what its
+/// safety filter requires among the inputs it takes.
+fn required_topics<'a, P: NodePipeline>(
+    s: &'a ReplaySettings,
+    pipeline: &P,
+) -> Vec<(&'a str, &'static str)> {
+    let safety = s.safety.required_inputs.iter().filter_map(|i| {
+        let input = match i {
+            SafetyInput::Cloud => NodeInput::Cloud,
+            SafetyInput::Imu => NodeInput::Imu,
+            SafetyInput::Odom => NodeInput::Odom,
         };
+        pipeline.inputs().contains(&input).then_some(input)
+    });
+    let mut need = Vec::new();
+    for input in pipeline.needs().iter().copied().chain(safety) {
+        let t = Slot::of_input(input).topic(&s.topics);
         if !need.contains(&t) {
             need.push(t);
         }
@@ -302,13 +317,14 @@ impl ReplayOutcome {
     }
 }
 
-/// The topics `settings`' node needs, each in `types` (the bag's topics) with its type.
+/// The topics `required`, each in `types` (the bag's topics) with its type.
 fn check_topics(
     types: &BTreeMap<String, String>,
+    required: &[(&str, &'static str)],
     settings: &ReplaySettings,
     bag: &Path,
 ) -> Result<(), ReplayError> {
-    for (topic, type_name) in required_topics(settings) {
+    for &(topic, type_name) in required {
         match types.get(topic) {
             None => {
                 return Err(ReplayError::MissingTopic {
@@ -386,6 +402,7 @@ fn first_pass(
     reader: &BagReader,
     recorded: &mut Recorded<'_>,
     types: &mut BTreeMap<String, String>,
+    required: &[(&str, &'static str)],
     settings: &ReplaySettings,
     bag: &Path,
 ) -> Result<(TickSource, Option<phantom_bag::ReadReport>), ReplayError> {
@@ -400,7 +417,7 @@ fn first_pass(
             .entry(c.topic.clone())
             .or_insert_with(|| c.type_name.clone());
     }
-    check_topics(types, settings, bag)?;
+    check_topics(types, required, settings, bag)?;
     let damage = (!pass1.report().is_clean()).then(|| pass1.report().clone());
     let source = TickSource::choose(
         settings.force_fixed_rate,
@@ -444,7 +461,6 @@ fn queue_fixed_ticks(
     }
 }
 
-/// The labels of the diagnostics array, as the live node writes them.
 /// Replays `bag` through `pipeline` into `out`.
 pub fn replay<P: NodePipeline>(
     pipeline: &mut P,
@@ -459,9 +475,15 @@ pub fn replay<P: NodePipeline>(
         .map(|c| (c.topic.clone(), c.type_name.clone()))
         .collect();
     let started = Instant::now();
+    let required = required_topics(settings, pipeline);
+    let takes: Vec<Slot> = pipeline
+        .inputs()
+        .iter()
+        .map(|&i| Slot::of_input(i))
+        .collect();
     // With a summary the topics are known now: fail before reading anything.
     if reader.mcap_summary().is_some() {
-        check_topics(&types, settings, bag)?;
+        check_topics(&types, &required, settings, bag)?;
     }
     let period_ns = (1e9 / f64::from(pipeline.control_rate_hz())).round() as u64;
     let mut recorded = Recorded::new(topics);
@@ -477,7 +499,8 @@ pub fn replay<P: NodePipeline>(
         }
         // No summary: read the recorded topics to the end first.
         None => {
-            let (source, damage) = first_pass(&reader, &mut recorded, &mut types, settings, bag)?;
+            let (source, damage) =
+                first_pass(&reader, &mut recorded, &mut types, &required, settings, bag)?;
             (source, 0, damage)
         }
     };
@@ -491,7 +514,7 @@ pub fn replay<P: NodePipeline>(
     let fixed = source == TickSource::Fixed;
     let mut next_fixed: Option<u64> = None;
 
-    let layout = diag_layout(pipeline.latent().len().max(1));
+    let layout = diag_layout(pipeline.latent().len());
     let mut copied: BTreeMap<u16, phantom_bag::TopicId> = BTreeMap::new();
     let mut feeder = Feeder::default();
     let mut ctx = TickContext {
@@ -523,25 +546,11 @@ pub fn replay<P: NodePipeline>(
         if topic == topics.resume {
             feeder.resumes.push_back(t);
         }
-        if let Some(k) = Slot::of(topic, topics) {
-            outcome
-                .input_times
-                .entry(topic.to_owned())
-                .or_default()
-                .push(t);
+        if let Some(k) = Slot::of(topic, topics).filter(|k| takes.contains(k)) {
             if fixed && next_fixed.is_none() {
                 next_fixed = Some(t + period_ns);
             }
-            let queued = Queued::decode(&m, k);
-            if let Queued {
-                input: QueuedInput::Odom(Ok(odom)),
-                ..
-            } = &queued
-            {
-                let p = &odom.pose.pose.position;
-                outcome.trajectory.push((t, p.x, p.y));
-            }
-            feeder.push(k, queued);
+            feeder.queue(&m, k, &mut outcome);
         }
         if fixed {
             queue_fixed_ticks(&mut recorded.pending, &mut next_fixed, period_ns, t);
@@ -717,26 +726,44 @@ fn tick_at<P: NodePipeline>(
     Ok(())
 }
 
-/// The pipeline's three inputs, as queue slots.
+/// The pipelines' inputs, as queue slots.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Slot {
     Cloud = 0,
     Imu = 1,
     Odom = 2,
+    Path = 3,
+    Goal = 4,
 }
 
+/// How many slots there are.
+const SLOTS: usize = 5;
+
 impl Slot {
-    const ALL: [Self; 3] = [Self::Cloud, Self::Imu, Self::Odom];
+    const ALL: [Self; SLOTS] = [Self::Cloud, Self::Imu, Self::Odom, Self::Path, Self::Goal];
 
     fn of(topic: &str, topics: &ReplayTopics) -> Option<Self> {
-        if topic == topics.cloud {
-            Some(Self::Cloud)
-        } else if topic == topics.imu {
-            Some(Self::Imu)
-        } else if topic == topics.odom {
-            Some(Self::Odom)
-        } else {
-            None
+        Self::ALL.into_iter().find(|k| k.topic(topics).0 == topic)
+    }
+
+    fn of_input(input: NodeInput) -> Self {
+        match input {
+            NodeInput::Cloud => Self::Cloud,
+            NodeInput::Imu => Self::Imu,
+            NodeInput::Odom => Self::Odom,
+            NodeInput::Path => Self::Path,
+            NodeInput::Goal => Self::Goal,
+        }
+    }
+
+    /// The slot's topic and message type.
+    fn topic(self, topics: &ReplayTopics) -> (&str, &'static str) {
+        match self {
+            Self::Cloud => (&topics.cloud, PointCloud2::TYPE_NAME),
+            Self::Imu => (&topics.imu, Imu::TYPE_NAME),
+            Self::Odom => (&topics.odom, Odometry::TYPE_NAME),
+            Self::Path => (&topics.path, PathMsg::TYPE_NAME),
+            Self::Goal => (&topics.goal, PoseStamped::TYPE_NAME),
         }
     }
 }
@@ -746,6 +773,8 @@ impl Slot {
 enum Target {
     /// Through the message with this header stamp (what the live node had taken).
     Stamp(u64),
+    /// Through the n-th message of the input (routes, which often carry no stamp).
+    Count(u64),
     /// Through every message logged at or before this time (no record of what the node had).
     LogTime(u64),
     /// None of them (the live node had taken none yet).
@@ -754,13 +783,13 @@ enum Target {
 
 /// A tick's target per input.
 #[derive(Debug, Clone, Copy)]
-struct Targets([Target; 3]);
+struct Targets([Target; SLOTS]);
 
 impl Targets {
-    /// From the tick's recorded status: the stamps its decision rested on when the node wrote
-    /// them, else the grid's cloud stamp, else log time.
+    /// From the tick's recorded status: the stamps (and route counts) its decision rested on
+    /// when the node wrote them, else the grid's cloud stamp, else log time.
     fn of(tick: u64, status: Option<&RecordedStatus>) -> Self {
-        let mut t = [Target::LogTime(tick); 3];
+        let mut t = [Target::LogTime(tick); SLOTS];
         let Some(s) = status else { return Self(t) };
         match &s.inputs {
             Some(inputs) => {
@@ -771,6 +800,10 @@ impl Targets {
                             usable(seen.stamp_ns).map_or(Target::LogTime(tick), Target::Stamp)
                         }
                     };
+                }
+                if let Some(r) = inputs.routes {
+                    t[Slot::Path as usize] = Target::Count(r.paths);
+                    t[Slot::Goal as usize] = Target::Count(r.goals);
                 }
             }
             None => {
@@ -792,44 +825,47 @@ fn usable(stamp: Option<u64>) -> Option<u64> {
 struct Queued {
     log_time: u64,
     stamp_ns: Option<u64>,
+    /// Its place among its input's messages (1 for the first).
+    seq: u64,
     input: QueuedInput,
 }
 
+// The queues hold a few seconds of inputs (the lookahead): boxing the larger messages would
+// add an allocation per message and save little.
+#[allow(clippy::large_enum_variant)]
 enum QueuedInput {
     Cloud(Result<PointCloud2, String>),
     Imu(Result<Imu, String>),
     Odom(Result<Odometry, String>),
+    Path(Result<PathMsg, String>),
+    Goal(Result<PoseStamped, String>),
 }
 
 impl Queued {
-    fn decode(m: &phantom_bag::BagMessage, slot: Slot) -> Self {
-        let stamp = |h: &Header| usable(phantom_core::time::ns_from_time(&h.stamp));
+    fn decode(m: &phantom_bag::BagMessage, slot: Slot, seq: u64) -> Self {
+        fn stamped<M: RosMessage>(
+            m: &phantom_bag::BagMessage,
+            header: fn(&M) -> &Header,
+            wrap: fn(Result<M, String>) -> QueuedInput,
+        ) -> (Option<u64>, QueuedInput) {
+            let c = m.decode::<M>().map_err(|e| e.to_string());
+            let stamp = c
+                .as_ref()
+                .ok()
+                .and_then(|c| usable(phantom_core::time::ns_from_time(&header(c).stamp)));
+            (stamp, wrap(c))
+        }
         let (stamp_ns, input) = match slot {
-            Slot::Cloud => {
-                let c = m.decode::<PointCloud2>().map_err(|e| e.to_string());
-                (
-                    c.as_ref().ok().and_then(|c| stamp(&c.header)),
-                    QueuedInput::Cloud(c),
-                )
-            }
-            Slot::Imu => {
-                let c = m.decode::<Imu>().map_err(|e| e.to_string());
-                (
-                    c.as_ref().ok().and_then(|c| stamp(&c.header)),
-                    QueuedInput::Imu(c),
-                )
-            }
-            Slot::Odom => {
-                let c = m.decode::<Odometry>().map_err(|e| e.to_string());
-                (
-                    c.as_ref().ok().and_then(|c| stamp(&c.header)),
-                    QueuedInput::Odom(c),
-                )
-            }
+            Slot::Cloud => stamped(m, |c: &PointCloud2| &c.header, QueuedInput::Cloud),
+            Slot::Imu => stamped(m, |c: &Imu| &c.header, QueuedInput::Imu),
+            Slot::Odom => stamped(m, |c: &Odometry| &c.header, QueuedInput::Odom),
+            Slot::Path => stamped(m, |c: &PathMsg| &c.header, QueuedInput::Path),
+            Slot::Goal => stamped(m, |c: &PoseStamped| &c.header, QueuedInput::Goal),
         };
         Self {
             log_time: m.log_time,
             stamp_ns,
+            seq,
             input,
         }
     }
@@ -838,6 +874,7 @@ impl Queued {
     fn wanted_by(&self, target: Target) -> bool {
         match target {
             Target::Stamp(s) => self.stamp_ns.map_or(self.log_time <= s, |m| m <= s),
+            Target::Count(n) => self.seq <= n,
             Target::LogTime(t) => self.log_time <= t,
             Target::Nothing => false,
         }
@@ -848,9 +885,11 @@ impl Queued {
 /// tick needs them, so each tick sees what the live node had, not what the recorder had.
 #[derive(Default)]
 struct Feeder {
-    queues: [std::collections::VecDeque<Queued>; 3],
+    queues: [std::collections::VecDeque<Queued>; SLOTS],
     /// Highest stamp read per input.
-    read_stamp: [Option<u64>; 3],
+    read_stamp: [Option<u64>; SLOTS],
+    /// Messages read per input.
+    read_count: [u64; SLOTS],
     /// Log time of the latest message read (any topic).
     read_ns: u64,
     /// Log times of the resumes read and not yet applied.
@@ -863,7 +902,22 @@ impl Feeder {
         if let Some(s) = q.stamp_ns {
             self.read_stamp[i] = Some(self.read_stamp[i].map_or(s, |o| o.max(s)));
         }
+        self.read_count[i] = self.read_count[i].max(q.seq);
         self.queues[i].push_back(q);
+    }
+
+    /// Decodes `m`, an input of `slot`, into its queue, noting its time (and an odometry's
+    /// position) in `outcome`.
+    fn queue(&mut self, m: &phantom_bag::BagMessage, slot: Slot, outcome: &mut ReplayOutcome) {
+        let t = m.log_time;
+        let times = outcome.input_times.entry(m.topic().to_owned()).or_default();
+        times.push(t);
+        let queued = Queued::decode(m, slot, self.read_count[slot as usize] + 1);
+        if let QueuedInput::Odom(Ok(odom)) = &queued.input {
+            let p = &odom.pose.pose.position;
+            outcome.trajectory.push((t, p.x, p.y));
+        }
+        self.push(slot, queued);
     }
 
     fn read_to(&mut self, log_time: u64) {
@@ -878,13 +932,15 @@ impl Feeder {
         }
         targets.0.iter().enumerate().all(|(i, t)| match *t {
             Target::Stamp(s) => self.read_stamp[i].is_some_and(|r| r >= s),
+            Target::Count(n) => self.read_count[i] >= n,
             Target::LogTime(t) => self.read_ns > t,
             Target::Nothing => true,
         })
     }
 
     /// Feeds what a tick with `targets` rests on: each cloud after the IMU sample that
-    /// levelled it live, then the rest of the IMU and the odometry.
+    /// levelled it live, then the rest of the IMU, the odometry and the routes (the order the
+    /// live nodes take a cycle's messages in).
     fn feed_for<P: NodePipeline>(
         &mut self,
         targets: &Targets,
@@ -894,7 +950,7 @@ impl Feeder {
         outcome: &mut ReplayOutcome,
         ctx: &mut TickContext<'_>,
     ) -> Result<(), ReplayError> {
-        let [cloud, imu, odom] = targets.0;
+        let [cloud, imu, odom, path, goal] = targets.0;
         while self.queues[Slot::Cloud as usize]
             .front()
             .is_some_and(|q| q.wanted_by(cloud))
@@ -910,7 +966,9 @@ impl Feeder {
             feed_one(q, pipeline, writer, outcome, ctx)?;
         }
         self.feed_up_to(Slot::Imu, imu, pipeline, writer, outcome, ctx)?;
-        self.feed_up_to(Slot::Odom, odom, pipeline, writer, outcome, ctx)
+        self.feed_up_to(Slot::Odom, odom, pipeline, writer, outcome, ctx)?;
+        self.feed_up_to(Slot::Path, path, pipeline, writer, outcome, ctx)?;
+        self.feed_up_to(Slot::Goal, goal, pipeline, writer, outcome, ctx)
     }
 
     fn feed_up_to<P: NodePipeline>(
@@ -942,7 +1000,7 @@ impl Feeder {
     ) -> Result<(), ReplayError> {
         let limit = self.read_ns.saturating_sub(2 * LOOKAHEAD_NS);
         loop {
-            let oldest = (0..3)
+            let oldest = (0..SLOTS)
                 .filter_map(|i| self.queues[i].front().map(|q| (q.log_time, i)))
                 .filter(|(t, _)| *t < limit)
                 .min();
@@ -965,6 +1023,7 @@ fn feed_one<P: NodePipeline>(
 ) -> Result<(), ReplayError> {
     let t = q.log_time;
     let settings = ctx.settings;
+    let topics = &settings.topics;
     let (topic, result) = match q.input {
         QueuedInput::Cloud(cloud) => {
             let r = cloud.and_then(|c| pipeline.on_cloud(&c, t).map_err(|e| e.to_string()));
@@ -979,13 +1038,21 @@ fn feed_one<P: NodePipeline>(
                 writer.write(&ctx.grid_topic, &ctx.grid_msg, t, t)?;
                 outcome.messages_out += 1;
             }
-            (&settings.topics.cloud, r)
+            (&topics.cloud, r)
         }
         QueuedInput::Imu(imu) => (
-            &settings.topics.imu,
+            &topics.imu,
             imu.and_then(|m| pipeline.on_imu(&m, t).map_err(|e| e.to_string())),
         ),
-        QueuedInput::Odom(odom) => (&settings.topics.odom, odom.map(|m| pipeline.on_odom(&m, t))),
+        QueuedInput::Odom(odom) => (&topics.odom, odom.map(|m| pipeline.on_odom(&m, t))),
+        QueuedInput::Path(path) => (
+            &topics.path,
+            path.and_then(|m| pipeline.on_path(&m, t).map_err(|e| e.to_string())),
+        ),
+        QueuedInput::Goal(goal) => (
+            &topics.goal,
+            goal.and_then(|m| pipeline.on_goal(&m, t).map_err(|e| e.to_string())),
+        ),
     };
     if let Err(e) = result {
         outcome.input_errors.push((t, topic.clone(), e));
