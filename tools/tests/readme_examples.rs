@@ -17,6 +17,7 @@ use serde_json::Value;
 
 const BAG_INFO: &str = "phantom bag info bags/under_canopy.mcap";
 const REPLAY: &str = "phantom replay bags/under_canopy.mcap --node under_canopy --out replay.mcap --report replay_report";
+const REPLAY_NMPC: &str = "phantom replay bags/nmpc_live.mcap --node nmpc_expert --out nmpc_replay.mcap --report nmpc_report";
 const SYSID: &str =
     "phantom sysid bags/sysid_grass.mcap --json sysid_report.json --out twin_calibrated.yaml";
 
@@ -115,6 +116,31 @@ fn replay_reproduces_the_recorded_commands_bit_for_bit() {
     assert_eq!(lc["cmd_mismatches"], 0, "{lc}");
     assert_eq!(r["input_errors"], 0, "{r}");
     assert_eq!(r["tick_errors"], 0, "{r}");
+}
+
+#[test]
+fn the_nmpc_expert_replay_reproduces_its_live_ticks_bit_for_bit() {
+    let (dir, _) = run("readme-replay-nmpc", REPLAY_NMPC);
+    let r = json(&dir.path().join("nmpc_report/report.json"));
+    let lc = &r["live_check"];
+    // The README: 39 ticks, each replayed as the node computed it.
+    assert_eq!(lc["statuses"], 39, "{lc}");
+    assert_eq!(lc["cmd_mismatches"], 0, "{lc}");
+    // Every recorded command but the three zeros of the node's stop sequence (no tick).
+    let a = &r["agreement"];
+    assert_eq!(
+        (a["pairs"].as_u64(), a["identical"].as_u64()),
+        (Some(42), Some(39)),
+        "{a}"
+    );
+    assert_eq!(r["input_errors"], 0, "{r}");
+    let moving = BagReader::open(dir.path().join("nmpc_replay.mcap"))
+        .expect("replay bag")
+        .messages(Filter::topics(["/phantom/replay/cmd_vel"]))
+        .expect("messages")
+        .filter_map(|m| m.ok()?.decode::<phantom_msgs::Twist>().ok())
+        .any(|t| t.linear.x > 0.5);
+    assert!(moving, "the replayed NMPC never drove");
 }
 
 #[test]
