@@ -1,7 +1,9 @@
 //! A demonstration recorded by `nmpc_expert` while it drives the `twin` node over DDS has
 //! exactly the format `phantom sim` writes (same topics, same types), both decode with the
-//! Python `mcap` + `mcap-ros2-support` and `rosbags` readers with equal values, and the robot
-//! really followed the route (its odometry ends at the last waypoint).
+//! Python `mcap` + `mcap-ros2-support` and `rosbags` readers with equal values, the robot
+//! really followed the route (its odometry ends at the last waypoint), and `phantom replay
+//! --node nmpc_expert` of the demonstration gives its every command bit for bit (the bag logs
+//! odometry at the node's receive times and commands at its tick times).
 #[path = "../../nodes/tests/common/mod.rs"]
 mod common;
 
@@ -162,4 +164,26 @@ fn nmpc_expert_over_dds_records_the_same_format_as_phantom_sim() {
     );
     python_readers_agree(&sim_bag, &sim_lines, &dir);
     python_readers_agree(&live_bag, &live_lines, &dir);
+
+    let report = dir.join("replay-report");
+    let replay = dir.join("replay.mcap");
+    common::replay_ok(
+        &live_bag,
+        "nmpc_expert",
+        &params,
+        &replay,
+        &[Path::new("--report"), &report],
+    );
+    let r: Value =
+        serde_json::from_slice(&std::fs::read(report.join("report.json")).expect("report"))
+            .expect("report json");
+    let a = &r["agreement"];
+    let pairs = a["pairs"].as_u64().expect("pairs");
+    assert!(pairs >= 50, "{a}");
+    assert_eq!(
+        a["identical"].as_u64(),
+        Some(pairs),
+        "replay differs from the demo: {a}"
+    );
+    eprintln!("nmpc_expert's demonstration: {pairs} of {pairs} commands replayed bit for bit");
 }
