@@ -14,8 +14,9 @@ use phantom_policy::{Activation, Dense, Mlp};
 use rand::RngExt;
 use rand_pcg::Pcg64;
 
+mod blocked;
 mod sparse;
-pub use sparse::{Normalization, SparseRows};
+pub use sparse::{FoldedFirstLayer, Normalization, SparseRows};
 
 /// Nonlinearity between layers (none after the last).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -208,6 +209,16 @@ impl Net {
         })
     }
 
+    /// The layer at `off` of [`offsets`](Self::offsets), `i` inputs, `o` outputs.
+    fn layer(&self, off: usize, i: usize, o: usize) -> blocked::Layer<'_> {
+        blocked::Layer {
+            w: &self.params[off..off + i * o],
+            b: &self.params[off + i * o..off + i * o + o],
+            i,
+            o,
+        }
+    }
+
     /// Forward pass of `batch` rows of `x` (`[batch, in]` row-major) → `[batch, out]`, recording
     /// what backward needs in `tape`.
     pub fn forward(&self, x: &[f32], batch: usize, tape: &mut Tape) -> Vec<f32> {
@@ -233,18 +244,9 @@ impl Net {
     ) -> Vec<f32> {
         let layers = self.sizes.len() - 1;
         for (l, (off, i, o)) in self.offsets().enumerate().skip(from) {
-            let w = &self.params[off..off + i * o];
-            let b = &self.params[off + i * o..off + i * o + o];
-            let mut y = vec![0.0f32; batch * o];
-            for r in 0..batch {
-                let xr = &cur[r * i..(r + 1) * i];
-                let yr = &mut y[r * o..(r + 1) * o];
-                for (k, yk) in yr.iter_mut().enumerate() {
-                    *yk = dot(&w[k * i..(k + 1) * i], xr) + b[k];
-                }
-                if l + 1 < layers {
-                    self.activate(yr);
-                }
+            let mut y = self.layer(off, i, o).forward(&cur, batch);
+            if l + 1 < layers {
+                self.activate(&mut y);
             }
             tape.inputs.push(std::mem::replace(&mut cur, y));
         }
@@ -290,23 +292,8 @@ impl Net {
         for l in (down_to..offs.len()).rev() {
             let (off, i, o) = offs[l];
             let x = &tape.inputs[l];
-            let w = &self.params[off..off + i * o];
-            let mut dx = vec![0.0f32; batch * i];
-            {
-                let (gw, gb) = grad[off..off + i * o + o].split_at_mut(i * o);
-                for r in 0..batch {
-                    let dr = &d[r * o..(r + 1) * o];
-                    let xr = &x[r * i..(r + 1) * i];
-                    let dxr = &mut dx[r * i..(r + 1) * i];
-                    for (k, &g) in dr.iter().enumerate() {
-                        if g != 0.0 {
-                            axpy(g, xr, &mut gw[k * i..(k + 1) * i]);
-                            axpy(g, &w[k * i..(k + 1) * i], dxr);
-                            gb[k] += g;
-                        }
-                    }
-                }
-            }
+            let (gw, gb) = grad[off..off + i * o + o].split_at_mut(i * o);
+            let mut dx = self.layer(off, i, o).backward(x, &d, batch, gw, gb);
             if l > 0 {
                 // x of this layer is the activation of the previous one: chain through it.
                 match self.act {
@@ -393,11 +380,14 @@ impl Adam {
         let (b1, b2) = (0.9f32, 0.999f32);
         let c1 = 1.0 - b1.powi(self.t);
         let c2 = 1.0 - b2.powi(self.t);
-        for k in 0..params.len() {
-            let g = grad[k];
-            self.m[k] = b1 * self.m[k] + (1.0 - b1) * g;
-            self.v[k] = b2 * self.v[k] + (1.0 - b2) * g * g;
-            params[k] -= self.lr * (self.m[k] / c1) / ((self.v[k] / c2).sqrt() + eps);
+        let lr = self.lr;
+        assert_eq!(grad.len(), params.len(), "one gradient per parameter");
+        // Zipped rather than indexed: no bounds checks, so the loop vectorises.
+        let moments = self.m.iter_mut().zip(&mut self.v);
+        for ((p, g), (m, v)) in params.iter_mut().zip(grad).zip(moments) {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
         }
     }
 }

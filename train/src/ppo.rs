@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 mod batch;
 mod update;
 pub use batch::FirstLayer;
-use batch::{Batch, InputNorm};
+use batch::{Batch, Frozen, InputNorm};
 
 use crate::controller::{Controller, Variant};
 use crate::nn::{Act, Adam, Backend, Net};
@@ -623,6 +623,12 @@ pub fn run_until(
         let mut term_sums = [0.0f64; RewardTerm::ALL.len()];
         let (rollout_start, mut env_step_s) = (std::time::Instant::now(), 0.0f64);
         let (mut it_coll, mut it_timeout, mut it_ood) = (0usize, 0usize, 0usize);
+        // The networks do not change during the rollout: a sparse first layer folds once.
+        let (actor_pass, critic_pass) = update::both(
+            net_threads,
+            || Frozen::new(first, &agent.actor, &actor_norm),
+            || Frozen::new(first, &agent.critic, &critic_norm),
+        );
         for step in 0..n_steps {
             let row0 = step * n_env;
             // Raw observation of every env.
@@ -637,11 +643,8 @@ pub fn run_until(
                 critic_input(raw, &b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim], n_env);
             let (head, values) = update::both(
                 net_threads,
-                || Batch::new(first, raw, &actor_norm).predict(&agent.actor, &actor_norm),
-                || {
-                    Batch::new(first, &critic_rows, &critic_norm)
-                        .predict(&agent.critic, &critic_norm)
-                },
+                || actor_pass.predict(raw),
+                || critic_pass.predict(&critic_rows),
             );
             let mut actions = vec![[0.0f32; 2]; n_env];
             let mut out_of_support = vec![false; n_env];
@@ -718,12 +721,7 @@ pub fn run_until(
         } else {
             Vec::new()
         };
-        let next_value = Batch::new(
-            first,
-            &critic_input(&observe(&envs.obs), &next_ext, n_env),
-            &critic_norm,
-        )
-        .predict(&agent.critic, &critic_norm);
+        let next_value = critic_pass.predict(&critic_input(&observe(&envs.obs), &next_ext, n_env));
         let mut adv = vec![0.0f32; batch];
         let mut lastgae = vec![0.0f32; n_env];
         for t in (0..n_steps).rev() {

@@ -2,7 +2,7 @@
 //! normalised dense rows through the network's backend, or the raw rows' nonzero entries with
 //! the normalisation inside the first layer (`nn::SparseRows`, the same function in a
 //! fraction of the arithmetic on an occupancy grid).
-use crate::nn::{Net, Normalization, SparseRows, Tape};
+use crate::nn::{FoldedFirstLayer, Net, Normalization, SparseRows, Tape};
 
 /// How the first layer of Stage II's networks reads its input.
 #[derive(
@@ -114,6 +114,71 @@ impl Batch {
                 net.backward(tape, dy, grad);
             }
             Batch::Sparse(s) => net.backward_sparse(tape, s, norm.as_normalization(), dy, grad),
+        }
+    }
+}
+
+/// A network's inference on raw rows while neither it nor its normalisation changes (a
+/// rollout's steps): a sparse first layer is folded with the normalisation once, not per
+/// call. The same outputs as [`Batch::predict`], bit for bit.
+#[derive(Debug)]
+pub struct Frozen<'a> {
+    net: &'a Net,
+    norm: &'a InputNorm,
+    /// `Some` for a sparse first layer.
+    folded: Option<FoldedFirstLayer>,
+}
+
+impl<'a> Frozen<'a> {
+    /// `net` on rows normalised by `norm`, its first layer of kind `first`.
+    pub fn new(first: FirstLayer, net: &'a Net, norm: &'a InputNorm) -> Self {
+        let folded =
+            (first == FirstLayer::Sparse).then(|| net.fold_first_layer(norm.as_normalization()));
+        Self { net, norm, folded }
+    }
+
+    /// The network on `raw` (`[rows, norm.dim()]`, unnormalised).
+    pub fn predict(&self, raw: &[f32]) -> Vec<f32> {
+        match &self.folded {
+            Some(f) => self
+                .net
+                .predict_folded(&SparseRows::from_dense(raw, self.norm.dim()), f),
+            None => Batch::new(FirstLayer::Dense, raw, self.norm).predict(self.net, self.norm),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::Act;
+    use rand::{RngExt, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    #[test]
+    fn a_frozen_network_predicts_what_a_batch_does() {
+        let mut rng = Pcg64::seed_from_u64(31);
+        let (dim, rows) = (40, 7);
+        let net = Net::new(&[dim, 16, 16, 3], Act::Tanh, 0.5, &mut rng);
+        let raw: Vec<f32> = (0..rows * dim)
+            .map(|k| {
+                if k % 5 == 0 {
+                    rng.random_range(-1.0..1.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mean: Vec<f32> = (0..dim).map(|_| rng.random_range(-0.2..0.2)).collect();
+        let var: Vec<f32> = (0..dim).map(|_| rng.random_range(0.5..2.0)).collect();
+        let norm = InputNorm::new((mean, var), 0);
+        for first in [FirstLayer::Sparse, FirstLayer::Dense] {
+            let frozen = Frozen::new(first, &net, &norm);
+            let want = Batch::new(first, &raw, &norm).predict(&net, &norm);
+            // Twice: the fold is reused.
+            for _ in 0..2 {
+                assert_eq!(frozen.predict(&raw), want, "{first:?}");
+            }
         }
     }
 }
