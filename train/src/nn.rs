@@ -16,6 +16,7 @@ use rand_pcg::Pcg64;
 
 mod blocked;
 mod sparse;
+mod tanh;
 pub use sparse::{FoldedFirstLayer, Normalization, SparseRows};
 
 /// Nonlinearity between layers (none after the last).
@@ -79,6 +80,15 @@ impl Backend {
             b => Ok(b),
         }
     }
+}
+
+/// How a native pass computes tanh: the dense passes with the standard library's (what the
+/// bundled LPC models were trained with), the sparse passes with the rational function of
+/// `nn/tanh.rs` (a quarter of a sparse Stage II run went into the library's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Tanh {
+    Libm,
+    Rational,
 }
 
 /// What the forward pass keeps for the backward pass: natively each layer's input, in candle
@@ -230,23 +240,24 @@ impl Net {
             tape.candle = Some(graph);
             return y;
         }
-        self.forward_layers(x.to_vec(), 0, batch, tape)
+        self.forward_layers(x.to_vec(), 0, batch, tape, Tanh::Libm)
     }
 
     /// The native passes of layers `from..` on their input `cur` (`[batch, in]`), each
-    /// layer's input pushed onto `tape`.
+    /// layer's input pushed onto `tape`, tanh computed as `tanh` says.
     fn forward_layers(
         &self,
         mut cur: Vec<f32>,
         from: usize,
         batch: usize,
         tape: &mut Tape,
+        tanh: Tanh,
     ) -> Vec<f32> {
         let layers = self.sizes.len() - 1;
         for (l, (off, i, o)) in self.offsets().enumerate().skip(from) {
             let mut y = self.layer(off, i, o).forward(&cur, batch);
             if l + 1 < layers {
-                self.activate(&mut y);
+                self.activate(&mut y, tanh);
             }
             tape.inputs.push(std::mem::replace(&mut cur, y));
         }
@@ -254,10 +265,11 @@ impl Net {
     }
 
     /// The activation, in place.
-    fn activate(&self, y: &mut [f32]) {
-        match self.act {
-            Act::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
-            Act::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+    fn activate(&self, y: &mut [f32], tanh: Tanh) {
+        match (self.act, tanh) {
+            (Act::Tanh, Tanh::Libm) => y.iter_mut().for_each(|v| *v = v.tanh()),
+            (Act::Tanh, Tanh::Rational) => tanh::tanh_in_place(y),
+            (Act::Relu, _) => y.iter_mut().for_each(|v| *v = v.max(0.0)),
         }
     }
 

@@ -22,13 +22,14 @@
 //! (2 · in · out multiplications), so a batch's first layer costs O(nnz · out + in · out)
 //! instead of O(batch · in · out). The function and its gradient are the dense passes' on
 //! x̂ (checked in the tests below against them and finite differences); only the rounding
-//! differs. The gradient with respect to the input is not formed: nothing
+//! differs (the hidden layers' tanh is the rational function of `nn/tanh.rs`, within a few
+//! ulps of the library's). The gradient with respect to the input is not formed: nothing
 //! upstream of the first layer learns. Everything is summed in a fixed order, so a seed gives
 //! the same bytes; the loops are blocked (`nn/blocked.rs`) without changing that order.
 //! Within a rollout the network does not change, so its fold is made once
 //! ([`Net::fold_first_layer`], [`Net::predict_folded`]).
 use super::blocked::{axpys, BLOCK};
-use super::{Net, Tape};
+use super::{Net, Tanh, Tape};
 
 /// A batch of raw input rows, each stored as its nonzero (column, value) pairs.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -251,9 +252,9 @@ impl Net {
         // The first layer's input is the sparse rows themselves: nothing to keep for it.
         tape.inputs.push(Vec::new());
         if self.sizes.len() > 2 {
-            self.activate(&mut y);
+            self.activate(&mut y, Tanh::Rational);
         }
-        self.forward_layers(y, 1, batch, tape)
+        self.forward_layers(y, 1, batch, tape, Tanh::Rational)
     }
 
     /// [`forward_folded`](Net::forward_folded) without a tape (inference).
