@@ -27,12 +27,12 @@ use anyhow::Context as _;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use phantom_policy::Task;
-use rand::{RngExt, SeedableRng};
-use rand_distr::StandardNormal;
+use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 mod batch;
+mod rollout;
 mod update;
 pub use batch::FirstLayer;
 use batch::{Batch, Frozen, InputNorm};
@@ -245,6 +245,15 @@ fn set_curriculum_spawns(e: &mut crate::tasks::Env, args: &Stage2Args, progress_
 }
 
 impl Stage2Args {
+    /// Privileged inputs of the critic after the observation (`--asymmetric-critic`).
+    fn critic_extras(&self) -> usize {
+        if self.asymmetric_critic {
+            crate::tasks::CRITIC_EXTRAS
+        } else {
+            0
+        }
+    }
+
     /// The task settings: `--task-params` (or the defaults) with the flags that override it.
     pub fn task_settings(&self) -> anyhow::Result<TaskSettings> {
         let mut s = self.task_settings.settings()?;
@@ -304,6 +313,15 @@ impl Agent {
                 .map(|v| (v + OBS_VAR_FLOOR).sqrt() as f32)
                 .collect(),
         )
+    }
+
+    /// Adam of the actor, the critic and the log-std, zeroed.
+    fn optimisers(&self, learning_rate: f32) -> [Adam; 3] {
+        [
+            Adam::new(self.actor.params.len(), learning_rate),
+            Adam::new(self.critic.params.len(), learning_rate),
+            Adam::new(self.log_std.len(), learning_rate),
+        ]
     }
 
     fn update_norm(&mut self, obs: &[f32]) {
@@ -403,6 +421,31 @@ enum Space<'a> {
     },
 }
 
+impl<'a> Space<'a> {
+    /// The action space over `controller`'s latent or codewords, or the raw command (none).
+    fn of(controller: Option<&'a Controller>) -> Self {
+        match controller {
+            None => Space::Gaussian {
+                dim: 2,
+                controller: None,
+            },
+            Some(c) if c.variant == Variant::Lpc => Space::Gaussian {
+                dim: c.latent_dim,
+                controller: Some(c),
+            },
+            Some(c) => Space::Categorical { controller: c },
+        }
+    }
+
+    /// Width of the actor's head: the Gaussian's mean, or one logit per codeword.
+    fn out_dim(&self) -> usize {
+        match self {
+            Space::Gaussian { dim, .. } => *dim,
+            Space::Categorical { controller } => controller.codebook_size(),
+        }
+    }
+}
+
 /// Runs Stage II.
 pub fn run(args: &Stage2Args) -> anyhow::Result<Stage2Report> {
     run_until(args, None)?.context("the run stopped before its end")
@@ -419,38 +462,16 @@ pub fn run_until(
     println!("stage2 args: {args:?}");
     args.backend.available()?;
     std::fs::create_dir_all(&args.out)?;
-    let controller = match (&args.controller, args.direct) {
-        (_, true) => None,
-        (Some(dir), false) => {
-            let c = crate::perception::decoder_import::load_controller(dir)?;
-            Some(if args.policy_last_action {
-                c.with_policy_last_action()
-            } else {
-                c
-            })
-        }
-        (None, false) => anyhow::bail!("--controller DIR (Stage I output) or --direct"),
-    };
-    let space = match &controller {
-        None => Space::Gaussian {
-            dim: 2,
-            controller: None,
-        },
-        Some(c) if c.variant == Variant::Lpc => Space::Gaussian {
-            dim: c.latent_dim,
-            controller: Some(c),
-        },
-        Some(c) => Space::Categorical { controller: c },
-    };
+    let controller = load_controller(args)?;
+    let space = Space::of(controller.as_ref());
     let conditioned = controller.as_ref().is_some_and(|c| c.conditioned);
-    let scale = match &controller {
-        Some(c) => c.action_scale,
-        None => [args.direct_scale[0], args.direct_scale[1]],
-    };
-    let task = args.task;
+    let scale = controller
+        .as_ref()
+        .map_or([args.direct_scale[0], args.direct_scale[1]], |c| {
+            c.action_scale
+        });
     let (n_env, n_steps) = (args.num_envs, args.num_steps);
     let batch = n_env * n_steps;
-    let mb = batch / args.num_minibatches;
     let iterations = args.total_timesteps / batch;
     let mut progress_min = args.spawn_curriculum.clamp(0.0, 0.95);
     let twin = crate::twin_file::load_or_default(args.twin.as_deref())?;
@@ -471,320 +492,81 @@ pub fn run_until(
         e.set_conditioned(conditioned);
         e.set_twin_params(&twin);
     };
-    let mut envs =
-        VecEnv::new(task, n_env, args.seed, |e| configure(e, progress_min)).with_threads(threads);
+    let new_envs = |seed: u64, progress_min: f64| {
+        VecEnv::new(args.task, n_env, seed, |e| configure(e, progress_min)).with_threads(threads)
+    };
+    let mut envs = new_envs(args.seed, progress_min);
     // The nodes' observation (`CommandPath`), the last command in it when conditioned; with a
     // backbone, what its frozen part makes of it, computed once per observation.
     let grid_len = envs.envs[0].grid_observation_len();
     let backbone = args.backbone.load(envs.obs_dim, grid_len)?;
-    let obs_dim = backbone.as_ref().map_or(envs.obs_dim, |b| b.feature_dim());
-    let observe = |raw: &[f32]| -> Vec<f32> {
-        match &backbone {
-            Some(b) => b.features(raw, n_env),
-            None => raw.to_vec(),
-        }
-    };
-    let out_dim = match &space {
-        Space::Gaussian { dim, .. } => *dim,
-        Space::Categorical { controller } => controller.codebook_size(),
+    let inputs = rollout::Inputs {
+        backbone: backbone.as_ref(),
+        n_env,
+        obs_dim: backbone.as_ref().map_or(envs.obs_dim, |b| b.feature_dim()),
+        ext_dim: args.critic_extras(),
     };
     let mut rng = Pcg64::seed_from_u64(args.seed);
-    let h = args.hidden;
-    let ext_dim = if args.asymmetric_critic {
-        crate::tasks::CRITIC_EXTRAS
-    } else {
-        0
-    };
-    // The critic's input: the normalised observation rows, then their privileged extras.
-    let critic_input = |x: &[f32], ext: &[f32], n: usize| -> Vec<f32> {
-        if ext_dim == 0 {
-            return x.to_vec();
-        }
-        (0..n)
-            .flat_map(|r| {
-                x[r * obs_dim..(r + 1) * obs_dim]
-                    .iter()
-                    .chain(&ext[r * ext_dim..(r + 1) * ext_dim])
-                    .copied()
-                    .collect::<Vec<_>>()
-            })
-            .collect()
-    };
-    let (mut actor, mut critic) = match &backbone {
-        Some(b) if ext_dim == 0 => (
-            b.network(h, out_dim, 0.01, &mut rng),
-            b.network(h, 1, 1.0, &mut rng),
-        ),
-        Some(_) => anyhow::bail!("--backbone with --asymmetric-critic is not supported"),
-        None => (
-            Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, &mut rng),
-            Net::new(&[obs_dim + ext_dim, h, h, 1], Act::Tanh, 1.0, &mut rng),
-        ),
-    };
-    // A grid observation with more inputs after it (the row change's waypoint, the last
-    // action): each group starts with an equal share of the first layer.
-    if backbone.is_none() && grid_len > 0 && obs_dim > grid_len {
-        let mut groups = envs.envs[0].observation_builder().part_ranges();
-        actor.balance_input_groups(&groups);
-        if ext_dim > 0 {
-            groups.push(obs_dim..obs_dim + ext_dim);
-        }
-        critic.balance_input_groups(&groups);
-    }
-    let mut agent = Agent {
-        actor,
-        critic,
-        log_std: match &space {
-            Space::Gaussian { dim, controller } => {
-                let default = if controller.is_some() {
-                    LPC_INIT_LOG_STD
-                } else {
-                    0.0
-                };
-                vec![args.init_log_std.unwrap_or(default); *dim]
-            }
-            Space::Categorical { .. } => Vec::new(),
-        },
-        obs_mean: vec![0.0; obs_dim],
-        obs_var: vec![1.0; obs_dim],
-        obs_count: 1e-4,
-        identity_norm: backbone.as_ref().is_some_and(|b| b.identity_norm()),
-    };
-    // A resumed run's actor comes from its checkpoint (DIR may be gone by then).
-    if let Some(dir) = args.init_actor.as_ref().filter(|_| !args.resume) {
-        agent.actor = initial_actor(dir, args, obs_dim, out_dim)?;
-        agent.identity_norm = true;
-    }
-    let mut opt_a = Adam::new(agent.actor.params.len(), args.learning_rate);
-    let mut opt_c = Adam::new(agent.critic.params.len(), args.learning_rate);
-    let mut opt_s = Adam::new(agent.log_std.len(), args.learning_rate);
-    let (mut episodes, mut successes_recent, mut episodes_recent) = (0usize, 0usize, 0usize);
+    let mut agent = new_agent(args, &space, &inputs, &envs.envs[0], &mut rng)?;
+    let mut opt = agent.optimisers(args.learning_rate);
+    // Episodes finished, and those of the last 10% of training and their successes.
+    let mut counters = [0usize; 3];
     let checkpoint_path = args.out.join("checkpoint.json");
     let mut first_iteration = 0;
     if args.resume {
         let c = read_checkpoint(&checkpoint_path, args)?;
-        if c.agent.actor.sizes != agent.actor.sizes || c.agent.critic.sizes != agent.critic.sizes {
-            anyhow::bail!(
-                "--resume: {} holds nets {:?} / {:?}, this run builds {:?} / {:?}",
-                checkpoint_path.display(),
-                c.agent.actor.sizes,
-                c.agent.critic.sizes,
-                agent.actor.sizes,
-                agent.critic.sizes
-            );
-        }
+        c.check_networks(&agent, &checkpoint_path)?;
         first_iteration = c.next_iteration;
-        agent = c.agent;
-        [opt_a, opt_c, opt_s] = c.optimizers;
-        progress_min = c.progress_min;
-        [episodes, episodes_recent, successes_recent] = c.counters;
+        (agent, opt, progress_min, counters) = (c.agent, c.optimizers, c.progress_min, c.counters);
         let seed = resumed_env_seed(args.seed, first_iteration);
         rng = Pcg64::seed_from_u64(seed);
-        envs = VecEnv::new(task, n_env, seed, |e| configure(e, progress_min)).with_threads(threads);
+        envs = new_envs(seed, progress_min);
         println!("stage2: resuming at iteration {first_iteration} of {iterations}");
     }
     agent.actor.backend = args.backend;
     agent.critic.backend = args.backend;
-    let mut metrics = crate::resume::open_metrics(
-        &args.out.join("metrics.jsonl"),
-        "iteration",
-        first_iteration,
-    )?;
+    let open = |name: &str| {
+        crate::resume::open_metrics(&args.out.join(name), "iteration", first_iteration)
+    };
+    let mut metrics = open("metrics.jsonl")?;
     // Wall-clock rates apart: `metrics.jsonl` is the same bytes for the same seed.
-    let mut timings = crate::resume::open_metrics(
-        &args.out.join("timings.jsonl"),
-        "iteration",
-        first_iteration,
-    )?;
-
-    // Rollout storage.
-    let mut b_obs = vec![0.0f32; batch * obs_dim];
-    let mut b_act = vec![0.0f32; batch * out_dim.max(1)]; // Gaussian sample, or [index]
-    let mut b_logp = vec![0.0f32; batch];
-    let mut b_rew = vec![0.0f32; batch];
-    let mut b_done = vec![0.0f32; batch];
-    let mut b_val = vec![0.0f32; batch];
-    let mut b_ext = vec![0.0f32; batch * ext_dim];
-    let mut next_done = vec![0.0f32; n_env];
-    let pb = ProgressBar::new(iterations as u64);
-    pb.set_style(ProgressStyle::with_template(
-        "stage2 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
-    )?);
-    pb.set_position(first_iteration as u64);
+    let mut timings = open("timings.jsonl")?;
+    let mut buf = rollout::Buffers::new(batch, n_env, &inputs, space.out_dim());
+    let sampler = rollout::Sampler {
+        space: &space,
+        controller: controller.as_ref(),
+        scale,
+        ood_weight,
+    };
+    let ctx = RunContext {
+        args,
+        space: &space,
+        inputs: &inputs,
+        net_threads,
+    };
+    let pb = progress_bar(iterations, first_iteration)?;
     for it in first_iteration..iterations {
         let frac = 1.0 - it as f32 / iterations as f32;
-        for o in [&mut opt_a, &mut opt_c, &mut opt_s] {
+        for o in &mut opt {
             o.lr = frac * args.learning_rate;
         }
-        let first = args.first_layer;
         let actor_norm = InputNorm::new(agent.norm(), 0);
-        let critic_norm = InputNorm::new(agent.norm(), ext_dim);
-        let (mut it_succ, mut it_eps, mut ret_sum) = (0usize, 0usize, 0.0f64);
-        let mut term_sums = [0.0f64; RewardTerm::ALL.len()];
-        let (rollout_start, mut env_step_s) = (std::time::Instant::now(), 0.0f64);
-        let (mut it_coll, mut it_timeout, mut it_ood) = (0usize, 0usize, 0usize);
-        // The networks do not change during the rollout: a sparse first layer folds once.
-        let (actor_pass, critic_pass) = update::both(
-            net_threads,
-            || Frozen::new(first, &agent.actor, &actor_norm),
-            || Frozen::new(first, &agent.critic, &critic_norm),
-        );
-        for step in 0..n_steps {
-            let row0 = step * n_env;
-            // Raw observation of every env.
-            b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim].copy_from_slice(&observe(&envs.obs));
-            b_done[row0..row0 + n_env].copy_from_slice(&next_done);
-            let raw = &b_obs[row0 * obs_dim..(row0 + n_env) * obs_dim];
-            if ext_dim > 0 {
-                b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim]
-                    .copy_from_slice(&envs.critic_extras());
-            }
-            let critic_rows =
-                critic_input(raw, &b_ext[row0 * ext_dim..(row0 + n_env) * ext_dim], n_env);
-            let (head, values) = update::both(
-                net_threads,
-                || actor_pass.predict(raw),
-                || critic_pass.predict(&critic_rows),
-            );
-            let mut actions = vec![[0.0f32; 2]; n_env];
-            let mut out_of_support = vec![false; n_env];
-            for i in 0..n_env {
-                let hd = &head[i * out_dim..(i + 1) * out_dim];
-                b_val[row0 + i] = values[i];
-                let last = envs.envs[i].last_action();
-                let a_prev_raw = [last[0] / scale[0], last[1] / scale[1]];
-                let raw = match &space {
-                    Space::Gaussian { dim, controller } => {
-                        let mut z = vec![0.0f32; *dim];
-                        let mut lp = 0.0f32;
-                        for j in 0..*dim {
-                            let e: f32 = rng.sample(StandardNormal);
-                            let s = agent.log_std[j].exp();
-                            z[j] = hd[j] + s * e;
-                            lp += -0.5 * e * e - agent.log_std[j] - 0.918_938_5;
-                        }
-                        b_logp[row0 + i] = lp;
-                        b_act[(row0 + i) * out_dim..(row0 + i + 1) * out_dim].copy_from_slice(&z);
-                        match controller {
-                            Some(c) => c.decode(&z, a_prev_raw),
-                            None => [z[0].clamp(-1.0, 1.0), z[1].clamp(-1.0, 1.0)],
-                        }
-                    }
-                    Space::Categorical { controller } => {
-                        let p = softmax(hd);
-                        let u: f32 = rng.random_range(0.0..1.0);
-                        let mut k = 0;
-                        let mut acc = p[0];
-                        while acc < u && k + 1 < p.len() {
-                            k += 1;
-                            acc += p[k];
-                        }
-                        b_logp[row0 + i] = p[k].max(1e-30).ln();
-                        b_act[(row0 + i) * out_dim] = k as f32;
-                        controller.decode_code(k, a_prev_raw)
-                    }
-                };
-                actions[i] = [raw[0] * scale[0], raw[1] * scale[1]];
-                out_of_support[i] =
-                    ood_weight != 0.0 && controller.as_ref().is_some_and(|c| c.is_ood(actions[i]));
-            }
-            let env_start = std::time::Instant::now();
-            let outs = envs.step(&actions);
-            env_step_s += env_start.elapsed().as_secs_f64();
-            for i in 0..n_env {
-                for (sum, term) in term_sums.iter_mut().zip(RewardTerm::ALL) {
-                    *sum += f64::from(outs[i].rewards.of(term));
-                }
-                let ood_penalty = if out_of_support[i] { ood_weight } else { 0.0 };
-                term_sums[RewardTerm::OutOfSupport as usize] += f64::from(ood_penalty);
-                it_ood += usize::from(out_of_support[i]);
-                b_rew[row0 + i] = outs[i].reward + ood_penalty;
-                next_done[i] = if outs[i].done { 1.0 } else { 0.0 };
-                ret_sum += f64::from(b_rew[row0 + i]);
-                if outs[i].done {
-                    episodes += 1;
-                    it_eps += 1;
-                    it_succ += usize::from(outs[i].success);
-                    it_coll += usize::from(outs[i].collided);
-                    it_timeout += usize::from(outs[i].timed_out);
-                    if it * 10 >= iterations * 9 {
-                        episodes_recent += 1;
-                        successes_recent += usize::from(outs[i].success);
-                    }
-                }
-            }
+        let critic_norm = InputNorm::new(agent.norm(), inputs.ext_dim);
+        let norms = (&actor_norm, &critic_norm);
+        let (counts, next_value, rollout_s) =
+            collect_on(&ctx, &agent, norms, &sampler, &mut envs, &mut buf, &mut rng);
+        counters[0] += counts.episodes;
+        if it * 10 >= iterations * 9 {
+            counters[1] += counts.episodes;
+            counters[2] += counts.successes;
         }
-        let rollout_s = rollout_start.elapsed().as_secs_f64();
-        // Bootstrap value and GAE.
-        let next_ext = if ext_dim > 0 {
-            envs.critic_extras()
-        } else {
-            Vec::new()
-        };
-        let next_value = critic_pass.predict(&critic_input(&observe(&envs.obs), &next_ext, n_env));
-        let mut adv = vec![0.0f32; batch];
-        let mut lastgae = vec![0.0f32; n_env];
-        for t in (0..n_steps).rev() {
-            for i in 0..n_env {
-                let (nonterminal, nextv) = if t == n_steps - 1 {
-                    (1.0 - next_done[i], next_value[i])
-                } else {
-                    (
-                        1.0 - b_done[(t + 1) * n_env + i],
-                        b_val[(t + 1) * n_env + i],
-                    )
-                };
-                let k = t * n_env + i;
-                let delta = b_rew[k] + args.gamma * nextv * nonterminal - b_val[k];
-                lastgae[i] = delta + args.gamma * args.gae_lambda * nonterminal * lastgae[i];
-                adv[k] = lastgae[i];
-            }
-        }
-        let returns: Vec<f32> = adv.iter().zip(&b_val).map(|(a, v)| a + v).collect();
-        let (actor_batch, critic_batch) = update::both(
-            net_threads,
-            || Batch::new(first, &b_obs, &actor_norm),
-            || Batch::new(first, &critic_input(&b_obs, &b_ext, batch), &critic_norm),
+        let (adv, returns) = rollout::gae(&buf, &next_value, n_env, args.gamma, args.gae_lambda);
+        let advantages = (adv.as_slice(), returns.as_slice());
+        let (stats, update_s) = update_on(
+            &ctx, &mut agent, &mut opt, &buf, advantages, norms, &mut rng,
         );
-
-        let update_start = std::time::Instant::now();
-        let rollout = update::Rollout {
-            actor_batch: &actor_batch,
-            critic_batch: &critic_batch,
-            actor_norm: &actor_norm,
-            critic_norm: &critic_norm,
-            actions: &b_act,
-            logp: &b_logp,
-            advantages: &adv,
-            values: &b_val,
-            returns: &returns,
-        };
-        let opt = update::Optimisers {
-            actor: &mut opt_a,
-            critic: &mut opt_c,
-            log_std: &mut opt_s,
-        };
-        let stats = update::optimise(
-            &mut agent,
-            opt,
-            &space,
-            &rollout,
-            args,
-            net_threads,
-            mb,
-            &mut rng,
-        );
-        let update_s = update_start.elapsed().as_secs_f64();
-        agent.update_norm(&b_obs);
-        let nm = stats.minibatches.max(1) as f64;
-        let share = |n: usize| {
-            if it_eps > 0 {
-                n as f64 / it_eps as f64
-            } else {
-                f64::NAN
-            }
-        };
-        let sr = share(it_succ);
+        agent.update_norm(&buf.obs);
+        let sr = share(counts.successes, counts.episodes);
         let promoted = next_progress_min(progress_min, sr, args.curriculum_promote_at);
         if promoted != progress_min {
             progress_min = promoted;
@@ -792,42 +574,25 @@ pub fn run_until(
                 set_curriculum_spawns(e, args, progress_min);
             }
         }
-        let mut line = serde_json::json!({
-            "iteration": it, "global_step": (it + 1) * batch,
-            "charts/success_rate": sr, "charts/episodes": it_eps,
-            "charts/collision_rate": share(it_coll), "charts/timeout_rate": share(it_timeout),
-            "charts/reward_per_step": ret_sum / batch as f64,
-            "charts/learning_rate": opt_a.lr, "charts/spawn_progress_min": progress_min,
-            "losses/policy_loss": stats.policy_loss / nm, "losses/value_loss": stats.value_loss / nm,
-            "losses/entropy": stats.entropy / nm, "losses/approx_kl": stats.approx_kl / nm,
-            "losses/clipfrac": stats.clipfrac / nm,
-        });
-        if ood_weight != 0.0 {
-            line["charts/out_of_support_rate"] = (it_ood as f64 / batch as f64).into();
-        }
-        for (term, sum) in RewardTerm::ALL.into_iter().zip(term_sums) {
-            line[format!("rewards/{}", term.name())] = (sum / batch as f64).into();
-        }
+        let line = metrics_line(
+            it,
+            batch,
+            &counts,
+            &stats,
+            opt[0].lr,
+            progress_min,
+            ood_weight,
+        );
         writeln!(metrics, "{line}")?;
-        let timing = serde_json::json!({
-            "iteration": it,
-            "rollout_env_steps_per_s": batch as f64 / rollout_s.max(1e-9),
-            "env_step_share": env_step_s / rollout_s.max(1e-9),
-            "rollout_s": rollout_s,
-            "update_s": update_s,
-        });
-        writeln!(timings, "{timing}")?;
-        pb.set_message(format!("success {sr:.2} eps {it_eps}"));
+        writeln!(
+            timings,
+            "{}",
+            timing_line(it, batch, rollout_s, &counts, update_s)
+        )?;
+        pb.set_message(format!("success {sr:.2} eps {}", counts.episodes));
         pb.inc(1);
         if (it + 1) % CHECKPOINT_EVERY == 0 || it + 1 == iterations {
-            let c = Stage2Checkpoint {
-                settings: checkpoint_settings(args),
-                next_iteration: it + 1,
-                agent: agent.clone(),
-                optimizers: [opt_a.clone(), opt_c.clone(), opt_s.clone()],
-                progress_min,
-                counters: [episodes, episodes_recent, successes_recent],
-            };
+            let c = Stage2Checkpoint::of(args, it + 1, &agent, &opt, progress_min, counters);
             crate::resume::write_atomic(&checkpoint_path, &serde_json::to_string(&c)?)?;
             if stop_after == Some(it + 1) {
                 return Ok(None);
@@ -836,6 +601,15 @@ pub fn run_until(
     }
     pb.finish();
     export_agent(&agent, controller.as_ref(), backbone.as_ref(), args, scale)?;
+    write_report(args, counters, t0).map(Some)
+}
+
+/// Writes `stage2_report.json` of a run started at `t0` whose episode `counters` are these.
+fn write_report(
+    args: &Stage2Args,
+    [episodes, episodes_recent, successes_recent]: [usize; 3],
+    t0: std::time::Instant,
+) -> anyhow::Result<Stage2Report> {
     let report = Stage2Report {
         train_success_rate: if episodes_recent > 0 {
             successes_recent as f64 / episodes_recent as f64
@@ -850,7 +624,285 @@ pub fn run_until(
         serde_json::to_string_pretty(&report)?,
     )?;
     println!("stage2 done: {}", serde_json::to_string(&report)?);
-    Ok(Some(report))
+    Ok(report)
+}
+
+/// What a run's iterations share: its settings, action space, inputs and threads.
+struct RunContext<'a> {
+    args: &'a Stage2Args,
+    space: &'a Space<'a>,
+    inputs: &'a rollout::Inputs<'a>,
+    net_threads: update::NetThreads,
+}
+
+/// One iteration's rollout into `buf` by `agent`, its inputs normalised by (actor, critic)
+/// `norms`: what its steps added up to, the critic's values of the states after it and the
+/// rollout's seconds.
+fn collect_on(
+    ctx: &RunContext<'_>,
+    agent: &Agent,
+    (actor_norm, critic_norm): (&InputNorm, &InputNorm),
+    sampler: &rollout::Sampler<'_>,
+    envs: &mut VecEnv,
+    buf: &mut rollout::Buffers,
+    rng: &mut Pcg64,
+) -> (rollout::Counts, Vec<f32>, f64) {
+    let (first, inputs) = (ctx.args.first_layer, ctx.inputs);
+    let rollout_start = std::time::Instant::now();
+    // The networks do not change during the rollout: a sparse first layer folds once.
+    let (actor_pass, critic_pass) = update::both(
+        ctx.net_threads,
+        || Frozen::new(first, &agent.actor, actor_norm),
+        || Frozen::new(first, &agent.critic, critic_norm),
+    );
+    let policy = rollout::Policy {
+        actor: &actor_pass,
+        critic: &critic_pass,
+        log_std: &agent.log_std,
+        threads: ctx.net_threads,
+    };
+    let counts = rollout::collect(&policy, sampler, inputs, envs, buf, ctx.args.num_steps, rng);
+    let rollout_s = rollout_start.elapsed().as_secs_f64();
+    // The bootstrap value of GAE.
+    let next_rows = inputs.critic_rows(
+        &inputs.observe(&envs.obs),
+        &inputs.extras(envs),
+        ctx.inputs.n_env,
+    );
+    (counts, critic_pass.predict(&next_rows), rollout_s)
+}
+
+/// The PPO update on one iteration's rollout `buf` with its (advantages, returns), the
+/// networks' inputs normalised by (actor, critic) `norms`; its statistics and seconds (the
+/// epochs, not the rows' preparation).
+fn update_on(
+    ctx: &RunContext<'_>,
+    agent: &mut Agent,
+    opt: &mut [Adam; 3],
+    buf: &rollout::Buffers,
+    (advantages, returns): (&[f32], &[f32]),
+    (actor_norm, critic_norm): (&InputNorm, &InputNorm),
+    rng: &mut Pcg64,
+) -> (update::UpdateStats, f64) {
+    let (args, first) = (ctx.args, ctx.args.first_layer);
+    let batch = buf.logp.len();
+    let (actor_batch, critic_batch) = update::both(
+        ctx.net_threads,
+        || Batch::new(first, &buf.obs, actor_norm),
+        || {
+            let rows = ctx.inputs.critic_rows(&buf.obs, &buf.ext, batch);
+            Batch::new(first, &rows, critic_norm)
+        },
+    );
+    let update_start = std::time::Instant::now();
+    let rollout = update::Rollout {
+        actor_batch: &actor_batch,
+        critic_batch: &critic_batch,
+        actor_norm,
+        critic_norm,
+        actions: &buf.act,
+        logp: &buf.logp,
+        advantages,
+        values: &buf.val,
+        returns,
+    };
+    let [opt_a, opt_c, opt_s] = opt;
+    let optimisers = update::Optimisers {
+        actor: opt_a,
+        critic: opt_c,
+        log_std: opt_s,
+    };
+    let mb = batch / args.num_minibatches;
+    let stats = update::optimise(
+        agent,
+        optimisers,
+        ctx.space,
+        &rollout,
+        args,
+        ctx.net_threads,
+        mb,
+        rng,
+    );
+    (stats, update_start.elapsed().as_secs_f64())
+}
+
+/// Iteration `it`'s line of `timings.jsonl`: the wall-clock rates `metrics.jsonl` leaves out.
+fn timing_line(
+    it: usize,
+    batch: usize,
+    rollout_s: f64,
+    counts: &rollout::Counts,
+    update_s: f64,
+) -> serde_json::Value {
+    serde_json::json!({
+        "iteration": it,
+        "rollout_env_steps_per_s": batch as f64 / rollout_s.max(1e-9),
+        "env_step_share": counts.env_step_s / rollout_s.max(1e-9),
+        "rollout_s": rollout_s,
+        "update_s": update_s,
+    })
+}
+
+/// The progress bar of a run of `iterations` at `first`.
+fn progress_bar(iterations: usize, first: usize) -> anyhow::Result<ProgressBar> {
+    let pb = ProgressBar::new(iterations as u64);
+    pb.set_style(ProgressStyle::with_template(
+        "stage2 {bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]",
+    )?);
+    pb.set_position(first as u64);
+    Ok(pb)
+}
+
+/// `n` of `of`, NaN when `of` is 0 (no episode ended).
+fn share(n: usize, of: usize) -> f64 {
+    if of > 0 {
+        n as f64 / of as f64
+    } else {
+        f64::NAN
+    }
+}
+
+/// Iteration `it`'s line of `metrics.jsonl`.
+fn metrics_line(
+    it: usize,
+    batch: usize,
+    counts: &rollout::Counts,
+    stats: &update::UpdateStats,
+    learning_rate: f32,
+    progress_min: f64,
+    ood_weight: f32,
+) -> serde_json::Value {
+    let nm = stats.minibatches.max(1) as f64;
+    let of_episodes = |n: usize| share(n, counts.episodes);
+    let mut line = serde_json::json!({
+        "iteration": it, "global_step": (it + 1) * batch,
+        "charts/success_rate": of_episodes(counts.successes), "charts/episodes": counts.episodes,
+        "charts/collision_rate": of_episodes(counts.collisions),
+        "charts/timeout_rate": of_episodes(counts.timeouts),
+        "charts/reward_per_step": counts.return_sum / batch as f64,
+        "charts/learning_rate": learning_rate, "charts/spawn_progress_min": progress_min,
+        "losses/policy_loss": stats.policy_loss / nm, "losses/value_loss": stats.value_loss / nm,
+        "losses/entropy": stats.entropy / nm, "losses/approx_kl": stats.approx_kl / nm,
+        "losses/clipfrac": stats.clipfrac / nm,
+    });
+    if ood_weight != 0.0 {
+        line["charts/out_of_support_rate"] = (counts.out_of_support as f64 / batch as f64).into();
+    }
+    for (term, sum) in RewardTerm::ALL.into_iter().zip(counts.term_sums) {
+        line[format!("rewards/{}", term.name())] = (sum / batch as f64).into();
+    }
+    line
+}
+
+/// The Stage I controller of `--controller` (none with `--direct`), giving the policy the
+/// last command with `--policy-last-action`.
+fn load_controller(args: &Stage2Args) -> anyhow::Result<Option<Controller>> {
+    Ok(match (&args.controller, args.direct) {
+        (_, true) => None,
+        (Some(dir), false) => {
+            let c = crate::perception::decoder_import::load_controller(dir)?;
+            Some(if args.policy_last_action {
+                c.with_policy_last_action()
+            } else {
+                c
+            })
+        }
+        (None, false) => anyhow::bail!("--controller DIR (Stage I output) or --direct"),
+    })
+}
+
+/// The actor and the critic of a new run (or `--init-actor`'s actor), from `rng`, with the
+/// normalisation at its start; `env` is one of the run's environments.
+fn new_agent(
+    args: &Stage2Args,
+    space: &Space<'_>,
+    inputs: &rollout::Inputs<'_>,
+    env: &crate::tasks::Env,
+    rng: &mut Pcg64,
+) -> anyhow::Result<Agent> {
+    let (h, out_dim) = (args.hidden, space.out_dim());
+    let (obs_dim, ext_dim) = (inputs.obs_dim, inputs.ext_dim);
+    let (mut actor, mut critic) = match inputs.backbone {
+        Some(b) if ext_dim == 0 => (b.network(h, out_dim, 0.01, rng), b.network(h, 1, 1.0, rng)),
+        Some(_) => anyhow::bail!("--backbone with --asymmetric-critic is not supported"),
+        None => (
+            Net::new(&[obs_dim, h, h, out_dim], Act::Tanh, 0.01, rng),
+            Net::new(&[obs_dim + ext_dim, h, h, 1], Act::Tanh, 1.0, rng),
+        ),
+    };
+    // A grid observation with more inputs after it (the row change's waypoint, the last
+    // action): each group starts with an equal share of the first layer.
+    let grid_len = env.grid_observation_len();
+    if inputs.backbone.is_none() && grid_len > 0 && obs_dim > grid_len {
+        let mut groups = env.observation_builder().part_ranges();
+        actor.balance_input_groups(&groups);
+        if ext_dim > 0 {
+            groups.push(obs_dim..obs_dim + ext_dim);
+        }
+        critic.balance_input_groups(&groups);
+    }
+    let mut agent = Agent {
+        actor,
+        critic,
+        log_std: match space {
+            Space::Gaussian { dim, controller } => {
+                let default = if controller.is_some() {
+                    LPC_INIT_LOG_STD
+                } else {
+                    0.0
+                };
+                vec![args.init_log_std.unwrap_or(default); *dim]
+            }
+            Space::Categorical { .. } => Vec::new(),
+        },
+        obs_mean: vec![0.0; obs_dim],
+        obs_var: vec![1.0; obs_dim],
+        obs_count: 1e-4,
+        identity_norm: inputs.backbone.is_some_and(|b| b.identity_norm()),
+    };
+    // A resumed run's actor comes from its checkpoint (DIR may be gone by then).
+    if let Some(dir) = args.init_actor.as_ref().filter(|_| !args.resume) {
+        agent.actor = initial_actor(dir, args, obs_dim, out_dim)?;
+        agent.identity_norm = true;
+    }
+    Ok(agent)
+}
+
+impl Stage2Checkpoint {
+    /// The run of `args` before iteration `next_iteration`.
+    fn of(
+        args: &Stage2Args,
+        next_iteration: usize,
+        agent: &Agent,
+        optimizers: &[Adam; 3],
+        progress_min: f64,
+        counters: [usize; 3],
+    ) -> Self {
+        Self {
+            settings: checkpoint_settings(args),
+            next_iteration,
+            agent: agent.clone(),
+            optimizers: optimizers.clone(),
+            progress_min,
+            counters,
+        }
+    }
+
+    /// Refuses a checkpoint whose networks are not the shapes `agent`'s run builds.
+    fn check_networks(&self, agent: &Agent, path: &Path) -> anyhow::Result<()> {
+        let c = &self.agent;
+        if c.actor.sizes != agent.actor.sizes || c.critic.sizes != agent.critic.sizes {
+            anyhow::bail!(
+                "--resume: {} holds nets {:?} / {:?}, this run builds {:?} / {:?}",
+                path.display(),
+                c.actor.sizes,
+                c.critic.sizes,
+                agent.actor.sizes,
+                agent.critic.sizes
+            );
+        }
+        Ok(())
+    }
 }
 
 /// The checkpoint `--resume` continues from, refused when it is another run's.
