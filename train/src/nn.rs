@@ -14,8 +14,10 @@ use phantom_policy::{Activation, Dense, Mlp};
 use rand::RngExt;
 use rand_pcg::Pcg64;
 
+mod blocked;
 mod sparse;
-pub use sparse::{Normalization, SparseRows};
+mod tanh;
+pub use sparse::{FoldedFirstLayer, Normalization, SparseRows};
 
 /// Nonlinearity between layers (none after the last).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -78,6 +80,15 @@ impl Backend {
             b => Ok(b),
         }
     }
+}
+
+/// How a native pass computes tanh: the dense passes with the standard library's (what the
+/// bundled LPC models were trained with), the sparse passes with the rational function of
+/// `nn/tanh.rs` (a quarter of a sparse Stage II run went into the library's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Tanh {
+    Libm,
+    Rational,
 }
 
 /// What the forward pass keeps for the backward pass: natively each layer's input, in candle
@@ -208,6 +219,16 @@ impl Net {
         })
     }
 
+    /// The layer at `off` of [`offsets`](Self::offsets), `i` inputs, `o` outputs.
+    fn layer(&self, off: usize, i: usize, o: usize) -> blocked::Layer<'_> {
+        blocked::Layer {
+            w: &self.params[off..off + i * o],
+            b: &self.params[off + i * o..off + i * o + o],
+            i,
+            o,
+        }
+    }
+
     /// Forward pass of `batch` rows of `x` (`[batch, in]` row-major) → `[batch, out]`, recording
     /// what backward needs in `tape`.
     pub fn forward(&self, x: &[f32], batch: usize, tape: &mut Tape) -> Vec<f32> {
@@ -219,32 +240,24 @@ impl Net {
             tape.candle = Some(graph);
             return y;
         }
-        self.forward_layers(x.to_vec(), 0, batch, tape)
+        self.forward_layers(x.to_vec(), 0, batch, tape, Tanh::Libm)
     }
 
     /// The native passes of layers `from..` on their input `cur` (`[batch, in]`), each
-    /// layer's input pushed onto `tape`.
+    /// layer's input pushed onto `tape`, tanh computed as `tanh` says.
     fn forward_layers(
         &self,
         mut cur: Vec<f32>,
         from: usize,
         batch: usize,
         tape: &mut Tape,
+        tanh: Tanh,
     ) -> Vec<f32> {
         let layers = self.sizes.len() - 1;
         for (l, (off, i, o)) in self.offsets().enumerate().skip(from) {
-            let w = &self.params[off..off + i * o];
-            let b = &self.params[off + i * o..off + i * o + o];
-            let mut y = vec![0.0f32; batch * o];
-            for r in 0..batch {
-                let xr = &cur[r * i..(r + 1) * i];
-                let yr = &mut y[r * o..(r + 1) * o];
-                for (k, yk) in yr.iter_mut().enumerate() {
-                    *yk = dot(&w[k * i..(k + 1) * i], xr) + b[k];
-                }
-                if l + 1 < layers {
-                    self.activate(yr);
-                }
+            let mut y = self.layer(off, i, o).forward(&cur, batch);
+            if l + 1 < layers {
+                self.activate(&mut y, tanh);
             }
             tape.inputs.push(std::mem::replace(&mut cur, y));
         }
@@ -252,10 +265,11 @@ impl Net {
     }
 
     /// The activation, in place.
-    fn activate(&self, y: &mut [f32]) {
-        match self.act {
-            Act::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
-            Act::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+    fn activate(&self, y: &mut [f32], tanh: Tanh) {
+        match (self.act, tanh) {
+            (Act::Tanh, Tanh::Libm) => y.iter_mut().for_each(|v| *v = v.tanh()),
+            (Act::Tanh, Tanh::Rational) => tanh::tanh_in_place(y),
+            (Act::Relu, _) => y.iter_mut().for_each(|v| *v = v.max(0.0)),
         }
     }
 
@@ -290,23 +304,8 @@ impl Net {
         for l in (down_to..offs.len()).rev() {
             let (off, i, o) = offs[l];
             let x = &tape.inputs[l];
-            let w = &self.params[off..off + i * o];
-            let mut dx = vec![0.0f32; batch * i];
-            {
-                let (gw, gb) = grad[off..off + i * o + o].split_at_mut(i * o);
-                for r in 0..batch {
-                    let dr = &d[r * o..(r + 1) * o];
-                    let xr = &x[r * i..(r + 1) * i];
-                    let dxr = &mut dx[r * i..(r + 1) * i];
-                    for (k, &g) in dr.iter().enumerate() {
-                        if g != 0.0 {
-                            axpy(g, xr, &mut gw[k * i..(k + 1) * i]);
-                            axpy(g, &w[k * i..(k + 1) * i], dxr);
-                            gb[k] += g;
-                        }
-                    }
-                }
-            }
+            let (gw, gb) = grad[off..off + i * o + o].split_at_mut(i * o);
+            let mut dx = self.layer(off, i, o).backward(x, &d, batch, gw, gb);
             if l > 0 {
                 // x of this layer is the activation of the previous one: chain through it.
                 match self.act {
@@ -393,11 +392,14 @@ impl Adam {
         let (b1, b2) = (0.9f32, 0.999f32);
         let c1 = 1.0 - b1.powi(self.t);
         let c2 = 1.0 - b2.powi(self.t);
-        for k in 0..params.len() {
-            let g = grad[k];
-            self.m[k] = b1 * self.m[k] + (1.0 - b1) * g;
-            self.v[k] = b2 * self.v[k] + (1.0 - b2) * g * g;
-            params[k] -= self.lr * (self.m[k] / c1) / ((self.v[k] / c2).sqrt() + eps);
+        let lr = self.lr;
+        assert_eq!(grad.len(), params.len(), "one gradient per parameter");
+        // Zipped rather than indexed: no bounds checks, so the loop vectorises.
+        let moments = self.m.iter_mut().zip(&mut self.v);
+        for ((p, g), (m, v)) in params.iter_mut().zip(grad).zip(moments) {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
         }
     }
 }
