@@ -13,4 +13,5 @@ record:
       /cmd_vel: geometry_msgs/msg/Twist
       /phantom/status: std_msgs/msg/String
       /phantom/waypoints: nav_msgs/msg/Path
+      /goal_pose: geometry_msgs/msg/PoseStamped  # the waypoint node's goals (its replay needs them)
       /phantom/resume: std_msgs/msg/String      # the field node's resumes after a wait (its replay needs them)

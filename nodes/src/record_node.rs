@@ -53,6 +53,8 @@ impl Default for RecordParams {
             ("/cmd_vel", Twist::TYPE_NAME),
             ("/phantom/status", StringMsg::TYPE_NAME),
             ("/phantom/waypoints", Path::TYPE_NAME),
+            // The waypoint node's goals (RViz, Foxglove): its replay takes them as routes.
+            ("/goal_pose", PoseStamped::TYPE_NAME),
             // The field node's resumes after a wait: its replay takes them at their times.
             ("/phantom/resume", StringMsg::TYPE_NAME),
         ]
