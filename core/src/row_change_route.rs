@@ -312,12 +312,12 @@ mod tests {
             row_spacing_m: f64::NAN,
             ..Default::default()
         };
-        assert_eq!(bad.validate().unwrap_err().field, "row_spacing_m");
+        assert_eq!(bad.validate().expect_err("refused").field, "row_spacing_m");
         let bad = RowChangeRouteSettings {
             tolerance_m: 0.0,
             ..Default::default()
         };
-        assert_eq!(bad.validate().unwrap_err().field, "tolerance_m");
+        assert_eq!(bad.validate().expect_err("refused").field, "tolerance_m");
         RowChangeRouteSettings::default()
             .validate()
             .expect("defaults are valid");

@@ -315,6 +315,14 @@ impl LifecycleServer {
     }
 }
 
+fn request_text(t: &Transition) -> String {
+    if t.label.is_empty() {
+        format!("transition {}", t.id)
+    } else {
+        t.label.clone()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -334,13 +342,5 @@ mod tests {
             assert_eq!(&bytes[..plain.len()], &plain[..], "the message, then zeros");
             assert!(bytes[plain.len()..].iter().all(|b| *b == 0));
         }
-    }
-}
-
-fn request_text(t: &Transition) -> String {
-    if t.label.is_empty() {
-        format!("transition {}", t.id)
-    } else {
-        t.label.clone()
     }
 }

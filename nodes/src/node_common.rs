@@ -190,6 +190,26 @@ impl ThrottledLog {
     }
 }
 
+/// How long a node's loop waits for input at `now_ns`: until its next tick (`None`: no tick
+/// pending, as while the node is not active), at most 50 ms, so the lifecycle and parameter
+/// requests are answered between waits.
+pub fn input_wait(next_tick_ns: Option<u64>, now_ns: u64) -> std::time::Duration {
+    let to_tick = next_tick_ns.map_or(u64::MAX, |next| next.saturating_sub(now_ns));
+    std::time::Duration::from_nanos(to_tick.min(50_000_000))
+}
+
+/// The timer's next tick after one at `next_ns`, handled at `now_ns`: one period on, or one
+/// period after now when the node fell behind (suspended, overloaded), skipping the missed
+/// ticks rather than bursting.
+pub fn next_tick_ns(next_ns: u64, now_ns: u64, period_ns: u64) -> u64 {
+    let next = next_ns + period_ns;
+    if next <= now_ns {
+        now_ns + period_ns
+    } else {
+        next
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::ThrottledLog;
@@ -218,25 +238,5 @@ mod tests {
         assert!(log
             .admit("zeroed".into(), "imu is stale (0.113 s old)".into(), 1, s)
             .is_none());
-    }
-}
-
-/// How long a node's loop waits for input at `now_ns`: until its next tick (`None`: no tick
-/// pending, as while the node is not active), at most 50 ms, so the lifecycle and parameter
-/// requests are answered between waits.
-pub fn input_wait(next_tick_ns: Option<u64>, now_ns: u64) -> std::time::Duration {
-    let to_tick = next_tick_ns.map_or(u64::MAX, |next| next.saturating_sub(now_ns));
-    std::time::Duration::from_nanos(to_tick.min(50_000_000))
-}
-
-/// The timer's next tick after one at `next_ns`, handled at `now_ns`: one period on, or one
-/// period after now when the node fell behind (suspended, overloaded), skipping the missed
-/// ticks rather than bursting.
-pub fn next_tick_ns(next_ns: u64, now_ns: u64, period_ns: u64) -> u64 {
-    let next = next_ns + period_ns;
-    if next <= now_ns {
-        now_ns + period_ns
-    } else {
-        next
     }
 }

@@ -69,7 +69,7 @@ fn nonzero_share(task: phantom_policy::Task) -> f64 {
     for _ in 0..64 {
         nz += envs.obs.iter().filter(|v| **v != 0.0).count();
         all += envs.obs.len();
-        envs.step(&vec![[0.5f32, 0.0]; 16]);
+        envs.step(&[[0.5f32, 0.0]; 16]);
     }
     nz as f64 / all as f64
 }

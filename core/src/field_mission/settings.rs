@@ -303,14 +303,17 @@ mod tests {
     #[test]
     fn defaults_are_valid_and_a_bad_field_is_named() {
         FieldMissionSettings::default().validate().expect("valid");
-        let mut s = FieldMissionSettings::default();
-        s.rows = 0;
-        assert_eq!(s.validate().unwrap_err().field, "rows");
+        let bad_field = |s: FieldMissionSettings| s.validate().expect_err("refused").field;
+        let s = FieldMissionSettings {
+            rows: 0,
+            ..FieldMissionSettings::default()
+        };
+        assert_eq!(bad_field(s), "rows");
         let mut s = FieldMissionSettings::default();
         s.stems.strip_m = [0.5, 0.2];
-        assert_eq!(s.validate().unwrap_err().field, "stems.strip_m");
+        assert_eq!(bad_field(s), "stems.strip_m");
         let mut s = FieldMissionSettings::default();
         s.recovery.backoff_v_m_s = f64::NAN;
-        assert_eq!(s.validate().unwrap_err().field, "recovery.backoff_v_m_s");
+        assert_eq!(bad_field(s), "recovery.backoff_v_m_s");
     }
 }

@@ -65,10 +65,12 @@ impl Run {
 
 #[test]
 fn a_serpentine_row_end_turn_next_row_the_other_way_and_stop_at_the_last_end() {
-    let mut s = FieldMissionSettings::default();
-    s.rows = 3;
-    s.first_turn = TurnDirection::Right;
-    s.skip = 1;
+    let s = FieldMissionSettings {
+        rows: 3,
+        first_turn: TurnDirection::Right,
+        skip: 1,
+        ..FieldMissionSettings::default()
+    };
     let mut r = Run::new(s);
     r.drive_row(0.0, 5.0);
     // The row ends: stems reach 0.3 m ahead; confirmed on the second tick.
@@ -490,9 +492,11 @@ fn the_recovery_recentres_toward_the_corridors_centre_line_as_the_grid_sees_it()
 
 #[test]
 fn a_skip_that_makes_a_turn_wider_than_a_route_takes_is_refused_naming_it() {
-    let mut s = FieldMissionSettings::default();
-    s.skip = 3;
-    let e = FieldMission::new(s, RowChangeRouteSettings::default()).unwrap_err();
+    let s = FieldMissionSettings {
+        skip: 3,
+        ..FieldMissionSettings::default()
+    };
+    let e = FieldMission::new(s, RowChangeRouteSettings::default()).expect_err("refused");
     assert_eq!(e.field, "skip");
     assert!(e.reason.contains("3.04 m turn"), "{e}");
 }

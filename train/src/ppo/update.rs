@@ -94,6 +94,10 @@ struct Coefs {
 
 /// Runs the update's epochs over `rollout` in minibatches of `mb` rows, shuffled by `rng`, the
 /// two networks' passes on `threads`.
+// Eight inputs, each its own concept (the networks, their optimisers, the action space, the
+// data, the hyperparameters, threads, the minibatch size, the draw): a struct would only
+// rename them.
+#[allow(clippy::too_many_arguments)]
 pub fn optimise(
     agent: &mut Agent,
     opt: Optimisers<'_>,
@@ -193,8 +197,8 @@ fn actor_gradient(
         for j in 0..out_dim {
             d_head[q * out_dim + j] = g * lp.dlogp_head[j] - c.ent * lp.dent_head[j] / bf;
         }
-        for j in 0..d_logstd.len() {
-            d_logstd[j] += g * lp.dlogp_std[j] - c.ent / bf;
+        for (d, dlogp) in d_logstd.iter_mut().zip(&lp.dlogp_std) {
+            *d += g * dlogp - c.ent / bf;
         }
     }
     let mut grad = vec![0.0f32; agent.actor.params.len()];
@@ -250,9 +254,9 @@ fn log_prob(space: &Space<'_>, log_std: &[f32], hd: &[f32], action: &[f32]) -> L
             let k = action[0] as usize;
             out.logp = p[k].max(1e-30).ln();
             let h: f32 = -p.iter().map(|p| p * p.max(1e-30).ln()).sum::<f32>();
-            for j in 0..out_dim {
-                out.dlogp_head[j] = f32::from(u8::from(j == k)) - p[j];
-                out.dent_head[j] = -p[j] * (p[j].max(1e-30).ln() + h);
+            for (j, &pj) in p.iter().enumerate().take(out_dim) {
+                out.dlogp_head[j] = f32::from(u8::from(j == k)) - pj;
+                out.dent_head[j] = -pj * (pj.max(1e-30).ln() + h);
             }
             out.entropy = h;
         }
