@@ -305,20 +305,33 @@ fn the_world_force_and_discovered_terms_make_the_calibrated_nmpc_track_better() 
     let (with, without) = (own.with_twin(&slope), own.with_twin(&library_only));
     assert_eq!(with.model.force_y_n, 15.0);
     assert_eq!(with.model.terms.len(), 2);
-    let (a, b) = (drive(&without, &slope), drive(&with, &slope));
+    drive_with_and_without("slope twin", &with, &without, &slope);
+}
+
+/// Drives `twin` with the NMPC predicting with the new effects (`with`) and without them;
+/// prints both and asserts the one with them reaches the goal without a failed solve and
+/// tracks closer by more than 3 mm (well above the few millimetres two equally good plans
+/// differ by, [`TOLERANCE_M`]). Returns (without, with).
+fn drive_with_and_without(
+    label: &str,
+    with: &NmpcSettings,
+    without: &NmpcSettings,
+    twin: &TwinParams,
+) -> (Run, Run) {
+    let (a, b) = (drive(without, twin), drive(with, twin));
     println!(
-        "slope twin: library-only model rms {:.4} m max {:.4} m t {:.1} s reached {}; \
-         with force and terms rms {:.4} m max {:.4} m t {:.1} s reached {}",
+        "{label}: without the new effects rms {:.4} m max {:.4} m t {:.1} s reached {}; \
+         with them rms {:.4} m max {:.4} m t {:.1} s reached {}",
         a.rms_m, a.max_m, a.time_s, a.reached, b.rms_m, b.max_m, b.time_s, b.reached
     );
     assert!(b.reached && b.failed == 0 && b.silent_zeros == 0);
-    // 3 mm: well above the few millimetres two equally good plans differ by (TOLERANCE_M).
     assert!(
         b.rms_m < a.rms_m - 0.003,
         "with {:.4} m vs without {:.4} m",
         b.rms_m,
         a.rms_m
     );
+    (a, b)
 }
 
 /// Issue 27, item 4, for what moves the robot sideways or slower than its wheels: a twin as
@@ -356,18 +369,6 @@ fn lateral_motion_and_wheel_slip_make_the_calibrated_nmpc_track_better() {
         (with.model.v_efficiency, with.model.lateral_slip_s),
         (0.8, -0.08)
     );
-    let (a, b) = (drive(&without, &skid), drive(&with, &skid));
-    println!(
-        "skid twin: without lateral motion and wheel slip rms {:.4} m max {:.4} m t {:.1} s \
-         reached {}; with them rms {:.4} m max {:.4} m t {:.1} s reached {}",
-        a.rms_m, a.max_m, a.time_s, a.reached, b.rms_m, b.max_m, b.time_s, b.reached
-    );
-    assert!(b.reached && b.failed == 0 && b.silent_zeros == 0);
-    assert!(
-        b.rms_m < a.rms_m - 0.003,
-        "with {:.4} m vs without {:.4} m",
-        b.rms_m,
-        a.rms_m
-    );
+    let (a, b) = drive_with_and_without("skid twin", &with, &without, &skid);
     assert!(b.time_s <= a.time_s + 0.2, "{} vs {} s", b.time_s, a.time_s);
 }

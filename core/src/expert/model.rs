@@ -401,6 +401,7 @@ impl LagModel {
             dx[0][2] += k * (-p.force_x_n * sin + p.force_y_n * cos);
         }
         let ui = crate::twin::TwinInput::new(u[0], u[1]);
+        let wheels = WheelSpeeds { v, w, ev, ew };
         for t in &p.terms {
             let r = match t.channel {
                 TermChannel::V => 0,
@@ -408,7 +409,6 @@ impl LagModel {
                 TermChannel::Vy => continue,
             };
             a[r] += t.coefficient * t.feature.value(v, w, x[2], &ui);
-            let wheels = WheelSpeeds { v, w, ev, ew };
             wheels.add_partials(t, sin, cos, &mut dx[r], Some(&mut da[r]));
         }
         for (r, eta) in [(0, ev), (1, ew)] {
@@ -433,6 +433,15 @@ impl LagModel {
     fn lateral(&self, x: &State) -> (f64, [f64; NX]) {
         use crate::twin::effects::TermChannel;
         let p = &self.params;
+        let creeps =
+            (p.force_x_n != 0.0 || p.force_y_n != 0.0) && p.force_lateral_creep_m_s_n > 0.0;
+        if p.lateral_slip_s == 0.0
+            && !creeps
+            && p.terms.iter().all(|t| t.channel != TermChannel::Vy)
+        {
+            // No lateral effect: spare the NMPC's substeps the trigonometry.
+            return (0.0, [0.0; NX]);
+        }
         let (ev, ew) = (p.v_efficiency, p.omega_efficiency);
         let (v, w) = (x[3] / ev, x[4] / ew);
         let (sin, cos) = x[2].sin_cos();
@@ -448,7 +457,7 @@ impl LagModel {
         }
         vy *= ev;
         d.iter_mut().for_each(|d| *d *= ev);
-        if (p.force_x_n != 0.0 || p.force_y_n != 0.0) && p.force_lateral_creep_m_s_n > 0.0 {
+        if creeps {
             let turn = 1.0 + p.force_turn_creep_s_rad * w.abs();
             let along = p.force_x_n * cos + p.force_y_n * sin;
             let across = -p.force_x_n * sin + p.force_y_n * cos;
