@@ -344,7 +344,13 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     }
     pipeline.stop();
     if lifecycle.is_active() {
-        io.cmd.publish_zero(&ros)?;
+        io.cmd.stop(&ros, &node_name)?;
+    } else {
+        // Another node may be driving: an inactive node's zero would fight it.
+        ros.log(
+            LogLevel::Info,
+            &format!("{node_name}: stopped ({})", lifecycle.state_label()),
+        );
     }
     if let Some(w) = demo.writer {
         let report = w.finish()?;
