@@ -7,7 +7,8 @@
 //!
 //! What it shows: the twin file carries what the bag says (this robot turns at a fraction of
 //! the commanded yaw rate), the demonstrations and the training run in it, and the evaluation
-//! sees it: the bundled model, trained in the default twin, loses much of its success there.
+//! sees it: the bundled model, trained in the default twin, loses much of its success there,
+//! and the model the loop retrains there wins it back.
 #[path = "../../nodes/tests/common/mod.rs"]
 mod common;
 
@@ -64,15 +65,20 @@ fn run_line(dir: &Path, line: &str) -> String {
             in_dir(dir, line, || phantom_tools::sysid_cmd::run(cli.args))
         }
         "sim" => {
-            let words = with_budget(line, &[("--episodes", "2"), ("--max-episode-s", "25")]);
+            // Four demonstrations, one per expert configuration, each to its goal.
+            let words = with_budget(line, &[("--episodes", "4")]);
             let cli = SimCli::parse_from(&words[1..]);
             in_dir(dir, line, || phantom_tools::sim_cmd::run(cli.args))
         }
         "train" | "eval" => {
             let budget: &[(&str, &str)] = match line.split_whitespace().nth(2) {
-                Some("stage1") => &[("--epochs", "5")],
-                Some("stage2") => &[("--total-timesteps", "4096")],
-                _ => &[("--episodes", "16")],
+                Some("stage1") => &[],
+                // The smallest budget at which the retrained model is well above the bundled
+                // one in the calibrated twin (release: 0.75 against 0.48 over 64 episodes at
+                // 262,144 steps; 0.98 at 524,288; 0.125 at 131,072). `phantom_train` builds
+                // optimised in the test profile (Cargo.toml), ≈ 3,500 env-steps/s.
+                Some("stage2") => &[("--total-timesteps", "262144")],
+                _ => &[("--episodes", "64")],
             };
             let words = with_budget(line, budget);
             let args = if sub == "train" {
@@ -155,5 +161,11 @@ fn the_readme_loop_runs_from_a_bag_to_an_evaluation_in_its_twin() {
         home - calibrated >= 0.2,
         "bundled model: {home} in the default twin, {calibrated} in the calibrated one"
     );
-    let _ = at("waypoint_grass", true);
+    // The loop's point: the model retrained in the calibrated twin drives that robot better
+    // than the bundled one does.
+    let retrained = at("waypoint_grass", true);
+    assert!(
+        retrained >= calibrated + 0.15,
+        "retrained in the calibrated twin: {retrained}; bundled there: {calibrated}"
+    );
 }
