@@ -297,10 +297,13 @@ fn discovery_finds_an_odometry_lever_arm() {
 }
 
 /// Held out of the drift analysis' development (which used twin data): wheel speeds sagging
-/// to 70 % of the command over 120 s (a battery). The forward efficiency is reported drifting
-/// downward, and `--per-window` writes one twin per span, each a valid twin file whose forward
-/// efficiency falls from span to span, and on each span's held-out starts its twin predicts
-/// better than the average twin.
+/// to 70 % of the command over 120 s (a battery). Discovery adds the sag as clock terms (the
+/// forward speed and the yaw rate falling with command × time, each ≈ 29 % over the 120 s when
+/// written) and says so, and with them the twin predicts the recording within 1.5× of the
+/// same seed's commands without the sag (0.008 against 0.014 m when written). The library's
+/// chain is reported drifting (its forward efficiency falls), and `--per-window` writes one
+/// twin per span, each a valid twin file whose forward efficiency falls from span to span,
+/// and on each span's held-out starts its twin predicts better than the library's average.
 #[test]
 fn sagging_wheel_speeds_are_reported_as_drift_and_written_per_window() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -316,6 +319,30 @@ fn sagging_wheel_speeds_are_reported_as_drift_and_written_per_window() {
         ],
         &dir.path().join("drift.json"),
     );
+    let terms = &report_effect(&r, "residual_terms").expect("discovery adds the sag")["params"];
+    for name in ["v.v_cmd_time", "w.w_cmd_time"] {
+        let c = terms[name]
+            .as_f64()
+            .unwrap_or_else(|| panic!("no {name} in {terms}"));
+        // Falling by about 30 % of the command over the 120 s: c·120 ≈ −0.3.
+        assert!((-0.4..-0.2).contains(&(c * 120.0)), "{name} = {c}");
+    }
+    assert!(
+        log.contains("forward speed falling") && log.contains("a battery sagging"),
+        "{log}"
+    );
+    let steady = field_bag(dir.path(), "steady", 4, 120, &[]);
+    let (flat, _) = sysid_report(
+        &[steady.as_os_str(), "--bootstrap".as_ref(), "0".as_ref()],
+        &dir.path().join("steady.json"),
+    );
+    assert!(
+        report_effect(&flat, "residual_terms").is_none(),
+        "nothing spurious on the steady recording: {flat}"
+    );
+    let (sag_err, flat_err) = (pose_after(&r), pose_after(&flat));
+    eprintln!("pose error at 2 s: sagging {sag_err:.4} m, without the sag {flat_err:.4} m");
+    assert!(sag_err <= 1.5 * flat_err, "{sag_err} against {flat_err}");
     let drift = r["windowed"]["drift"].as_array().expect("drift");
     let eff = drift
         .iter()

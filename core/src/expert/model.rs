@@ -113,6 +113,10 @@ pub struct LagModelParams {
     /// Discovered terms added to the v and ω targets and to the lateral velocity (the twin's
     /// `residual_terms`). Default none.
     pub terms: Vec<crate::twin::effects::Term>,
+    /// The clock τ the terms that read it are evaluated at, s: the twin's (the end of the
+    /// recording they were fitted on, the robot as last recorded), held over the horizon.
+    /// Default 0.
+    pub terms_tau_s: f64,
 }
 
 impl Default for LagModelParams {
@@ -135,6 +139,7 @@ impl Default for LagModelParams {
             v_efficiency: 1.0,
             omega_efficiency: 1.0,
             terms: vec![],
+            terms_tau_s: 0.0,
         }
     }
 }
@@ -185,7 +190,10 @@ impl LagModelParams {
                     m.force_turn_creep_s_rad = twin.external_force.turn_creep_s_rad;
                     m.force_lateral_creep_m_s_n = twin.external_force.lateral_compliance_m_s_n;
                 }
-                EffectName::ResidualTerms => m.terms = twin.residual_terms.terms.clone(),
+                EffectName::ResidualTerms => {
+                    m.terms = twin.residual_terms.terms.clone();
+                    m.terms_tau_s = twin.residual_terms.tau();
+                }
                 EffectName::LateralSlip => m.lateral_slip_s = twin.lateral_slip.k_s,
                 EffectName::WheelSlip => {
                     m.v_efficiency = twin.wheel_slip.v_efficiency;
@@ -318,6 +326,8 @@ struct WheelSpeeds {
     w: f64,
     ev: f64,
     ew: f64,
+    /// The terms' clock τ (constant over the horizon).
+    tau: f64,
 }
 
 impl WheelSpeeds {
@@ -356,6 +366,17 @@ impl WheelSpeeds {
             F::SignV => dx[3] += dv / 0.05 * (1.0 - (v / 0.05).tanh().powi(2)),
             F::SinHeading => dx[2] += c * cos,
             F::CosHeading => dx[2] -= c * sin,
+            F::Time => {}
+            F::VCmdTime => {
+                if let Some(du) = du {
+                    du[0] += c * self.tau;
+                }
+            }
+            F::WCmdTime => {
+                if let Some(du) = du {
+                    du[1] += c * self.tau;
+                }
+            }
         }
     }
 }
@@ -401,14 +422,15 @@ impl LagModel {
             dx[0][2] += k * (-p.force_x_n * sin + p.force_y_n * cos);
         }
         let ui = crate::twin::TwinInput::new(u[0], u[1]);
-        let wheels = WheelSpeeds { v, w, ev, ew };
+        let tau = p.terms_tau_s;
+        let wheels = WheelSpeeds { v, w, ev, ew, tau };
         for t in &p.terms {
             let r = match t.channel {
                 TermChannel::V => 0,
                 TermChannel::W => 1,
                 TermChannel::Vy => continue,
             };
-            a[r] += t.coefficient * t.feature.value(v, w, x[2], &ui);
+            a[r] += t.coefficient * t.feature.value(v, w, x[2], &ui, tau);
             wheels.add_partials(t, sin, cos, &mut dx[r], Some(&mut da[r]));
         }
         for (r, eta) in [(0, ev), (1, ew)] {
@@ -449,10 +471,11 @@ impl LagModel {
         let mut d = [0.0; NX];
         d[3] = p.lateral_slip_s * w / ev;
         d[4] = p.lateral_slip_s * v / ew;
-        let wheels = WheelSpeeds { v, w, ev, ew };
+        let tau = p.terms_tau_s;
+        let wheels = WheelSpeeds { v, w, ev, ew, tau };
         let none = crate::twin::TwinInput::default();
         for t in p.terms.iter().filter(|t| t.channel == TermChannel::Vy) {
-            vy += t.coefficient * t.feature.value(v, w, x[2], &none);
+            vy += t.coefficient * t.feature.value(v, w, x[2], &none, tau);
             wheels.add_partials(t, sin, cos, &mut d, None);
         }
         vy *= ev;
@@ -694,7 +717,12 @@ mod tests {
                     term(TermChannel::W, TermFeature::VW, 0.2),
                     term(TermChannel::V, TermFeature::WCmd, 0.03),
                     term(TermChannel::V, TermFeature::SignV, 0.01),
+                    // A sag recorded over 120 s, predicted as it was at the end.
+                    term(TermChannel::V, TermFeature::VCmdTime, -0.002),
+                    term(TermChannel::W, TermFeature::WCmdTime, -0.0015),
+                    term(TermChannel::W, TermFeature::Time, 0.0001),
                 ],
+                terms_tau_s: 120.0,
                 ..LagModelParams::default()
             },
             // Wheel slip, lateral slip, a sideways creep and lateral terms: a lateral velocity

@@ -6,7 +6,8 @@
 //! `e_c,t` (channel c ∈ {v, ω, v_y}) is regressed on the terms `f_j,t` a bag holds: the
 //! measured forward speed v, yaw rate ω, their product v·ω, |v|, the direction of travel,
 //! sin θ and cos θ of the measured heading, the recorded commands v_cmd and ω_cmd (not on v_y,
-//! which acts in the twin's body stage where no command is seen) and a constant:
+//! which acts in the twin's body stage where no command is seen), the time τ into the recording
+//! and the commands times τ (a gain drifting while it was recorded), and a constant:
 //! `e_c ≈ Σ_{j∈S_c} β_j f_j`. The support S is chosen by greedy forward selection
 //! (orthogonal least squares) with the information criterion sysid ranks effects with: with
 //! Gaussian residuals of unknown variance, adding term j to channel c changes
@@ -54,7 +55,7 @@ pub struct Discovery {
 }
 
 /// The value of `f` at grid sample `k` (measured state, the command held over the step
-/// before it).
+/// before it, the time into its recording).
 fn feature_at(ds: &Dataset, k: usize, f: Feature) -> f64 {
     let m = &ds.meas[k];
     let u = ds.cmd[(k * ds.substeps).saturating_sub(1)];
@@ -63,7 +64,13 @@ fn feature_at(ds: &Dataset, k: usize, f: Feature) -> f64 {
         m.omega_rad_s,
         m.theta_rad,
         &TwinInput::new(u.v_m_s, u.omega_rad_s),
+        ds.t_s[k],
     )
+}
+
+/// The span the clock features are held within: the longest recording's.
+fn time_span(ds: &Dataset) -> f64 {
+    ds.t_s.iter().copied().fold(0.0, f64::max)
 }
 
 /// The terms each channel may use.
@@ -240,10 +247,17 @@ pub fn discover(
     if !p.effects.contains(&EffectName::ResidualTerms) {
         candidates::insert(&mut p.effects, EffectName::ResidualTerms);
     }
+    let terms_all: Vec<Term> = (params.residual_terms.terms.iter().cloned())
+        .chain(terms.iter().cloned())
+        .collect();
     p.residual_terms = ResidualTerms {
-        terms: (params.residual_terms.terms.iter().cloned())
-            .chain(terms.iter().cloned())
-            .collect(),
+        time_span_s: if terms_all.iter().any(|t| t.feature.reads_clock()) {
+            time_span(ds)
+        } else {
+            0.0
+        },
+        terms: terms_all,
+        clock_s: None,
     };
     let sigma = channel_sigma(ds, params, &windows.fit, windows.warmup, floor);
     let own: &'static dyn Candidate = &ResidualTermsCandidate;

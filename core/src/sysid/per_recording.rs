@@ -173,7 +173,7 @@ pub fn identify_per_recording(
     let free = free_of(&start);
     let (joint, _) = fit(&ds, &windows, &start, &free, sigma, s.max_iterations);
     let found = selected_effects(&joint, &own);
-    let mut outcome = conclude(ds, windows, initial, joint, found, s)?;
+    let mut outcome = conclude(ds, windows, initial, joint, found, s, None)?;
     outcome.params.uncertainty = spanning(&outcome.estimates, &fits);
     outcome.report.dropped = dropped;
     Ok(PerRecording {

@@ -146,6 +146,10 @@ pub fn identify(
         current = e;
     }
     let mut discovery = None;
+    // The drift analysis asks whether a time-invariant model's parameters move over the
+    // recording; terms that read the clock are discovery's model of such a move and would take
+    // it away from the spans, so with them the spans refit the library's chain.
+    let library = params.clone();
     if s.discover && !diagnose(&ds, &windows.validation, &current.residuals, s).is_empty() {
         if let Some((d, kept)) = discover(&ds, &windows, &params, &current, s) {
             if let Some((p, delta_ic)) = kept {
@@ -175,7 +179,9 @@ pub fn identify(
             discovery = Some(d);
         }
     }
-    let mut out = conclude(ds, windows, initial, params, found, s)?;
+    let clocked = (params.residual_terms.terms.iter()).any(|t| t.feature.reads_clock());
+    let drift_chain = clocked.then_some(&library);
+    let mut out = conclude(ds, windows, initial, params, found, s, drift_chain)?;
     out.report.discovery = discovery;
     Ok(out)
 }
@@ -189,7 +195,8 @@ fn criterion_name(c: Criterion) -> &'static str {
 
 /// The outcome of the chain `params` fitted on `ds`: every fitted parameter's estimate and
 /// interval (filled into the `found` effects it belongs to, and into `params.uncertainty`),
-/// the validation errors of `initial` and `params`, and what the residual still shows.
+/// the validation errors of `initial` and `params`, and what the residual still shows. The
+/// spans of the drift analysis refit `drift_chain` (default `params`).
 pub(super) fn conclude(
     ds: Dataset,
     windows: Windows,
@@ -197,6 +204,7 @@ pub(super) fn conclude(
     mut params: TwinParams,
     mut found: Vec<Effect>,
     s: &SysidSettings,
+    drift_chain: Option<&TwinParams>,
 ) -> Result<Outcome, SysidError> {
     let before = Evaluation::new(&ds, &windows, initial);
     let current = Evaluation::new(&ds, &windows, &params);
@@ -214,7 +222,7 @@ pub(super) fn conclude(
         f.says = candidates::by_name(&f.name).and_then(|c| c.describe(&params));
     }
     let unexplained = diagnose(&ds, &windows.validation, &current.residuals, s);
-    let windowed = windowed(&ds, &windows, &params, s)?;
+    let windowed = windowed(&ds, &windows, drift_chain.unwrap_or(&params), s)?;
     let report = Report {
         effects: found,
         error_before: before.summary,

@@ -103,13 +103,21 @@ fn body_of(effects: &[Effect], s: &TwinState) -> BodyVelocity {
     b
 }
 
-/// Simulates `win` with the effect chain `effects` (cloned, so internal state starts empty);
+/// Simulates `win` with the effect chain `effects` (cloned, so internal state starts empty;
+/// a clock at the window's time in its recording);
 /// returns `len + 1` predictions, the first being the start.
 pub fn simulate(ds: &Dataset, effects: &[Effect], win: Window, warmup: usize) -> Vec<Predicted> {
-    let mut twin = Twin::from_effects(effects.to_vec());
+    let w = ds.warmup_before(win.start, warmup);
+    let mut effects = effects.to_vec();
+    // Terms that read the clock see the time into the recording where the warm-up starts.
+    for e in &mut effects {
+        if let Effect::ResidualTerms(r) = e {
+            r.start_clock_at(ds.t_s[win.start - w]);
+        }
+    }
+    let mut twin = Twin::from_effects(effects);
     let h = ds.sim_dt_s;
     let ns = ds.substeps;
-    let w = ds.warmup_before(win.start, warmup);
     twin.set_state(ds.meas[win.start - w].state());
     for k in win.start - w..win.start {
         for j in 0..ns {

@@ -123,6 +123,27 @@ pub fn describe_terms(p: &TwinParams) -> Vec<String> {
                     100.0 * c
                 )
             }
+            (Channel::V | Channel::W, Feature::VCmdTime | Feature::WCmdTime) => {
+                let span = p.residual_terms.time_span_s;
+                format!(
+                    "the {} {} by {:.2} % of the command per minute while recorded ({:+.1} % \
+                     over its {span:.0} s): a parameter drifting — a battery sagging, a ground \
+                     getting wetter? The twin holds it as at the recording's end",
+                    if t.channel == Channel::V {
+                        "forward speed"
+                    } else {
+                        "yaw rate"
+                    },
+                    if c < 0.0 { "falling" } else { "rising" },
+                    (6000.0 * c).abs(),
+                    100.0 * c * span
+                )
+            }
+            (ch, Feature::Time) => format!(
+                "a {} offset drifting by {:+.4} per minute while recorded (held at its end)",
+                ch.as_str(),
+                60.0 * c
+            ),
             (ch, f) => format!("{} residual ∝ {} ({c:+.4})", ch.as_str(), f.as_str()),
         };
         out.push(what);

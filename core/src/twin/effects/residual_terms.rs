@@ -6,6 +6,13 @@
 //! stage: it moves the pose, as a lateral slip does). `f` is one of a fixed vocabulary of
 //! signals a bag holds ([`Feature`]); the command features read the target reaching this
 //! effect (the command after the effects listed before it).
+//!
+//! **The clock.** The time features read τ, the time since the start of the recording the terms
+//! were fitted on, held within that recording's span `[0, time_span_s]`: a parameter that
+//! drifted while it was recorded (a battery sagging) is a command term times τ. Sysid's
+//! simulation starts the clock at each window's time in its recording. A twin built afresh (the
+//! NMPC's prediction, Stage II's episodes, the `twin` node) has no recording to sit in: τ is the
+//! span's end, the robot as it was last recorded, and beyond the span nothing is extrapolated.
 use serde::{Deserialize, Serialize};
 
 use crate::settings_error::SettingsError;
@@ -61,11 +68,17 @@ pub enum Feature {
     SinHeading,
     /// cos θ.
     CosHeading,
+    /// τ, the time into the recording, s (module docs, "The clock").
+    Time,
+    /// Commanded forward speed × τ, m (command stage only).
+    VCmdTime,
+    /// Commanded yaw rate × τ, rad (command stage only).
+    WCmdTime,
 }
 
 impl Feature {
     /// Every feature, in this order.
-    pub const ALL: [Feature; 10] = [
+    pub const ALL: [Feature; 13] = [
         Feature::One,
         Feature::V,
         Feature::W,
@@ -76,11 +89,22 @@ impl Feature {
         Feature::SignV,
         Feature::SinHeading,
         Feature::CosHeading,
+        Feature::Time,
+        Feature::VCmdTime,
+        Feature::WCmdTime,
     ];
 
     /// Whether it reads the command (not available to the lateral, body-stage channel).
     pub fn reads_command(self) -> bool {
-        matches!(self, Feature::VCmd | Feature::WCmd)
+        matches!(
+            self,
+            Feature::VCmd | Feature::WCmd | Feature::VCmdTime | Feature::WCmdTime
+        )
+    }
+
+    /// Whether it reads the clock τ.
+    pub fn reads_clock(self) -> bool {
+        matches!(self, Feature::Time | Feature::VCmdTime | Feature::WCmdTime)
     }
 
     /// The name as written in YAML (`v_cmd`, `sin_heading`, ...).
@@ -96,12 +120,16 @@ impl Feature {
             Feature::SignV => "sign_v",
             Feature::SinHeading => "sin_heading",
             Feature::CosHeading => "cos_heading",
+            Feature::Time => "time",
+            Feature::VCmdTime => "v_cmd_time",
+            Feature::WCmdTime => "w_cmd_time",
         }
     }
 
-    /// Its value at forward speed `v`, yaw rate `w`, heading `theta` and command `u`.
+    /// Its value at forward speed `v`, yaw rate `w`, heading `theta`, command `u` and clock
+    /// `tau` (s).
     #[inline]
-    pub fn value(self, v: f64, w: f64, theta: f64, u: &TwinInput) -> f64 {
+    pub fn value(self, v: f64, w: f64, theta: f64, u: &TwinInput, tau: f64) -> f64 {
         match self {
             Feature::One => 1.0,
             Feature::V => v,
@@ -113,6 +141,9 @@ impl Feature {
             Feature::SignV => (v / 0.05).tanh(),
             Feature::SinHeading => theta.sin(),
             Feature::CosHeading => theta.cos(),
+            Feature::Time => tau,
+            Feature::VCmdTime => u.v_m_s * tau,
+            Feature::WCmdTime => u.omega_rad_s * tau,
         }
     }
 }
@@ -145,27 +176,59 @@ impl Term {
 pub struct ResidualTerms {
     /// The terms. Default none.
     pub terms: Vec<Term>,
+    /// The span of the recording the time features were fitted on, s (module docs, "The
+    /// clock"); 0 when no term reads the clock. Default 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub time_span_s: f64,
+    /// Where the clock is, s, when a simulation set it ([`Self::start_clock_at`]); `None`: the
+    /// span's end.
+    #[serde(skip)]
+    pub clock_s: Option<f64>,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// Most terms in one effect (sysid adds at most this many).
 pub const MAX_TERMS: usize = 8;
 
 impl ResidualTerms {
+    /// Puts the clock at `t_s` into the recording (sysid's windows); it then runs with the
+    /// twin's steps.
+    pub fn start_clock_at(&mut self, t_s: f64) {
+        self.clock_s = Some(t_s);
+    }
+
+    /// τ: the clock held within the span, or the span's end when no simulation set it.
+    pub fn tau(&self) -> f64 {
+        self.clock_s
+            .unwrap_or(self.time_span_s)
+            .clamp(0.0, self.time_span_s)
+    }
+
     fn sum(&self, channel: Channel, s: &TwinState, u: &TwinInput) -> f64 {
+        let tau = self.tau();
         self.terms
             .iter()
             .filter(|t| t.channel == channel)
-            .map(|t| t.coefficient * t.feature.value(s.v_m_s, s.omega_rad_s, s.theta_rad, u))
+            .map(|t| {
+                t.coefficient * t.feature.value(s.v_m_s, s.omega_rad_s, s.theta_rad, u, tau)
+            })
             .sum()
     }
 }
 
 impl TwinEffect for ResidualTerms {
-    fn command(&mut self, t: TwinInput, s: &TwinState, _dt_s: f64) -> TwinInput {
-        TwinInput {
+    fn command(&mut self, t: TwinInput, s: &TwinState, dt_s: f64) -> TwinInput {
+        let out = TwinInput {
             v_m_s: t.v_m_s + self.sum(Channel::V, s, &t),
             omega_rad_s: t.omega_rad_s + self.sum(Channel::W, s, &t),
+        };
+        if let Some(c) = &mut self.clock_s {
+            *c += dt_s;
         }
+        out
     }
 
     #[inline]
@@ -177,6 +240,23 @@ impl TwinEffect for ResidualTerms {
     }
 
     fn validate(&self, _dt_s: f64) -> Result<(), SettingsError> {
+        if !(self.time_span_s.is_finite() && self.time_span_s >= 0.0) {
+            return Err(SettingsError::new(
+                "time_span_s",
+                format!("must be finite and >= 0, found {}", self.time_span_s),
+            ));
+        }
+        if let Some(i) = self.terms.iter().position(|t| t.feature.reads_clock()) {
+            if self.time_span_s == 0.0 {
+                return Err(SettingsError::new(
+                    format!("terms[{i}].feature"),
+                    format!(
+                        "`{}` reads the clock: time_span_s (the recording's span) must be > 0",
+                        self.terms[i].feature.as_str()
+                    ),
+                ));
+            }
+        }
         if self.terms.len() > MAX_TERMS {
             return Err(SettingsError::new(
                 "terms",
@@ -244,6 +324,7 @@ mod tests {
                     ci95: Some([0.1, 0.3]),
                 },
             ],
+            ..ResidualTerms::default()
         };
         assert_eq!(e.validate(0.02), Ok(()));
         let mut twin = Twin::from_effects(vec![Effect::ResidualTerms(e.clone())]);
@@ -273,6 +354,7 @@ mod tests {
                 coefficient: 0.1,
                 ci95: None,
             }],
+            ..ResidualTerms::default()
         };
         assert_eq!(
             bad.validate(0.02).map_err(|e| e.field),
@@ -283,6 +365,52 @@ mod tests {
         assert_eq!(
             serde_norway::from_str::<ResidualTerms>(&yaml).expect("parses"),
             e
+        );
+    }
+
+    #[test]
+    fn a_time_term_follows_the_clock_within_the_span_and_holds_its_end_otherwise() {
+        // A sag: the forward target loses 0.2 % of the command per second over 100 s.
+        let sag = ResidualTerms {
+            terms: vec![Term {
+                channel: Channel::V,
+                feature: Feature::VCmdTime,
+                coefficient: -0.002,
+                ci95: None,
+            }],
+            time_span_s: 100.0,
+            clock_s: None,
+        };
+        assert_eq!(sag.validate(0.02), Ok(()));
+        let target = |e: &mut ResidualTerms| {
+            e.command(TwinInput::new(1.0, 0.0), &TwinState::default(), 0.5)
+                .v_m_s
+        };
+        // Afresh: the span's end, 80 % of the command, and it stays there.
+        let mut now = sag.clone();
+        assert!((target(&mut now) - 0.8).abs() < 1e-12);
+        assert!((target(&mut now) - 0.8).abs() < 1e-12);
+        // In a recording: from where the clock was put, advancing with the steps.
+        let mut run = sag.clone();
+        run.start_clock_at(10.0);
+        assert!((target(&mut run) - 0.98).abs() < 1e-12);
+        assert!((target(&mut run) - 0.979).abs() < 1e-12);
+        run.start_clock_at(250.0);
+        assert!((target(&mut run) - 0.8).abs() < 1e-12);
+        // A clock term with no span is refused, and the span is written only when set.
+        let no_span = ResidualTerms {
+            time_span_s: 0.0,
+            ..sag.clone()
+        };
+        assert_eq!(
+            no_span.validate(0.02).map_err(|e| e.field),
+            Err("terms[0].feature".into())
+        );
+        let yaml = serde_norway::to_string(&sag).expect("serialises");
+        assert!(yaml.contains("time_span_s: 100"), "{yaml}");
+        assert_eq!(
+            serde_norway::from_str::<ResidualTerms>(&yaml).expect("parses"),
+            sag
         );
     }
 }
