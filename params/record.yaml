@@ -15,3 +15,4 @@ record:
       /phantom/waypoints: nav_msgs/msg/Path
       /goal_pose: geometry_msgs/msg/PoseStamped  # the waypoint node's goals (its replay needs them)
       /phantom/resume: std_msgs/msg/String      # the field node's resumes after a wait (its replay needs them)
+      /phantom/twin/status: std_msgs/msg/String # the twin node's ticks (its replay needs them)

@@ -6,7 +6,9 @@
 //! Phantom debug topics), `split_size_bytes` and `split_duration_s` (0 = off). Every subscription
 //! is best effort, which matches reliable and best-effort publishers alike. SIGINT/SIGTERM finish
 //! the bag; a SIGKILL loses at most the open chunk (≤ 1 s of data). Managed (lifecycle): only an
-//! active recorder writes.
+//! active recorder writes. The step (a sample → what the bag holds) is
+//! [`phantom_pipelines::record::RecordPipeline`], which `phantom replay --node record` runs on
+//! a recording to write the same bag again.
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,12 +16,15 @@ use std::sync::Arc;
 use std::time::Duration as StdDuration;
 
 use anyhow::{anyhow, bail, Context as _, Result};
-use phantom_bag::{BagWriter, QosProfile as BagQos, SplitSettings, TopicId, WriterSettings};
+use phantom_bag::{
+    BagWriter, QosProfile as BagQos, RawTopic, SplitSettings, TopicId, WriterSettings,
+};
 use phantom_msgs::types::{
     builtin_interfaces::*, diagnostic_msgs::*, geometry_msgs::*, lifecycle_msgs::*,
     livox_ros_driver2::*, nav_msgs::*, rosgraph_msgs::*, sensor_msgs::*, std_msgs::*,
 };
 use phantom_msgs::{for_each_message_type, RosMessage};
+use phantom_pipelines::record::RecordPipeline;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
 use ros2_client::Subscription;
@@ -57,6 +62,8 @@ impl Default for RecordParams {
             ("/goal_pose", PoseStamped::TYPE_NAME),
             // The field node's resumes after a wait: its replay takes them at their times.
             ("/phantom/resume", StringMsg::TYPE_NAME),
+            // The twin node's ticks: its replay takes each tick's command from them.
+            (crate::twin_node::STATUS_TOPIC, StringMsg::TYPE_NAME),
         ]
         .into_iter()
         .map(|(t, ty)| (t.to_owned(), ty.to_owned()))
@@ -71,17 +78,53 @@ impl Default for RecordParams {
     }
 }
 
-/// One recorded topic: a typed subscription whose messages are re-encoded to CDR (lossless for
-/// the supported types, which are the only ones the subscription can decode).
+/// The QoS profiles a recorded channel says it was offered (every subscription is best effort).
+fn recorded_qos() -> [BagQos; 1] {
+    [BagQos::sensor_data()]
+}
+
+/// The channel the recorder adds for `topic` of `type_name` (what its replay adds too).
+pub fn recorded_topic(topic: &str, type_name: &str) -> Result<RawTopic> {
+    macro_rules! try_type {
+        ($t:ty) => {
+            if type_name == <$t as RosMessage>::TYPE_NAME {
+                return Ok(RawTopic::of::<$t>(topic, &recorded_qos())?);
+            }
+        };
+    }
+    for_each_message_type!(try_type);
+    bail!("{topic}: type {type_name} is not one Phantom can record")
+}
+
+/// The bag's layout for `p` (its splits).
+pub fn writer_settings(p: &RecordParams) -> WriterSettings {
+    WriterSettings {
+        split: SplitSettings {
+            max_bytes: (p.split_size_bytes > 0).then_some(p.split_size_bytes),
+            max_duration_ns: (p.split_duration_s > 0.0)
+                .then_some((p.split_duration_s * 1e9) as u64),
+        },
+        ..WriterSettings::default()
+    }
+}
+
+/// One recorded topic: a typed subscription whose samples go through the recorder's pipeline
+/// ([`RecordPipeline::take`]) into the bag.
 trait Recorded {
     fn source(&mut self) -> &mut dyn ros2_client::dds::rustdds::mio1::event::Source;
-    fn drain(&mut self, writer: &mut BagWriter, now_ns: u64) -> Result<usize>;
+    fn drain(
+        &mut self,
+        writer: &mut BagWriter,
+        pipeline: &mut RecordPipeline,
+        now_ns: u64,
+    ) -> Result<usize>;
     /// Takes what arrived without writing it (the recorder is not active).
     fn discard(&mut self);
 }
 
 struct Typed<T: RosMessage> {
     sub: Subscription<T>,
+    /// The topic as the parameters name it.
     topic: String,
     id: TopicId,
 }
@@ -95,18 +138,22 @@ impl<T: RosMessage> Recorded for Typed<T> {
         while let Ok(Some(_)) = self.sub.take() {}
     }
 
-    fn drain(&mut self, writer: &mut BagWriter, now_ns: u64) -> Result<usize> {
+    fn drain(
+        &mut self,
+        writer: &mut BagWriter,
+        pipeline: &mut RecordPipeline,
+        now_ns: u64,
+    ) -> Result<usize> {
         let mut n = 0;
         loop {
             match self.sub.take() {
                 Ok(Some((msg, info))) => {
-                    let publish_ns = info
+                    let source_ns = info
                         .source_timestamp()
-                        .and_then(|t| u64::try_from(t.to_nanos()).ok())
-                        .unwrap_or(now_ns);
-                    let cdr = msg.to_cdr()?;
+                        .and_then(|t| u64::try_from(t.to_nanos()).ok());
+                    let e = pipeline.take(&self.topic, &msg, now_ns, source_ns)?;
                     writer
-                        .write_raw(self.id, &cdr, now_ns, publish_ns)
+                        .write_raw(self.id, &e.cdr, e.log_ns, e.publish_ns)
                         .with_context(|| format!("writing {}", self.topic))?;
                     n += 1;
                 }
@@ -123,22 +170,23 @@ impl<T: RosMessage> Recorded for Typed<T> {
     }
 }
 
+/// Subscribes to `topic` (remapped to `remapped`) of `type_name` and adds its channel.
 fn subscribe(
     ros: &mut RosNode,
     writer: &mut BagWriter,
-    topic: &str,
+    (topic, remapped): (&str, &str),
     type_name: &str,
 ) -> Result<Box<dyn Recorded>> {
     let qos = crate::dds::sensor_qos().history(ros2_client::qos::History::KeepLast { depth: 50 });
     macro_rules! try_type {
         ($t:ty) => {
             if type_name == <$t as RosMessage>::TYPE_NAME {
-                let t = ros.topic::<$t>(topic, &qos)?;
+                let t = ros.topic::<$t>(remapped, &qos)?;
                 let sub = ros
                     .node
                     .create_subscription::<$t>(&t, None)
-                    .map_err(|e| anyhow!("{topic}: {e:?}"))?;
-                let id = writer.add_topic::<$t>(topic, &[BagQos::sensor_data()])?;
+                    .map_err(|e| anyhow!("{remapped}: {e:?}"))?;
+                let id = writer.add_raw_topic(recorded_topic(remapped, type_name)?)?;
                 return Ok(Box::new(Typed {
                     sub,
                     topic: topic.to_owned(),
@@ -148,10 +196,7 @@ fn subscribe(
         };
     }
     for_each_message_type!(try_type);
-    bail!(
-        "{topic}: type {type_name} is not one Phantom can record (supported: {})",
-        phantom_msgs::any::supported_type_names().join(", ")
-    )
+    bail!("{topic}: type {type_name} is not one Phantom can record")
 }
 
 /// Runs `record` until SIGINT/SIGTERM.
@@ -171,25 +216,19 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     // No `/diagnostics` from the recorder: publishing it from this loop stalled the recorder
     // (every message of a run logged at one instant) whenever an rclpy/Fast DDS peer sent it
     // 520 KB clouds (`dds_under_canopy`); not understood yet, so it reports through its log.
+    let mut pipeline = RecordPipeline::new(&p.topics)?;
     let mut ros = RosNode::start_with(&node_name, &args, options)?;
     let start_ns = ros.now_ns();
     let path = PathBuf::from(p.output.replace("{stamp}", &start_ns.to_string()));
-    let settings = WriterSettings {
-        split: SplitSettings {
-            max_bytes: (p.split_size_bytes > 0).then_some(p.split_size_bytes),
-            max_duration_ns: (p.split_duration_s > 0.0)
-                .then_some((p.split_duration_s * 1e9) as u64),
-        },
-        ..WriterSettings::default()
-    };
-    let mut writer = BagWriter::create(&path, settings)
+    let mut writer = BagWriter::create(&path, writer_settings(&p))
         .with_context(|| format!("creating {}", path.display()))?;
     let mut recorded = Vec::new();
-    for (topic, type_name) in &p.topics {
+    for (topic, type_name) in pipeline.topics() {
+        let remapped = args.remap(topic);
         recorded.push(subscribe(
             &mut ros,
             &mut writer,
-            &args.remap(topic),
+            (topic, &remapped),
             type_name,
         )?);
     }
@@ -215,7 +254,6 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         &format!("recording {} topics to {}", recorded.len(), path.display()),
     );
     let mut events = Events::with_capacity(64);
-    let mut total = 0usize;
     while !term.load(Ordering::Relaxed) {
         if let Err(e) = poll.poll(&mut events, Some(StdDuration::from_millis(50))) {
             if e.kind() != std::io::ErrorKind::Interrupted {
@@ -226,7 +264,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         let now_ns = ros.now_ns();
         for r in &mut recorded {
             if lifecycle.is_active() {
-                total += r.drain(&mut writer, now_ns)?;
+                r.drain(&mut writer, &mut pipeline, now_ns)?;
             } else {
                 r.discard();
             }
@@ -236,7 +274,8 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     ros.log(
         LogLevel::Info,
         &format!(
-            "recorded {total} messages to {}",
+            "recorded {} messages to {}",
+            pipeline.taken(),
             report
                 .files
                 .iter()

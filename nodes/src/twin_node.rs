@@ -1,14 +1,18 @@
 //! The `twin` node: the digital twin as a stand-in robot for software-in-the-loop runs. It
 //! integrates `/cmd_vel` (Twist) through the twin (`params/twin.yaml`, section `twin:`) at
-//! 50 Hz on the node's clock and publishes `/dlio/odom_node/odom` (Odometry, odom → base_link)
-//! and `/bno055/imu` (Imu: orientation, gyro). A command older than 0.5 s counts as zero, as a
-//! real base's watchdog would. Managed (lifecycle): only an active twin moves and publishes.
+//! 50 Hz on the node's clock and publishes `/dlio/odom_node/odom` (Odometry, odom → base_link),
+//! `/bno055/imu` (Imu: orientation, gyro) and `/phantom/twin/status` (String: one JSON object
+//! per tick, what it rested on, so `phantom replay --node twin` reproduces a recording bit for
+//! bit). A command older than 0.5 s counts as zero, as a real base's watchdog would. The step
+//! is [`phantom_pipelines::twin::TwinPipeline`]; this file is its DDS. Managed (lifecycle):
+//! only an active twin moves and publishes.
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use anyhow::{anyhow, Result};
-use phantom_core::twin::{Twin, TwinInput, TwinParams};
-use phantom_msgs::{Imu, Odometry, Twist};
+use phantom_core::twin::TwinParams;
+use phantom_msgs::{Imu, Odometry, StringMsg, Twist};
+use phantom_pipelines::twin::{TwinPipeline, STEP_S};
 use ros2_client::ros2::LogLevel;
 
 use crate::dds::{reliable_qos, sensor_qos, RosNode};
@@ -16,18 +20,20 @@ use crate::lifecycle::Callback;
 use crate::node_common::shutdown_flag;
 use crate::{params, ros_args::RosArgs};
 
-const STEP_S: f64 = 0.02;
-const CMD_TIMEOUT_NS: u64 = 500_000_000;
+/// The twin's status topic.
+pub const STATUS_TOPIC: &str = "/phantom/twin/status";
+
+/// The node's pipeline for `p` (what the live node makes on `configure`, and its replay).
+pub fn pipeline_of(p: &TwinParams) -> Result<TwinPipeline> {
+    TwinPipeline::new(p).map_err(|e| anyhow!("twin params: {e}"))
+}
 
 /// Runs `twin` until SIGINT/SIGTERM.
 pub fn run(argv: Vec<String>) -> Result<()> {
     let args = RosArgs::parse(argv)?;
     let node_name = args.node_name.clone().unwrap_or_else(|| "twin".to_owned());
     let p: TwinParams = params::load("twin", &args)?;
-    let effects = Twin::new(&p)
-        .map_err(|e| anyhow!("twin params: {e}"))?
-        .effects()
-        .len();
+    let effects = pipeline_of(&p)?.twin().effects().len();
     let served = crate::ros_params::ServedParams {
         runtime: &[],
         validate: |_: &TwinParams| Ok(()),
@@ -39,10 +45,11 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let cmd_sub = ros.subscribe::<Twist>(&args.remap("/cmd_vel"), &reliable_qos(10))?;
     let odom_pub = ros.publisher::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?;
     let imu_pub = ros.publisher::<Imu>(&args.remap("/bno055/imu"), &sensor_qos())?;
+    let status_pub = ros.publisher::<StringMsg>(&args.remap(STATUS_TOPIC), &reliable_qos(50))?;
     // Managed: only an active twin integrates and publishes; configure (and an activation
     // after it ran) starts it at the origin, as a robot put back at its start; cleanup drops it.
     let mut lifecycle = crate::lifecycle_server::LifecycleServer::new(&mut ros, &args)?;
-    let mut make = |_: Option<&()>| Twin::new(&p).map_err(|e| anyhow!("twin params: {e}"));
+    let mut make = |_: Option<&()>| pipeline_of(&p);
     let mut slot = crate::lifecycle_slot::PipelineSlot::new(&mut make);
     if params::node_level("twin", &args)?.autostart {
         lifecycle.autostart(&ros, &mut |c: Callback| slot.on(c, None, &ros))?;
@@ -57,15 +64,15 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             ros.domain_id
         ),
     );
-    let mut cmd = TwinInput::default();
-    let mut cmd_ns = 0u64;
     let mut next_ns = ros.now_ns();
     while !term.load(Ordering::Relaxed) {
         lifecycle.serve(&ros, &mut |c: Callback| slot.on(c, None, &ros));
-        while let Ok(Some((t, _))) = cmd_sub.take() {
-            if t.linear.x.is_finite() && t.angular.z.is_finite() {
-                cmd = TwinInput::new(t.linear.x, t.angular.z);
-                cmd_ns = ros.now_ns();
+        while let Ok(Some((t, info))) = cmd_sub.take() {
+            let source_ns = info
+                .source_timestamp()
+                .and_then(|s| u64::try_from(s.to_nanos()).ok());
+            if let Some(twin) = slot.pipeline.as_mut() {
+                twin.on_cmd(&t, ros.now_ns(), source_ns);
             }
         }
         let now = ros.now_ns();
@@ -79,29 +86,28 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             continue;
         };
         slot.drove = true;
-        let input = if now.saturating_sub(cmd_ns) > CMD_TIMEOUT_NS {
-            TwinInput::default()
-        } else {
-            cmd
-        };
-        let s = twin.step(input, STEP_S);
+        let tick = twin.tick(now);
         diagnostics.count("step");
         if diagnostics.due(now) {
             diagnostics.publish(
                 now,
                 crate::diagnostics::Level::Ok,
                 "simulating".to_owned(),
-                vec![("effects".to_owned(), twin.effects().len().to_string())],
+                vec![(
+                    "effects".to_owned(),
+                    twin.twin().effects().len().to_string(),
+                )],
             );
         }
-        let odom = phantom_pipelines::sensors::odometry(&s, now);
         odom_pub
-            .publish(odom)
+            .publish(tick.odom)
             .map_err(|e| anyhow!("publishing odometry: {e:?}"))?;
-        let imu = phantom_pipelines::sensors::imu(&s, now);
         imu_pub
-            .publish(imu)
+            .publish(tick.imu)
             .map_err(|e| anyhow!("publishing imu: {e:?}"))?;
+        let _ = status_pub.publish(StringMsg {
+            data: tick.status.to_json(),
+        });
     }
     ros.log(LogLevel::Info, "twin: stopped");
     Ok(())

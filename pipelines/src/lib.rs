@@ -7,16 +7,20 @@
 //! - [`field`]: the field mission over it (rows and the turns between them).
 //! - [`waypoint_policy`]: the waypoint follower's policy step.
 //! - [`nmpc_expert`]: the NMPC expert's step (odometry and routes in, safe command out).
+//! - [`twin`]: the `twin` node's step (commands in, the twin's odometry and IMU out).
+//! - [`record`]: the `record` node's step (a received message → what its bag holds).
 //! - [`status`]: what a node publishes about a cycle.
 //! - [`sensors`]: the odometry, IMU and Livox messages a twin state produces (the `twin`
 //!   node, `phantom sim`, `phantom demo`).
 pub mod field;
 pub mod grid_policy;
 pub mod nmpc_expert;
+pub mod record;
 pub mod sensors;
 pub mod status;
 #[cfg(test)]
 mod test_msgs;
+pub mod twin;
 pub mod waypoint_policy;
 
 use phantom_core::field_mission::MissionEvent;
