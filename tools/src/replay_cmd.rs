@@ -1,6 +1,8 @@
 //! `phantom replay BAG --node under_canopy --out OUT.mcap [--report DIR]`: a recorded run
-//! through the live node's pipeline, on bag time, as fast as the CPU allows. Every node that
-//! drives replays: `under_canopy`, `row_change`, `field`, `waypoint` and `nmpc_expert`.
+//! through the live node's pipeline, on bag time, as fast as the CPU allows. Every node
+//! replays: the ones that drive (`under_canopy`, `row_change`, `field`, `waypoint`,
+//! `nmpc_expert`: their commands), the `twin` (its odometry and IMU, [`crate::replay::twin`])
+//! and the `record`er (its bag from the same inputs, [`crate::replay::record`]).
 use std::path::PathBuf;
 
 use crate::replay::engine::{self, ReplaySettings, ReplayTopics};
@@ -47,6 +49,10 @@ pub enum ReplayNode {
     RowChange,
     /// The field node.
     Field,
+    /// The twin (commands in, odometry and IMU out).
+    Twin,
+    /// The recorder (its bag again from its inputs).
+    Record,
 }
 
 impl From<Task> for ReplayNode {
@@ -68,8 +74,8 @@ impl From<Task> for ReplayNode {
 pub struct ReplayArgs {
     /// The MCAP bag to replay.
     pub bag: PathBuf,
-    /// Node whose pipeline runs: `under_canopy`, `row_change`, `field`, `waypoint` or
-    /// `nmpc_expert` (the node's own params, as `--params` gives them).
+    /// Node whose pipeline runs: `under_canopy`, `row_change`, `field`, `waypoint`,
+    /// `nmpc_expert`, `twin` or `record` (the node's own params, as `--params` gives them).
     #[arg(long, value_enum, required_unless_present = "publish")]
     pub node: Option<ReplayNode>,
     /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
@@ -243,6 +249,9 @@ fn replay_node(kind: ReplayNode, ros_args: &RosArgs, o: &Output<'_>) -> Result<R
             let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), false);
             o.replay(&mut pipeline, "nmpc_expert", &p.safety, shape)
         }
+        ReplayNode::Twin | ReplayNode::Record => Err(anyhow!(
+            "{kind:?} replays through its own runner, not a driving node's"
+        )),
     }
 }
 
@@ -265,6 +274,11 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         params_files: a.params.iter().cloned().collect(),
         ..RosArgs::default()
     };
+    match node_kind {
+        ReplayNode::Twin => return crate::replay::twin::run(&a, &ros_args, &out),
+        ReplayNode::Record => return crate::replay::record::run(&a, &ros_args, &out),
+        _ => {}
+    }
     let output = Output { a: &a, out: &out };
     let (node, safety, outcome) = replay_node(node_kind, &ros_args, &output)?;
     for d in &outcome.damage {

@@ -243,7 +243,7 @@ fn required_topics<'a, P: NodePipeline>(
     need
 }
 
-fn damage_text(r: &phantom_bag::ReadReport, what: &str) -> Vec<String> {
+pub(crate) fn damage_text(r: &phantom_bag::ReadReport, what: &str) -> Vec<String> {
     let mut out: Vec<String> = r
         .skipped_chunks
         .iter()
@@ -429,7 +429,7 @@ fn first_pass(
 }
 
 /// `m` written unchanged to `writer`, its topic added as the bag had it on first use.
-fn copy_through(
+pub(crate) fn copy_through(
     writer: &mut BagWriter,
     copied: &mut BTreeMap<u16, phantom_bag::TopicId>,
     m: &phantom_bag::BagMessage,

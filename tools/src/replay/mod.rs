@@ -10,10 +10,14 @@
 //! - [`off_recording`]: that share (nearest recorded command, k = 1; not the models' OOD
 //!   measure).
 //! - [`plots`]: the report's PNGs and `report.html`.
+//! - [`twin`]: `--node twin`, the twin's odometry and IMU again from its commands and ticks.
+//! - [`record`]: `--node record`, the recorder's bag again from its inputs.
 //! - [`publish`]: `--publish`, the bag back on ROS 2 with `/clock`, like `ros2 bag play`.
 pub mod engine;
 pub mod off_recording;
 pub mod plots;
 pub mod publish;
+pub mod record;
 pub mod report;
 pub mod schedule;
+pub mod twin;
