@@ -11,7 +11,6 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 use phantom_bag::{BagReader, Filter};
 use phantom_msgs::{StringMsg, Twist};
@@ -30,23 +29,9 @@ fn record_live(dir: &Path, node: &str, params: &Path, seconds: &str, offset: u32
     let record_params = dir.join("record.yaml");
     let text = RECORDED.replace("{out}", &recording.display().to_string());
     std::fs::write(&record_params, text).expect("record params");
-    let log = dir.join("record.log");
-    let mut recorder = Command::new(common::exe("record"))
-        .args(["--ros-args", "--params-file"])
-        .arg(&record_params)
-        .env("ROS_DOMAIN_ID", domain(offset).to_string())
-        .stderr(std::fs::File::create(&log).expect("record log"))
-        .spawn()
-        .expect("start record");
     // Record from the node's first tick on: the node starts once the recorder is active.
-    let active_by = Instant::now() + Duration::from_secs(60);
-    while !std::fs::read_to_string(&log)
-        .unwrap_or_default()
-        .contains("→ active")
-    {
-        assert!(Instant::now() < active_by, "record never became active");
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    let mut recorder =
+        common::start_record(&record_params, domain(offset), &dir.join("record.log"));
     let out = dir.join("peer.json");
     let status = Command::new(common::python())
         .arg(common::repo().join("tests/python/waypoint_peer.py"))

@@ -334,6 +334,30 @@ pub fn write_waypoint_models(dir: &Path) {
     std::fs::write(dir.join("decoder.onnx"), f.decoder_bytes()).expect("decoder");
 }
 
+/// Starts `record` with `params` on `domain`, its log in `log`, and waits until it is active
+/// (so a node started next is recorded from its first message).
+pub fn start_record(params: &Path, domain: u32, log: &Path) -> std::process::Child {
+    let recorder = std::process::Command::new(exe("record"))
+        .args(["--ros-args", "--params-file"])
+        .arg(params)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stderr(std::fs::File::create(log).expect("record log"))
+        .spawn()
+        .expect("start record");
+    let active_by = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .contains("→ active")
+    {
+        assert!(
+            std::time::Instant::now() < active_by,
+            "record never became active"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    recorder
+}
+
 /// Runs `phantom replay BAG --node NODE --params PARAMS --out OUT` with `extra` arguments after
 /// them and asserts that it succeeded; its log.
 pub fn replay_ok(bag: &Path, node: &str, params: &Path, out: &Path, extra: &[&Path]) -> String {
