@@ -154,6 +154,21 @@ pub fn replay(p: &RecordParams, bag: &Path, out: &Path) -> Result<RecordOutcome>
     let started = Instant::now();
     let mut pipeline = RecordPipeline::new(&p.topics)?;
     let reader = BagReader::open(bag)?;
+    // The recorder decodes a topic as the type its parameters give: another type in the bag
+    // is a wrong parameter file, said once rather than once per message.
+    for c in reader.channels() {
+        match pipeline.topics().get(&c.topic) {
+            Some(t) if *t != c.type_name => {
+                return Err(anyhow!(
+                    "{}: topic {} holds {}, but the record parameters record it as {t}",
+                    bag.display(),
+                    c.topic,
+                    c.type_name
+                ))
+            }
+            _ => {}
+        }
+    }
     let mut writer = BagWriter::create(out, WriterSettings::default())?;
     let mut ids = BTreeMap::new();
     for (topic, type_name) in pipeline.topics() {
@@ -208,8 +223,14 @@ pub fn run(a: &ReplayArgs, ros_args: &RosArgs, out: &Path) -> Result<()> {
     for d in &o.damage {
         eprintln!("phantom: warning: {d}");
     }
-    for r in &o.refused {
+    for r in o.refused.iter().take(5) {
         eprintln!("phantom: warning: not recorded: {r}");
+    }
+    if o.refused.len() > 5 {
+        eprintln!(
+            "phantom: warning: {} more messages not recorded",
+            o.refused.len() - 5
+        );
     }
     for (topic, n) in &o.not_recorded {
         eprintln!(
