@@ -18,6 +18,10 @@ use serde_json::Value;
 const BAG_INFO: &str = "phantom bag info bags/under_canopy.mcap";
 const REPLAY: &str = "phantom replay bags/under_canopy.mcap --node under_canopy --out replay.mcap --report replay_report";
 const REPLAY_NMPC: &str = "phantom replay bags/nmpc_live.mcap --node nmpc_expert --out nmpc_replay.mcap --report nmpc_report";
+const REPLAY_TWIN: &str =
+    "phantom replay bags/twin_live.mcap --node twin --out twin_replay.mcap --report twin_report";
+const REPLAY_RECORD: &str =
+    "phantom replay bags/twin_live.mcap --node record --out record_replay.mcap";
 const SYSID: &str =
     "phantom sysid bags/sysid_grass.mcap --json sysid_report.json --out twin_calibrated.yaml";
 
@@ -141,6 +145,34 @@ fn the_nmpc_expert_replay_reproduces_its_live_ticks_bit_for_bit() {
         .filter_map(|m| m.ok()?.decode::<phantom_msgs::Twist>().ok())
         .any(|t| t.linear.x > 0.5);
     assert!(moving, "the replayed NMPC never drove");
+}
+
+#[test]
+fn twin_replay_gives_the_live_twins_odometry_and_imu_again() {
+    let (dir, _) = run("readme-replay-twin", REPLAY_TWIN);
+    let r = json(&dir.path().join("twin_report/report.json"));
+    // The README: all 363 odometry and IMU messages, byte for byte, on the twin's own ticks.
+    assert_eq!(r["schedule"], "status", "{r}");
+    for topic in ["odom", "imu"] {
+        let a = &r[topic];
+        assert_eq!(
+            (a["recorded"].as_u64(), a["identical"].as_u64()),
+            (Some(363), Some(363)),
+            "{topic}: {a}"
+        );
+    }
+    assert_eq!(r["notes"], serde_json::json!([]), "{r}");
+}
+
+#[test]
+fn record_replay_writes_the_recorders_bag_again() {
+    let (_dir, out) = run("readme-replay-record", REPLAY_RECORD);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("1139 of 1139 messages identical")
+            && stderr.contains("the replay wrote 1139); channels: the same"),
+        "{stderr}"
+    );
 }
 
 #[test]
