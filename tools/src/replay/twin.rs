@@ -9,7 +9,9 @@
 //!   and index and names the command the live twin had by its source timestamp, with the
 //!   twin's own receive time; the replay hands the pipeline that command of the bag's
 //!   `/cmd_vel`, received then. A tick index of 0 is a twin built anew (configure, or an
-//!   activation after it ran): the replay starts a fresh twin there too.
+//!   activation after it ran): the replay starts a fresh twin there too. A tick whose status
+//!   the (best-effort) recorder dropped is replayed at its recorded odometry stamp, with the
+//!   next status's command if the twin had received it by then.
 //! - **odometry stamps** (a bag without statuses): a tick at each recorded odometry stamp,
 //!   each command received at its log time (the recorder's receive time, close to the twin's).
 //! - **fixed rate** (`--fixed-rate`): a tick every [`STEP_S`] from the first recorded
@@ -201,6 +203,54 @@ impl Recorded {
     }
 }
 
+/// Hands `pipeline` the command status `s` names, unless it has it already.
+fn take_command(
+    r: &Recorded,
+    pipeline: &mut TwinPipeline,
+    s: &TwinStatus,
+    notes: &mut Vec<String>,
+) {
+    let Some(recv) = s.cmd_recv_ns else { return };
+    if pipeline.latest_cmd_times() != Some((recv, s.cmd_source_ns)) {
+        if let Some(t) = r.command_of(s, notes) {
+            pipeline.on_cmd(&t, recv, s.cmd_source_ns);
+        }
+    }
+}
+
+/// The ticks before status `s` whose statuses the recorder dropped (`expected..s.tick`),
+/// replayed at the recorded odometry stamps between the last tick and `s`'s when there are
+/// as many: each had `s`'s command if it had been received by then, else the one before.
+fn fill_gap(
+    r: &Recorded,
+    pipeline: &mut TwinPipeline,
+    (s, expected): (&TwinStatus, u64),
+    ticks: &mut Vec<TwinTick>,
+    notes: &mut Vec<String>,
+) {
+    let after = ticks.last().map_or(0, |t| t.status.t_ns + 1);
+    let stamps: Vec<u64> = r.odom.range(after..s.t_ns).map(|(t, _)| *t).collect();
+    let missing = s.tick - expected;
+    if stamps.len() as u64 != missing {
+        notes.push(format!(
+            "ticks {expected}..{} are missing from the bag, their odometry too: the replay \
+             after them cannot match",
+            s.tick
+        ));
+        return;
+    }
+    notes.push(format!(
+        "ticks {expected}..{} have no status in the bag: replayed at their odometry stamps",
+        s.tick
+    ));
+    for t in stamps {
+        if s.cmd_recv_ns.is_some_and(|recv| recv <= t) {
+            take_command(r, pipeline, s, notes);
+        }
+        ticks.push(pipeline.tick(t));
+    }
+}
+
 /// The replayed ticks by the twin's statuses.
 fn ticks_by_status(
     r: &Recorded,
@@ -222,20 +272,14 @@ fn ticks_by_status(
     for s in &r.statuses {
         if s.tick == 0 && expected != 0 {
             pipeline = make()?;
-        } else if s.tick != expected {
-            notes.push(format!(
-                "ticks {expected}..{} are missing from the bag (the recorder dropped them): the \
-                 replay after them cannot match",
-                s.tick
-            ));
+        } else if s.tick < expected {
+            notes.push(format!("tick {}'s status came again: taken once", s.tick));
+            continue;
+        } else if s.tick > expected {
+            fill_gap(r, &mut pipeline, (s, expected), &mut ticks, notes);
         }
         expected = s.tick + 1;
-        let wanted = s.cmd_recv_ns.map(|recv| (recv, s.cmd_source_ns));
-        if wanted.is_some() && pipeline.latest_cmd_times() != wanted {
-            if let (Some(t), Some(recv)) = (r.command_of(s, notes), s.cmd_recv_ns) {
-                pipeline.on_cmd(&t, recv, s.cmd_source_ns);
-            }
-        }
+        take_command(r, &mut pipeline, s, notes);
         ticks.push(pipeline.tick(s.t_ns));
     }
     Ok(ticks)
@@ -478,7 +522,7 @@ mod tests {
 
     /// A live-like run: commands at 10 Hz received a little after they were published, ticks
     /// at 50 Hz with jitter; the bag as the recorder would write it.
-    fn live_bag(path: &Path) -> usize {
+    fn live_bag(path: &Path, drop_status: Option<u64>) -> usize {
         let mut w = BagWriter::create(path, WriterSettings::default()).expect("bag");
         let mut twin = make().expect("twin");
         let mut ticks = 0;
@@ -498,8 +542,10 @@ mod tests {
             let status = StringMsg {
                 data: tick.status.to_json(),
             };
-            w.write(phantom::twin_node::STATUS_TOPIC, &status, t + 95_000, t)
-                .expect("status");
+            if drop_status != Some(k) {
+                w.write(phantom::twin_node::STATUS_TOPIC, &status, t + 95_000, t)
+                    .expect("status");
+            }
             ticks += 1;
         }
         w.finish().expect("finish");
@@ -510,7 +556,7 @@ mod tests {
     fn a_status_schedule_replays_every_odometry_and_imu_bit_for_bit() {
         let dir = tempfile::tempdir().expect("dir");
         let bag = dir.path().join("live.mcap");
-        let n = live_bag(&bag);
+        let n = live_bag(&bag, None);
         let out = dir.path().join("replay.mcap");
         let o = replay(&mut make, &bag, &out, false, WriterSettings::default()).expect("replay");
         assert_eq!(o.schedule, TwinSchedule::Status);
@@ -520,6 +566,25 @@ mod tests {
         let fixed = replay(&mut make, &bag, &out, true, WriterSettings::default()).expect("fixed");
         assert_eq!(fixed.schedule, TwinSchedule::FixedRate);
         assert!(fixed.odom.identical < n / 10, "{fixed:?}");
+    }
+
+    #[test]
+    fn a_tick_whose_status_the_recorder_dropped_is_replayed_at_its_odometry_stamp() {
+        let dir = tempfile::tempdir().expect("dir");
+        let bag = dir.path().join("live.mcap");
+        // Tick 102 is the first after the command of tick 102 came (k % 5 == 2).
+        let n = live_bag(&bag, Some(102));
+        let out = dir.path().join("replay.mcap");
+        let o = replay(&mut make, &bag, &out, false, WriterSettings::default()).expect("replay");
+        assert_eq!(
+            (o.ticks, o.odom.identical, o.imu.identical),
+            (n, n, n),
+            "{o:?}"
+        );
+        assert_eq!(
+            o.notes,
+            ["ticks 102..103 have no status in the bag: replayed at their odometry stamps"]
+        );
     }
 
     #[test]
