@@ -17,21 +17,9 @@ use phantom_core::expert::{
 };
 use serde_json::{json, Value};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    assert!(
-        path.exists(),
-        "{} is missing: run tests/setup_python.sh to create the Python venv (casadi)",
-        path.display()
-    );
-    path
-}
+#[path = "../../tests/support/venv.rs"]
+mod venv;
+use venv::{python, repo};
 
 /// Runs `nmpc_casadi.py MODE` on `input`, returns its output.
 fn casadi(mode: &str, input: &Value) -> Value {

@@ -1,7 +1,6 @@
 //! Every supported type, byte for byte against rclpy's serializer (rosbags' for the Livox
 //! types, which have no wheel), in both directions. The peer runs from the Python 3.12 venv
 //! that `tests/setup_python.sh` creates (`PHANTOM_PYTHON` overrides its path).
-use std::path::PathBuf;
 use std::process::Command;
 
 use phantom_msgs::types::{
@@ -11,21 +10,9 @@ use phantom_msgs::types::{
 use phantom_msgs::{for_each_message_type, samples, RosMessage};
 use serde_json::{json, Value};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    assert!(
-        path.exists(),
-        "{} is missing: run tests/setup_python.sh (or tests/run.sh) to create the Python venv with the ROS 2 wheels",
-        path.display()
-    );
-    path
-}
+#[path = "../../tests/support/venv.rs"]
+mod venv;
+use venv::{python, repo};
 
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()

@@ -4,34 +4,19 @@
 //! (`PHANTOM_PYTHON` overrides its path).
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use phantom_policy::fixtures::{random_obs, Fixture, FixtureSizes};
 use phantom_policy::{Policy, SplitMix64, Variant};
 use serde_json::{json, Value};
 
+#[path = "../../tests/support/venv.rs"]
+mod venv;
+use venv::{python, repo};
+
 const N: usize = 1000;
 const TOL: f64 = 1e-5;
-
-fn repo() -> PathBuf {
-    // Canonical: a venv's python finds its site-packages from its own path, which must not go
-    // through `..` of a symlinked crate directory.
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    std::fs::canonicalize(&p).unwrap_or(p)
-}
-
-fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    assert!(
-        path.exists(),
-        "{} is missing: run tests/setup_python.sh (or tests/run.sh) to create the Python venv with onnxruntime",
-        path.display()
-    );
-    path
-}
 
 fn write_f32(path: &Path, rows: &[Vec<f32>]) {
     let mut f = std::fs::File::create(path).expect("create");

@@ -3,7 +3,6 @@
 //! ort_row_cnn.py`, the venv of `tests/setup_python.sh`; `PHANTOM_PYTHON` overrides it) and
 //! tract (`phantom_policy`'s runtime crate) on random grids, within 1e-4.
 use std::io::Write;
-use std::path::PathBuf;
 use std::process::Command;
 
 use phantom_train::perception::cnn::RowCnn;
@@ -11,24 +10,11 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use tract_onnx::prelude::*;
 
+#[path = "../../tests/support/venv.rs"]
+mod venv;
+use venv::{python, repo};
+
 const N: usize = 20;
-
-fn repo() -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    std::fs::canonicalize(&p).unwrap_or(p)
-}
-
-fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    assert!(
-        path.exists(),
-        "{} is missing: run tests/setup_python.sh to create the Python venv with onnxruntime",
-        path.display()
-    );
-    path
-}
 
 #[test]
 fn the_exported_cnn_computes_the_training_forward_in_onnxruntime_and_tract() {

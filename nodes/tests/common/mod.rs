@@ -2,24 +2,10 @@
 //! workstation's tools (`tools/tests/`, which include this file by path): where the repo, its
 //! Python venv and the built executables are, and scratch folders that do not outlive the test.
 #![allow(dead_code)]
+#[path = "../../../tests/support/venv.rs"]
+mod venv;
 use std::path::{Path, PathBuf};
-
-/// The repository root.
-pub fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// The venv's Python (or `PHANTOM_PYTHON`), which tests/setup_python.sh creates.
-pub fn python() -> PathBuf {
-    let path = std::env::var_os("PHANTOM_PYTHON")
-        .map_or_else(|| repo().join(".venv/bin/python"), PathBuf::from);
-    assert!(
-        path.exists(),
-        "{} missing: run tests/setup_python.sh (or tests/run.sh)",
-        path.display()
-    );
-    path
-}
+pub use venv::{python, repo};
 
 /// The yaw gain `phantom sysid` finds in `bags/sysid_grass.mcap` (MuJoCo, seed 1, `--field`;
 /// bags/README.md) and its 95 % interval, as the README states them: 0.361 [0.358, 0.366].
