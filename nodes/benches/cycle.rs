@@ -27,11 +27,11 @@ fn in_process(fixture: &Fixture) {
     let payload = cloud.to_cdr().expect("encode");
     let mut copy = vec![0u8; payload.len()];
     let settings = GridPolicySettings::default();
-    let config = settings.policy_config(Task::UnderCanopy).expect("config");
+    let config = settings.policy_config(Task::UNDER_CANOPY).expect("config");
     let policy = Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)
         .expect("policy");
     let mut pipeline =
-        GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy).expect("pipeline");
+        GridPolicyPipeline::new(&settings, Task::UNDER_CANOPY, policy).expect("pipeline");
     let (mut memcpy, mut cycle) = (Vec::new(), Vec::new());
     let mut t_ns = 10_000_000_000u64;
     for _ in 0..200 {

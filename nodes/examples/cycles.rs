@@ -53,13 +53,13 @@ fn main() -> anyhow::Result<()> {
         // As the node configures itself: its params, then what the model states about itself
         // (grid size, bands, variant).
         let configured = configure(
-            Task::UnderCanopy,
+            Task::UNDER_CANOPY,
             "under_canopy",
             &args,
             Some(&dir.display().to_string()),
         )?;
         let settings = configured.params.pipeline_settings();
-        let config = settings.policy_config(Task::UnderCanopy)?;
+        let config = settings.policy_config(Task::UNDER_CANOPY)?;
         let policy = Policy::load(
             &configured.model_dir.join("encoder.onnx"),
             &configured.model_dir.join("decoder.onnx"),
@@ -69,12 +69,12 @@ fn main() -> anyhow::Result<()> {
     } else {
         let fixture = Fixture::new(Variant::Lpc, false, &FixtureSizes::realistic(), 7);
         let settings = GridPolicySettings::default();
-        let config = settings.policy_config(Task::UnderCanopy)?;
+        let config = settings.policy_config(Task::UNDER_CANOPY)?;
         let policy =
             Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)?;
         (settings, policy)
     };
-    let mut pipeline = GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy)?;
+    let mut pipeline = GridPolicyPipeline::new(&settings, Task::UNDER_CANOPY, policy)?;
     let mut t_ns = 10_000_000_000u64;
     let mut sum = 0.0f64;
     for _ in 0..n {

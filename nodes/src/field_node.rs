@@ -128,7 +128,7 @@ pub fn configure_field(default_name: &str, args: &RosArgs) -> Result<FieldConfig
         .map_err(|e| anyhow!("field.{}: {}", e.field, e.reason))?;
     let one = |dir: &str, task: Task| -> Result<ConfiguredPolicy> {
         let dir = if dir.is_empty() {
-            GridPolicyNodeParams::bundled_model(task)
+            task.spec().bundled_model
         } else {
             dir
         };
@@ -147,8 +147,8 @@ pub fn configure_field(default_name: &str, args: &RosArgs) -> Result<FieldConfig
             model_dir: dir,
         })
     };
-    let row = one(&p.under_canopy_model_dir, Task::UnderCanopy)?;
-    let turn = one(&p.row_change_model_dir, Task::RowChange)?;
+    let row = one(&p.under_canopy_model_dir, Task::UNDER_CANOPY)?;
+    let turn = one(&p.row_change_model_dir, Task::ROW_CHANGE)?;
     if row.settings.grid != turn.settings.grid {
         return Err(anyhow!(
             "the models disagree on the grid: {} has {:?}, {} has {:?}; the field node feeds \
@@ -238,8 +238,8 @@ impl ServedPipeline for FieldPipeline {
 
 /// Builds the field pipeline of a configuration.
 pub fn pipeline_of(c: &FieldConfigured) -> Result<FieldPipeline> {
-    let row = c.row.load(Task::UnderCanopy)?;
-    let turn = c.turn.load(Task::RowChange)?;
+    let row = c.row.load(Task::UNDER_CANOPY)?;
+    let turn = c.turn.load(Task::ROW_CHANGE)?;
     if row.policy.control_rate_hz() != turn.policy.control_rate_hz() {
         return Err(anyhow!(
             "the models' control rates differ: {} Hz ({}) and {} Hz ({})",

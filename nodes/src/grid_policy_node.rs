@@ -63,17 +63,6 @@ impl GridPolicyNodeParams {
             row_change: self.row_change.clone(),
         }
     }
-
-    /// The bundled model a node of `task` runs when `model_dir` is empty.
-    pub fn bundled_model(task: Task) -> &'static str {
-        // Phantom: the real-scan backbone's model, the best on real scans and in the wide twin
-        // (README, "Phantom and VQ-Phantom: the measures").
-        match task {
-            Task::RowChange => "row_change_vq",
-            Task::UnderCanopy => "phantom",
-            Task::Waypoint => "waypoint",
-        }
-    }
 }
 
 /// What a grid-policy node runs with: its layered parameters with everything the model
@@ -102,7 +91,7 @@ pub fn configure(
         layered.settings.model_dir = m.to_owned();
     }
     if layered.settings.model_dir.is_empty() {
-        layered.settings.model_dir = GridPolicyNodeParams::bundled_model(task).to_owned();
+        layered.settings.model_dir = task.spec().bundled_model.to_owned();
     }
     let dir = node_common::find_model_dir(&layered.settings.model_dir)?;
     let encoder = dir.join("encoder.onnx");
@@ -140,11 +129,7 @@ impl ServedPipeline for GridPolicyPipeline {
     type Params = GridPolicyNodeParams;
 
     fn apply(&mut self, p: &GridPolicyNodeParams) -> Result<String, String> {
-        let task = if self.row_change_route().is_some() || self.is_row_change() {
-            Task::RowChange
-        } else {
-            Task::UnderCanopy
-        };
+        let task = self.task();
         self.set_safety(&p.pipeline_settings(), task)
             .map_err(|e| e.to_string())?;
         Ok(format!(

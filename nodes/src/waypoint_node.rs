@@ -57,7 +57,7 @@ impl Default for WaypointNodeParams {
     fn default() -> Self {
         let w = WaypointPolicySettings::default();
         Self {
-            model_dir: "waypoint".into(),
+            model_dir: phantom_policy::Task::WAYPOINT.spec().bundled_model.into(),
             stamped_cmd_vel: false,
             safety: w.safety,
             variant: w.variant,

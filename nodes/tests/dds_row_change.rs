@@ -25,7 +25,7 @@ fn row_change_drives_on_its_route_from_an_rclpy_peer_and_stops_without_odometry(
 
     // Known-weight models with the row change's default contract (3 × 64 × 64 + waypoint).
     let fixture = Fixture::for_task(
-        Task::RowChange,
+        Task::ROW_CHANGE,
         Variant::Lpc,
         false,
         &FixtureSizes::realistic(),
@@ -55,7 +55,7 @@ fn row_change_drives_on_its_route_from_an_rclpy_peer_and_stops_without_odometry(
     // 2. The policy saw the route: the peer's odometry is the identity pose, so the route is
     //    fixed there; offline, the same pose then the same cloud give the same policy output.
     let settings = GridPolicySettings::default();
-    let config = settings.policy_config(Task::RowChange).expect("config");
+    let config = settings.policy_config(Task::ROW_CHANGE).expect("config");
     let sent = common::peer_sent_clouds(&r);
     let mut compared = 0;
     for s in r["statuses"].as_array().expect("statuses") {
@@ -72,7 +72,7 @@ fn row_change_drives_on_its_route_from_an_rclpy_peer_and_stops_without_odometry(
             Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)
                 .expect("policy");
         let mut offline =
-            GridPolicyPipeline::new(&settings, Task::RowChange, policy).expect("pipeline");
+            GridPolicyPipeline::new(&settings, Task::ROW_CHANGE, policy).expect("pipeline");
         let mut odom = Odometry::default();
         odom.pose.pose.orientation = Quaternion::from_yaw(0.0);
         offline.on_odom(&odom, stamp);

@@ -122,12 +122,12 @@ impl FieldPipeline {
             mission: FieldMission::new(mission, route)?,
             row: GridPolicyPipeline::new(
                 &row.settings,
-                phantom_policy::Task::UnderCanopy,
+                phantom_policy::Task::UNDER_CANOPY,
                 row.policy,
             )?,
             turn: GridPolicyPipeline::new(
                 &turn.settings,
-                phantom_policy::Task::RowChange,
+                phantom_policy::Task::ROW_CHANGE,
                 turn.policy,
             )?,
             row_support: row.support,
@@ -181,9 +181,9 @@ impl FieldPipeline {
         row.safety = safety.clone();
         turn.safety = safety.clone();
         self.row
-            .set_safety(&row, phantom_policy::Task::UnderCanopy)?;
+            .set_safety(&row, phantom_policy::Task::UNDER_CANOPY)?;
         self.turn
-            .set_safety(&turn, phantom_policy::Task::RowChange)?;
+            .set_safety(&turn, phantom_policy::Task::ROW_CHANGE)?;
         (self.row_settings, self.turn_settings) = (row, turn);
         Ok(())
     }

@@ -23,7 +23,7 @@ use phantom_core::SettingsError;
 use phantom_msgs::{Imu, OccupancyGrid, Odometry, PointCloud2};
 use phantom_policy::{
     CommandPath, GridGeometry, ObservationSpec, Policy, PolicyConfig, PolicyError, PolicyOutput,
-    Task, Variant,
+    RouteSource, Task, Variant,
 };
 
 /// Settings of the grid-policy pipeline.
@@ -55,13 +55,16 @@ impl Default for GridPolicySettings {
 }
 
 impl GridPolicySettings {
-    /// The safety settings the pipeline runs `task` with: the configured ones, and for the
-    /// row change odometry required too (its route's waypoint is only as fresh as the pose it
-    /// is expressed in). `phantom doctor` checks the inputs against these.
+    /// The safety settings the pipeline runs `task` with: the configured ones, with the
+    /// inputs the task requires whatever they say (`TaskSpec::required_inputs`: the row
+    /// change's odometry, as its route's waypoint is only as fresh as the pose it is
+    /// expressed in). `phantom doctor` checks the inputs against these.
     pub fn safety_for(&self, task: Task) -> SafetySettings {
         let mut safety = self.safety.clone();
-        if task == Task::RowChange && !safety.required_inputs.contains(&SafetyInput::Odom) {
-            safety.required_inputs.push(SafetyInput::Odom);
+        for input in task.spec().required_inputs {
+            if !safety.required_inputs.contains(input) {
+                safety.required_inputs.push(*input);
+            }
         }
         safety
     }
@@ -207,6 +210,7 @@ pub struct Cycle {
 /// The pipeline state.
 #[derive(Debug)]
 pub struct GridPolicyPipeline {
+    task: Task,
     grid: GridBuilder,
     policy: Policy,
     /// Observation, safety filter and last command: the path training and evaluation share.
@@ -236,18 +240,26 @@ impl GridPolicyPipeline {
         policy: Policy,
     ) -> Result<Self, SettingsError> {
         let grid = GridBuilder::new(settings.grid.clone())?;
-        let row_change = if task == Task::RowChange {
-            settings
-                .row_change
-                .validate()
-                .map_err(|e| SettingsError::new(format!("row_change.{}", e.field), e.reason))?;
-            Some(RowChangeState {
-                settings: settings.row_change.clone(),
-                pose: None,
-                route: None,
-            })
-        } else {
-            None
+        // What the task's route is decides what the pipeline keeps besides the grid.
+        let row_change = match task.spec().route {
+            RouteSource::None => None,
+            RouteSource::RowChange => {
+                settings
+                    .row_change
+                    .validate()
+                    .map_err(|e| SettingsError::new(format!("row_change.{}", e.field), e.reason))?;
+                Some(RowChangeState {
+                    settings: settings.row_change.clone(),
+                    pose: None,
+                    route: None,
+                })
+            }
+            RouteSource::Topics => {
+                return Err(SettingsError::new(
+                    "task",
+                    format!("{task} takes its routes from topics: the waypoint pipeline's"),
+                ))
+            }
         };
         let mut path = CommandPath::new(
             task,
@@ -255,11 +267,11 @@ impl GridPolicyPipeline {
             settings.conditioned,
             settings.safety_for(task),
         )?;
-        if task == Task::RowChange && settings.row_change.direction == TurnDirection::Right {
-            check_mirrorable(&settings.grid)?;
-            path.set_mirrored(true);
+        if row_change.is_some() {
+            path.set_mirrored(mirrored(task, &settings.row_change, &settings.grid)?);
         }
         Ok(Self {
+            task,
             path,
             row_change,
             grid,
@@ -396,13 +408,10 @@ impl GridPolicyPipeline {
         settings
             .validate()
             .map_err(|e| SettingsError::new(format!("row_change.{}", e.field), e.reason))?;
-        let right = settings.direction == TurnDirection::Right;
-        if right {
-            check_mirrorable(grid)?;
-        }
+        let mirror = mirrored(self.task, settings, grid)?;
         rc.settings = settings.clone();
         rc.route = Some(RowChangeRoute::from_start(start, settings));
-        self.path.set_mirrored(right);
+        self.path.set_mirrored(mirror);
         Ok(())
     }
 
@@ -430,6 +439,11 @@ impl GridPolicyPipeline {
             grid_imu_stamp_ns: self.grid_imu_stamp_ns,
             inputs: self.inputs,
         }
+    }
+
+    /// The task it drives.
+    pub fn task(&self) -> Task {
+        self.task
     }
 
     /// Whether this is the row change's pipeline.
@@ -538,6 +552,26 @@ impl super::NodePipeline for GridPolicyPipeline {
     }
 }
 
+/// Whether `task` drives the route of `route` mirrored: a right turn of a task trained on left
+/// ones (`TaskSpec::mirrored_right`); a task that is not refuses a right turn.
+fn mirrored(
+    task: Task,
+    route: &RowChangeRouteSettings,
+    grid: &GridSettings,
+) -> Result<bool, SettingsError> {
+    if route.direction != TurnDirection::Right {
+        return Ok(false);
+    }
+    if !task.spec().mirrored_right {
+        return Err(SettingsError::new(
+            "row_change.direction",
+            format!("right: {task} has no mirrored policy for right turns"),
+        ));
+    }
+    check_mirrorable(grid)?;
+    Ok(true)
+}
+
 /// The mirror flips the grid's cell rows: a mirror image only when the grid is centred on the
 /// robot's x axis.
 fn check_mirrorable(grid: &GridSettings) -> Result<(), SettingsError> {
@@ -606,15 +640,15 @@ mod tests {
     #[test]
     fn the_row_change_sees_its_route_from_the_first_pose_in_the_latest_one() {
         let sizes = FixtureSizes::small();
-        let f = Fixture::for_task(Task::RowChange, Variant::Lpc, true, &sizes, 5);
+        let f = Fixture::for_task(Task::ROW_CHANGE, Variant::Lpc, true, &sizes, 5);
         let mut s = settings(&sizes);
         s.conditioned = true;
         s.row_change.row_spacing_m = 0.7;
-        let config = s.policy_config(Task::RowChange).expect("config");
+        let config = s.policy_config(Task::ROW_CHANGE).expect("config");
         assert_eq!(config.obs_layout, "grid[2x8x8],waypoint[2],last_action[2]");
         let policy =
             Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
-        let mut p = GridPolicyPipeline::new(&s, Task::RowChange, policy).expect("pipeline");
+        let mut p = GridPolicyPipeline::new(&s, Task::ROW_CHANGE, policy).expect("pipeline");
         let c = cloud(T0);
         p.on_cloud(&c, T0).expect("cloud");
         p.on_imu(&Imu::default(), T0).expect("imu");
@@ -674,13 +708,13 @@ mod tests {
     #[test]
     fn the_row_change_stops_when_odometry_goes_stale_and_ignores_a_bad_pose() {
         let sizes = FixtureSizes::small();
-        let f = Fixture::for_task(Task::RowChange, Variant::VqLpc, false, &sizes, 6);
+        let f = Fixture::for_task(Task::ROW_CHANGE, Variant::VqLpc, false, &sizes, 6);
         let mut s = settings(&sizes);
         s.variant = "vq-lpc".into();
-        let config = s.policy_config(Task::RowChange).expect("config");
+        let config = s.policy_config(Task::ROW_CHANGE).expect("config");
         let policy =
             Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
-        let mut p = GridPolicyPipeline::new(&s, Task::RowChange, policy).expect("pipeline");
+        let mut p = GridPolicyPipeline::new(&s, Task::ROW_CHANGE, policy).expect("pipeline");
         p.on_odom(&odom(f64::NAN, 0.0, 0.0), T0);
         assert!(p.row_change_route().is_none(), "a NaN pose fixes no route");
         p.on_cloud(&cloud(T0), T0).expect("cloud");
@@ -710,13 +744,13 @@ mod tests {
     #[test]
     fn a_bad_row_spacing_is_a_settings_error_naming_it() {
         let sizes = FixtureSizes::small();
-        let f = Fixture::for_task(Task::RowChange, Variant::Lpc, false, &sizes, 7);
+        let f = Fixture::for_task(Task::ROW_CHANGE, Variant::Lpc, false, &sizes, 7);
         let mut s = settings(&sizes);
-        let config = s.policy_config(Task::RowChange).expect("config");
+        let config = s.policy_config(Task::ROW_CHANGE).expect("config");
         let policy =
             Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
         s.row_change.row_spacing_m = -1.0;
-        let e = GridPolicyPipeline::new(&s, Task::RowChange, policy).expect_err("refused");
+        let e = GridPolicyPipeline::new(&s, Task::ROW_CHANGE, policy).expect_err("refused");
         assert_eq!(e.field, "row_change.row_spacing_m");
     }
 }

@@ -117,7 +117,7 @@ impl WaypointPolicyPipeline {
     pub fn new(settings: &WaypointPolicySettings, policy: Policy) -> Result<Self, SettingsError> {
         Ok(Self {
             path: CommandPath::new(
-                Task::Waypoint,
+                Task::WAYPOINT,
                 &GridGeometry::NONE,
                 settings.conditioned,
                 settings.safety.clone(),

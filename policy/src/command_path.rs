@@ -17,11 +17,12 @@
 use phantom_core::safety::{SafetyFilter, SafetySettings, SafetyStatus, VelocityCommand};
 use phantom_core::SettingsError;
 
-use crate::contract::{GridGeometry, Task};
+use crate::contract::GridGeometry;
 use crate::error::PolicyError;
 use crate::mirror::{mirror_action, mirror_observation};
 use crate::observation::ObservationBuilder;
 use crate::policy::{Policy, PolicyOutput};
+use crate::task::Task;
 
 /// What one tick of [`CommandPath::tick`] did.
 #[derive(Debug, Clone, PartialEq)]
@@ -216,11 +217,11 @@ mod tests {
     #[test]
     fn a_mirrored_path_runs_the_policy_on_the_mirror_image_and_mirrors_its_command_back() {
         let sizes = FixtureSizes::small();
-        let f = Fixture::for_task(Task::RowChange, Variant::Lpc, true, &sizes, 11);
+        let f = Fixture::for_task(Task::ROW_CHANGE, Variant::Lpc, true, &sizes, 11);
         let mut policy =
             Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &f.config).expect("policy");
         let mut path =
-            CommandPath::new(Task::RowChange, &sizes.grid, true, no_inputs()).expect("path");
+            CommandPath::new(Task::ROW_CHANGE, &sizes.grid, true, no_inputs()).expect("path");
         path.set_mirrored(true);
         // A grid with stems on the right only, a waypoint to the right, the last command a
         // right turn.

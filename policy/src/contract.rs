@@ -11,6 +11,7 @@ use std::str::FromStr;
 
 use crate::error::ContractError;
 use crate::keys;
+use crate::task::Task;
 
 /// Which part of the pipeline a file is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -32,22 +33,6 @@ pub enum Variant {
     VqLpc,
     /// No pre-trained decoder: the policy outputs the action itself.
     Direct,
-}
-
-/// Stage II task: the one list of tasks the CLI (with the `clap` feature: `waypoint`,
-/// `under-canopy`, `row-change`, or the node names `under_canopy`, `row_change`), the nodes,
-/// replay, demo, training and evaluation share. Its node's name is [`Task::as_str`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-pub enum Task {
-    /// Waypoint following (waypoint in the robot frame).
-    Waypoint,
-    /// Under-canopy row following (occupancy grid).
-    #[cfg_attr(feature = "clap", value(alias = "under_canopy"))]
-    UnderCanopy,
-    /// Row change over canopy (occupancy grid).
-    #[cfg_attr(feature = "clap", value(alias = "row_change"))]
-    RowChange,
 }
 
 macro_rules! text_enum {
@@ -76,7 +61,6 @@ macro_rules! text_enum {
 }
 text_enum!(Role, Encoder => "encoder", Decoder => "decoder", Policy => "policy");
 text_enum!(Variant, Lpc => "lpc", VqLpc => "vq-lpc", Direct => "direct");
-text_enum!(Task, Waypoint => "waypoint", UnderCanopy => "under_canopy", RowChange => "row_change");
 
 /// Occupancy-grid geometry an encoder was trained on.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -516,9 +500,9 @@ impl PolicyConfig {
     /// The contract of the waypoint task's models: the waypoint (and the last action when
     /// `conditioned`) in, no grid; the control rate and action scale are the model's.
     pub fn waypoint(variant: Variant, conditioned: bool) -> Self {
-        let obs = crate::ObservationSpec::new(Task::Waypoint, &GridGeometry::NONE, conditioned);
+        let obs = crate::ObservationSpec::new(Task::WAYPOINT, &GridGeometry::NONE, conditioned);
         PolicyConfig {
-            task: Task::Waypoint,
+            task: Task::WAYPOINT,
             variant,
             conditioned,
             obs_dim: obs.len,
@@ -542,7 +526,7 @@ impl Default for PolicyConfig {
             channels: 3,
         };
         PolicyConfig {
-            task: Task::UnderCanopy,
+            task: Task::UNDER_CANOPY,
             variant: Variant::Lpc,
             conditioned: false,
             obs_dim: grid.len(),

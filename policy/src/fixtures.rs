@@ -1,10 +1,11 @@
 //! Models with known (seeded random) weights for tests and benchmarks, and the plain-Rust
 //! reference pipeline they are checked against.
 
-use crate::contract::{GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant};
+use crate::contract::{GridGeometry, ModelContract, PolicyConfig, Role, Variant};
 use crate::export;
 use crate::mlp::{Activation, Dense, Mlp, SplitMix64};
 use crate::observation::ObservationSpec;
+use crate::task::Task;
 
 /// Network sizes of a fixture.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,7 +83,7 @@ pub struct Fixture {
 impl Fixture {
     /// Builds an under-canopy fixture with weights from `seed`.
     pub fn new(variant: Variant, conditioned: bool, sizes: &FixtureSizes, seed: u64) -> Self {
-        Self::for_task(Task::UnderCanopy, variant, conditioned, sizes, seed)
+        Self::for_task(Task::UNDER_CANOPY, variant, conditioned, sizes, seed)
     }
 
     /// Builds a fixture for a grid task (`UnderCanopy` or `RowChange`, whose observation also
@@ -213,12 +214,12 @@ impl Fixture {
             }],
             activation: Activation::Relu,
         };
-        let obs = ObservationSpec::new(Task::Waypoint, &GridGeometry::NONE, false);
+        let obs = ObservationSpec::new(Task::WAYPOINT, &GridGeometry::NONE, false);
         let encoder_contract = ModelContract {
             role: Role::Encoder,
             variant: Variant::Lpc,
             conditioned: false,
-            task: Some(Task::Waypoint),
+            task: Some(Task::WAYPOINT),
             obs_dim: Some(obs.len),
             obs_layout: Some(obs.layout.clone()),
             obs_units: Some(obs.units.clone()),

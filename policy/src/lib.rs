@@ -33,12 +33,14 @@ pub mod mlp;
 pub mod observation;
 mod policy;
 mod runner;
+pub mod task;
 
 pub use command_path::{CommandPath, CommandTick};
 pub use contract::{
-    check_pair, GridFrame, GridGeometry, ModelContract, PolicyConfig, Role, Task, Variant,
+    check_pair, GridFrame, GridGeometry, ModelContract, PolicyConfig, Role, Variant,
 };
 pub use error::{ContractError, PolicyError};
 pub use mlp::{Activation, Dense, Mlp, SplitMix64};
 pub use observation::{ObservationBuilder, ObservationSpec};
 pub use policy::{read_contract, Policy, PolicyOutput};
+pub use task::{NodeKind, ObservationPart, RouteSource, Task, TaskSpec};

@@ -46,7 +46,7 @@ pub fn mirror_action(a: [f32; 2]) -> [f32; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::contract::Task;
+    use crate::task::Task;
 
     const GRID: GridGeometry = GridGeometry {
         resolution_m: 0.5,
@@ -57,7 +57,7 @@ mod tests {
 
     #[test]
     fn the_grid_flips_across_x_and_the_waypoint_and_turn_change_side() {
-        let mut b = ObservationBuilder::new(Task::RowChange, &GRID, true);
+        let mut b = ObservationBuilder::new(Task::ROW_CHANGE, &GRID, true);
         // One occupied cell per band: band 0 at (ix 1, iy 0) (right edge), band 1 at (2, 3).
         b.grid_mut()[1] = 1.0;
         b.grid_mut()[12 + 3 * 3 + 2] = 0.5;
@@ -71,7 +71,7 @@ mod tests {
         want[24..].copy_from_slice(&[1.5, 0.4, 0.3, 0.9]);
         assert_eq!(m, want);
         // Mirroring twice is the identity.
-        let mut twice = ObservationBuilder::new(Task::RowChange, &GRID, true);
+        let mut twice = ObservationBuilder::new(Task::ROW_CHANGE, &GRID, true);
         twice.grid_mut().copy_from_slice(&m[..24]);
         twice.set_waypoint([m[24], m[25]]);
         twice.set_last_action([m[26], m[27]]);

@@ -3,7 +3,8 @@
 //! nodes' contract check, so the two cannot drift apart.
 use std::ops::Range;
 
-use crate::contract::{GridGeometry, Task};
+use crate::contract::GridGeometry;
+use crate::task::{ObservationPart, Task};
 
 /// A task's observation as the contract states it.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,11 +28,15 @@ enum Part {
 /// The parts of `task`'s observation in order, with their lengths: the one list
 /// [`ObservationSpec`] describes and [`ObservationBuilder`] fills.
 fn parts(task: Task, grid: &GridGeometry, conditioned: bool) -> Vec<(Part, usize)> {
-    let mut parts = match task {
-        Task::Waypoint => vec![(Part::Waypoint, 2)],
-        Task::UnderCanopy => vec![(Part::Grid, grid.len())],
-        Task::RowChange => vec![(Part::Grid, grid.len()), (Part::Waypoint, 2)],
-    };
+    let mut parts: Vec<(Part, usize)> = task
+        .spec()
+        .parts
+        .iter()
+        .map(|part| match part {
+            ObservationPart::Grid => (Part::Grid, grid.len()),
+            ObservationPart::Waypoint => (Part::Waypoint, 2),
+        })
+        .collect();
     if conditioned {
         parts.push((Part::LastAction, 2));
     }
@@ -39,10 +44,10 @@ fn parts(task: Task, grid: &GridGeometry, conditioned: bool) -> Vec<(Part, usize
 }
 
 impl ObservationSpec {
-    /// The observation of `task`: the waypoint in the robot frame (waypoint), the occupancy
-    /// grid `grid` (under-canopy), the grid and the next waypoint of the row-change route in
-    /// the robot frame (row change, `phantom_core::row_change_route`); then the last command
-    /// when the decoder is conditioned. `grid` is ignored by the waypoint task.
+    /// The observation of `task`: its spec's parts in order (`TaskSpec::parts`: the waypoint
+    /// in the robot frame for waypoint following, the occupancy grid `grid` for under-canopy,
+    /// the grid and the next waypoint of the row-change route for the row change), then the
+    /// last command when the decoder is conditioned. `grid` is ignored by a task without one.
     pub fn new(task: Task, grid: &GridGeometry, conditioned: bool) -> Self {
         let (c, x, y) = (grid.channels, grid.cells_x, grid.cells_y);
         let parts: Vec<(String, usize, &str)> = parts(task, grid, conditioned)
@@ -177,7 +182,7 @@ mod tests {
 
     #[test]
     fn each_task_states_its_parts_in_order() {
-        let s = ObservationSpec::new(Task::Waypoint, &GRID, true);
+        let s = ObservationSpec::new(Task::WAYPOINT, &GRID, true);
         assert_eq!(
             (s.len, s.layout.as_str(), s.units.as_str()),
             (
@@ -186,12 +191,12 @@ mod tests {
                 "waypoint:m,last_action:m_s|rad_s"
             )
         );
-        let s = ObservationSpec::new(Task::UnderCanopy, &GRID, false);
+        let s = ObservationSpec::new(Task::UNDER_CANOPY, &GRID, false);
         assert_eq!(
             (s.len, s.layout.as_str(), s.units.as_str()),
             (1728, "grid[3x24x24]", "grid:occupancy_0_1")
         );
-        let s = ObservationSpec::new(Task::RowChange, &GRID, true);
+        let s = ObservationSpec::new(Task::ROW_CHANGE, &GRID, true);
         assert_eq!(
             (s.len, s.layout.as_str(), s.units.as_str()),
             (
@@ -204,7 +209,7 @@ mod tests {
 
     #[test]
     fn the_builder_fills_the_parts_where_the_spec_places_them() {
-        for task in [Task::Waypoint, Task::UnderCanopy, Task::RowChange] {
+        for &task in Task::ALL {
             for conditioned in [false, true] {
                 let spec = ObservationSpec::new(task, &GRID, conditioned);
                 let mut b = ObservationBuilder::new(task, &GRID, conditioned);
@@ -213,14 +218,10 @@ mod tests {
                 b.set_waypoint([1.0, 2.0]);
                 b.set_last_action([3.0, 4.0]);
                 let v = b.values();
-                let grid = if task == Task::Waypoint {
-                    0
-                } else {
-                    GRID.len()
-                };
+                let grid = if task.has_grid() { GRID.len() } else { 0 };
                 assert!(v[..grid].iter().all(|x| *x == 0.5));
                 let mut rest = v[grid..].to_vec();
-                if task != Task::UnderCanopy {
+                if task.spec().parts.contains(&ObservationPart::Waypoint) {
                     assert_eq!(rest.drain(..2).collect::<Vec<_>>(), [1.0, 2.0]);
                 }
                 let want: &[f32] = if conditioned { &[3.0, 4.0] } else { &[] };
@@ -230,5 +231,35 @@ mod tests {
                 assert_eq!(ranges.last().map(|r| r.end), Some(spec.len));
             }
         }
+    }
+
+    /// A task the registry does not have, its waypoint before its grid: the spec and the
+    /// builder place the parts where its spec says, and nothing else needs to know it.
+    #[test]
+    fn a_new_task_s_parts_are_laid_out_as_its_spec_says() {
+        static TOY: crate::TaskSpec = crate::TaskSpec {
+            name: "toy",
+            cli_name: "toy",
+            help: "A test's task",
+            parts: &[ObservationPart::Waypoint, ObservationPart::Grid],
+            node: crate::NodeKind::GridPolicy,
+            route: crate::RouteSource::RowChange,
+            required_inputs: &[],
+            mirrored_right: false,
+            bundled_model: "toy",
+            goal: "the toy's goal",
+        };
+        let toy = Task::new(&TOY);
+        let s = ObservationSpec::new(toy, &GRID, true);
+        assert_eq!(s.len, 2 + GRID.len() + 2);
+        assert_eq!(s.layout, "waypoint[2],grid[3x24x24],last_action[2]");
+        let mut b = ObservationBuilder::new(toy, &GRID, true);
+        b.set_waypoint([1.0, 2.0]);
+        b.grid_mut().fill(0.5);
+        b.set_last_action([3.0, 4.0]);
+        assert_eq!(b.grid_range(), 2..2 + GRID.len());
+        assert_eq!(b.values()[..2], [1.0, 2.0]);
+        assert_eq!(b.values()[s.len - 2..], [3.0, 4.0]);
+        assert_eq!(b.part_ranges().len(), 3);
     }
 }

@@ -35,7 +35,7 @@ fn mismatch_field(r: Result<Policy, PolicyError>) -> (&'static str, String, Stri
 fn wrong_task_is_refused_naming_the_field_and_both_values() {
     let f = lpc();
     let mut cfg = f.config.clone();
-    cfg.task = Task::RowChange;
+    cfg.task = Task::ROW_CHANGE;
     let r = Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &cfg);
     let (field, model, configured, msg) = mismatch_field(r);
     assert_eq!(

@@ -29,10 +29,11 @@ use phantom_core::world::{
 };
 use phantom_msgs::{Imu, Odometry, StringMsg, Twist};
 use phantom_pipelines::grid_policy::GridPolicyPipeline;
-use phantom_policy::Task;
+use phantom_policy::{NodeKind, RouteSource, Task};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
+use crate::node_choice::{NodeChoice, Spelling};
 use crate::replay_cmd::{grid_policy_node, ReplayArgs};
 
 /// Arguments of `phantom demo`.
@@ -44,8 +45,8 @@ pub struct DemoArgs {
     /// What to drive: `field` (the whole field through the field node's pipeline: rows
     /// joined by row changes, no placing), `under-canopy` (down each row, placed at each row's
     /// start) or `row-change` (from a row's end into the next row on the left).
-    #[arg(long, value_enum, default_value_t = DemoTask::Field)]
-    pub task: DemoTask,
+    #[arg(long, value_parser = demo_nodes(), default_value = "field")]
+    pub task: NodeChoice,
     /// Model folder (default: the bundled one of the task's node).
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -91,15 +92,17 @@ pub struct DemoArgs {
     pub lidar: DemoLidar,
 }
 
-/// What `phantom demo` drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum DemoTask {
-    /// Down each row (the under-canopy node).
-    UnderCanopy,
-    /// One row change (the row-change node).
-    RowChange,
-    /// The whole field (the field node).
-    Field,
+/// What `phantom demo` drives: the node of each task that runs on the grid-policy node (its
+/// bundled model in the twin's field), or the whole field.
+fn demo_nodes() -> impl clap::builder::TypedValueParser<Value = NodeChoice> {
+    let grid_tasks = Task::ALL
+        .iter()
+        .filter(|t| t.spec().node == NodeKind::GridPolicy)
+        .map(|t| NodeChoice::Task(*t));
+    NodeChoice::value_parser(
+        grid_tasks.chain([NodeChoice::Field]).collect(),
+        Spelling::Cli,
+    )
 }
 
 /// A turn's side on the command line.
@@ -140,9 +143,9 @@ pub(crate) fn load_twin() -> Result<Twin> {
 /// Runs `phantom demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
     let task = match a.task {
-        DemoTask::UnderCanopy => Task::UnderCanopy,
-        DemoTask::RowChange => Task::RowChange,
-        DemoTask::Field => return crate::demo_field::run(&a),
+        NodeChoice::Task(task) => task,
+        NodeChoice::Field => return crate::demo_field::run(&a),
+        NodeChoice::NmpcExpert => return Err(anyhow!("the NMPC expert has no demo")),
     };
     // The grid tasks' nodes; the waypoint task is refused here.
     let node = grid_policy_node(task)?;
@@ -161,7 +164,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let mut p = configured.params;
     p.model_dir = configured.model_dir.display().to_string();
     let field_settings = FieldSettings::default();
-    if task == Task::RowChange {
+    if task.spec().route == RouteSource::RowChange {
         // The operator measures the spacing and sets it; here it is the field's.
         p.row_change.row_spacing_m = field_settings.row_spacing_m;
         p.row_change.row_end_ahead_m = ROW_CHANGE_START_M;
@@ -195,11 +198,13 @@ pub fn run(a: DemoArgs) -> Result<()> {
         .max(1.0) as u64;
     let mut t_ns = T0_NS;
     let mut outcomes = Vec::new();
-    let rows = match task {
-        Task::UnderCanopy | Task::Waypoint => a.rows.unwrap_or(3).min(field.corridors()),
+    let route = task.spec().route;
+    let rows = match route {
+        RouteSource::None => a.rows.unwrap_or(3).min(field.corridors()),
+        RouteSource::Topics => return Err(anyhow!("{task}: its routes come from topics")),
         // The route is fixed by the first odometry pose of the node's run, and the replay
         // runs the whole bag through one pipeline: one maneuver per bag, as on the robot.
-        Task::RowChange => match a.rows {
+        RouteSource::RowChange => match a.rows {
             None | Some(1) => 1,
             Some(n) => {
                 return Err(anyhow!(
@@ -224,14 +229,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
         points: Vec::new(),
     };
     for row in 0..rows {
-        let (start, goal) = match task {
-            Task::UnderCanopy | Task::Waypoint => (
+        let (start, goal) = match route {
+            RouteSource::Topics => unreachable!("refused with the rows"),
+            RouteSource::None => (
                 field.corridor_entry(row, 0.5),
                 field.end_of_row_goal(row, 0.3, 0.4),
             ),
             // The training task's maneuver: from the nominal path's start, 1 m before the row
             // end, to the goal inside the next row.
-            Task::RowChange => (
+            RouteSource::RowChange => (
                 row_change_path(&field, row).at(0.0),
                 field
                     .next_row_goal(
@@ -252,13 +258,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
     }
     drive.bag.finish()?;
     let goals = outcomes.iter().filter(|o| **o == "goal").count();
-    let what = match task {
-        Task::UnderCanopy | Task::Waypoint => "reached the end of the row",
-        Task::RowChange => "reached the next row",
-    };
     println!(
-        "drove {} rows in the twin: {goals} {what}; recorded {}",
+        "drove {} rows in the twin: {goals} reached {}; recorded {}",
         outcomes.len(),
+        task.spec().goal,
         bag.display()
     );
 
@@ -269,7 +272,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         a.model.clone(),
         a.out_dir.join("replay.mcap"),
         report.clone(),
-        task.into(),
+        NodeChoice::Task(task),
     ))?;
     println!(
         "look at: {} (open it in a browser), {} and {} (open them in Foxglove)",

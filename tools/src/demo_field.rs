@@ -26,7 +26,8 @@ use phantom_pipelines::status::CycleStatus;
 use plotters::prelude::*;
 
 use crate::demo_cmd::{DemoArgs, DemoLidar, Side};
-use crate::replay_cmd::{ReplayArgs, ReplayNode};
+use crate::node_choice::NodeChoice;
+use crate::replay_cmd::ReplayArgs;
 
 const T0_NS: u64 = 1_700_000_000_000_000_000;
 
@@ -158,7 +159,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         None,
         a.out_dir.join("replay.mcap"),
         report.clone(),
-        ReplayNode::Field,
+        NodeChoice::Field,
     ))?;
     draw_field(&report.join("field.png"), &w, &run)?;
     add_to_html(&report.join("report.html"), "field.png")?;

@@ -14,7 +14,9 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{bail, Result};
 use phantom_core::safety::{SafetyInput, SafetySettings};
 use phantom_msgs::{Imu, Odometry, PointCloud2, RosMessage, Twist, TwistStamped};
-use phantom_policy::{Policy, PolicyConfig, Task};
+use phantom_policy::{NodeKind, Policy, PolicyConfig, Task};
+
+use crate::node_choice::{NodeChoice, Spelling};
 
 use phantom::dds::{sensor_qos, RosNode};
 use phantom::record_node::RecordParams;
@@ -24,8 +26,8 @@ use phantom::{install_layout, params, ros_args::RosArgs};
 #[derive(Debug, clap::Args)]
 pub struct DoctorArgs {
     /// The navigation node whose params, models and inputs to check.
-    #[arg(long, default_value = "under_canopy", value_parser = ["under_canopy", "row_change", "field", "waypoint"])]
-    pub mode: String,
+    #[arg(long, default_value = "under_canopy", value_parser = doctor_nodes())]
+    pub mode: NodeChoice,
     /// How long to listen to the topics, s.
     #[arg(long, default_value_t = 3.0)]
     pub listen_s: f64,
@@ -34,6 +36,11 @@ pub struct DoctorArgs {
     /// `share/phantom/params/<mode>.yaml` is used, as the launch file does.
     #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
     pub ros_args: Vec<String>,
+}
+
+/// The navigation nodes the doctor checks: every task's, and the field node.
+fn doctor_nodes() -> impl clap::builder::TypedValueParser<Value = NodeChoice> {
+    NodeChoice::value_parser(NodeChoice::tasks_and(&[NodeChoice::Field]), Spelling::Node)
 }
 
 /// A row's verdict.
@@ -144,7 +151,8 @@ struct NodeConfig {
     stamped_cmd_vel: bool,
 }
 
-fn load_node_config(mode: &str, args: &RosArgs, rows: &mut Vec<Row>) -> Option<NodeConfig> {
+fn load_node_config(node: NodeChoice, args: &RosArgs, rows: &mut Vec<Row>) -> Option<NodeConfig> {
+    let mode = node.name();
     let check = format!("params {mode}");
     let files = args
         .params_files
@@ -153,44 +161,44 @@ fn load_node_config(mode: &str, args: &RosArgs, rows: &mut Vec<Row>) -> Option<N
         .collect::<Vec<_>>()
         .join(", ");
     let loaded: Result<NodeConfig> = (|| {
-        Ok(match mode {
-            "waypoint" => {
-                let (p, _) = phantom::waypoint_node::configure(args)?;
-                let settings = p.pipeline();
-                NodeConfig {
-                    model_dir: p.model_dir.clone(),
-                    config: settings.policy_config()?,
-                    safety: settings.safety,
-                    stamped_cmd_vel: p.stamped_cmd_vel,
+        Ok(match node {
+            NodeChoice::Task(task) => match task.spec().node {
+                NodeKind::WaypointPolicy => {
+                    let (p, _) = phantom::waypoint_node::configure(args)?;
+                    let settings = p.pipeline();
+                    NodeConfig {
+                        model_dir: p.model_dir.clone(),
+                        config: settings.policy_config()?,
+                        safety: settings.safety,
+                        stamped_cmd_vel: p.stamped_cmd_vel,
+                    }
                 }
-            }
-            "field" => {
+                NodeKind::GridPolicy => {
+                    let c = phantom::grid_policy_node::configure(task, mode, args, None)?;
+                    let p = c.params;
+                    let settings = p.pipeline_settings();
+                    NodeConfig {
+                        model_dir: c.model_dir.display().to_string(),
+                        config: settings.policy_config(task)?,
+                        safety: settings.safety_for(task),
+                        stamped_cmd_vel: p.stamped_cmd_vel,
+                    }
+                }
+            },
+            NodeChoice::Field => {
                 // Both models load and agree on the grid (configure_field checks); the inputs
                 // are the row change's (odometry too), the model row the under-canopy one.
                 let c = phantom::field_node::configure_field(mode, args)?;
                 phantom::field_node::pipeline_of(&c)?;
                 NodeConfig {
                     model_dir: c.row.model_dir.display().to_string(),
-                    config: c.row.settings.policy_config(Task::UnderCanopy)?,
-                    safety: c.turn.settings.safety_for(Task::RowChange),
+                    config: c.row.settings.policy_config(Task::UNDER_CANOPY)?,
+                    safety: c.turn.settings.safety_for(Task::ROW_CHANGE),
                     stamped_cmd_vel: c.params.stamped_cmd_vel,
                 }
             }
-            _ => {
-                let task = if mode == "row_change" {
-                    Task::RowChange
-                } else {
-                    Task::UnderCanopy
-                };
-                let c = phantom::grid_policy_node::configure(task, mode, args, None)?;
-                let p = c.params;
-                let settings = p.pipeline_settings();
-                NodeConfig {
-                    model_dir: c.model_dir.display().to_string(),
-                    config: settings.policy_config(task)?,
-                    safety: settings.safety_for(task),
-                    stamped_cmd_vel: p.stamped_cmd_vel,
-                }
+            NodeChoice::NmpcExpert => {
+                anyhow::bail!("the doctor checks the navigation nodes, not the NMPC expert")
             }
         })
     })();
@@ -502,11 +510,11 @@ pub fn diagnose(a: &DoctorArgs) -> Result<Vec<Row>> {
     }
     let mut rows = Vec::new();
     if args.params_files.is_empty() {
-        if let Some(file) = install_layout::resolve(&format!("{}.yaml", a.mode), "params") {
+        if let Some(file) = install_layout::resolve(&format!("{}.yaml", a.mode.name()), "params") {
             args.params_files.push(file);
         }
     }
-    let node = load_node_config(&a.mode, &args, &mut rows);
+    let node = load_node_config(a.mode, &args, &mut rows);
     if let Some(c) = &node {
         check_models(c, &mut rows);
     }
@@ -544,7 +552,7 @@ pub fn diagnose(a: &DoctorArgs) -> Result<Vec<Row>> {
             seen: Vec::new(),
         },
     ];
-    if a.mode == "waypoint" {
+    if matches!(a.mode, NodeChoice::Task(t) if t.spec().node == NodeKind::WaypointPolicy) {
         // The waypoint node reads odometry only: the lidar and IMU rows would be noise.
         inputs.retain(|i| i.which == SafetyInput::Odom);
     }

@@ -19,44 +19,27 @@ use phantom_pipelines::grid_policy::GridPolicyPipeline;
 use phantom_pipelines::NodePipeline;
 use phantom_policy::Task;
 
+use crate::node_choice::{NodeChoice, Spelling};
+use phantom_policy::NodeKind;
+
 /// The grid-policy node of `task` (`under_canopy`, `row_change`), the nodes `phantom demo`
-/// drives; the waypoint task is refused (its demonstrations are `phantom sim`'s).
+/// drives; a task of another node is refused (the waypoint task's demonstrations are
+/// `phantom sim`'s).
 pub(crate) fn grid_policy_node(task: Task) -> Result<&'static str> {
-    match task {
-        Task::UnderCanopy | Task::RowChange => Ok(task.as_str()),
-        Task::Waypoint => Err(anyhow!(
-            "demo runs the grid tasks' nodes, under_canopy and row_change (and the field); \
-             the waypoint task has no demo"
+    match task.spec().node {
+        NodeKind::GridPolicy => Ok(task.as_str()),
+        NodeKind::WaypointPolicy => Err(anyhow!(
+            "demo runs the grid tasks' nodes and the field node; the {task} task has no demo"
         )),
     }
 }
 
-/// The node whose pipeline a replay runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ReplayNode {
-    /// The waypoint node (odometry and routes).
-    Waypoint,
-    /// The NMPC expert (odometry and routes).
-    #[value(alias = "nmpc_expert")]
-    NmpcExpert,
-    /// The under-canopy node.
-    #[value(alias = "under_canopy")]
-    UnderCanopy,
-    /// The row-change node.
-    #[value(alias = "row_change")]
-    RowChange,
-    /// The field node.
-    Field,
-}
-
-impl From<Task> for ReplayNode {
-    fn from(t: Task) -> Self {
-        match t {
-            Task::Waypoint => Self::Waypoint,
-            Task::UnderCanopy => Self::UnderCanopy,
-            Task::RowChange => Self::RowChange,
-        }
-    }
+/// The nodes a replay may run: every task's, the NMPC expert and the field node.
+fn replay_nodes() -> impl clap::builder::TypedValueParser<Value = NodeChoice> {
+    NodeChoice::value_parser(
+        NodeChoice::tasks_and(&[NodeChoice::NmpcExpert, NodeChoice::Field]),
+        Spelling::Cli,
+    )
 }
 
 /// Replays a bag through a node's pipeline with the bag's time as the clock, and writes a bag
@@ -70,8 +53,8 @@ pub struct ReplayArgs {
     pub bag: PathBuf,
     /// Node whose pipeline runs: `under_canopy`, `row_change`, `field`, `waypoint` or
     /// `nmpc_expert` (the node's own params, as `--params` gives them).
-    #[arg(long, value_enum, required_unless_present = "publish")]
-    pub node: Option<ReplayNode>,
+    #[arg(long, value_parser = replay_nodes(), required_unless_present = "publish")]
+    pub node: Option<NodeChoice>,
     /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -121,7 +104,7 @@ impl ReplayArgs {
         model: Option<PathBuf>,
         out: PathBuf,
         report: PathBuf,
-        node: ReplayNode,
+        node: NodeChoice,
     ) -> Self {
         Self {
             bag,
@@ -189,10 +172,10 @@ impl Output<'_> {
 type Replayed = (&'static str, SafetySettings, engine::ReplayOutcome);
 
 /// Sets up `kind`'s pipeline as the node does from `ros_args` (and `--model`) and replays.
-fn replay_node(kind: ReplayNode, ros_args: &RosArgs, o: &Output<'_>) -> Result<Replayed> {
+fn replay_node(kind: NodeChoice, ros_args: &RosArgs, o: &Output<'_>) -> Result<Replayed> {
     let model = o.a.model.as_ref().map(|m| m.display().to_string());
     match kind {
-        ReplayNode::Field => {
+        NodeChoice::Field => {
             if model.is_some() {
                 return Err(anyhow!(
                     "--model: the field node has two models; set under_canopy_model_dir and \
@@ -204,35 +187,32 @@ fn replay_node(kind: ReplayNode, ros_args: &RosArgs, o: &Output<'_>) -> Result<R
             let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), p.publish_grid);
             o.replay(&mut pipeline_of(&c)?, "field", &p.safety, shape)
         }
-        ReplayNode::UnderCanopy | ReplayNode::RowChange => {
-            let task = if kind == ReplayNode::RowChange {
-                Task::RowChange
-            } else {
-                Task::UnderCanopy
-            };
-            let node = task.as_str();
-            let configured = configure(task, node, ros_args, model.as_deref())?;
-            let p = configured.params;
-            let settings = p.pipeline_settings();
-            let (policy, _) = load_policy(
-                &configured.model_dir.display().to_string(),
-                &settings.policy_config(task)?,
-            )?;
-            let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
-            let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), p.publish_grid);
-            o.replay(&mut pipeline, node, &p.safety, shape)
-        }
-        ReplayNode::Waypoint => {
-            let mut ros_args = ros_args.clone();
-            if let Some(m) = model {
-                ros_args.params.push(("model_dir".into(), m));
+        NodeChoice::Task(task) => match task.spec().node {
+            NodeKind::GridPolicy => {
+                let node = task.as_str();
+                let configured = configure(task, node, ros_args, model.as_deref())?;
+                let p = configured.params;
+                let settings = p.pipeline_settings();
+                let (policy, _) = load_policy(
+                    &configured.model_dir.display().to_string(),
+                    &settings.policy_config(task)?,
+                )?;
+                let mut pipeline = GridPolicyPipeline::new(&settings, task, policy)?;
+                let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), p.publish_grid);
+                o.replay(&mut pipeline, node, &p.safety, shape)
             }
-            let (p, _) = waypoint_node::configure(&ros_args)?;
-            let mut pipeline = waypoint_node::pipeline_of(&p)?;
-            let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), false);
-            o.replay(&mut pipeline, "waypoint", &p.safety, shape)
-        }
-        ReplayNode::NmpcExpert => {
+            NodeKind::WaypointPolicy => {
+                let mut ros_args = ros_args.clone();
+                if let Some(m) = model {
+                    ros_args.params.push(("model_dir".into(), m));
+                }
+                let (p, _) = waypoint_node::configure(&ros_args)?;
+                let mut pipeline = waypoint_node::pipeline_of(&p)?;
+                let shape = (p.stamped_cmd_vel, p.base_frame.as_str(), false);
+                o.replay(&mut pipeline, task.as_str(), &p.safety, shape)
+            }
+        },
+        NodeChoice::NmpcExpert => {
             if model.is_some() {
                 return Err(anyhow!(
                     "--model: the NMPC expert has no model; its configuration is in --params"

@@ -103,11 +103,11 @@ fn under_canopy_drives_from_an_rclpy_peer_over_fast_dds() {
         .map(|k| std::fs::read(dir.join(format!("cloud_{k}.bin"))).expect("cloud blob"))
         .collect();
     let settings = GridPolicySettings::default();
-    let config = settings.policy_config(Task::UnderCanopy).expect("config");
+    let config = settings.policy_config(Task::UNDER_CANOPY).expect("config");
     let policy = Policy::from_bytes(&fixture.encoder_bytes(), &fixture.decoder_bytes(), &config)
         .expect("policy");
     let mut offline =
-        GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy).expect("pipeline");
+        GridPolicyPipeline::new(&settings, Task::UNDER_CANOPY, policy).expect("pipeline");
     let mut compared = 0;
     let mut status_cmds = Vec::new();
     for s in r["statuses"].as_array().expect("statuses") {

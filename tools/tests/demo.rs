@@ -93,7 +93,7 @@ fn the_row_change_demo_replays_its_maneuver_bit_for_bit() {
     let dir = dir_guard.path().to_path_buf();
     // Known weights with the row change's observation (grid + route waypoint).
     let fixture = Fixture::for_task(
-        Task::RowChange,
+        Task::ROW_CHANGE,
         Variant::Lpc,
         false,
         &FixtureSizes::realistic(),

@@ -96,8 +96,8 @@ fn main() {
         &["--first-layer", "sparse", "--net-threads", "2"],
     ];
     for (task, name) in [
-        (phantom_policy::Task::UnderCanopy, "under-canopy"),
-        (phantom_policy::Task::RowChange, "row-change"),
+        (phantom_policy::Task::UNDER_CANOPY, "under-canopy"),
+        (phantom_policy::Task::ROW_CHANGE, "row-change"),
     ] {
         // Each configuration in turn, twice over: the machine's load drifts; each figure is
         // the better of its two runs.

@@ -223,7 +223,7 @@ fn main() {
     );
     // Stage II's step: the above plus the command path, the observation and the task's rules
     // (and its episodes' resets, each a new field).
-    let mut env = VecEnv::new(Task::UnderCanopy, ENVS, 0, |_| {}).with_threads(threads);
+    let mut env = VecEnv::new(Task::UNDER_CANOPY, ENVS, 0, |_| {}).with_threads(threads);
     let actions: Vec<[f32; 2]> = (0..ENVS)
         .map(|i| [0.6, 0.2 * ((i % 7) as f32 - 3.0)])
         .collect();

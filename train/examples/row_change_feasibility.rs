@@ -40,7 +40,7 @@ fn main() -> anyhow::Result<()> {
                     Policy::load(
                         &d.join("encoder.onnx"),
                         &d.join("decoder.onnx"),
-                        &probe_config(Task::Waypoint, v, false),
+                        &probe_config(Task::WAYPOINT, v, false),
                     )
                     .ok()
                 })
@@ -52,7 +52,7 @@ fn main() -> anyhow::Result<()> {
     let (mut succ, mut coll, mut timeouts) = (0, 0, 0);
     for seed in 0..n {
         let mut rng = Pcg64::seed_from_u64(100 + seed);
-        let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
+        let mut env = Env::new(Task::ROW_CHANGE, &training_grid(), &mut rng);
         env.spawn = phantom_train::tasks::SpawnWindow {
             along_path: if umin > 0.0 { 1.0 } else { 0.0 },
             progress_min: umin,

@@ -58,7 +58,7 @@ fn main() -> anyhow::Result<()> {
         let (mut succ, mut coll) = (0, 0);
         for seed in 0..n {
             let mut rng = Pcg64::seed_from_u64(100 + seed);
-            let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
+            let mut env = Env::new(Task::ROW_CHANGE, &training_grid(), &mut rng);
             let mut obs = vec![0.0; env.obs_dim()];
             env.reset(&mut rng, &mut obs);
             let mut expert = row_change_expert(env.field().expect("grid task"))?;

@@ -25,7 +25,7 @@ fn main() -> anyhow::Result<()> {
         if let Ok(p) = Policy::load(
             &dir.join("encoder.onnx"),
             &dir.join("decoder.onnx"),
-            &probe_config(Task::RowChange, v, c),
+            &probe_config(Task::ROW_CHANGE, v, c),
         ) {
             policy = Some((p, c));
             break;
@@ -39,7 +39,7 @@ fn main() -> anyhow::Result<()> {
         })
     };
     let (along, progress_min) = (env_f64("ALONG")?, env_f64("UMIN")?);
-    let mut envs = VecEnv::new(Task::RowChange, 1, 1_000_003, |e| {
+    let mut envs = VecEnv::new(Task::ROW_CHANGE, 1, 1_000_003, |e| {
         e.spawn.along_path = along;
         e.spawn.progress_min = progress_min;
     });

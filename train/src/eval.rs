@@ -26,7 +26,7 @@ use crate::tasks::{grid_geometry, training_grid, SpawnWindow, TaskSettingsArgs, 
 #[derive(Debug, Clone, Parser)]
 pub struct EvalArgs {
     /// Task.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = Task::value_parser(Task::ALL))]
     pub task: Task,
     /// Model folder (encoder.onnx + decoder.onnx, or policy.onnx).
     #[arg(long)]
@@ -258,7 +258,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
 
 /// The PolicyConfig a node with these settings would build for `task`.
 pub fn probe_config(task: Task, variant: Variant, conditioned: bool) -> PolicyConfig {
-    let grid = (task != Task::Waypoint).then(|| grid_geometry(&training_grid()));
+    let grid = task.has_grid().then(|| grid_geometry(&training_grid()));
     let (obs_dim, obs_layout, obs_units, grid) =
         crate::export::obs_contract(task, conditioned, grid);
     PolicyConfig {

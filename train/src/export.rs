@@ -18,7 +18,7 @@ pub fn obs_contract(
     conditioned: bool,
     grid: Option<GridGeometry>,
 ) -> (usize, String, String, Option<GridGeometry>) {
-    let grid = (task != Task::Waypoint).then(|| {
+    let grid = task.has_grid().then(|| {
         grid.unwrap_or(GridGeometry {
             resolution_m: 0.125,
             cells_x: 24,

@@ -47,7 +47,7 @@ use crate::tasks::{
 #[derive(Debug, Clone, Parser)]
 pub struct Stage2Args {
     /// Task.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = Task::value_parser(Task::ALL))]
     pub task: Task,
     /// Stage I output folder (controller.json + decoder.onnx), or a model folder whose
     /// decoder.onnx and ood_support.json are read back (`perception::decoder_import`); omit
@@ -968,7 +968,7 @@ fn export_agent(
     let (mean, std) = agent.norm();
     let actor = agent.actor.with_input_normalization(&mean, &std);
     let task = args.task;
-    let grid = (task != Task::Waypoint).then(|| grid_geometry(&training_grid()));
+    let grid = task.has_grid().then(|| grid_geometry(&training_grid()));
     match (controller, backbone) {
         (Some(c), Some(b)) => {
             crate::perception::symmetric_export::write(b, &actor, c, task, grid, &args.out)?;
@@ -1094,7 +1094,7 @@ mod tests {
         ]);
         let mut rng = Pcg64::seed_from_u64(1);
         let mut e =
-            crate::tasks::Env::new(Task::RowChange, &crate::tasks::training_grid(), &mut rng);
+            crate::tasks::Env::new(Task::ROW_CHANGE, &crate::tasks::training_grid(), &mut rng);
         set_curriculum_spawns(&mut e, &args, 0.6);
         assert_eq!((e.spawn.along_path, e.spawn.progress_min), (1.0, 0.6));
         assert!((e.spawn.progress_max - 0.9).abs() < 1e-12);

@@ -39,10 +39,10 @@ fn tract_matches_training_forward_on_1000_inputs() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut rng = Pcg64::seed_from_u64(7);
     for (variant, conditioned, task) in [
-        (V::Lpc, false, Task::Waypoint),
-        (V::VqLpc, false, Task::Waypoint),
-        (V::Lpc, true, Task::UnderCanopy),
-        (V::VqLpc, true, Task::RowChange),
+        (V::Lpc, false, Task::WAYPOINT),
+        (V::VqLpc, false, Task::WAYPOINT),
+        (V::Lpc, true, Task::UNDER_CANOPY),
+        (V::VqLpc, true, Task::ROW_CHANGE),
     ] {
         let c = controller(variant, conditioned, &mut rng);
         let cfg = probe_config(task, variant.contract(), conditioned);
@@ -123,12 +123,12 @@ fn tract_matches_training_forward_on_1000_inputs() {
 fn direct_policy_matches_training_forward() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut rng = Pcg64::seed_from_u64(8);
-    let cfg = probe_config(Task::UnderCanopy, Variant::Direct, false);
+    let cfg = probe_config(Task::UNDER_CANOPY, Variant::Direct, false);
     let actor = Net::new(&[cfg.obs_dim, 64, 64, 2], Act::Tanh, 1.0, &mut rng);
     let path = dir.path().join("policy.onnx");
     export::write_direct(
         &actor,
-        &export::direct_contract(Task::UnderCanopy, cfg.grid, [1.2, 3.0]),
+        &export::direct_contract(Task::UNDER_CANOPY, cfg.grid, [1.2, 3.0]),
         &path,
     )
     .expect("write");

@@ -41,9 +41,9 @@ fn compare(load: &dyn Fn(&GridPolicySettings) -> Policy, conditioned: bool, seed
     let settings = node_settings(conditioned);
     let mut eval_policy = load(&settings);
     let mut pipeline =
-        GridPolicyPipeline::new(&settings, Task::UnderCanopy, load(&settings)).expect("pipeline");
+        GridPolicyPipeline::new(&settings, Task::UNDER_CANOPY, load(&settings)).expect("pipeline");
     let mut rng = Pcg64::seed_from_u64(seed);
-    let mut env = Env::new(Task::UnderCanopy, &training_grid(), &mut rng);
+    let mut env = Env::new(Task::UNDER_CANOPY, &training_grid(), &mut rng);
     env.set_conditioned(conditioned);
     let mut obs = vec![0.0; env.obs_dim()];
     env.reset(&mut rng, &mut obs);
@@ -116,7 +116,7 @@ fn an_evaluation_episode_and_the_node_compute_the_same_commands() {
         Policy::load(
             &models.join("encoder.onnx"),
             &models.join("decoder.onnx"),
-            &s.policy_config(Task::UnderCanopy).expect("config"),
+            &s.policy_config(Task::UNDER_CANOPY).expect("config"),
         )
         .expect("the bundled under-canopy model")
     };
@@ -134,7 +134,7 @@ fn an_evaluation_episode_and_the_node_compute_the_same_commands() {
         Policy::load(
             &dir.path().join("encoder.onnx"),
             &dir.path().join("decoder.onnx"),
-            &s.policy_config(Task::UnderCanopy).expect("config"),
+            &s.policy_config(Task::UNDER_CANOPY).expect("config"),
         )
         .expect("the conditioned fixture")
     };

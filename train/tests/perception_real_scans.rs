@@ -143,11 +143,11 @@ fn the_measure_runs_the_node_grid_and_command_path() {
         let policy = Policy::load(
             &bundled().join("encoder.onnx"),
             &bundled().join("decoder.onnx"),
-            &settings.policy_config(Task::UnderCanopy).expect("config"),
+            &settings.policy_config(Task::UNDER_CANOPY).expect("config"),
         )
         .expect("load");
         let mut node =
-            GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy).expect("pipeline");
+            GridPolicyPipeline::new(&settings, Task::UNDER_CANOPY, policy).expect("pipeline");
         let t_ns = 1_700_000_000_000_000_000 + k as u64;
         let header = Header {
             stamp: Time::from_nanos(t_ns),

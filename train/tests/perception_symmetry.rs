@@ -47,7 +47,7 @@ fn real_scans() -> Vec<LabelledScan> {
 /// Twin grids: 8 environments driven straight for 30 steps (spawned turned and offset, so the
 /// rows cross the grid at many angles), every 3rd observation.
 fn twin_grids() -> Vec<Vec<f32>> {
-    let mut envs = VecEnv::new(Task::UnderCanopy, 8, 26, |_| {});
+    let mut envs = VecEnv::new(Task::UNDER_CANOPY, 8, 26, |_| {});
     let d = envs.obs_dim;
     let mut out = Vec::new();
     for step in 0..30 {
@@ -79,7 +79,7 @@ fn p95(mut xs: Vec<f64>) -> f64 {
 /// p95 of |ω(g) + ω(mirror g)| of `dir`'s policy over twin grids, and the share that turn.
 fn twin_mirror_p95(dir: &Path, grids: &[Vec<f32>]) -> (f64, f64) {
     let c = read_contract(&dir.join("encoder.onnx")).expect("contract");
-    let config = phantom_train::eval::probe_config(Task::UnderCanopy, c.variant, c.conditioned);
+    let config = phantom_train::eval::probe_config(Task::UNDER_CANOPY, c.variant, c.conditioned);
     let mut policy = Policy::load(
         &dir.join("encoder.onnx"),
         &dir.join("decoder.onnx"),
@@ -115,7 +115,7 @@ fn random_phantom(decoder_dir: &str, mode: BackboneMode, out: &Path, grids: &[Ve
     };
     // A large last gain: a head near zero would command the same turn everywhere.
     let actor = b.network(64, out_dim, 4.0, &mut rng);
-    symmetric_export::write(&b, &actor, &c, Task::UnderCanopy, None, out).expect("export");
+    symmetric_export::write(&b, &actor, &c, Task::UNDER_CANOPY, None, out).expect("export");
     let support = std::fs::read(model(decoder_dir).join("ood_support.json")).expect("support");
     std::fs::write(out.join("ood_support.json"), support).expect("support");
     let omega = |g: &[f32]| {

@@ -3,7 +3,7 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     match phantom::grid_policy_node::run(
-        phantom_policy::Task::RowChange,
+        phantom_policy::Task::ROW_CHANGE,
         "row_change",
         std::env::args().skip(1).collect(),
     ) {

@@ -3,7 +3,7 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     match phantom::grid_policy_node::run(
-        phantom_policy::Task::UnderCanopy,
+        phantom_policy::Task::UNDER_CANOPY,
         "under_canopy",
         std::env::args().skip(1).collect(),
     ) {

@@ -77,11 +77,12 @@ pub fn write_bag(path: &Path, spec: &BagSpec) {
     w.add_topic::<Odometry>("/dlio/odom_node/odom", &sensor)
         .expect("topic");
     let settings = GridPolicySettings::default();
-    let config = settings.policy_config(Task::UnderCanopy).expect("config");
+    let config = settings.policy_config(Task::UNDER_CANOPY).expect("config");
     let f = fixture();
     let policy =
         Policy::from_bytes(&f.encoder_bytes(), &f.decoder_bytes(), &config).expect("policy");
-    let mut live = GridPolicyPipeline::new(&settings, Task::UnderCanopy, policy).expect("pipeline");
+    let mut live =
+        GridPolicyPipeline::new(&settings, Task::UNDER_CANOPY, policy).expect("pipeline");
     // Events on a 1 ms grid: clouds at 0, 100, ...; ticks at 37, 137, ... (after inputs).
     for ms in 0..spec.seconds * 1000 {
         let t = T0 + ms * MS;

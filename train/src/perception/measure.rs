@@ -295,7 +295,7 @@ impl NodeModel {
     pub fn load(dir: &Path) -> anyhow::Result<Self> {
         let (enc, dec) = (dir.join("encoder.onnx"), dir.join("decoder.onnx"));
         let contract = read_contract(&enc).with_context(|| format!("{}", enc.display()))?;
-        if contract.task != Some(Task::UnderCanopy) {
+        if contract.task != Some(Task::UNDER_CANOPY) {
             anyhow::bail!(
                 "{} is a {:?} model, not an under-canopy one",
                 enc.display(),
@@ -304,9 +304,9 @@ impl NodeModel {
         }
         let grid = node_grid_settings(&contract);
         let geometry = crate::tasks::grid_geometry(&grid);
-        let obs = ObservationSpec::new(Task::UnderCanopy, &geometry, contract.conditioned);
+        let obs = ObservationSpec::new(Task::UNDER_CANOPY, &geometry, contract.conditioned);
         let cfg = PolicyConfig {
-            task: Task::UnderCanopy,
+            task: Task::UNDER_CANOPY,
             variant: contract.variant,
             conditioned: contract.conditioned,
             obs_dim: obs.len,
@@ -322,7 +322,7 @@ impl NodeModel {
             required_inputs: Vec::new(),
             ..SafetySettings::default()
         };
-        let path = CommandPath::new(Task::UnderCanopy, &geometry, contract.conditioned, safety)?;
+        let path = CommandPath::new(Task::UNDER_CANOPY, &geometry, contract.conditioned, safety)?;
         Ok(Self {
             policy,
             path,

@@ -276,8 +276,8 @@ mod tests {
         // A large last gain so the heads are far from zero and the test can fail.
         let actor = b.network(16, out, 3.0, &mut rng);
         let dir = tempfile::tempdir().expect("tmp");
-        write(&b, &actor, &c, Task::UnderCanopy, None, dir.path()).expect("export");
-        let config = crate::eval::probe_config(Task::UnderCanopy, c.variant.contract(), false);
+        write(&b, &actor, &c, Task::UNDER_CANOPY, None, dir.path()).expect("export");
+        let config = crate::eval::probe_config(Task::UNDER_CANOPY, c.variant.contract(), false);
         let mut policy = Policy::load(
             &dir.path().join("encoder.onnx"),
             &dir.path().join("decoder.onnx"),
@@ -393,7 +393,7 @@ mod tests {
         let actor = b.network(8, 4, 1.0, &mut rng);
         let dir = tempfile::tempdir().expect("tmp");
         assert!(matches!(
-            write(&b, &actor, &c, Task::UnderCanopy, None, dir.path()),
+            write(&b, &actor, &c, Task::UNDER_CANOPY, None, dir.path()),
             Err(SymmetricExportError::Conditioned)
         ));
     }

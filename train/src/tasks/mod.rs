@@ -71,13 +71,28 @@ pub fn grid_frame(g: &GridSettings) -> phantom_policy::GridFrame {
     }
 }
 
-/// The rules of `task`.
-pub fn rules_of(task: Task) -> Box<dyn TaskRules> {
-    match task {
-        Task::Waypoint => Box::<waypoint::WaypointRules>::default(),
-        Task::UnderCanopy => Box::<under_canopy::UnderCanopyRules>::default(),
-        Task::RowChange => Box::<row_change::RowChangeRules>::default(),
-    }
+/// Makes a task's rules for one environment.
+pub type MakeRules = fn() -> Box<dyn TaskRules>;
+
+/// Each task's rules: the training side of the task registry (`phantom_policy::task`). A
+/// new task adds its file and its entry here.
+pub const RULES: &[(Task, MakeRules)] = &[
+    (Task::WAYPOINT, || Box::<waypoint::WaypointRules>::default()),
+    (Task::UNDER_CANOPY, || {
+        Box::<under_canopy::UnderCanopyRules>::default()
+    }),
+    (Task::ROW_CHANGE, || {
+        Box::<row_change::RowChangeRules>::default()
+    }),
+];
+
+/// The rules of `task` (every task of `Task::ALL` has them: `tests::every_task_has_rules`).
+pub fn rules_of(task: Task) -> MakeRules {
+    RULES
+        .iter()
+        .find(|(t, _)| *t == task)
+        .map(|(_, make)| *make)
+        .unwrap_or_else(|| panic!("{task} has no training rules in phantom_train::tasks::RULES"))
 }
 
 /// Length of [`Env::critic_extras`].
@@ -206,10 +221,20 @@ impl Env {
     /// A new environment with the default [`TaskSettings`] (call [`Env::reset`] before
     /// stepping).
     pub fn new(task: Task, grid: &GridSettings, rng: &mut Pcg64) -> Self {
+        Self::with_rules(task, rules_of(task)(), grid, rng)
+    }
+
+    /// [`Env::new`] with the rules given, not looked up in [`RULES`] (a task of a test).
+    pub fn with_rules(
+        task: Task,
+        rules: Box<dyn TaskRules>,
+        grid: &GridSettings,
+        rng: &mut Pcg64,
+    ) -> Self {
         let settings = TaskSettings::default();
         Self {
             task,
-            rules: rules_of(task),
+            rules,
             twin: RandomizedTwin::new(TwinParams::default(), &settings.randomization, rng),
             lidar: lidar_of(&settings.randomization),
             settings,
@@ -278,11 +303,12 @@ impl Env {
         self.rules.row_change_route()
     }
 
-    /// Length of the grid part of the observation (0 for the waypoint task).
+    /// Length of the grid part of the observation (0 for a task without a grid).
     pub fn grid_observation_len(&self) -> usize {
-        match self.task {
-            Task::Waypoint => 0,
-            Task::UnderCanopy | Task::RowChange => self.grid.grid().observation_len(),
+        if self.task.has_grid() {
+            self.grid.grid().observation_len()
+        } else {
+            0
         }
     }
 
@@ -459,9 +485,23 @@ impl VecEnv {
     /// `n` environments of `task`, seeded from `seed` ([`env_stream`]), configured by
     /// `configure` before their first episode, stepped on [`default_threads`].
     pub fn new(task: Task, n: usize, seed: u64, configure: impl Fn(&mut Env)) -> Self {
+        Self::with_rules(task, rules_of(task), n, seed, configure)
+    }
+
+    /// [`VecEnv::new`] with the rules `rules` makes, not looked up in [`RULES`].
+    pub fn with_rules(
+        task: Task,
+        rules: MakeRules,
+        n: usize,
+        seed: u64,
+        configure: impl Fn(&mut Env),
+    ) -> Self {
         let grid = training_grid();
         let mut rngs: Vec<Pcg64> = (0..n).map(|i| env_stream(seed, i)).collect();
-        let mut envs: Vec<Env> = rngs.iter_mut().map(|r| Env::new(task, &grid, r)).collect();
+        let mut envs: Vec<Env> = rngs
+            .iter_mut()
+            .map(|r| Env::with_rules(task, rules(), &grid, r))
+            .collect();
         envs.iter_mut().for_each(&configure);
         let obs_dim = envs[0].obs_dim();
         let mut obs = vec![0.0; n * obs_dim];

@@ -9,7 +9,7 @@ use rand::SeedableRng;
 
 fn row_change_env(seed: u64) -> (Env, Pcg64, Vec<f32>) {
     let mut rng = Pcg64::seed_from_u64(seed);
-    let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
+    let mut env = Env::new(Task::ROW_CHANGE, &training_grid(), &mut rng);
     let mut obs = vec![0.0; env.obs_dim()];
     env.reset(&mut rng, &mut obs);
     (env, rng, obs)
@@ -47,7 +47,7 @@ fn the_row_change_drives_the_twin_through_the_nodes_rate_limits() {
     );
     // Every task drives through the same filter: the under-canopy one too.
     let mut rng = Pcg64::seed_from_u64(77);
-    let mut uc = Env::new(Task::UnderCanopy, &training_grid(), &mut rng);
+    let mut uc = Env::new(Task::UNDER_CANOPY, &training_grid(), &mut rng);
     let mut obs = vec![0.0; uc.obs_dim()];
     uc.reset(&mut rng, &mut obs);
     let first = uc.step([1.2, 6.0], &mut rng, &mut obs);
@@ -62,7 +62,7 @@ fn episodes_drive_the_twin_they_are_given() {
     // (0.35): the calibrated robot turns about half as far.
     let turned = |gain: Option<f64>| {
         let mut rng = Pcg64::seed_from_u64(5);
-        let mut env = Env::new(Task::Waypoint, &training_grid(), &mut rng);
+        let mut env = Env::new(Task::WAYPOINT, &training_grid(), &mut rng);
         if let Some(g) = gain {
             let mut p = TwinParams::default();
             p.omega_gain.gain = g;
@@ -91,7 +91,7 @@ fn episodes_draw_the_identified_parameters_within_their_intervals() {
         .insert(EffectName::OmegaGain, "gain", [0.2, 0.7]);
     p.validate().expect("valid");
     let mut rng = Pcg64::seed_from_u64(8);
-    let mut env = Env::new(Task::Waypoint, &training_grid(), &mut rng);
+    let mut env = Env::new(Task::WAYPOINT, &training_grid(), &mut rng);
     env.set_twin_params(&p);
     let mut obs = vec![0.0; env.obs_dim()];
     let turns: Vec<f64> = (0..16)
@@ -225,7 +225,7 @@ fn the_row_change_expert_solves_the_row_change_task() {
 
 #[test]
 fn a_time_out_is_penalised_as_a_collision() {
-    for (task, want) in [(Task::RowChange, -1.0), (Task::UnderCanopy, -1.0)] {
+    for (task, want) in [(Task::ROW_CHANGE, -1.0), (Task::UNDER_CANOPY, -1.0)] {
         let mut rng = Pcg64::seed_from_u64(7);
         let mut env = Env::new(task, &training_grid(), &mut rng);
         let mut obs = vec![0.0; env.obs_dim()];
@@ -233,9 +233,10 @@ fn a_time_out_is_penalised_as_a_collision() {
         // Standing still, without the external-force DR (it would push the robot into a
         // row), in the open: the headland (row change) or before the rows (under-canopy).
         let field = env.field.clone().expect("grid task");
-        let at = match task {
-            Task::RowChange => row_change_path(&field, 0).at(0.6),
-            _ => field.corridor_entry(0, 0.5),
+        let at = if task == Task::ROW_CHANGE {
+            row_change_path(&field, 0).at(0.6)
+        } else {
+            field.corridor_entry(0, 0.5)
         };
         let still = EpisodeRandomization {
             v_efficiency: [1.0; 2],
@@ -267,7 +268,7 @@ fn a_time_out_is_penalised_as_a_collision() {
 #[test]
 fn spawns_along_the_path_cover_the_maneuver_and_eval_starts_at_its_start() {
     let mut rng = Pcg64::seed_from_u64(3);
-    let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
+    let mut env = Env::new(Task::ROW_CHANGE, &training_grid(), &mut rng);
     let mut obs = vec![0.0; env.obs_dim()];
     let heading_change = |env: &Env| {
         let f = env.field.as_ref().expect("grid task");
@@ -308,7 +309,7 @@ fn the_curriculum_floor_keeps_spawns_past_it() {
     // Progress ≥ 0.9 is past the half circle (it ends at u ≈ 0.84 for any spacing): every
     // spawn faces back along the rows (|Δθ| ≈ π ± 0.15).
     let mut rng = Pcg64::seed_from_u64(4);
-    let mut env = Env::new(Task::RowChange, &training_grid(), &mut rng);
+    let mut env = Env::new(Task::ROW_CHANGE, &training_grid(), &mut rng);
     let mut obs = vec![0.0; env.obs_dim()];
     env.spawn = SpawnWindow {
         along_path: 1.0,
@@ -326,7 +327,7 @@ fn the_curriculum_floor_keeps_spawns_past_it() {
 #[test]
 fn one_and_several_threads_step_the_same_rollouts() {
     let run = |threads: usize| {
-        let mut envs = VecEnv::new(Task::RowChange, 5, 11, |e| {
+        let mut envs = VecEnv::new(Task::ROW_CHANGE, 5, 11, |e| {
             e.spawn.along_path = 0.5;
         })
         .with_threads(threads);
@@ -362,7 +363,7 @@ fn episodes_follow_the_task_settings() {
     settings.row_length_m = 9.0;
     settings.rewards.collision = -3.0;
     let mut rng = Pcg64::seed_from_u64(2);
-    let mut env = Env::new(Task::UnderCanopy, &training_grid(), &mut rng);
+    let mut env = Env::new(Task::UNDER_CANOPY, &training_grid(), &mut rng);
     env.set_settings(&settings);
     let mut obs = vec![0.0; env.obs_dim()];
     for _ in 0..5 {
@@ -380,4 +381,160 @@ fn episodes_follow_the_task_settings() {
     assert!(out.collided, "{out:?}");
     assert_eq!(out.rewards.of(RewardTerm::Collision), -3.0);
     assert_eq!(out.reward, -3.0);
+}
+
+/// A task the registry does not have, added here and nowhere else: its spec (its waypoint
+/// before its grid), its rules (a corridor entry, the goal past the row end, its waypoint that
+/// goal in the robot frame, 3 s to get there), and the generic code takes it through: the
+/// `--task` parsing and listing, its observation's layout, the environments' spawn, scan, grid
+/// and steps, and the export's observation contract.
+mod toy_task {
+    use super::*;
+    use phantom_core::world::GoalRegion;
+    use phantom_policy::{NodeKind, ObservationPart, ObservationSpec, RouteSource, TaskSpec};
+
+    static TOY: TaskSpec = TaskSpec {
+        name: "toy_row_entry",
+        cli_name: "toy-row-entry",
+        help: "A test's task: into the row, its goal a waypoint",
+        parts: &[ObservationPart::Waypoint, ObservationPart::Grid],
+        node: NodeKind::GridPolicy,
+        route: RouteSource::RowChange,
+        required_inputs: &[],
+        mirrored_right: false,
+        bundled_model: "toy_row_entry",
+        goal: "the toy's goal",
+    };
+    static WITH_TOY: [Task; 4] = [
+        Task::WAYPOINT,
+        Task::UNDER_CANOPY,
+        Task::ROW_CHANGE,
+        Task::new(&TOY),
+    ];
+    const TIME_LIMIT_S: f64 = 3.0;
+
+    #[derive(Debug, Default)]
+    struct ToyRules {
+        goal: GoalRegion,
+    }
+
+    impl TaskRules for ToyRules {
+        fn spawn(&mut self, scene: Scene<'_>, rng: &mut Pcg64) {
+            let (field, k) = random_field(scene.settings, rng);
+            place_near(scene.twin, field.corridor_entry(k, 0.5), 0.05, 0.05, rng);
+            self.goal = field.end_of_row_goal(k, 0.5, 0.4);
+            *scene.field = Some(field);
+        }
+
+        fn observe(&self, pose: Pose2, obs: &mut ObservationBuilder) {
+            let (sin, cos) = pose.theta_rad.sin_cos();
+            let (dx, dy) = (self.goal.x_m - pose.x_m, self.goal.y_m - pose.y_m);
+            obs.set_waypoint([(cos * dx + sin * dy) as f32, (-sin * dx + cos * dy) as f32]);
+        }
+
+        fn judge(&mut self, step: &StepFacts, w: &RewardWeights, out: &mut RewardTerms) -> Ending {
+            grid_task_ending(step, &self.goal, step.t_s >= TIME_LIMIT_S, w, out)
+        }
+
+        fn time_left(&self, t_s: f64) -> f64 {
+            1.0 - t_s / TIME_LIMIT_S
+        }
+    }
+
+    fn parse(list: &'static [Task], arg: &str) -> Option<Task> {
+        clap::Command::new("t")
+            .arg(
+                clap::Arg::new("task")
+                    .long("task")
+                    .value_parser(Task::value_parser(list)),
+            )
+            .try_get_matches_from(["t", "--task", arg])
+            .ok()?
+            .get_one::<Task>("task")
+            .copied()
+    }
+
+    #[test]
+    fn a_toy_task_runs_through_the_generic_code() {
+        let toy = Task::new(&TOY);
+        assert!(!Task::ALL.contains(&toy));
+        assert_eq!(toy, WITH_TOY[3]);
+        assert_eq!(format!("{toy:?}"), "ToyRowEntry");
+        // The command line: parsed and listed from the list it is given.
+        assert_eq!(parse(&WITH_TOY, "toy-row-entry"), Some(toy));
+        assert_eq!(parse(&WITH_TOY, "toy_row_entry"), Some(toy));
+        assert_eq!(parse(&WITH_TOY, "row_change"), Some(Task::ROW_CHANGE));
+        assert_eq!(parse(Task::ALL, "toy-row-entry"), None);
+        let help = clap::Command::new("t")
+            .arg(
+                clap::Arg::new("task")
+                    .long("task")
+                    .value_parser(Task::value_parser(&WITH_TOY)),
+            )
+            .render_long_help()
+            .to_string();
+        assert!(help.contains("toy-row-entry: A test's task"), "{help}");
+        assert_eq!(
+            Task::parse_in(&WITH_TOY, "toy_row_entry"),
+            Ok(toy),
+            "the metadata spelling"
+        );
+
+        // Its observation: the waypoint first, as its spec says, then the grid.
+        let grid = grid_geometry(&training_grid());
+        let spec = ObservationSpec::new(toy, &grid, true);
+        assert_eq!(spec.layout, "waypoint[2],grid[3x24x24],last_action[2]");
+        assert_eq!(spec.len, 2 + grid.len() + 2);
+        let (len, layout, units, contract_grid) = crate::export::obs_contract(toy, true, None);
+        assert_eq!((len, layout, units), (spec.len, spec.layout, spec.units));
+        assert_eq!(contract_grid, Some(grid));
+
+        // Its environments: the world's field, scan and grid, the toy's waypoint and ending.
+        let mut envs = VecEnv::with_rules(
+            toy,
+            || Box::<ToyRules>::default(),
+            3,
+            5,
+            |e| e.set_conditioned(true),
+        );
+        assert_eq!(envs.obs_dim, spec.len);
+        let b = envs.envs[0].observation_builder();
+        assert_eq!(b.waypoint_index(), Some(0));
+        assert_eq!(b.grid_range(), 2..2 + grid.len());
+        assert_eq!(envs.envs[0].grid_observation_len(), grid.len());
+        let first = &envs.obs[..spec.len];
+        assert!(
+            first[0] > 1.0,
+            "the goal is ahead, past the row end: {first:?}"
+        );
+        assert!(
+            first[2..2 + grid.len()].iter().any(|c| *c > 0.0),
+            "the scan saw stems"
+        );
+        let mut ended = [false; 3];
+        for _ in 0..(TIME_LIMIT_S / CONTROL_DT_S) as usize + 1 {
+            let outs = envs.step(&[[0.5, 0.0]; 3]);
+            for (e, o) in ended.iter_mut().zip(&outs) {
+                *e |= o.done;
+            }
+            assert!(envs.obs.iter().all(|x| x.is_finite()));
+        }
+        assert_eq!(
+            ended, [true; 3],
+            "each episode ends by its goal, a stem or its time"
+        );
+    }
+}
+
+/// Every task of the registry trains: a task without rules would fail at `rules_of`.
+#[test]
+fn every_task_has_rules() {
+    for &task in Task::ALL {
+        assert_eq!(
+            RULES.iter().filter(|(t, _)| *t == task).count(),
+            1,
+            "{task}"
+        );
+    }
+    assert_eq!(RULES.len(), Task::ALL.len());
 }
