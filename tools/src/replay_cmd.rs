@@ -51,8 +51,8 @@ fn replay_nodes() -> impl clap::builder::TypedValueParser<Value = NodeChoice> {
 pub struct ReplayArgs {
     /// The MCAP bag to replay.
     pub bag: PathBuf,
-    /// Node whose pipeline runs: `under_canopy`, `row_change`, `field`, `waypoint` or
-    /// `nmpc_expert` (the node's own params, as `--params` gives them).
+    /// Node whose pipeline runs: a task's, the NMPC expert or the field node (the node's own
+    /// params, as `--params` gives them).
     #[arg(long, value_parser = replay_nodes(), required_unless_present = "publish")]
     pub node: Option<NodeChoice>,
     /// ROS 2 params file, as the node takes with `--params-file` (section `<node>:`).
