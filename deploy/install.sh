@@ -26,9 +26,11 @@ while [ $# -gt 1 ]; do
   esac
 done
 prefix=${1:?usage: deploy/install.sh [--from-target DIR | --target TRIPLE] PREFIX}
-# The robot's nodes (package `phantom`, nodes/) and the `phantom` command line (package
-# `phantom_tools`, tools/: doctor, self-check, replay on the robot).
-nodes=(under_canopy row_change field waypoint record nmpc_expert twin)
+# The robot's nodes (package `phantom`: one binary per file of nodes/src/bin/, as Cargo finds
+# them, so a new task's node is installed without an edit here) and the `phantom` command line
+# (package `phantom_tools`, tools/: doctor, self-check, replay on the robot).
+nodes=()
+for f in "$repo"/nodes/src/bin/*.rs; do nodes+=("$(basename "$f" .rs)"); done
 cli=(phantom)
 executables=("${cli[@]}" "${nodes[@]}")
 # The workstation's training binary (`phantom train …`, `phantom eval …` run it): built and

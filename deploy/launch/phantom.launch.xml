@@ -15,7 +15,7 @@
 -->
 <launch>
   <arg name="mode" default="under_canopy"
-       description="navigation node: under_canopy | row_change | field | waypoint"/>
+       description="navigation node: a task's (under_canopy | row_change | waypoint) or field"/>
   <arg name="params_file" default="$(find-pkg-share phantom)/params/$(var mode).yaml"
        description="params of the navigation node (ROS 2 params-file layout)"/>
   <arg name="record" default="true" description="also run the recorder"/>

@@ -15,6 +15,7 @@ use phantom::grid_policy_node::GridPolicyNodeParams;
 use phantom::record_node::RecordParams;
 use phantom::waypoint_node::WaypointNodeParams;
 use phantom::{params, ros_args::RosArgs};
+use phantom_policy::{NodeKind, Task};
 use serde_json::Value;
 
 fn load_params(exec: &str, name: &str, file: &str) {
@@ -22,13 +23,27 @@ fn load_params(exec: &str, name: &str, file: &str) {
         params_files: vec![PathBuf::from(file)],
         ..RosArgs::default()
     };
-    let r = match exec {
-        "waypoint" => params::load::<WaypointNodeParams>(name, &args).map(|_| ()),
-        "record" => params::load::<RecordParams>(name, &args).map(|_| ()),
-        "field" => params::load::<FieldNodeParams>(name, &args).map(|_| ()),
-        _ => params::load::<GridPolicyNodeParams>(name, &args).map(|_| ()),
+    let r = match (exec, exec.parse::<Task>().map(|t| t.spec().node)) {
+        (_, Ok(NodeKind::WaypointPolicy)) => {
+            params::load::<WaypointNodeParams>(name, &args).map(|_| ())
+        }
+        (_, Ok(NodeKind::GridPolicy)) => {
+            params::load::<GridPolicyNodeParams>(name, &args).map(|_| ())
+        }
+        ("record", _) => params::load::<RecordParams>(name, &args).map(|_| ()),
+        ("field", _) => params::load::<FieldNodeParams>(name, &args).map(|_| ()),
+        (other, _) => panic!("the launch file starts {other}, which this test does not know"),
     };
     r.unwrap_or_else(|e| panic!("{file} does not load for {exec}: {e}"));
+}
+
+/// The launch file's navigation modes: every task's node, and the field node.
+fn modes() -> Vec<&'static str> {
+    Task::ALL
+        .iter()
+        .map(|t| t.as_str())
+        .chain(["field"])
+        .collect()
 }
 
 #[test]
@@ -54,7 +69,7 @@ fn launch_file_starts_installed_nodes_with_installed_params() {
     let out = Command::new(python())
         .arg(repo().join("tests/python/launch_check.py"))
         .arg(&launch)
-        .args(["under_canopy", "row_change", "field", "waypoint"])
+        .args(modes())
         .env("AMENT_PREFIX_PATH", &prefix)
         .output()
         .expect("run launch_check.py");
@@ -70,7 +85,7 @@ fn launch_file_starts_installed_nodes_with_installed_params() {
         "/dlio/odom_node/odom",
         "/cmd_vel",
     ];
-    for mode in ["under_canopy", "row_change", "field", "waypoint"] {
+    for mode in modes() {
         let nodes = r[mode].as_array().expect("nodes");
         let execs: Vec<&str> = nodes
             .iter()
