@@ -41,11 +41,8 @@ fn main() {
         "Stage II PPO, default settings, per environment step (candle on {} thread(s)):",
         candle_threads()
     );
-    for (task, steps) in [
-        ("waypoint", wp),
-        ("under-canopy", grid),
-        ("row-change", grid),
-    ] {
+    for t in phantom_policy::Task::ALL {
+        let (task, steps) = (t.spec().cli_name, if t.has_grid() { grid } else { wp });
         let native = run(dir.path(), &ctrl, task, steps, "native");
         let candle = run(dir.path(), &ctrl, task, steps, "candle");
         println!(

@@ -96,7 +96,8 @@ fn main() {
         "| task | threads | rollout env-steps/s | env share of rollout | whole run env-steps/s |"
     );
     println!("|---|---|---|---|---|");
-    for task in ["under-canopy", "row-change"] {
+    let grid_tasks = phantom_policy::Task::ALL.iter().filter(|t| t.has_grid());
+    for task in grid_tasks.map(|t| t.spec().cli_name) {
         // 1, N, 1, N: the machine's load drifts; each figure is the better of its two runs.
         let mut best: [Option<Run>; 2] = [None, None];
         for k in 0..4 {

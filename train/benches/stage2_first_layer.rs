@@ -95,10 +95,8 @@ fn main() {
         &["--first-layer", "sparse", "--net-threads", "1"],
         &["--first-layer", "sparse", "--net-threads", "2"],
     ];
-    for (task, name) in [
-        (phantom_policy::Task::UNDER_CANOPY, "under-canopy"),
-        (phantom_policy::Task::ROW_CHANGE, "row-change"),
-    ] {
+    for &task in phantom_policy::Task::ALL.iter().filter(|t| t.has_grid()) {
+        let name = task.spec().cli_name;
         // Each configuration in turn, twice over: the machine's load drifts; each figure is
         // the better of its two runs.
         let mut best = [0.0f64; 3];
