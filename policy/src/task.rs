@@ -9,8 +9,9 @@
 //!
 //! Adding a task: its `TaskSpec` here and an entry in [`Task::ALL`]; its rules in training
 //! (`phantom_train::tasks`, one file and one entry of its `RULES`); its step in
-//! `phantom_pipelines` when no pipeline does what its spec says; its node's binary (a new file
-//! in `nodes/src/bin/`), params file and model folder.
+//! `phantom_pipelines` only for a [`RouteSource`] no pipeline takes yet (every `match` on it
+//! then names the places); its node's binary (a new file in `nodes/src/bin/`), params file and
+//! model folder (with its row in `tools/tests/bundled_models.rs`).
 use std::fmt;
 use std::hash::{Hash, Hasher};
 use std::str::FromStr;
