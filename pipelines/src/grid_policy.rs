@@ -446,11 +446,6 @@ impl GridPolicyPipeline {
         self.task
     }
 
-    /// Whether this is the row change's pipeline.
-    pub fn is_row_change(&self) -> bool {
-        self.row_change.is_some()
-    }
-
     /// Whether the policy sees the world mirrored (a right row change).
     pub fn is_mirrored(&self) -> bool {
         self.path.is_mirrored()
