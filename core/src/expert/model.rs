@@ -686,6 +686,27 @@ mod tests {
     }
 
     #[test]
+    fn a_clock_term_is_predicted_as_it_was_at_the_recordings_end() {
+        use crate::twin::effects::ResidualTerms;
+        use crate::twin::{EffectName, TwinParams};
+        // A sag of 0.25 % of the command per second over a 120 s recording: 70 % at its end.
+        let mut twin = TwinParams {
+            effects: vec![EffectName::ResidualTerms],
+            ..TwinParams::default()
+        };
+        twin.residual_terms = ResidualTerms {
+            terms: vec![term(TermChannel::V, TermFeature::VCmdTime, -0.0025)],
+            time_span_s: 120.0,
+            clock_s: None,
+        };
+        let m = LagModelParams::from_twin(&twin);
+        assert_eq!(m.terms_tau_s, 120.0);
+        let (a, da, _) = LagModel::new(m).target(&[0.0; NX], &[1.0, 0.0]);
+        assert!((a[0] - 0.7).abs() < 1e-12, "{a:?}");
+        assert!((da[0][0] - 0.7).abs() < 1e-12, "{da:?}");
+    }
+
+    #[test]
     fn jacobian_matches_central_differences() {
         let models = [
             LagModelParams {
