@@ -140,6 +140,35 @@ mod tests {
     }
 
     #[test]
+    fn a_draw_puts_a_clock_term_at_a_moment_of_the_recorded_span() {
+        use crate::twin::effects::{ResidualTerms, Term, TermChannel, TermFeature};
+        use crate::twin::{Twin, TwinInput};
+        let mut p = TwinParams {
+            effects: vec![EffectName::ResidualTerms],
+            ..TwinParams::default()
+        };
+        p.residual_terms = ResidualTerms {
+            terms: vec![Term {
+                channel: TermChannel::V,
+                feature: TermFeature::VCmdTime,
+                coefficient: -0.0025,
+                ci95: None,
+            }],
+            time_span_s: 120.0,
+            clock_s: None,
+        };
+        // Undrawn: the span's end (70 % of the command); drawn at the span's middle: 85 %.
+        let d = p.drawn_within_uncertainty(|[lo, hi]| 0.5 * (lo + hi));
+        assert_eq!(d.residual_terms.tau(), 60.0);
+        let target = |p: &TwinParams| {
+            let mut twin = Twin::new(p).expect("valid");
+            twin.step(TwinInput::new(1.0, 0.0), 0.02).v_m_s
+        };
+        assert!((target(&p) - 0.7).abs() < 1e-9, "{}", target(&p));
+        assert!((target(&d) - 0.85).abs() < 1e-9, "{}", target(&d));
+    }
+
+    #[test]
     fn uncertainty_round_trips_and_is_checked() {
         let mut p = TwinParams::default();
         p.uncertainty

@@ -47,7 +47,10 @@ impl super::TwinParams {
     /// never called and the twin is this one.
     ///
     /// Discovered `residual_terms` carry their own intervals (`ci95` per term, not a field of
-    /// the effect's sub-map): each term in use with one is drawn within it too.
+    /// the effect's sub-map): each term in use with one is drawn within it too. When a term
+    /// reads the clock, the clock starts at a time drawn within the recorded span: a drawn
+    /// twin is the robot at any moment it was recorded at (a battery at any charge it was seen
+    /// at), not only as it was last.
     pub fn drawn_within_uncertainty(&self, mut draw: impl FnMut([f64; 2]) -> f64) -> Self {
         let mut out = if self.uncertainty.is_empty() {
             self.clone()
@@ -71,6 +74,11 @@ impl super::TwinParams {
                 if let Some(range) = t.ci95 {
                     t.coefficient = draw(range).clamp(range[0], range[1]);
                 }
+            }
+            let rt = &mut out.residual_terms;
+            if rt.terms.iter().any(|t| t.feature.reads_clock()) {
+                let span = rt.time_span_s;
+                rt.start_clock_at(draw([0.0, span]).clamp(0.0, span));
             }
         }
         out

@@ -10,9 +10,10 @@
 //! **The clock.** The time features read τ, the time since the start of the recording the terms
 //! were fitted on, held within that recording's span `[0, time_span_s]`: a parameter that
 //! drifted while it was recorded (a battery sagging) is a command term times τ. Sysid's
-//! simulation starts the clock at each window's time in its recording. A twin built afresh (the
-//! NMPC's prediction, Stage II's episodes, the `twin` node) has no recording to sit in: τ is the
-//! span's end, the robot as it was last recorded, and beyond the span nothing is extrapolated.
+//! simulation starts the clock at each window's time in its recording; a twin drawn within its
+//! uncertainty (Stage II's episodes) at a time drawn within the span. A twin built afresh (the
+//! NMPC's prediction, the `twin` node) has no recording to sit in: τ is the span's end, the
+//! robot as it was last recorded, and beyond the span nothing is extrapolated.
 use serde::{Deserialize, Serialize};
 
 use crate::settings_error::SettingsError;
