@@ -17,7 +17,8 @@ const PERIOD_NS: u64 = 1_000_000_000;
 /// The node's `/diagnostics` publisher and the counts it turns into rates.
 #[allow(missing_debug_implementations)] // ros2_client::Publisher is not Debug
 pub struct Diagnostics {
-    publisher: Publisher<DiagnosticArray>,
+    /// `None`: a node that does not publish `/diagnostics` (the recorder).
+    publisher: Option<Publisher<DiagnosticArray>>,
     name: String,
     next_ns: Option<u64>,
     since_ns: Option<u64>,
@@ -50,13 +51,21 @@ impl Diagnostics {
     /// A publisher on `/diagnostics` (remapped) for node `name`.
     pub fn new(ros: &mut RosNode, topic: &str, name: &str) -> Result<Self> {
         Ok(Self {
-            publisher: ros.publisher::<DiagnosticArray>(topic, &reliable_qos(10))?,
+            publisher: Some(ros.publisher::<DiagnosticArray>(topic, &reliable_qos(10))?),
+            ..Self::off(name)
+        })
+    }
+
+    /// No `/diagnostics` (a status is never due).
+    pub fn off(name: &str) -> Self {
+        Self {
+            publisher: None,
             name: name.to_owned(),
             next_ns: None,
             since_ns: None,
             counts: BTreeMap::new(),
             compute_ms_max: 0.0,
-        })
+        }
     }
 
     /// One more `what` (a received input, a tick), for its rate.
@@ -71,6 +80,9 @@ impl Diagnostics {
 
     /// Whether a status is due at `now_ns` (the first one a period after start).
     pub fn due(&mut self, now_ns: u64) -> bool {
+        if self.publisher.is_none() {
+            return false;
+        }
         let next = *self.next_ns.get_or_insert(now_ns + PERIOD_NS);
         self.since_ns.get_or_insert(now_ns);
         now_ns >= next
@@ -122,7 +134,9 @@ impl Diagnostics {
                 values: kv,
             }],
         };
-        let _ = self.publisher.publish(msg);
+        if let Some(p) = &self.publisher {
+            let _ = p.publish(msg);
+        }
         for n in self.counts.values_mut() {
             *n = 0;
         }

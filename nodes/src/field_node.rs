@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::diagnostics::Level;
 use crate::grid_policy_node::GridPolicyNodeParams;
+use crate::grid_served::{GridNode, GridOutputs};
 use crate::node_loop::{self, LoopSettings, ServedPipeline};
 use crate::ros_params::{ServedParams, SAFETY_RUNTIME};
 use crate::{node_common, params, ros_args::RosArgs};
@@ -267,7 +268,11 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let f = &p.field;
     let loop_settings = LoopSettings {
         node: c.node.clone(),
-        stamped_cmd_vel: p.stamped_cmd_vel,
+        cmd_vel: Some((p.stamped_cmd_vel, p.base_frame.clone())),
+        diagnostics: true,
+        autostart: crate::params::node_level("field", &args)?.autostart,
+    };
+    let outputs = GridOutputs {
         base_frame: p.base_frame.clone(),
         publish_grid: p.publish_grid,
         tick_on_cloud: p.tick_on_cloud,
@@ -290,7 +295,8 @@ pub fn run(argv: Vec<String>) -> Result<()> {
             c.row.model_dir.display(),
             c.turn.model_dir.display()
         ),
-        autostart: crate::params::node_level("field", &args)?.autostart,
     };
-    node_loop::serve(&mut make, p, served, &loop_settings, &args)
+    node_loop::serve(&mut make, p, served, &loop_settings, &args, |ros| {
+        GridNode::<FieldPipeline>::new(ros, outputs, &args)
+    })
 }

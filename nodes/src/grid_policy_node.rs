@@ -13,6 +13,7 @@ use phantom_core::safety::SafetySettings;
 use phantom_policy::Task;
 use serde::Deserialize;
 
+use crate::grid_served::{GridNode, GridOutputs};
 use crate::node_loop::{self, LoopSettings, ServedPipeline};
 use crate::ros_params::{ServedParams, SAFETY_RUNTIME};
 use crate::{node_common, params, ros_args::RosArgs};
@@ -162,7 +163,11 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
     };
     let loop_settings = LoopSettings {
         node: node_name,
-        stamped_cmd_vel: p.stamped_cmd_vel,
+        cmd_vel: Some((p.stamped_cmd_vel, p.base_frame.clone())),
+        diagnostics: true,
+        autostart: crate::params::node_level(default_name, &args)?.autostart,
+    };
+    let outputs = GridOutputs {
         base_frame: p.base_frame.clone(),
         publish_grid: p.publish_grid,
         tick_on_cloud: p.tick_on_cloud,
@@ -173,7 +178,8 @@ pub fn run(task: Task, default_name: &str, argv: Vec<String>) -> Result<()> {
             config.variant,
             config.conditioned
         ),
-        autostart: crate::params::node_level(default_name, &args)?.autostart,
     };
-    node_loop::serve(&mut make, &p, served, &loop_settings, &args)
+    node_loop::serve(&mut make, &p, served, &loop_settings, &args, |ros| {
+        GridNode::<GridPolicyPipeline>::new(ros, outputs, &args)
+    })
 }

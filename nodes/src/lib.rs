@@ -11,6 +11,7 @@ pub mod diagnostics;
 pub mod error_text;
 pub mod field_node;
 pub mod grid_policy_node;
+pub mod grid_served;
 pub mod install_layout;
 pub mod lifecycle;
 pub mod lifecycle_server;

@@ -5,29 +5,27 @@
 //! send); publishes `/cmd_vel` and `/phantom/status` (String: one JSON object per cycle with the
 //! route state). SIGINT/SIGTERM publish a zero command before exit. Managed: `configure` loads
 //! the models, only an active node publishes commands (a lifecycle manager may hand the robot
-//! between it and another driver).
-use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+//! between it and another driver). The loop is [`crate::node_loop`]'s; this file is the node's
+//! parameters and its [`Served`] hooks.
+use std::time::Instant;
 
-use anyhow::{anyhow, Context as _, Result};
+use anyhow::{anyhow, Result};
 use phantom_core::route::{RouteState, RouteUpdate};
 use phantom_core::safety::SafetyInput;
-use phantom_msgs::{Odometry, Path, PoseStamped, StringMsg};
-use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use phantom_msgs::StringMsg;
 use ros2_client::ros2::LogLevel;
 use serde::Deserialize;
 
-use crate::dds::{reliable_qos, sensor_qos, RosNode};
-use crate::diagnostics::{age_text, Diagnostics, Level};
-use crate::lifecycle::Callback;
-use crate::lifecycle_server::LifecycleServer;
-use crate::lifecycle_slot::PipelineSlot;
-use crate::node_common::{shutdown_flag, CmdVelPublisher, ThrottledLog};
-use crate::ros_params::{self, ServedParams};
+use crate::dds::reliable_qos;
+use crate::diagnostics::{age_text, Level};
+use crate::node_loop::{
+    self, Cadence, CatchUp, Cx, Input, LoopSettings, Msg, Received, Served, Taken,
+};
+use crate::ros_params::ServedParams;
 use crate::{node_common, params, ros_args::RosArgs};
 use phantom_pipelines::status::CycleStatus;
 use phantom_pipelines::waypoint_policy::{WaypointPolicyPipeline, WaypointPolicySettings};
-use ros2_client::{Publisher, Subscription};
+use ros2_client::Publisher;
 
 /// Parameters of `waypoint`.
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
@@ -151,226 +149,61 @@ fn served() -> ServedParams<WaypointNodeParams> {
     }
 }
 
-/// The node's DDS ends.
+/// The waypoint node as the loop serves it: `/phantom/status`, and what its status reports.
 #[allow(missing_debug_implementations)] // ros2_client endpoints are not Debug
-struct Io {
-    odom: Subscription<Odometry>,
-    path: Subscription<Path>,
-    goal: Subscription<PoseStamped>,
-    cmd: CmdVelPublisher,
+struct WaypointNode {
     status: Publisher<StringMsg>,
-    poll: Poll,
-    events: Events,
-}
-
-impl Io {
-    fn new(ros: &mut RosNode, p: &WaypointNodeParams, args: &RosArgs) -> Result<Self> {
-        let mut io = Self {
-            odom: ros.subscribe::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?,
-            path: ros.subscribe::<Path>(&args.remap("/phantom/waypoints"), &reliable_qos(5))?,
-            goal: ros.subscribe::<PoseStamped>(&args.remap("/goal_pose"), &reliable_qos(5))?,
-            cmd: CmdVelPublisher::new(
-                ros,
-                &args.remap("/cmd_vel"),
-                p.stamped_cmd_vel,
-                &p.base_frame,
-            )?,
-            status: ros
-                .publisher::<StringMsg>(&args.remap("/phantom/status"), &reliable_qos(10))?,
-            poll: Poll::new().context("creating the poller")?,
-            events: Events::with_capacity(16),
-        };
-        let registry = io.poll.registry();
-        registry.register(&mut io.odom, Token(0), Interest::READABLE)?;
-        registry.register(&mut io.path, Token(1), Interest::READABLE)?;
-        registry.register(&mut io.goal, Token(2), Interest::READABLE)?;
-        Ok(io)
-    }
-
-    /// Hands odometry, routes and goals to `pipeline` (dropped while unconfigured).
-    fn drain(
-        &mut self,
-        pipeline: Option<&mut WaypointPolicyPipeline>,
-        ros: &RosNode,
-        diagnostics: &mut Diagnostics,
-        errors: &mut ThrottledLog,
-    ) {
-        let Some(pipeline) = pipeline else {
-            while let Ok(Some(_)) = self.odom.take() {}
-            while let Ok(Some(_)) = self.path.take() {}
-            while let Ok(Some(_)) = self.goal.take() {}
-            return;
-        };
-        while let Ok(Some((odom, _))) = self.odom.take() {
-            diagnostics.count("odom");
-            pipeline.on_odom(&odom, ros.now_ns());
-        }
-        while let Ok(Some((path, _))) = self.path.take() {
-            match pipeline.set_path(&path) {
-                Ok(RouteUpdate::Unchanged) => {}
-                Ok(RouteUpdate::Replaced) => ros.log(
-                    LogLevel::Info,
-                    &format!(
-                        "new route: {} waypoints",
-                        pipeline.route().waypoints().len()
-                    ),
-                ),
-                Err(e) => errors.error(ros, e.to_string(), ros.now_ns()),
-            }
-        }
-        while let Ok(Some((goal, _))) = self.goal.take() {
-            match pipeline.set_goal(&goal) {
-                Ok(RouteUpdate::Unchanged) => {}
-                Ok(RouteUpdate::Replaced) => ros.log(LogLevel::Info, "new goal"),
-                Err(e) => errors.error(ros, e.to_string(), ros.now_ns()),
-            }
-        }
-    }
-}
-
-/// Runs `waypoint` until SIGINT/SIGTERM; managed as the grid nodes are ([`crate::node_loop`]).
-pub fn run(argv: Vec<String>) -> Result<()> {
-    let args = RosArgs::parse(argv)?;
-    let (p, node_name) = configure(&args)?;
-    let autostart = params::node_level("waypoint", &args)?.autostart;
-    let config = p.pipeline().policy_config()?;
-    let dir = node_common::find_model_dir(&p.model_dir)?;
-    let model_dir = dir.display().to_string();
-    let mut make = |changed: Option<&WaypointNodeParams>| -> Result<WaypointPolicyPipeline> {
-        let mut pipeline = pipeline_of(&p)?;
-        if let Some(c) = changed {
-            pipeline.set_runtime(&c.pipeline())?;
-        }
-        Ok(pipeline)
-    };
-    let (options, mut live) = ros_params::node_options(&p, served());
-    let mut ros = RosNode::start_with(&node_name, &args, options)?;
-    let mut diagnostics = Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
-    let mut io = Io::new(&mut ros, &p, &args)?;
-    let mut lifecycle = LifecycleServer::new(&mut ros, &args)?;
-    let mut slot = PipelineSlot::new(&mut make);
-    if autostart {
-        lifecycle.autostart(&ros, &mut |c: Callback| slot.on(c, Some(&io.cmd), &ros))?;
-    }
-    let term = shutdown_flag()?;
-    ros.log(
-        LogLevel::Info,
-        &format!(
-            "{node_name}: models {} ({:?}), domain {}, cmd_vel on {} ({}), {}",
-            dir.display(),
-            config.variant,
-            ros.domain_id,
-            args.remap("/cmd_vel"),
-            io.cmd.kind(),
-            lifecycle.state_label()
-        ),
-    );
-    let mut ticker = Ticker {
-        node: node_name.clone(),
-        model_dir: model_dir.clone(),
-        next_ns: None,
-        errors: ThrottledLog::default(),
-        last_state: RouteState::Idle,
-    };
-    while !term.load(Ordering::Relaxed) {
-        let wait = ticker.wait(ros.now_ns(), lifecycle.is_active());
-        if let Err(e) = io.poll.poll(&mut io.events, Some(wait)) {
-            if e.kind() != std::io::ErrorKind::Interrupted {
-                return Err(e).context("polling subscriptions");
-            }
-        }
-        lifecycle.serve(&ros, &mut |c: Callback| slot.on(c, Some(&io.cmd), &ros));
-        io.drain(
-            slot.pipeline.as_mut(),
-            &ros,
-            &mut diagnostics,
-            &mut ticker.errors,
-        );
-        if let Some(changed) = live.changed() {
-            ticker.apply(slot.pipeline.as_mut(), &changed, &ros);
-            slot.changed = Some(changed);
-        }
-        let now_ns = ros.now_ns();
-        match slot.pipeline.as_mut() {
-            Some(pipeline) if lifecycle.is_active() => {
-                if ticker.due(pipeline, now_ns) {
-                    ticker.tick(pipeline, now_ns, &io, &ros, &mut diagnostics);
-                    slot.drove = true;
-                }
-            }
-            _ => {
-                ticker.next_ns = None;
-                let values = vec![("model_dir".to_owned(), ticker.model_dir.clone())];
-                lifecycle.report_inactive(&mut diagnostics, now_ns, values);
-            }
-        }
-    }
-    if lifecycle.is_active() {
-        if let Some(p) = slot.pipeline.as_mut() {
-            p.stop();
-        }
-        io.cmd.stop(&ros, &node_name)
-    } else {
-        // Another node may be driving: an inactive node's zero would fight it.
-        ros.log(
-            LogLevel::Info,
-            &format!("{node_name}: stopped ({})", lifecycle.state_label()),
-        );
-        Ok(())
-    }
-}
-
-/// The control ticks of the active node.
-#[derive(Debug)]
-struct Ticker {
-    node: String,
+    cmd_topic: String,
     model_dir: String,
-    /// The next tick, ns (`None` until the first active cycle).
-    next_ns: Option<u64>,
-    errors: ThrottledLog,
+    describe: String,
     last_state: RouteState,
 }
 
-impl Ticker {
-    fn wait(&self, now_ns: u64, active: bool) -> Duration {
-        node_common::input_wait(self.next_ns.filter(|_| active), now_ns)
+impl Served for WaypointNode {
+    type Pipeline = WaypointPolicyPipeline;
+    type Params = WaypointNodeParams;
+
+    fn inputs(&self) -> Vec<Input> {
+        vec![Input::Odom, Input::Path, Input::Goal]
     }
 
-    /// Whether a tick is due at `now_ns` (moving the timer on when it is).
-    fn due(&mut self, pipeline: &WaypointPolicyPipeline, now_ns: u64) -> bool {
-        let period_ns = (1e9 / f64::from(pipeline.control_rate_hz())) as u64;
-        let next = *self.next_ns.get_or_insert(now_ns + period_ns);
-        if now_ns < next {
-            return false;
-        }
-        self.next_ns = Some(node_common::next_tick_ns(next, now_ns, period_ns));
-        true
-    }
-
-    /// New runtime parameters for the pipeline.
-    fn apply(
+    fn take(
         &mut self,
-        pipeline: Option<&mut WaypointPolicyPipeline>,
-        changed: &WaypointNodeParams,
-        ros: &RosNode,
-    ) {
-        let Some(pipeline) = pipeline else { return };
-        match pipeline.set_runtime(&changed.pipeline()) {
-            Ok(()) => ros.log(
-                LogLevel::Info,
-                &format!(
-                    "{}: now v ≤ {} m/s, |ω| ≤ {} rad/s, tolerance {} m",
-                    self.node,
-                    changed.safety.max_v_m_s,
-                    changed.safety.max_omega_rad_s,
-                    changed.tolerance_m
-                ),
-            ),
-            Err(e) => self.errors.error(
-                ros,
-                format!("{}: new settings: {e}", self.node),
-                ros.now_ns(),
-            ),
+        p: &mut WaypointPolicyPipeline,
+        msg: Msg<'_>,
+        at: Received,
+        cx: &mut Cx<'_>,
+    ) -> Result<Taken> {
+        let update = match msg {
+            Msg::Odom(odom) => {
+                cx.diagnostics.count("odom");
+                p.on_odom(odom, at.recv_ns);
+                return Ok(Taken::Taken);
+            }
+            Msg::Path(path) => p.set_path(path).map(|u| {
+                (u == RouteUpdate::Replaced)
+                    .then(|| format!("new route: {} waypoints", p.route().waypoints().len()))
+            }),
+            Msg::Goal(goal) => p
+                .set_goal(goal)
+                .map(|u| (u == RouteUpdate::Replaced).then(|| "new goal".to_owned())),
+            _ => return Ok(Taken::Taken),
+        };
+        Ok(match update {
+            Ok(Some(line)) => {
+                cx.ros.log(LogLevel::Info, &line);
+                Taken::Taken
+            }
+            Ok(None) => Taken::Taken,
+            Err(e) => Taken::Refused(e.to_string()),
+        })
+    }
+
+    fn cadence(&self, p: &WaypointPolicyPipeline) -> Cadence {
+        Cadence::Timer {
+            period_ns: (1e9 / f64::from(p.control_rate_hz())) as u64,
+            catch_up: CatchUp::Skip,
+            on_ready: false,
         }
     }
 
@@ -379,29 +212,23 @@ impl Ticker {
         &mut self,
         pipeline: &mut WaypointPolicyPipeline,
         now_ns: u64,
-        io: &Io,
-        ros: &RosNode,
-        diagnostics: &mut Diagnostics,
-    ) {
+        cx: &mut Cx<'_>,
+    ) -> Result<()> {
         let started = Instant::now();
         let (cycle, error) = pipeline.tick(now_ns);
         let compute_ms = started.elapsed().as_secs_f64() * 1e3;
         let status = cycle.status_at(now_ns, Some(compute_ms));
-        diagnostics.count("tick");
-        diagnostics.compute_ms(compute_ms);
+        cx.diagnostics.count("tick");
+        cx.diagnostics.compute_ms(compute_ms);
         if let Some(e) = &error {
-            self.errors.error(ros, e.to_string(), now_ns);
+            cx.errors.error(cx.ros, e.to_string(), now_ns);
         }
         let holding = cycle.tick.status.is_zeroed() && cycle.route != RouteState::Idle;
         if holding {
-            self.errors.warn_as(
-                ros,
-                "zeroed",
-                format!("{}: command {}", self.node, cycle.tick.status),
-                now_ns,
-            );
+            let line = format!("{}: command {}", cx.node, cycle.tick.status);
+            cx.errors.warn_as(cx.ros, "zeroed", line, now_ns);
         }
-        if diagnostics.due(now_ns) {
+        if cx.diagnostics.due(now_ns) {
             let (level, message) = if error.is_some() {
                 (Level::Error, "policy step failed".to_owned())
             } else if holding {
@@ -422,18 +249,76 @@ impl Ticker {
                     age_text(pipeline.safety().input_age_ns(SafetyInput::Odom, now_ns)),
                 ),
             ];
-            diagnostics.publish(now_ns, level, message, values);
+            cx.diagnostics.publish(now_ns, level, message, values);
         }
-        if let Err(e) = io.cmd.publish(cycle.tick.cmd, now_ns) {
-            // A slow reader backs up the reliable writer; drop this command, not the node.
-            self.errors.error(ros, e.to_string(), now_ns);
-        }
+        cx.command(cycle.tick.cmd, now_ns);
         if cycle.route == RouteState::Done && self.last_state != RouteState::Done {
-            ros.log(LogLevel::Info, "route done");
+            cx.ros.log(LogLevel::Info, "route done");
         }
         self.last_state = cycle.route;
-        let _ = io.status.publish(StringMsg {
+        let _ = self.status.publish(StringMsg {
             data: status.to_json(),
         });
+        Ok(())
     }
+
+    fn apply(
+        &mut self,
+        p: &mut WaypointPolicyPipeline,
+        changed: &WaypointNodeParams,
+    ) -> Result<String, String> {
+        p.set_runtime(&changed.pipeline())
+            .map_err(|e| format!("new settings: {e}"))?;
+        Ok(format!(
+            "now v ≤ {} m/s, |ω| ≤ {} rad/s, tolerance {} m",
+            changed.safety.max_v_m_s, changed.safety.max_omega_rad_s, changed.tolerance_m
+        ))
+    }
+
+    fn inactive_values(&self) -> Vec<(String, String)> {
+        vec![("model_dir".to_owned(), self.model_dir.clone())]
+    }
+
+    fn started(&mut self, state: &str, cx: &mut Cx<'_>) -> Result<Vec<String>> {
+        Ok(vec![cx.commanding_line(
+            &self.describe,
+            &self.cmd_topic,
+            state,
+        )])
+    }
+
+    fn stop(&mut self, p: &mut WaypointPolicyPipeline) {
+        p.stop();
+    }
+}
+
+/// Runs `waypoint` until SIGINT/SIGTERM; managed as every node is ([`crate::node_loop`]).
+pub fn run(argv: Vec<String>) -> Result<()> {
+    let args = RosArgs::parse(argv)?;
+    let (p, node_name) = configure(&args)?;
+    let config = p.pipeline().policy_config()?;
+    let dir = node_common::find_model_dir(&p.model_dir)?;
+    let mut make = |changed: Option<&WaypointNodeParams>| -> Result<WaypointPolicyPipeline> {
+        let mut pipeline = pipeline_of(&p)?;
+        if let Some(c) = changed {
+            pipeline.set_runtime(&c.pipeline())?;
+        }
+        Ok(pipeline)
+    };
+    let settings = LoopSettings {
+        node: node_name,
+        cmd_vel: Some((p.stamped_cmd_vel, p.base_frame.clone())),
+        diagnostics: true,
+        autostart: params::node_level("waypoint", &args)?.autostart,
+    };
+    node_loop::serve(&mut make, &p, served(), &settings, &args, |ros| {
+        Ok(WaypointNode {
+            status: ros
+                .publisher::<StringMsg>(&args.remap("/phantom/status"), &reliable_qos(10))?,
+            cmd_topic: args.remap("/cmd_vel"),
+            model_dir: dir.display().to_string(),
+            describe: format!("models {} ({:?})", dir.display(), config.variant),
+            last_state: RouteState::Idle,
+        })
+    })
 }
