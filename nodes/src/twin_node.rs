@@ -4,20 +4,19 @@
 //! `/bno055/imu` (Imu: orientation, gyro) and `/phantom/twin/status` (String: one JSON object
 //! per tick, what it rested on, so `phantom replay --node twin` reproduces a recording bit for
 //! bit). A command older than 0.5 s counts as zero, as a real base's watchdog would. The step
-//! is [`phantom_pipelines::twin::TwinPipeline`]; this file is its DDS. Managed (lifecycle):
+//! is [`phantom_pipelines::twin::TwinPipeline`]; this file is its DDS (served by
+//! [`crate::node_loop`]). Managed (lifecycle):
 //! only an active twin moves and publishes.
-use std::sync::atomic::Ordering;
-use std::time::Duration;
-
 use anyhow::{anyhow, Result};
 use phantom_core::twin::TwinParams;
-use phantom_msgs::{Imu, Odometry, StringMsg, Twist};
+use phantom_msgs::{Imu, Odometry, StringMsg};
 use phantom_pipelines::twin::{TwinPipeline, STEP_S};
-use ros2_client::ros2::LogLevel;
+use ros2_client::Publisher;
 
-use crate::dds::{reliable_qos, sensor_qos, RosNode};
-use crate::lifecycle::Callback;
-use crate::node_common::shutdown_flag;
+use crate::dds::{reliable_qos, sensor_qos};
+use crate::node_loop::{
+    self, Cadence, CatchUp, Cx, Input, LoopSettings, Msg, Received, Served, Taken,
+};
 use crate::{params, ros_args::RosArgs};
 
 /// The twin's status topic.
@@ -28,68 +27,50 @@ pub fn pipeline_of(p: &TwinParams) -> Result<TwinPipeline> {
     TwinPipeline::new(p).map_err(|e| anyhow!("twin params: {e}"))
 }
 
-/// Runs `twin` until SIGINT/SIGTERM.
-pub fn run(argv: Vec<String>) -> Result<()> {
-    let args = RosArgs::parse(argv)?;
-    let node_name = args.node_name.clone().unwrap_or_else(|| "twin".to_owned());
-    let p: TwinParams = params::load("twin", &args)?;
-    let effects = pipeline_of(&p)?.twin().effects().len();
-    let served = crate::ros_params::ServedParams {
-        runtime: &[],
-        validate: |_: &TwinParams| Ok(()),
-    };
-    let (options, _live) = crate::ros_params::node_options(&p, served);
-    let mut ros = RosNode::start_with(&node_name, &args, options)?;
-    let mut diagnostics =
-        crate::diagnostics::Diagnostics::new(&mut ros, &args.remap("/diagnostics"), &node_name)?;
-    let cmd_sub = ros.subscribe::<Twist>(&args.remap("/cmd_vel"), &reliable_qos(10))?;
-    let odom_pub = ros.publisher::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?;
-    let imu_pub = ros.publisher::<Imu>(&args.remap("/bno055/imu"), &sensor_qos())?;
-    let status_pub = ros.publisher::<StringMsg>(&args.remap(STATUS_TOPIC), &reliable_qos(50))?;
-    // Managed: only an active twin integrates and publishes; configure (and an activation
-    // after it ran) starts it at the origin, as a robot put back at its start; cleanup drops it.
-    let mut lifecycle = crate::lifecycle_server::LifecycleServer::new(&mut ros, &args)?;
-    let mut make = |_: Option<&()>| pipeline_of(&p);
-    let mut slot = crate::lifecycle_slot::PipelineSlot::new(&mut make);
-    if params::node_level("twin", &args)?.autostart {
-        lifecycle.autostart(&ros, &mut |c: Callback| slot.on(c, None, &ros))?;
+/// The twin as the loop serves it: its odometry, IMU and status publishers.
+#[allow(missing_debug_implementations)] // ros2_client endpoints are not Debug
+struct TwinNode {
+    odom: Publisher<Odometry>,
+    imu: Publisher<Imu>,
+    status: Publisher<StringMsg>,
+    effects: usize,
+}
+
+impl Served for TwinNode {
+    type Pipeline = TwinPipeline;
+    type Params = TwinParams;
+
+    fn inputs(&self) -> Vec<Input> {
+        vec![Input::Cmd]
     }
-    let term = shutdown_flag()?;
-    ros.log(
-        LogLevel::Info,
-        &format!(
-            "twin: {} effects, {} Hz, domain {}",
-            effects,
-            1.0 / STEP_S,
-            ros.domain_id
-        ),
-    );
-    let mut next_ns = ros.now_ns();
-    while !term.load(Ordering::Relaxed) {
-        lifecycle.serve(&ros, &mut |c: Callback| slot.on(c, None, &ros));
-        while let Ok(Some((t, info))) = cmd_sub.take() {
-            let source_ns = info
-                .source_timestamp()
-                .and_then(|s| u64::try_from(s.to_nanos()).ok());
-            if let Some(twin) = slot.pipeline.as_mut() {
-                twin.on_cmd(&t, ros.now_ns(), source_ns);
-            }
+
+    fn take(
+        &mut self,
+        twin: &mut TwinPipeline,
+        msg: Msg<'_>,
+        at: Received,
+        _: &mut Cx<'_>,
+    ) -> Result<Taken> {
+        if let Msg::Cmd(t) = msg {
+            twin.on_cmd(t, at.recv_ns, at.source_ns);
         }
-        let now = ros.now_ns();
-        if now < next_ns {
-            std::thread::sleep(Duration::from_nanos((next_ns - now).min(5_000_000)));
-            continue;
+        Ok(Taken::Taken)
+    }
+
+    fn cadence(&self, _: &TwinPipeline) -> Cadence {
+        Cadence::Timer {
+            period_ns: (STEP_S * 1e9) as u64,
+            catch_up: CatchUp::All,
+            on_ready: false,
         }
-        next_ns += (STEP_S * 1e9) as u64;
-        let Some(twin) = slot.pipeline.as_mut().filter(|_| lifecycle.is_active()) else {
-            lifecycle.report_inactive(&mut diagnostics, now, Vec::new());
-            continue;
-        };
-        slot.drove = true;
+    }
+
+    /// One step: odometry, IMU, the status and `/diagnostics`.
+    fn tick(&mut self, twin: &mut TwinPipeline, now: u64, cx: &mut Cx<'_>) -> Result<()> {
         let tick = twin.tick(now);
-        diagnostics.count("step");
-        if diagnostics.due(now) {
-            diagnostics.publish(
+        cx.diagnostics.count("step");
+        if cx.diagnostics.due(now) {
+            cx.diagnostics.publish(
                 now,
                 crate::diagnostics::Level::Ok,
                 "simulating".to_owned(),
@@ -99,16 +80,57 @@ pub fn run(argv: Vec<String>) -> Result<()> {
                 )],
             );
         }
-        odom_pub
+        self.odom
             .publish(tick.odom)
             .map_err(|e| anyhow!("publishing odometry: {e:?}"))?;
-        imu_pub
+        self.imu
             .publish(tick.imu)
             .map_err(|e| anyhow!("publishing imu: {e:?}"))?;
-        let _ = status_pub.publish(StringMsg {
+        let _ = self.status.publish(StringMsg {
             data: tick.status.to_json(),
         });
+        Ok(())
     }
-    ros.log(LogLevel::Info, "twin: stopped");
-    Ok(())
+
+    fn apply(&mut self, _: &mut TwinPipeline, _: &TwinParams) -> Result<String, String> {
+        Err("the twin's parameters are fixed at start".to_owned())
+    }
+
+    fn started(&mut self, _state: &str, cx: &mut Cx<'_>) -> Result<Vec<String>> {
+        Ok(vec![format!(
+            "twin: {} effects, {} Hz, domain {}",
+            self.effects,
+            1.0 / STEP_S,
+            cx.ros.domain_id
+        )])
+    }
+}
+
+/// Runs `twin` until SIGINT/SIGTERM. Managed: only an active twin integrates and publishes;
+/// configure (and an activation after it ran) starts it at the origin, as a robot put back
+/// at its start; cleanup drops it.
+pub fn run(argv: Vec<String>) -> Result<()> {
+    let args = RosArgs::parse(argv)?;
+    let node_name = args.node_name.clone().unwrap_or_else(|| "twin".to_owned());
+    let p: TwinParams = params::load("twin", &args)?;
+    let effects = pipeline_of(&p)?.twin().effects().len();
+    let served = crate::ros_params::ServedParams {
+        runtime: &[],
+        validate: |_: &TwinParams| Ok(()),
+    };
+    let mut make = |_: Option<&TwinParams>| pipeline_of(&p);
+    let settings = LoopSettings {
+        node: node_name,
+        cmd_vel: None,
+        diagnostics: true,
+        autostart: params::node_level("twin", &args)?.autostart,
+    };
+    node_loop::serve(&mut make, &p, served, &settings, &args, |ros| {
+        Ok(TwinNode {
+            odom: ros.publisher::<Odometry>(&args.remap("/dlio/odom_node/odom"), &sensor_qos())?,
+            imu: ros.publisher::<Imu>(&args.remap("/bno055/imu"), &sensor_qos())?,
+            status: ros.publisher::<StringMsg>(&args.remap(STATUS_TOPIC), &reliable_qos(50))?,
+            effects,
+        })
+    })
 }
