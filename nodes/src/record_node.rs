@@ -11,9 +11,6 @@
 //! a recording to write the same bag again.
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-use std::time::Duration as StdDuration;
 
 use anyhow::{anyhow, bail, Context as _, Result};
 use phantom_bag::{
@@ -25,12 +22,13 @@ use phantom_msgs::types::{
 };
 use phantom_msgs::{for_each_message_type, RosMessage};
 use phantom_pipelines::record::RecordPipeline;
-use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::dds::rustdds::mio1::event::Source;
 use ros2_client::ros2::LogLevel;
 use ros2_client::Subscription;
 use serde::Deserialize;
 
 use crate::dds::RosNode;
+use crate::node_loop::{self, Cadence, Cx, Input, LoopSettings, Msg, Received, Served, Taken};
 use crate::{params, ros_args::RosArgs};
 
 /// Parameters of `record`.
@@ -111,7 +109,7 @@ pub fn writer_settings(p: &RecordParams) -> WriterSettings {
 /// One recorded topic: a typed subscription whose samples go through the recorder's pipeline
 /// ([`RecordPipeline::take`]) into the bag.
 trait Recorded {
-    fn source(&mut self) -> &mut dyn ros2_client::dds::rustdds::mio1::event::Source;
+    fn source(&mut self) -> &mut dyn Source;
     fn drain(
         &mut self,
         writer: &mut BagWriter,
@@ -130,7 +128,7 @@ struct Typed<T: RosMessage> {
 }
 
 impl<T: RosMessage> Recorded for Typed<T> {
-    fn source(&mut self) -> &mut dyn ros2_client::dds::rustdds::mio1::event::Source {
+    fn source(&mut self) -> &mut dyn Source {
         &mut self.sub
     }
 
@@ -199,6 +197,97 @@ fn subscribe(
     bail!("{topic}: type {type_name} is not one Phantom can record")
 }
 
+/// The recorder as the loop serves it: its bag (made at start, finished on exit) and its
+/// typed subscriptions, one per recorded topic, polled by the loop beside the inputs.
+#[allow(missing_debug_implementations)] // ros2_client endpoints are not Debug
+struct RecordNode {
+    path: PathBuf,
+    writer: Option<BagWriter>,
+    recorded: Vec<Box<dyn Recorded>>,
+    /// Messages written so far.
+    written: usize,
+}
+
+impl Served for RecordNode {
+    type Pipeline = RecordPipeline;
+    type Params = RecordParams;
+
+    fn inputs(&self) -> Vec<Input> {
+        Vec::new()
+    }
+
+    fn sources(&mut self) -> Vec<&mut dyn Source> {
+        self.recorded.iter_mut().map(|r| r.source()).collect()
+    }
+
+    fn take(
+        &mut self,
+        _: &mut RecordPipeline,
+        _: Msg<'_>,
+        _: Received,
+        _: &mut Cx<'_>,
+    ) -> Result<Taken> {
+        Ok(Taken::Taken)
+    }
+
+    /// On message arrival: every loop pass of an active recorder.
+    fn cadence(&self, _: &RecordPipeline) -> Cadence {
+        Cadence::EveryWake
+    }
+
+    /// What arrived, through the pipeline into the bag.
+    fn tick(&mut self, pipeline: &mut RecordPipeline, now_ns: u64, _: &mut Cx<'_>) -> Result<()> {
+        if let Some(writer) = self.writer.as_mut() {
+            for r in &mut self.recorded {
+                self.written += r.drain(writer, pipeline, now_ns)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Only an active recorder writes (a lifecycle manager pauses a recording by
+    /// deactivating it).
+    fn idle(&mut self) {
+        for r in &mut self.recorded {
+            r.discard();
+        }
+    }
+
+    fn apply(&mut self, _: &mut RecordPipeline, _: &RecordParams) -> Result<String, String> {
+        Err("a recording's settings are fixed at its start".to_owned())
+    }
+
+    fn started(&mut self, _state: &str, _: &mut Cx<'_>) -> Result<Vec<String>> {
+        Ok(vec![format!(
+            "recording {} topics to {}",
+            self.recorded.len(),
+            self.path.display()
+        )])
+    }
+
+    /// The bag finished.
+    fn finish(&mut self, _: Option<&RecordPipeline>, ros: &RosNode) -> Result<()> {
+        let Some(writer) = self.writer.take() else {
+            return Ok(());
+        };
+        let report = writer.finish()?;
+        ros.log(
+            LogLevel::Info,
+            &format!(
+                "recorded {} messages to {}",
+                self.written,
+                report
+                    .files
+                    .iter()
+                    .map(|f| f.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        );
+        Ok(())
+    }
+}
+
 /// Runs `record` until SIGINT/SIGTERM.
 pub fn run(argv: Vec<String>) -> Result<()> {
     let args = RosArgs::parse(argv)?;
@@ -212,77 +301,32 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         runtime: &[],
         validate: |_: &RecordParams| Ok(()),
     };
-    let (options, _live) = crate::ros_params::node_options(&p, served);
+    // A topic of a type it cannot record fails the recorder at once, naming it.
+    let topics = RecordPipeline::new(&p.topics)?.topics().clone();
+    let mut make = |_: Option<&RecordParams>| Ok(RecordPipeline::new(&p.topics)?);
     // No `/diagnostics` from the recorder: publishing it from this loop stalled the recorder
     // (every message of a run logged at one instant) whenever an rclpy/Fast DDS peer sent it
     // 520 KB clouds (`dds_under_canopy`); not understood yet, so it reports through its log.
-    let mut pipeline = RecordPipeline::new(&p.topics)?;
-    let mut ros = RosNode::start_with(&node_name, &args, options)?;
-    let start_ns = ros.now_ns();
-    let path = PathBuf::from(p.output.replace("{stamp}", &start_ns.to_string()));
-    let mut writer = BagWriter::create(&path, writer_settings(&p))
-        .with_context(|| format!("creating {}", path.display()))?;
-    let mut recorded = Vec::new();
-    for (topic, type_name) in pipeline.topics() {
-        let remapped = args.remap(topic);
-        recorded.push(subscribe(
-            &mut ros,
-            &mut writer,
-            (topic, &remapped),
-            type_name,
-        )?);
-    }
-    // Managed: the bag is created at start; only an active recorder writes to it (a lifecycle
-    // manager pauses a recording by deactivating it), and it is finished on exit.
-    let mut lifecycle = crate::lifecycle_server::LifecycleServer::new(&mut ros, &args)?;
-    let mut on = |_: crate::lifecycle::Callback| crate::lifecycle::Outcome::Success;
-    if params::node_level("record", &args)?.autostart {
-        lifecycle.autostart(&ros, &mut on)?;
-    }
-    let term = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&term))
-            .context("installing signal handlers")?;
-    }
-    let mut poll = Poll::new()?;
-    for (i, r) in recorded.iter_mut().enumerate() {
-        poll.registry()
-            .register(r.source(), Token(i), Interest::READABLE)?;
-    }
-    ros.log(
-        LogLevel::Info,
-        &format!("recording {} topics to {}", recorded.len(), path.display()),
-    );
-    let mut events = Events::with_capacity(64);
-    while !term.load(Ordering::Relaxed) {
-        if let Err(e) = poll.poll(&mut events, Some(StdDuration::from_millis(50))) {
-            if e.kind() != std::io::ErrorKind::Interrupted {
-                return Err(e).context("polling subscriptions");
-            }
+    let settings = LoopSettings {
+        node: node_name,
+        cmd_vel: None,
+        diagnostics: false,
+        autostart: params::node_level("record", &args)?.autostart,
+    };
+    node_loop::serve(&mut make, &p, served, &settings, &args, |ros| {
+        let path = PathBuf::from(p.output.replace("{stamp}", &ros.now_ns().to_string()));
+        let mut writer = BagWriter::create(&path, writer_settings(&p))
+            .with_context(|| format!("creating {}", path.display()))?;
+        let mut recorded = Vec::new();
+        for (topic, type_name) in &topics {
+            let remapped = args.remap(topic);
+            recorded.push(subscribe(ros, &mut writer, (topic, &remapped), type_name)?);
         }
-        lifecycle.serve(&ros, &mut on);
-        let now_ns = ros.now_ns();
-        for r in &mut recorded {
-            if lifecycle.is_active() {
-                r.drain(&mut writer, &mut pipeline, now_ns)?;
-            } else {
-                r.discard();
-            }
-        }
-    }
-    let report = writer.finish()?;
-    ros.log(
-        LogLevel::Info,
-        &format!(
-            "recorded {} messages to {}",
-            pipeline.taken(),
-            report
-                .files
-                .iter()
-                .map(|f| f.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-    );
-    Ok(())
+        Ok(RecordNode {
+            path,
+            writer: Some(writer),
+            recorded,
+            written: 0,
+        })
+    })
 }
