@@ -490,13 +490,19 @@ pub fn serve<S: Served>(
     }
     let term = shutdown_flag()?;
     let mut errors = ThrottledLog::default();
-    let mut cx = Cx {
-        ros: &ros,
-        node: name,
-        diagnostics: &mut diagnostics,
-        errors: &mut errors,
-        cmd: io.cmd.as_ref(),
-    };
+    // What the node's hooks are handed, made afresh where the loop's own borrows allow.
+    macro_rules! cx {
+        () => {
+            Cx {
+                ros: &ros,
+                node: name,
+                diagnostics: &mut diagnostics,
+                errors: &mut errors,
+                cmd: io.cmd.as_ref(),
+            }
+        };
+    }
+    let mut cx = cx!();
     for line in node.started(&lifecycle.state_label(), &mut cx)? {
         ros.log(LogLevel::Info, &line);
     }
@@ -504,13 +510,7 @@ pub fn serve<S: Served>(
     while !term.load(Ordering::Relaxed) {
         io.wait(timer.wait(ros.now_ns(), lifecycle.is_active()))?;
         lifecycle.serve(&ros, &mut |c: Callback| slot.on(c, io.cmd.as_ref(), &ros));
-        let mut cx = Cx {
-            ros: &ros,
-            node: name,
-            diagnostics: &mut diagnostics,
-            errors: &mut errors,
-            cmd: io.cmd.as_ref(),
-        };
+        let mut cx = cx!();
         let ready = drain(&io.subs, &mut node, slot.pipeline.as_mut(), &mut cx)?;
         if let Some(changed) = live.changed() {
             if let Some(p) = slot.pipeline.as_mut() {
@@ -522,13 +522,7 @@ pub fn serve<S: Served>(
             slot.changed = Some(changed);
         }
         let now_ns = ros.now_ns();
-        let mut cx = Cx {
-            ros: &ros,
-            node: name,
-            diagnostics: &mut diagnostics,
-            errors: &mut errors,
-            cmd: io.cmd.as_ref(),
-        };
+        let mut cx = cx!();
         match slot.pipeline.as_mut() {
             Some(p) if lifecycle.is_active() => {
                 if timer.due(node.cadence(p), now_ns, ready) {
