@@ -14,7 +14,15 @@ use phantom_bag::{BagReader, BagWriter, Filter, QosProfile, RawTopic, WriterSett
 use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, Imu, Odometry, Quaternion, RosMessage, Time, Vector3};
 
-const SECONDS: u64 = 60;
+/// Seconds of data at the figure's budget; 2 under `PHANTOM_FIGURE_BUDGET=small` (`phantom
+/// figures --check`: the block's shape, not its numbers).
+fn seconds() -> u64 {
+    if std::env::var("PHANTOM_FIGURE_BUDGET").is_ok_and(|b| b == "small") {
+        2
+    } else {
+        60
+    }
+}
 
 struct Rng(u64);
 impl Rng {
@@ -42,7 +50,7 @@ fn data() -> Vec<(u8, u64, u64, Vec<u8>)> {
     let mut rng = Rng(0x2545_f491_4f6c_dd1d);
     let mut out = Vec::new();
     // 1 ms ticks over 60 s: cloud every 100, odom every 10, IMU every 5.
-    for ms in 0..SECONDS * 1000 {
+    for ms in 0..seconds() * 1000 {
         let t = t0 + ms * 1_000_000;
         if ms % 100 == 0 {
             // A plausible scan: points on rings at 1..30 m with noise, as a Mid-360 sees rows.
@@ -125,9 +133,10 @@ fn main() {
     let msgs = data();
     let bytes: usize = msgs.iter().map(|m| m.3.len()).sum();
     println!(
-        "data: {} messages, {:.1} MB of CDR, {SECONDS} s (cloud 10 Hz x 20000 pts, IMU 200 Hz, odom 100 Hz)",
+        "data: {} messages, {:.1} MB of CDR, {} s (cloud 10 Hz x 20000 pts, IMU 200 Hz, odom 100 Hz)",
         msgs.len(),
-        bytes as f64 / 1e6
+        bytes as f64 / 1e6,
+        seconds()
     );
     let settings = WriterSettings::default();
     let topics = [
@@ -254,8 +263,9 @@ fn main() {
         write_raw_s, py_write_raw, py_write_raw / write_raw_s, read_raw_s, py_read_raw, py_read_raw / read_raw_s
     );
     println!(
-        "recording at real time: {:.3} s CPU for {SECONDS} s of data = {:.2}% of one core",
+        "recording at real time: {:.3} s CPU for {} s of data = {:.2}% of one core",
         write_cpu,
-        100.0 * write_cpu / SECONDS as f64
+        seconds(),
+        100.0 * write_cpu / seconds() as f64
     );
 }

@@ -12,7 +12,15 @@ use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, Quaternion, Time};
 
 const POINTS: usize = 20_000;
-const ROUNDS: usize = 201;
+/// Rounds at the figure's budget; 5 under `PHANTOM_FIGURE_BUDGET=small` (`phantom figures
+/// --check`: the table's shape, not its numbers).
+fn rounds() -> usize {
+    if std::env::var("PHANTOM_FIGURE_BUDGET").is_ok_and(|b| b == "small") {
+        5
+    } else {
+        201
+    }
+}
 const REPS: usize = 20;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -80,7 +88,7 @@ fn main() {
 
     let (mut memcpy, mut xyz_pass, mut build, mut build_obs) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..ROUNDS {
+    for _ in 0..rounds() {
         memcpy.push(time(|| {
             copy.copy_from_slice(black_box(&cloud.data));
             black_box(&mut copy);

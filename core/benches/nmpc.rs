@@ -18,8 +18,15 @@ use phantom_core::expert::{
 };
 use serde_json::{json, Value};
 
-const STEPS: usize = 300;
-const CASADI_PROBLEMS: usize = 200;
+/// Closed-loop steps and CasADi problems at the figure's budget; 30 and 20 under
+/// `PHANTOM_FIGURE_BUDGET=small` (`phantom figures --check`: the block's shape, not its numbers).
+fn budget() -> (usize, usize) {
+    if std::env::var("PHANTOM_FIGURE_BUDGET").is_ok_and(|b| b == "small") {
+        (30, 20)
+    } else {
+        (300, 200)
+    }
+}
 
 fn percentile(v: &[f64], p: f64) -> f64 {
     let mut v = v.to_vec();
@@ -51,7 +58,7 @@ fn closed_loop(settings: &NmpcSettings) -> (Vec<f64>, Vec<Problem>) {
     let mut x = [0.0, 0.2, 0.0, 0.0, 0.0];
     let mut u_prev = [0.0, 0.0];
     let (mut times, mut problems) = (Vec::new(), Vec::new());
-    for i in 0..STEPS {
+    for i in 0..budget().0 {
         let guess = e.prediction().map(|p| {
             let mut g = p.clone();
             g.shift(&model, settings.dt_s, settings.integrator_substeps);
@@ -135,7 +142,7 @@ fn main() {
         let mean_iters = iters as f64 / problems.len() as f64;
         let sample: Vec<Value> = problems
             .iter()
-            .take(CASADI_PROBLEMS)
+            .take(budget().1)
             .map(|p| {
                 json!({"x0": p.x0, "u_prev": p.u_prev, "reference": p.reference,
                        "guess_x": p.guess.x, "guess_u": p.guess.u})

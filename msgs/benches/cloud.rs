@@ -10,7 +10,15 @@ use phantom_msgs::livox_cloud::{livox_cloud, LivoxPoint};
 use phantom_msgs::{Header, PointCloud2, RosMessage, Time};
 
 const POINTS: usize = 20_000;
-const ROUNDS: usize = 301;
+/// Rounds at the figure's budget; 5 under `PHANTOM_FIGURE_BUDGET=small` (`phantom figures
+/// --check`: the table's shape, not its numbers).
+fn rounds() -> usize {
+    if std::env::var("PHANTOM_FIGURE_BUDGET").is_ok_and(|b| b == "small") {
+        5
+    } else {
+        301
+    }
+}
 const REPS: usize = 20;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -53,7 +61,7 @@ fn main() {
     let decoded = PointCloud2::from_cdr(&payload).expect("decode");
 
     let (mut memcpy, mut decode_view, mut xyz_pass) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..ROUNDS {
+    for _ in 0..rounds() {
         memcpy.push(time(|| {
             copy.copy_from_slice(black_box(&payload));
             black_box(&mut copy);
@@ -78,8 +86,9 @@ fn main() {
     }
     let (m, d, x) = (median(memcpy), median(decode_view), median(xyz_pass));
     println!(
-        "cloud: {POINTS} Livox points, {} bytes of CDR; median of {ROUNDS} rounds × {REPS}",
-        payload.len()
+        "cloud: {POINTS} Livox points, {} bytes of CDR; median of {} rounds × {REPS}",
+        payload.len(),
+        rounds()
     );
     println!("memcpy              {:8.1} µs   1.00×", m * 1e6);
     println!(

@@ -26,7 +26,15 @@ use phantom_msgs::{Header, Imu, Odometry, PointCloud2, Time, Twist, Vector3};
 use phantom_policy::fixtures::{Fixture, FixtureSizes};
 use phantom_policy::Variant;
 
-const SECONDS: u64 = 60;
+/// Seconds of recording and rounds at the figure's budget; 5 s and one round under
+/// `PHANTOM_FIGURE_BUDGET=small` (`phantom figures --check`: the block's shape, not its numbers).
+fn budget() -> (u64, usize) {
+    if std::env::var("PHANTOM_FIGURE_BUDGET").is_ok_and(|b| b == "small") {
+        (5, 1)
+    } else {
+        (60, 3)
+    }
+}
 const T0: u64 = 1_700_000_000_000_000_000;
 const MS: u64 = 1_000_000;
 const POINTS: usize = 20_000;
@@ -85,7 +93,7 @@ fn write_recording(path: &Path) {
     w.add_topic::<Twist>("/cmd_vel", &[QosProfile::reliable()])
         .unwrap();
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
-    for ms in 0..SECONDS * 1000 {
+    for ms in 0..budget().0 * 1000 {
         let t = T0 + ms * MS;
         // Receive times as a recorder sees them: the cloud arrives 12 ms after its stamp.
         if ms % 100 == 0 {
@@ -201,8 +209,10 @@ fn main() {
     let bag = dir.join("recording.mcap");
     write_recording(&bag);
     let size = std::fs::metadata(&bag).unwrap().len();
-    println!(
-        "recording: {SECONDS} s, {POINTS}-point cloud 10 Hz, IMU 200 Hz, odometry 100 Hz, /cmd_vel 10 Hz; {:.1} MB (zstd)",
+    // The conditions on stderr: stdout is the README's figure (`phantom figures`).
+    eprintln!(
+        "recording: {} s, {POINTS}-point cloud 10 Hz, IMU 200 Hz, odometry 100 Hz, /cmd_vel 10 Hz; {:.1} MB (zstd)",
+        budget().0,
         size as f64 / 1e6
     );
 
@@ -229,7 +239,7 @@ fn main() {
     // Three rounds, interleaved, so drifting machine load hits every row alike; best of three.
     let (mut floor, mut bundled, mut deploy) =
         (f64::MAX, (0.0, String::new()), (0.0, String::new()));
-    for _ in 0..3 {
+    for _ in 0..budget().1 {
         floor = floor.min(copy_floor(&bag, &out));
         let r = replay(&bag, &out, &["--params", params, "--model", models]);
         if r.0 > bundled.0 {
@@ -240,7 +250,7 @@ fn main() {
             deploy = r;
         }
     }
-    let floor_factor = SECONDS as f64 / floor;
+    let floor_factor = budget().0 as f64 / floor;
     println!(
         "floor (read + raw copy, uncompressed out): {floor:.3} s -> {floor_factor:.1}× real time"
     );

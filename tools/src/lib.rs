@@ -7,6 +7,7 @@ pub mod bag_cmd;
 pub mod demo_cmd;
 pub mod demo_field;
 pub mod doctor_cmd;
+pub mod figures_cmd;
 pub mod node_choice;
 pub mod replay;
 pub mod replay_cmd;

@@ -5,7 +5,8 @@ use clap::{Parser, Subcommand};
 
 use phantom::error_text::anyhow_chain;
 use phantom_tools::{
-    bag_cmd, demo_cmd, doctor_cmd, replay_cmd, self_check, sim_cmd, sysid_cmd, train_cmd,
+    bag_cmd, demo_cmd, doctor_cmd, figures_cmd, replay_cmd, self_check, sim_cmd, sysid_cmd,
+    train_cmd,
 };
 
 /// Phantom: under-canopy navigation for small agricultural rovers.
@@ -49,6 +50,9 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<std::ffi::OsString>,
     },
+    /// The README's figures: `--write` reruns each figure's command and rewrites its block,
+    /// `--check` reruns it at a small budget and fails on a block of another shape.
+    Figures(figures_cmd::FiguresArgs),
     /// Fits the twin to bags of cmd_vel + odometry, finds missing effects, reports before/after.
     Sysid(sysid_cmd::SysidArgs),
 }
@@ -84,6 +88,7 @@ fn main() -> ExitCode {
         Command::Doctor(args) => doctor_cmd::run(args),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Demo(args) => demo_cmd::run(args),
+        Command::Figures(args) => figures_cmd::run(args),
         Command::Train { args } => return passed_through(train_cmd::run(None, &args)),
         Command::Eval { args } => return passed_through(train_cmd::run(Some("eval"), &args)),
     };

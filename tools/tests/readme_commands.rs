@@ -63,6 +63,8 @@ fn parse(source: &str, text: &str) -> Command {
             "-p" | "--package" => c.package = next.map(String::from),
             "--test" => c.tests.extend(next.map(String::from)),
             "--bench" => c.benches.extend(next.map(String::from)),
+            // A bench's arguments after `--` are its own (`-- 2048`), not a test filter.
+            "--" if text.starts_with("cargo bench") => break,
             "--" => {
                 c.filter = (words[i + 1..].iter())
                     .find(|w| !w.starts_with('-') && !w.contains('='))
@@ -77,9 +79,21 @@ fn parse(source: &str, text: &str) -> Command {
 }
 
 /// Every `cargo test|bench` command of `text`: in fenced blocks a line, inline a backtick span
-/// (which may run over a line break).
+/// (which may run over a line break), and a figure marker's `run:` and `check:` lines
+/// (`<!-- figure NAME`, `phantom figures`).
 fn commands(source: &str, text: &str) -> Vec<Command> {
     let mut out = vec![];
+    for marker in text.split("\n<!-- figure ").skip(1) {
+        let head = marker.split("-->").next().unwrap_or_default();
+        for line in head.lines() {
+            let Some(cmd) = line.strip_prefix("run: ").or(line.strip_prefix("check: ")) else {
+                continue;
+            };
+            if let Some(at) = cmd.find("cargo test").or_else(|| cmd.find("cargo bench")) {
+                out.push(parse(source, &cmd[at..]));
+            }
+        }
+    }
     let mut prose = String::new();
     for (k, part) in text.split("```").enumerate() {
         if k % 2 == 1 {
@@ -244,11 +258,13 @@ fn a_renamed_target_or_filter_is_caught() {
     let text = "see (`cargo test -p phantom --test sysid_mujoco`, `cargo test -p phantom_core \
                 --test nmpc_calibrated -- no_such_test --nocapture`, `cargo bench -p \
                 phantom_train --bench twin`, `--bench no_such_bench`)\n\n```sh\ncargo test -p \
-                phantom_nope\n```\n";
+                phantom_nope\n```\n<!-- figure f\nrun: cargo bench -p phantom_core --bench \
+                gone -- 2048\ncheck: none\n-->\n";
     let cmds = commands("t", text);
     let bad: Vec<String> = cmds.iter().flat_map(|c| problems(c, &packages)).collect();
-    assert_eq!(bad.len(), 4, "{bad:#?}");
+    assert_eq!(bad.len(), 5, "{bad:#?}");
     for expected in [
+        "package phantom_core has no benches target gone",
         "package phantom has no tests target sysid_mujoco",
         "no test function matching `no_such_test`",
         "no benches target no_such_bench",

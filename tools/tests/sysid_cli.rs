@@ -129,6 +129,55 @@ fn write_bag(path: &std::path::Path) {
     w.finish().expect("finish bag");
 }
 
+/// `x` to three significant digits (the README's table).
+fn sig3(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let decimals = (2 - x.abs().log10().floor() as i32).max(0) as usize;
+    format!("{x:.decimals$}")
+}
+
+/// One found parameter as the README's table writes it.
+fn found(name: &str, value: f64) -> String {
+    match name {
+        "tau_v_s" => format!("τ_v {value:.3} s"),
+        "tau_omega_s" => format!("τ_ω {value:.3} s"),
+        "gain" => format!("gain {value:.3}"),
+        "bias_rad_s" => format!("bias {} rad/s", sig3(value)),
+        _ => format!("{name} {}", sig3(value)),
+    }
+}
+
+/// The README's "Sysid" table (`phantom figures`): each effect as the fit added it, what it
+/// found and the validation errors after it.
+fn print_table(r: &serde_json::Value) {
+    let errors = |e: &serde_json::Value| {
+        ["v_rmse", "w_rmse", "pose_err"]
+            .map(|k| e[k].as_f64().map_or_else(|| "—".into(), sig3))
+            .join(" | ")
+    };
+    println!("| step | found | v RMSE m/s | ω RMSE rad/s | pose error at 2 s, m |");
+    println!("|---|---|---|---|---|");
+    println!("| before | — | {} |", errors(&r["error_before"]));
+    for e in r["effects"].as_array().expect("effects") {
+        let mut params: Vec<(&String, &serde_json::Value)> =
+            e["params"].as_object().expect("params").iter().collect();
+        // τ_v before τ_ω, as the README reads them.
+        params.sort_by_key(|(k, _)| (k.as_str() != "tau_v_s", k.as_str()));
+        let found: Vec<String> = params
+            .iter()
+            .filter_map(|(k, v)| v.as_f64().map(|v| found(k, v)))
+            .collect();
+        println!(
+            "| + {} | {} | {} |",
+            e["name"].as_str().unwrap_or("?"),
+            found.join(", "),
+            errors(&e["evidence"]["error_after"])
+        );
+    }
+}
+
 #[test]
 fn sysid_cli_finds_the_effects_and_writes_report_params_and_plot() {
     let keep = std::env::var_os("PHANTOM_SYSID_DEMO_DIR").map(std::path::PathBuf::from);
@@ -244,4 +293,5 @@ fn sysid_cli_finds_the_effects_and_writes_report_params_and_plot() {
         let bytes = std::fs::read(&png).expect("png");
         assert_eq!(&bytes[1..4], b"PNG");
     }
+    print_table(&r);
 }

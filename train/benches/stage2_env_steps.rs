@@ -93,9 +93,11 @@ fn main() {
         "Stage II env-steps/s, 16 envs × 128 steps per iteration, {steps} steps per run, 1 thread vs {cores}"
     );
     println!(
-        "| task | threads | rollout env-steps/s | env share of rollout | whole run env-steps/s |"
+        "| task | threads | rollout env-steps/s | environments' share of the rollout | whole run env-steps/s |"
     );
     println!("|---|---|---|---|---|");
+    // The ratios after the table, so the table is one block (`phantom figures`).
+    let mut ratios = vec![];
     let grid_tasks = phantom_policy::Task::ALL.iter().filter(|t| t.has_grid());
     for task in grid_tasks.map(|t| t.spec().cli_name) {
         // 1, N, 1, N: the machine's load drifts; each figure is the better of its two runs.
@@ -124,10 +126,14 @@ fn main() {
                 r.rollout_steps_per_s, r.env_share, r.whole_steps_per_s
             );
         }
-        println!(
+        ratios.push(format!(
             "{task}: rollout {:.2}× , whole run {:.2}× with {cores} threads (same rollouts, bit for bit)",
             many.rollout_steps_per_s / one.rollout_steps_per_s,
             many.whole_steps_per_s / one.whole_steps_per_s
-        );
+        ));
+    }
+    println!();
+    for r in ratios {
+        println!("{r}");
     }
 }

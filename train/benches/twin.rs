@@ -177,9 +177,13 @@ fn components(settings: &TaskSettings, layer: Layer, threads: usize, budget: Dur
 
 fn main() {
     let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
-    let budget = Duration::from_millis(700);
+    // 50 ms a measurement under `PHANTOM_FIGURE_BUDGET=small` (`phantom figures --check`: the
+    // block's shape, not its numbers).
+    let small = std::env::var("PHANTOM_FIGURE_BUDGET").is_ok_and(|b| b == "small");
+    let budget = Duration::from_millis(if small { 50 } else { 700 });
     let settings = TaskSettings::default();
-    println!(
+    // The conditions on stderr: stdout is the README's figure (`phantom figures`).
+    eprintln!(
         "{ENVS} robots, {threads} threads, one env-step = one 0.1 s control period (5 twin \
          substeps of 0.02 s), default effect chain + the tasks' default randomization"
     );
