@@ -22,7 +22,8 @@
 //! - `check:` the same figure at a small budget (≤ 60 s once built), or `none: why` where no
 //!   small budget exists. `--check` runs it with `PHANTOM_FIGURE_BUDGET=small` in the
 //!   environment (producers read it to cut their rounds, steps or episodes).
-//! - `numbers:` which run the block's numbers are from. `--write` sets it.
+//! - `numbers:` which run the block's numbers are from. `--write` sets it (the date and the
+//!   load average the figures were measured at).
 //!
 //! `--write [NAME…]` runs `run:` and replaces the block with what it printed. `--check
 //! [NAME…]` runs `check:` and compares shapes, not numbers: a table's header row and the first
@@ -397,6 +398,10 @@ pub fn run(args: FiguresArgs) -> Result<()> {
     let mut failures = vec![];
     let mut replaced = text.clone();
     let mut blocks = vec![];
+    // The machine's load as the figures are measured: it moves every timing.
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().map(str::to_string));
     for f in &chosen {
         let held = &text[f.block.clone()];
         let result = (|| -> Result<Option<String>> {
@@ -431,7 +436,12 @@ pub fn run(args: FiguresArgs) -> Result<()> {
     // Last to first, so the earlier figures' byte ranges stay valid while later ones change.
     for (f, block) in blocks.iter().rev() {
         replaced.replace_range(f.block.clone(), block);
-        let numbers = format!("printed by `run` (phantom figures --write), {}", today());
+        let numbers = format!(
+            "printed by `run` (phantom figures --write), {}{}",
+            today(),
+            load.as_ref()
+                .map_or(String::new(), |l| format!(", load average {l}"))
+        );
         replaced.replace_range(f.marker.clone(), &marker(&text[f.marker.clone()], &numbers));
     }
     if args.write && replaced != text {
