@@ -13,13 +13,17 @@ mod venv;
 use std::process::Command;
 
 /// Figures whose `check:` runs here (seconds to a minute each once built).
-const CHECKED: [&str; 5] = ["cloud", "grid", "bag", "sysid", "replay"];
+const CHECKED: [&str; 6] = ["cloud", "grid", "bag", "sysid", "replay", "nmpc"];
 /// Figures with a `check:` command too slow for this test, and why (`phantom figures --check
 /// NAME` runs one by hand).
-const NOT_HERE: [(&str, &str); 3] = [
+const NOT_HERE: [(&str, &str); 2] = [
+    // 4 s once phantom_train's dev bench target is built (minutes the first time).
     ("twin", "builds phantom_train's bench target"),
-    ("nmpc", "CasADi solves each problem three ways"),
-    ("stage2_first_layer", "six Stage II runs of phantom_train"),
+    // 50 s once built: twelve Stage II runs of 2,048 steps in a debug build.
+    (
+        "stage2_first_layer",
+        "twelve Stage II runs of phantom_train",
+    ),
 ];
 
 fn phantom(args: &[&str]) -> std::process::Output {

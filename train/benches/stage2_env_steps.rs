@@ -89,15 +89,9 @@ fn main() {
     let ctrl = root.path().join("ctrl");
     write_controller(&ctrl);
     let ctrl = ctrl.to_str().expect("utf-8 path").to_string();
-    println!(
-        "Stage II env-steps/s, 16 envs × 128 steps per iteration, {steps} steps per run, 1 thread vs {cores}"
-    );
-    println!(
-        "| task | threads | rollout env-steps/s | environments' share of the rollout | whole run env-steps/s |"
-    );
-    println!("|---|---|---|---|---|");
-    // The ratios after the table, so the table is one block (`phantom figures`).
-    let mut ratios = vec![];
+    // The table after every run, in one piece (the runs log their arguments on stdout), then
+    // the ratios (`phantom figures`).
+    let (mut rows, mut ratios) = (vec![], vec![]);
     let grid_tasks = phantom_policy::Task::ALL.iter().filter(|t| t.has_grid());
     for task in grid_tasks.map(|t| t.spec().cli_name) {
         // 1, N, 1, N: the machine's load drifts; each figure is the better of its two runs.
@@ -121,16 +115,27 @@ fn main() {
             "{task}: the threads changed the rollouts"
         );
         for (threads, r) in [(1, &one), (cores, &many)] {
-            println!(
+            rows.push(format!(
                 "| {task} | {threads} | {:.0} | {:.2} | {:.0} |",
                 r.rollout_steps_per_s, r.env_share, r.whole_steps_per_s
-            );
+            ));
         }
         ratios.push(format!(
             "{task}: rollout {:.2}× , whole run {:.2}× with {cores} threads (same rollouts, bit for bit)",
             many.rollout_steps_per_s / one.rollout_steps_per_s,
             many.whole_steps_per_s / one.whole_steps_per_s
         ));
+    }
+    println!();
+    println!(
+        "Stage II env-steps/s, 16 envs × 128 steps per iteration, {steps} steps per run, 1 thread vs {cores}"
+    );
+    println!(
+        "| task | threads | rollout env-steps/s | environments' share of the rollout | whole run env-steps/s |"
+    );
+    println!("|---|---|---|---|---|");
+    for row in rows {
+        println!("{row}");
     }
     println!();
     for r in ratios {

@@ -84,9 +84,8 @@ fn main() {
     let ctrl = root.path().join("ctrl");
     write_controller(&ctrl);
     let ctrl = ctrl.to_str().expect("utf-8 path").to_string();
-    println!("Stage II whole runs, 16 envs × 128 steps per iteration, {steps} steps per run");
-    println!("| task | nonzero inputs | dense, 1 net thread: env-steps/s (update share) | sparse, 1 net thread | sparse, 2 net threads | sparse 1 / dense | sparse 2 / dense | last success |");
-    println!("|---|---|---|---|---|---|---|---|");
+    // The table after every run, in one piece: the runs log their arguments on stdout.
+    let mut rows = vec![];
     // What Stage II ran before the sparse passes (the dense rows through the default backend,
     // actor then critic), the sparse passes on one thread, and side by side on two (the
     // default where there are two cores).
@@ -112,7 +111,7 @@ fn main() {
             success[c] = r.last_success;
         }
         let show = |s: Option<f64>| s.map_or("-".to_string(), |v| format!("{v:.2}"));
-        println!(
+        rows.push(format!(
             "| {name} | {:.1} % | {:.0} ({:.0} %) | {:.0} ({:.0} %) | {:.0} ({:.0} %) | {:.2}× | {:.2}× | {} |",
             100.0 * nonzero_share(task),
             best[0],
@@ -124,6 +123,13 @@ fn main() {
             best[1] / best[0],
             best[2] / best[0],
             success.map(show).join(", "),
-        );
+        ));
+    }
+    println!();
+    println!("Stage II whole runs, 16 envs × 128 steps per iteration, {steps} steps per run");
+    println!("| task | nonzero inputs | dense, 1 net thread: env-steps/s (update share) | sparse, 1 net thread | sparse, 2 net threads | sparse 1 / dense | sparse 2 / dense | last success |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for row in rows {
+        println!("{row}");
     }
 }
