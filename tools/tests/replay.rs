@@ -170,21 +170,24 @@ fn a_truncated_bag_replays_up_to_the_damage_and_says_where() {
         },
     );
     let bytes = std::fs::read(&bag).expect("bag");
-    let cut = dir.path().join("cut.mcap");
-    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).expect("cut");
-    let rep = dir.path().join("r");
-    let stderr = ok(&replay(
-        &cut,
-        &models,
-        &dir.path().join("o.mcap"),
-        &rep,
-        &[],
-    ));
+    let damaged = |name: &str, damaged: &[u8]| {
+        let path = dir.path().join(format!("{name}.mcap"));
+        std::fs::write(&path, damaged).expect("damaged bag");
+        let rep = dir.path().join(format!("{name}-report"));
+        let out = dir.path().join(format!("{name}-out.mcap"));
+        let stderr = ok(&replay(&path, &models, &out, &rep, &[]));
+        (path, stderr, json(&rep.join("report.json")))
+    };
+    let xored = |range: std::ops::Range<usize>| {
+        let mut bad = bytes.clone();
+        bad[range].iter_mut().for_each(|b| *b ^= 0x5a);
+        bad
+    };
+    let (_, stderr, r) = damaged("cut", &bytes[..bytes.len() * 6 / 10]);
     assert!(
         stderr.contains("warning") && stderr.contains("cut.mcap"),
         "{stderr}"
     );
-    let r = json(&rep.join("report.json"));
     let damage = r["damage"].as_array().expect("damage");
     assert!(!damage.is_empty(), "{r:#}");
     let ticks = r["ticks"].as_u64().expect("ticks");
@@ -212,25 +215,11 @@ fn a_truncated_bag_replays_up_to_the_damage_and_says_where() {
     assert!(chunks.len() >= 3, "{chunks:?}");
     let (start, len) = chunks[chunks.len() / 2];
     let mid = usize::try_from(start + len / 2).expect("offset");
-    let mut bad = bytes.clone();
-    for b in &mut bad[mid..mid + 64] {
-        *b ^= 0x5a;
-    }
-    let corrupt = dir.path().join("corrupt.mcap");
-    std::fs::write(&corrupt, &bad).expect("corrupt");
-    let rep2 = dir.path().join("r2");
-    let stderr = ok(&replay(
-        &corrupt,
-        &models,
-        &dir.path().join("o2.mcap"),
-        &rep2,
-        &[],
-    ));
+    let (_, stderr, r2) = damaged("corrupt", &xored(mid..mid + 64));
     assert!(
         stderr.contains(&format!("chunk at byte {start}")),
         "{stderr}"
     );
-    let r2 = json(&rep2.join("report.json"));
     assert_eq!(r2["damage"].as_array().expect("d").len(), 1, "{r2:#}");
     let ticks2 = r2["ticks"].as_u64().expect("ticks");
     assert!(
@@ -243,25 +232,11 @@ fn a_truncated_bag_replays_up_to_the_damage_and_says_where() {
     // read names the damaged index.
     let index_at = usize::try_from(start + len).expect("offset");
     assert_eq!(bytes[index_at], 0x07, "a message index follows the chunk");
-    let mut bad = bytes.clone();
-    for b in &mut bad[index_at + 30..index_at + 46] {
-        *b ^= 0x5a;
-    }
-    let bad_index = dir.path().join("bad_index.mcap");
-    std::fs::write(&bad_index, &bad).expect("bad index");
-    let rep3 = dir.path().join("r3");
-    let stderr = ok(&replay(
-        &bad_index,
-        &models,
-        &dir.path().join("o3.mcap"),
-        &rep3,
-        &[],
-    ));
+    let (bad_index, stderr, r3) = damaged("bad_index", &xored(index_at + 30..index_at + 46));
     assert!(
         stderr.contains("message-index records were not read"),
         "{stderr}"
     );
-    let r3 = json(&rep3.join("report.json"));
     assert!(r3["damage"].as_array().expect("d").is_empty(), "{r3:#}");
     assert_eq!(r3["agreement"]["identical"], 30, "{r3:#}");
     assert_eq!(r3["unchecked"].as_array().expect("unchecked").len(), 1);

@@ -194,6 +194,33 @@ fn angle_between_deg(a: f64, b: f64) -> f64 {
     d.min(360.0 - d)
 }
 
+/// The reports of a `slope_deg` slope falling toward `downhill_deg` and of the same seed's
+/// commands on flat ground; asserts the world force found points within 25° of downhill.
+fn slope_and_flat(
+    seed: u32,
+    slope_deg: u32,
+    downhill_deg: u32,
+) -> (serde_json::Value, serde_json::Value) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (a, d) = (slope_deg.to_string(), downhill_deg.to_string());
+    let slope_args = ["--slope-deg", a.as_str(), "--downhill-deg", d.as_str()];
+    let slope = identify_mujoco(dir.path(), "slope", seed, &slope_args);
+    let flat = identify_mujoco(dir.path(), "flat", seed, &[]);
+    let deg = force_direction_deg(&slope);
+    eprintln!(
+        "{slope_deg}° slope toward {downhill_deg}°: force toward {deg:.0}°, pose error {:.4} m; \
+         flat {:.4} m ({:.2}×)",
+        pose_after(&slope),
+        pose_after(&flat),
+        pose_after(&slope) / pose_after(&flat)
+    );
+    assert!(
+        angle_between_deg(deg, f64::from(downhill_deg)) <= 25.0,
+        "{deg}°"
+    );
+    (slope, flat)
+}
+
 /// Issue 27, developed on: a 5° side slope falling toward world +y. Sysid names it a world
 /// force toward +y (within 25°) and says "slope"; the same robot and commands on flat ground
 /// get no world force and no discovered terms (nothing spurious), and the slope's pose error
@@ -202,22 +229,7 @@ fn angle_between_deg(a: f64, b: f64) -> f64 {
 /// only).
 #[test]
 fn a_side_slope_is_found_with_its_direction_and_flat_ground_gets_nothing_added() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let slope = identify_mujoco(
-        dir.path(),
-        "slope",
-        1,
-        &["--slope-deg", "5", "--downhill-deg", "90"],
-    );
-    let flat = identify_mujoco(dir.path(), "flat", 1, &[]);
-    let deg = force_direction_deg(&slope);
-    eprintln!(
-        "slope: force toward {deg:.0}°, pose error {:.4} m; flat {:.4} m ({:.2}×)",
-        pose_after(&slope),
-        pose_after(&flat),
-        pose_after(&slope) / pose_after(&flat)
-    );
-    assert!(angle_between_deg(deg, 90.0) <= 25.0, "{deg}°");
+    let (slope, flat) = slope_and_flat(1, 5, 90);
     let says = report_effect(&slope, "world_force").expect("world_force")["says"]
         .as_str()
         .unwrap_or_default()
@@ -243,22 +255,7 @@ fn a_side_slope_is_found_with_its_direction_and_flat_ground_gets_nothing_added()
 /// asserted is that it stays within 2×.
 #[test]
 fn a_held_out_slope_is_found_with_its_direction() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let slope = identify_mujoco(
-        dir.path(),
-        "slope210",
-        3,
-        &["--slope-deg", "4", "--downhill-deg", "210"],
-    );
-    let flat = identify_mujoco(dir.path(), "flat3", 3, &[]);
-    let deg = force_direction_deg(&slope);
-    eprintln!(
-        "slope toward 210°: force toward {deg:.0}°, pose error {:.4} m; flat {:.4} m ({:.2}×)",
-        pose_after(&slope),
-        pose_after(&flat),
-        pose_after(&slope) / pose_after(&flat)
-    );
-    assert!(angle_between_deg(deg, 210.0) <= 25.0, "{deg}°");
+    let (slope, flat) = slope_and_flat(3, 4, 210);
     assert!(report_effect(&flat, "world_force").is_none());
     assert!(
         pose_after(&slope) <= 2.0 * pose_after(&flat),
