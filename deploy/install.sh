@@ -26,13 +26,16 @@ while [ $# -gt 1 ]; do
   esac
 done
 prefix=${1:?usage: deploy/install.sh [--from-target DIR | --target TRIPLE] PREFIX}
-# The robot's nodes (package `phantom`: one binary per file of nodes/src/bin/, as Cargo finds
-# them, so a new task's node is installed without an edit here) and the `phantom` command line
-# (package `phantom_tools`, tools/: doctor, self-check, replay on the robot).
+# The robot's nodes (package `phantom`: one per file of nodes/src/bin/, as Cargo finds them, so
+# a new task's node is installed without an edit here), installed as one program,
+# `phantom_nodes`, with a link per node: every node links the whole stack, so one copy instead
+# of seven. And the `phantom` command line (package `phantom_tools`, tools/: doctor,
+# self-check, replay on the robot).
 nodes=()
 for f in "$repo"/nodes/src/bin/*.rs; do nodes+=("$(basename "$f" .rs)"); done
+multicall=phantom_nodes
 cli=(phantom)
-executables=("${cli[@]}" "${nodes[@]}")
+executables=("${cli[@]}" "$multicall")
 # The workstation's training binary (`phantom train …`, `phantom eval …` run it): built and
 # installed on x86-64, never for the robot, whose package does not train.
 training=(phantom-train)
@@ -51,11 +54,11 @@ if [ -n "$target" ]; then
   export CC_aarch64_unknown_linux_gnu=${CC_aarch64_unknown_linux_gnu:-$cross-gcc}
   export AR_aarch64_unknown_linux_gnu=${AR_aarch64_unknown_linux_gnu:-$cross-ar}
   if [ -z "$from" ]; then
-    (cd "$repo" && cargo build --release --locked -p phantom --bins -p phantom_tools --bin phantom --target "$target")
+    (cd "$repo" && cargo build --release --locked -p phantom --bin "$multicall" -p phantom_tools --bin phantom --target "$target")
     from="$target_dir/$target/release"
   fi
 elif [ -z "$from" ]; then
-  (cd "$repo" && cargo build --release --locked -p phantom --bins -p phantom_tools --bin phantom -p phantom_train --bin phantom-train)
+  (cd "$repo" && cargo build --release --locked -p phantom --bin "$multicall" -p phantom_tools --bin phantom -p phantom_train --bin phantom-train)
   from="$target_dir/release"
 fi
 
@@ -78,6 +81,11 @@ for exe in "${executables[@]}"; do
     continue
   fi
   install -m 0755 "$from/$exe" "$prefix/lib/phantom/$exe"
+done
+# `ros2 run phantom <node>` finds the link; the program runs the node the link names.
+for node in "${nodes[@]}"; do
+  rm -f "$prefix/lib/phantom/$node"
+  ln -s "$multicall" "$prefix/lib/phantom/$node"
 done
 # Training: installed when it was built (always by this script's own host build; with
 # --from-target only if that folder has it).

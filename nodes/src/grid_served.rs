@@ -178,7 +178,7 @@ impl<P: ServedPipeline> Served for GridNode<P> {
     type Params = P::Params;
 
     fn inputs(&self) -> Vec<Input> {
-        let mut inputs = vec![Input::Cloud, Input::Imu, Input::Odom];
+        let mut inputs = crate::node_loop::pipeline_inputs::<P>();
         if P::RESUMABLE {
             inputs.push(Input::Resume);
         }

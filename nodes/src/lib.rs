@@ -9,6 +9,7 @@ pub mod dds;
 pub mod demo_format;
 pub mod diagnostics;
 pub mod error_text;
+pub mod executables;
 pub mod field_node;
 pub mod grid_policy_node;
 pub mod grid_served;

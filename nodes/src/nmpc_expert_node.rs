@@ -199,7 +199,7 @@ impl Served for NmpcNode {
     type Params = NmpcNodeParams;
 
     fn inputs(&self) -> Vec<Input> {
-        vec![Input::Odom, Input::Imu, Input::Path]
+        crate::node_loop::pipeline_inputs::<NmpcExpertPipeline>()
     }
 
     /// Odometry, IMU and routes to the pipeline, the inputs recorded into the demo.

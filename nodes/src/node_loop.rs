@@ -58,6 +58,25 @@ pub enum Input {
     Cmd,
 }
 
+impl From<phantom_pipelines::NodeInput> for Input {
+    /// A pipeline's input ([`phantom_pipelines::NodePipeline::INPUTS`]) as the node subscribes to it.
+    fn from(input: phantom_pipelines::NodeInput) -> Self {
+        use phantom_pipelines::NodeInput as N;
+        match input {
+            N::Cloud => Self::Cloud,
+            N::Imu => Self::Imu,
+            N::Odom => Self::Odom,
+            N::Path => Self::Path,
+            N::Goal => Self::Goal,
+        }
+    }
+}
+
+/// The node inputs of a pipeline's [`phantom_pipelines::NodePipeline::INPUTS`], in its order.
+pub fn pipeline_inputs<P: phantom_pipelines::NodePipeline>() -> Vec<Input> {
+    P::INPUTS.iter().map(|&i| Input::from(i)).collect()
+}
+
 impl Input {
     /// The topic, before remapping.
     pub fn topic(self) -> &'static str {
@@ -197,7 +216,9 @@ pub trait Served {
     type Pipeline;
     /// The node's parameters (served on the parameter services).
     type Params: Serialize + DeserializeOwned + Clone + Send + 'static;
-    /// The inputs to subscribe to, in the order a cycle takes them.
+    /// The inputs to subscribe to, in the order a cycle takes them: a pipeline's own
+    /// ([`pipeline_inputs`]), and the node's besides (`/phantom/resume`; the twin's and the
+    /// recorder's, which have no [`phantom_pipelines::NodePipeline`]).
     fn inputs(&self) -> Vec<Input>;
     /// Sources of the node's own besides the inputs (the recorder's topics), polled too.
     fn sources(&mut self) -> Vec<&mut dyn Source> {

@@ -164,7 +164,7 @@ impl Served for WaypointNode {
     type Params = WaypointNodeParams;
 
     fn inputs(&self) -> Vec<Input> {
-        vec![Input::Odom, Input::Path, Input::Goal]
+        crate::node_loop::pipeline_inputs::<WaypointPolicyPipeline>()
     }
 
     fn take(

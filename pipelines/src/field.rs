@@ -298,9 +298,7 @@ impl FieldPipeline {
 }
 
 impl NodePipeline for FieldPipeline {
-    fn inputs(&self) -> &'static [super::NodeInput] {
-        super::GRID_INPUTS
-    }
+    const INPUTS: &'static [super::NodeInput] = super::GRID_INPUTS;
     fn needs(&self) -> &'static [super::NodeInput] {
         &[super::NodeInput::Cloud]
     }

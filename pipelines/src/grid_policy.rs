@@ -503,9 +503,7 @@ impl GridPolicyPipeline {
 }
 
 impl super::NodePipeline for GridPolicyPipeline {
-    fn inputs(&self) -> &'static [super::NodeInput] {
-        super::GRID_INPUTS
-    }
+    const INPUTS: &'static [super::NodeInput] = super::GRID_INPUTS;
     fn needs(&self) -> &'static [super::NodeInput] {
         &[super::NodeInput::Cloud]
     }

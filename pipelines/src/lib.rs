@@ -68,8 +68,8 @@ pub(crate) const GRID_INPUTS: &[NodeInput] = &[NodeInput::Cloud, NodeInput::Imu,
 /// [`NodePipeline::inputs`] lists; the others' methods keep their default (nothing taken).
 pub trait NodePipeline {
     /// The inputs this node subscribes to, in the order the live node takes a cycle's
-    /// messages.
-    fn inputs(&self) -> &'static [NodeInput];
+    /// messages (the node's subscriptions are these, and the replay feeds these).
+    const INPUTS: &'static [NodeInput];
     /// The inputs without which a recording cannot be replayed (the safety filter's required
     /// inputs come on top).
     fn needs(&self) -> &'static [NodeInput];

@@ -211,9 +211,7 @@ pub fn path_points(path: &Path) -> Vec<[f64; 2]> {
 }
 
 impl NodePipeline for NmpcExpertPipeline {
-    fn inputs(&self) -> &'static [NodeInput] {
-        &[NodeInput::Odom, NodeInput::Imu, NodeInput::Path]
-    }
+    const INPUTS: &'static [NodeInput] = &[NodeInput::Odom, NodeInput::Imu, NodeInput::Path];
     fn needs(&self) -> &'static [NodeInput] {
         &[NodeInput::Odom]
     }

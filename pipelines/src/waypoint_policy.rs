@@ -276,9 +276,7 @@ impl WaypointCycle {
 }
 
 impl NodePipeline for WaypointPolicyPipeline {
-    fn inputs(&self) -> &'static [NodeInput] {
-        &[NodeInput::Odom, NodeInput::Path, NodeInput::Goal]
-    }
+    const INPUTS: &'static [NodeInput] = &[NodeInput::Odom, NodeInput::Path, NodeInput::Goal];
     fn needs(&self) -> &'static [NodeInput] {
         &[NodeInput::Odom]
     }

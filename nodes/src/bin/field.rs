@@ -2,11 +2,5 @@
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match phantom::field_node::run(std::env::args().skip(1).collect()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("field: error: {}", phantom::error_text::anyhow_chain(&e));
-            ExitCode::FAILURE
-        }
-    }
+    phantom::executables::main("field", std::env::args().skip(1).collect())
 }

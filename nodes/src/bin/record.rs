@@ -2,11 +2,5 @@
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match phantom::record_node::run(std::env::args().skip(1).collect()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("record: error: {}", phantom::error_text::anyhow_chain(&e));
-            ExitCode::FAILURE
-        }
-    }
+    phantom::executables::main("record", std::env::args().skip(1).collect())
 }

@@ -2,11 +2,5 @@
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match phantom::waypoint_node::run(std::env::args().skip(1).collect()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("waypoint: error: {}", phantom::error_text::anyhow_chain(&e));
-            ExitCode::FAILURE
-        }
-    }
+    phantom::executables::main("waypoint", std::env::args().skip(1).collect())
 }

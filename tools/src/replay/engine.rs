@@ -231,7 +231,7 @@ fn required_topics<'a, P: NodePipeline>(
             SafetyInput::Imu => NodeInput::Imu,
             SafetyInput::Odom => NodeInput::Odom,
         };
-        pipeline.inputs().contains(&input).then_some(input)
+        P::INPUTS.contains(&input).then_some(input)
     });
     let mut need = Vec::new();
     for input in pipeline.needs().iter().copied().chain(safety) {
@@ -476,11 +476,7 @@ pub fn replay<P: NodePipeline>(
         .collect();
     let started = Instant::now();
     let required = required_topics(settings, pipeline);
-    let takes: Vec<Slot> = pipeline
-        .inputs()
-        .iter()
-        .map(|&i| Slot::of_input(i))
-        .collect();
+    let takes: Vec<Slot> = P::INPUTS.iter().map(|&i| Slot::of_input(i)).collect();
     // With a summary the topics are known now: fail before reading anything.
     if reader.mcap_summary().is_some() {
         check_topics(&types, &required, settings, bag)?;
