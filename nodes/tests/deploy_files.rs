@@ -52,6 +52,33 @@ fn launch_file_starts_installed_nodes_with_installed_params() {
     let dir = dir_guard.path().to_path_buf();
     let prefix = dir.join("install");
     install(&prefix);
+    // Every node of `nodes/src/bin/` is a link to the one installed program, which lists
+    // the same nodes.
+    let lib = prefix.join("lib/phantom");
+    let listed = Command::new(lib.join("phantom_nodes"))
+        .arg("--list")
+        .output()
+        .expect("run phantom_nodes --list");
+    assert!(listed.status.success());
+    let listed: Vec<String> = String::from_utf8_lossy(&listed.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(String::from))
+        .collect();
+    let mut bins: Vec<String> = std::fs::read_dir(repo().join("nodes/src/bin"))
+        .expect("nodes/src/bin")
+        .filter_map(|e| {
+            let p = e.expect("entry").path();
+            p.file_stem().and_then(|s| s.to_str()).map(String::from)
+        })
+        .collect();
+    bins.sort();
+    let mut sorted = listed.clone();
+    sorted.sort();
+    assert_eq!(sorted, bins, "phantom_nodes --list against nodes/src/bin/");
+    for node in &listed {
+        let link = std::fs::read_link(lib.join(node)).expect("a node is a link");
+        assert_eq!(link, Path::new("phantom_nodes"), "{node}");
+    }
     let launch = prefix.join("share/phantom/launch/phantom.launch.xml");
     assert!(launch.is_file(), "launch file not installed");
     for f in [
