@@ -10,11 +10,11 @@ use super::diagnose::diagnose;
 use super::discover::discover;
 use super::drift::windowed;
 use super::error::SysidError;
-use super::fit::{channel_sigma, fit, free_of, Evaluation};
+use super::fit::{channel_sigma, effects_of, fit, free_of, Evaluation};
 use super::per_recording::spanning;
 use super::report::{Effect, Evidence, Report};
 use super::settings::{Criterion, SysidSettings};
-use super::simulate::Windows;
+use super::simulate::{pose_errors, Windows};
 use super::uncertainty::{bootstrap, ParamEstimate};
 
 /// Everything a run produced.
@@ -86,6 +86,8 @@ pub fn identify(
     }
     let mut current = Evaluation::new(&ds, &windows, &params);
     let mut found: Vec<Effect> = vec![];
+    // Each step's choice and the runners-up within `tie_share` of it, revisited at the end.
+    let mut ties: Vec<(&'static dyn Candidate, Vec<&'static dyn Candidate>)> = vec![];
     loop {
         let diagnosis = diagnose(&ds, &windows.validation, &current.residuals, s);
         if found.len() >= s.max_effects || diagnosis.is_empty() {
@@ -102,6 +104,7 @@ pub fn identify(
         let ic0 = ic(&current, k0, s.criterion, floor);
         let mut ranking = BTreeMap::new();
         let mut best: Option<(f64, &'static dyn Candidate, TwinParams)> = None;
+        let mut screened: Vec<(f64, &'static dyn Candidate)> = vec![];
         for cand in candidates::library() {
             if params.effects.contains(&cand.effect()) || !evident(cand) {
                 continue;
@@ -114,6 +117,7 @@ pub fn identify(
             let e = Evaluation::new(&ds, &windows, &p);
             let d = ic(&e, n_params(&p), s.criterion, floor) - ic0;
             ranking.insert(cand.name().to_string(), d);
+            screened.push((d, cand));
             if best.as_ref().is_none_or(|b| d < b.0) {
                 best = Some((d, cand, p));
             }
@@ -121,6 +125,17 @@ pub fn identify(
         let Some((d, cand, p)) = best else { break };
         if d >= -s.min_delta_ic {
             break;
+        }
+        screened.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let runners_up: Vec<_> = (screened.iter())
+            .filter(|(dj, cj)| {
+                cj.name() != cand.name() && *dj < -s.min_delta_ic && *dj <= (1.0 - s.tie_share) * d
+            })
+            .map(|(_, cj)| *cj)
+            .take(2)
+            .collect();
+        if !runners_up.is_empty() {
+            ties.push((cand, runners_up));
         }
         let (p, _) = fit(&ds, &windows, &p, &free_of(&p), sigma(&p), s.max_iterations);
         let e = Evaluation::new(&ds, &windows, &p);
@@ -144,6 +159,22 @@ pub fn identify(
         });
         params = p;
         current = e;
+    }
+    for (chosen, runners_up) in &ties {
+        if let Some((alt, q, e)) = revisit(&ds, &windows, &params, &current, *chosen, runners_up, s)
+        {
+            // The step's evidence stays (the ranking it was chosen from), with the runner-up's
+            // own screening change and the errors of the swapped chain.
+            for f in found.iter_mut().filter(|f| f.name == chosen.name()) {
+                f.name = alt.name().to_string();
+                if let Some(d) = f.evidence.ranking.get(alt.name()) {
+                    f.evidence.delta_ic = *d;
+                }
+                f.evidence.error_after = e.summary;
+            }
+            params = q;
+            current = e;
+        }
     }
     let mut discovery = None;
     // The drift analysis asks whether a time-invariant model's parameters move over the
@@ -184,6 +215,67 @@ pub fn identify(
     let mut out = conclude(ds, windows, initial, params, found, s, drift_chain)?;
     out.report.discovery = discovery;
     Ok(out)
+}
+
+/// The multi-step output error of `p` on the fit data as a criterion: the position error
+/// `Δp` after the horizon from each start in the fit blocks, taken as Gaussian in x and y,
+/// `−2 ln L + k ln n = n ln(Σ‖Δp‖²/n) + k ln n` with n twice the starts.
+pub(super) fn pose_ic(ds: &Dataset, windows: &Windows, p: &TwinParams) -> f64 {
+    let e = pose_errors(ds, &effects_of(p), &windows.fit_horizon, windows.warmup);
+    let n = 2.0 * e.len().max(1) as f64;
+    let mse = e.iter().map(|x| x * x).sum::<f64>() / n;
+    n * mse.max(1e-12).ln() + n_params(p) as f64 * n.ln()
+}
+
+/// A near-tie revisited with the whole chain in place: `chosen` (in `params`) replaced by each
+/// of `runners_up` not in it, everything refitted together. A swap is taken when the pose's
+/// multi-step output error on the fit data ([`pose_ic`]) prefers it by more than
+/// `min_delta_ic` and the validation criterion, which chose `chosen`, does not rise by more
+/// than `min_delta_ic`; of several, the one the pose prefers most.
+///
+/// Why: the forward search ranks a step's candidates with only the chain before it, so a tie
+/// between, say, a lag and a rate limit is settled before a later effect (a slope's force and
+/// its turn creep) takes part of what either explained; and it ranks them by velocity
+/// residuals, while what the twin is for — the pose seconds ahead — integrates them.
+fn revisit(
+    ds: &Dataset,
+    windows: &Windows,
+    params: &TwinParams,
+    current: &Evaluation,
+    chosen: &'static dyn Candidate,
+    runners_up: &[&'static dyn Candidate],
+    s: &SysidSettings,
+) -> Option<(&'static dyn Candidate, TwinParams, Evaluation)> {
+    if !params.effects.contains(&chosen.effect()) {
+        return None;
+    }
+    let floor = s.sigma_floor;
+    let sigma = |p: &TwinParams| channel_sigma(ds, p, &windows.fit, windows.warmup, floor);
+    let ic0 = ic(current, n_params(params), s.criterion, floor);
+    let pose0 = pose_ic(ds, windows, params);
+    let mut best: Option<(f64, &'static dyn Candidate, TwinParams, Evaluation)> = None;
+    for &alt in runners_up {
+        if params.effects.contains(&alt.effect()) {
+            continue;
+        }
+        let mut q = params.clone();
+        q.effects.retain(|e| *e != chosen.effect());
+        candidates::insert(&mut q.effects, alt.effect());
+        let x0 = alt.initial(&q, ds, windows);
+        alt.set(&mut q, &x0);
+        let (q, _) = fit(ds, windows, &q, &[alt], sigma(&q), s.screen_iterations);
+        let (q, _) = fit(ds, windows, &q, &free_of(&q), sigma(&q), s.max_iterations);
+        let e = Evaluation::new(ds, windows, &q);
+        let d_ic = ic(&e, n_params(&q), s.criterion, floor) - ic0;
+        let d_pose = pose_ic(ds, windows, &q) - pose0;
+        if d_pose < -s.min_delta_ic
+            && d_ic < s.min_delta_ic
+            && best.as_ref().is_none_or(|b| d_pose < b.0)
+        {
+            best = Some((d_pose, alt, q, e));
+        }
+    }
+    best.map(|(_, alt, q, e)| (alt, q, e))
 }
 
 fn criterion_name(c: Criterion) -> &'static str {

@@ -52,6 +52,11 @@ pub struct SysidSettings {
     /// A candidate is added only if it lowers the criterion by more than this. Default 10
     /// (≈ a 1 % lower residual variance in one channel of 1000 samples).
     pub min_delta_ic: f64,
+    /// Runners-up whose criterion change is within this share of the chosen candidate's are
+    /// revisited after the search, each in its place with the whole chain refitted, and swapped
+    /// in when the pose's multi-step output error prefers it (`search::revisit`); 0 = none.
+    /// Default 0.1.
+    pub tie_share: f64,
     /// Lags of the autocorrelation and Ljung–Box test, samples. Default 20.
     pub max_lag: usize,
     /// Lags of the cross-correlation, ± samples. Default 12.
@@ -106,6 +111,7 @@ impl Default for SysidSettings {
             max_effects: 6,
             criterion: Criterion::Bic,
             min_delta_ic: 10.0,
+            tie_share: 0.1,
             max_lag: 20,
             max_cross_lag: 12,
             alpha: 0.01,
@@ -163,6 +169,9 @@ impl SysidSettings {
                 "discovery_max_terms",
                 format!("must be <= {}", crate::twin::effects::MAX_TERMS),
             ));
+        }
+        if !(self.tie_share.is_finite() && (0.0..1.0).contains(&self.tie_share)) {
+            return Err(SettingsError::new("tie_share", "must be in [0, 1)"));
         }
         if self.max_lag == 0 {
             return Err(SettingsError::new("max_lag", "must be >= 1"));

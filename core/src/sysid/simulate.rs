@@ -41,6 +41,9 @@ pub struct Windows {
     pub validation: Vec<Window>,
     /// Pose-error starts in validation blocks (length = horizon).
     pub horizon: Vec<Window>,
+    /// Pose-error starts in fit blocks where something moves, spaced as [`Self::horizon`]:
+    /// the multi-step output error on the fitted data, for comparing fitted chains.
+    pub fit_horizon: Vec<Window>,
     /// Warm-up length, samples.
     pub warmup: usize,
 }
@@ -55,6 +58,7 @@ impl Windows {
             fit: vec![],
             validation: vec![],
             horizon: vec![],
+            fit_horizon: vec![],
             warmup: (s.warmup_s / ds.sample_dt_s).round() as usize,
         };
         // Tile greedily: a window that does not fit (gap, block edge) moves the start on by one.
@@ -79,6 +83,21 @@ impl Windows {
         while k + n_hor < ds.len() {
             if ds.split[k] == Split::Validation && ds.contiguous(k, k + n_hor) {
                 w.horizon.push(Window {
+                    start: k,
+                    len: n_hor,
+                });
+                k += spacing;
+            } else {
+                k += 1;
+            }
+        }
+        let mut k = 0;
+        while k + n_hor < ds.len() {
+            if ds.split[k] == Split::Fit
+                && ds.contiguous(k, k + n_hor)
+                && (k..=k + n_hor).any(|i| ds.moving[i])
+            {
+                w.fit_horizon.push(Window {
                     start: k,
                     len: n_hor,
                 });
