@@ -250,9 +250,10 @@ fn a_side_slope_is_found_with_its_direction_and_flat_ground_gets_nothing_added()
 
 /// Held out of discovery's development: a 4° slope falling toward 210°, other commands
 /// (seed 3). The world force points within 25° of 210°; the same commands on flat ground get
-/// none. Its pose error after identification is 1.56× the flat one's (0.0161 against
-/// 0.0103 m; 2.3× with the force as an acceleration only): above the 1.5×, so what is
-/// asserted is that it stays within 2×.
+/// none. Its pose error after identification is 1.48× the flat one's (0.0152 against
+/// 0.0103 m, with the step-2 near-tie revisited: a rate limit in place of the lag; 1.56×
+/// before; 2.3× with the force as an acceleration only): at the 1.5× by a hair, so
+/// what is asserted is that it stays within 2×.
 #[test]
 fn a_held_out_slope_is_found_with_its_direction() {
     let (slope, flat) = slope_and_flat(3, 4, 210);
