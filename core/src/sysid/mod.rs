@@ -28,7 +28,11 @@
 //! fitted (its own parameters, the rest held), the one lowering the criterion most by more than
 //! `min_delta_ic` is added, everything is refitted, and this repeats until the validation
 //! residual is white ([`stats`]: autocorrelation within ±1.96/√N, Ljung–Box p ≥ `alpha`, no
-//! cross-correlation with the input signals) or nothing improves.
+//! cross-correlation with the input signals) or nothing improves. A step's runners-up within
+//! `tie_share` of its choice are then revisited with the whole chain in place: swapped in when
+//! the pose's multi-step output error on the fit blocks (`n ln(Σ‖Δp‖²/n) + k ln n` over the
+//! `horizon_s` position errors) falls by more than `min_delta_ic` and the validation criterion
+//! rises by less than that ([`search`]).
 //!
 //! **Discovery** ([`discover`]): when the residual is still structured after the library, it
 //! is regressed on a library of terms (v, ω, commands, v·ω, |v|, direction, sin/cos heading) by
