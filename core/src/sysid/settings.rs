@@ -179,3 +179,21 @@ impl SysidSettings {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tie_share_outside_0_1_is_named() {
+        assert_eq!(SysidSettings::default().validate(), Ok(()));
+        for bad in [-0.1, 1.0, f64::NAN] {
+            let s = SysidSettings {
+                tie_share: bad,
+                ..SysidSettings::default()
+            };
+            let e = s.validate().expect_err("out of range");
+            assert!(e.to_string().contains("tie_share"), "{e}");
+        }
+    }
+}
