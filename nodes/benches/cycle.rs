@@ -4,6 +4,8 @@
 //! against an rclpy relay that only republishes, with the node's peak resident memory.
 //!
 //! `cargo bench -p phantom --bench cycle` (add `-- --no-dds` for the in-process part only).
+//! Under `PHANTOM_FIGURE_BUDGET=small` (`phantom figures --check`: the README figure's shape,
+//! not its numbers) 20 in-process cycles and 30 clouds a latency run instead of 200 and 150.
 #[path = "common/bench_cloud.rs"]
 mod bench_cloud;
 
@@ -22,6 +24,15 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// In-process cycles at the figure's budget; 20 under `PHANTOM_FIGURE_BUDGET=small`.
+fn rounds() -> usize {
+    if std::env::var("PHANTOM_FIGURE_BUDGET").is_ok_and(|b| b == "small") {
+        20
+    } else {
+        200
+    }
+}
+
 fn in_process(fixture: &Fixture) {
     let cloud = bench_cloud::bench_cloud();
     let payload = cloud.to_cdr().expect("encode");
@@ -34,7 +45,7 @@ fn in_process(fixture: &Fixture) {
         GridPolicyPipeline::new(&settings, Task::UNDER_CANOPY, policy).expect("pipeline");
     let (mut memcpy, mut cycle) = (Vec::new(), Vec::new());
     let mut t_ns = 10_000_000_000u64;
-    for _ in 0..200 {
+    for _ in 0..rounds() {
         let t = Instant::now();
         for _ in 0..10 {
             copy.copy_from_slice(black_box(&payload));

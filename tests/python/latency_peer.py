@@ -5,8 +5,11 @@ rclpy relay that only republishes the cloud's stamp, in the same run.
 
 argv: MODE OUT_JSON [EXE PARAMS]  with MODE = relay | node | relay-worker
 Latency = receive time of the /phantom/status answer naming the cloud's stamp − publish time.
+150 clouds; 30 under PHANTOM_FIGURE_BUDGET=small (`phantom figures --check`: the figure's
+shape, not its numbers).
 """
 import json
+import os
 import pathlib
 import signal
 import subprocess
@@ -20,6 +23,8 @@ from sensor_msgs.msg import Imu, PointCloud2, PointField
 from std_msgs.msg import String
 
 N_POINTS, CLOUDS, RATE_HZ = 20_000, 150, 10.0
+if os.environ.get('PHANTOM_FIGURE_BUDGET') == 'small':
+    CLOUDS = 30
 
 
 def relay_worker():

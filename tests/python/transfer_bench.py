@@ -24,6 +24,9 @@ bundled `waypoint` LPC and `waypoint_vq` VQ-LPC; a path works, e.g. a retrained 
 
 PREFIX is an install of deploy/install.sh. Each run gets its own ROS_DOMAIN_ID (--domain
 base). A node that dies, never advertises or never publishes is reported with its reason.
+
+Under PHANTOM_FIGURE_BUDGET=small (`phantom figures --check`: a README table's shape, not its
+numbers) every cell is one run and the calibration bags 20 s, whatever --runs and --calib-s say.
 """
 import argparse
 import json
@@ -201,6 +204,8 @@ def main():
     ap.add_argument("--work", type=pathlib.Path, default=pathlib.Path("/tmp/phantom-transfer-bench"))
     ap.add_argument("--json", type=pathlib.Path)
     args = ap.parse_args()
+    if os.environ.get("PHANTOM_FIGURE_BUDGET") == "small":
+        args.runs, args.calib_s = 1, min(args.calib_s, 20.0)
     args.prefix = args.prefix.resolve()
     args.domain_next = 0
     args.work.mkdir(parents=True, exist_ok=True)

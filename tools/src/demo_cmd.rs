@@ -78,6 +78,10 @@ pub struct DemoArgs {
     /// Print the benchmark's figures as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// `--task field --fields K`: print the benchmark's figures as the README's markdown
+    /// table (one row; `phantom figures`).
+    #[arg(long, conflicts_with = "json")]
+    pub markdown: bool,
     /// Time limit per row, s.
     #[arg(long, default_value_t = 60.0)]
     pub max_row_s: f64,

@@ -406,7 +406,7 @@ fn bench(a: &DemoArgs, k: u32) -> Result<()> {
         let run = drive_field(&mut pipeline, &mut twin, &w, &lidar, &limits, &mut |_| {
             Ok(())
         })?;
-        if !a.json {
+        if !a.json && !a.markdown {
             for (t, e) in &run.events {
                 eprintln!("  t {:6.1} s: {}", (t - T0_NS) as f64 * 1e-9, event_text(e));
             }
@@ -450,6 +450,71 @@ fn bench(a: &DemoArgs, k: u32) -> Result<()> {
     b.row_change_success_right = rate(b.row_change_right);
     b.ood_rate_under_canopy = (row_n > 0).then(|| row_ood as f64 / row_n as f64);
     b.ood_rate_row_change = (turn_n > 0).then(|| turn_ood as f64 / turn_n as f64);
-    println!("{}", serde_json::to_string(&b)?);
+    if a.markdown {
+        println!("{}", markdown(&b));
+    } else {
+        println!("{}", serde_json::to_string(&b)?);
+    }
     Ok(())
+}
+
+/// The benchmark's figures as the README's table: a header and one row.
+fn markdown(b: &Bench) -> String {
+    let reasons = if b.intervention_reasons.is_empty() {
+        String::new()
+    } else {
+        let each: Vec<String> = (b.intervention_reasons.iter())
+            .map(|(why, n)| match n {
+                1 => why.clone(),
+                _ => format!("{why} ×{n}"),
+            })
+            .collect();
+        format!(" ({})", each.join("; "))
+    };
+    let rate = |r: Option<f64>| r.map_or("—".to_string(), |r| format!("{r:.2}"));
+    format!(
+        "| distance | interventions | m per intervention | stem contacts per 100 m | row \
+         changes left / right | OOD under-canopy / row change |\n\
+         |---|---|---|---|---|---|\n\
+         | {} m | {}{reasons} | {} | {:.2} ({}) | {}/{}, {}/{} | {}, {} |",
+        thousands(b.distance_m),
+        b.interventions,
+        b.metres_per_intervention.map_or("—".to_string(), thousands),
+        b.stem_contacts_per_100_m,
+        b.stem_contacts,
+        b.row_change_left[0],
+        b.row_change_left[1],
+        b.row_change_right[0],
+        b.row_change_right[1],
+        rate(b.ood_rate_under_canopy),
+        rate(b.ood_rate_row_change),
+    )
+}
+
+/// `x` rounded to a whole number, its thousands separated by commas (2,164).
+fn thousands(x: f64) -> String {
+    let digits = format!("{:.0}", x.abs());
+    let mut out = String::new();
+    for (k, c) in digits.chars().enumerate() {
+        if k > 0 && (digits.len() - k) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    if x < -0.5 {
+        out.insert(0, '-');
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::thousands;
+
+    #[test]
+    fn thousands_are_separated_by_commas() {
+        assert_eq!(thousands(2164.4), "2,164");
+        assert_eq!(thousands(92.2), "92");
+        assert_eq!(thousands(1_234_567.0), "1,234,567");
+    }
 }
