@@ -13,16 +13,36 @@ mod venv;
 use std::process::Command;
 
 /// Figures whose `check:` runs here (seconds to a minute each once built).
-const CHECKED: [&str; 6] = ["cloud", "grid", "bag", "sysid", "replay", "nmpc"];
+const CHECKED: [&str; 8] = [
+    "cloud",
+    "grid",
+    "bag",
+    "sysid",
+    "replay",
+    "nmpc",
+    "field_bench",
+    "cycle",
+];
 /// Figures with a `check:` command too slow for this test, and why (`phantom figures --check
 /// NAME` runs one by hand).
-const NOT_HERE: [(&str, &str); 2] = [
+const NOT_HERE: [(&str, &str); 5] = [
     // 4 s once phantom_train's dev bench target is built (minutes the first time).
     ("twin", "builds phantom_train's bench target"),
     // 50 s once built: twelve Stage II runs of 2,048 steps in a debug build.
     (
         "stage2_first_layer",
         "twelve Stage II runs of phantom_train",
+    ),
+    // 2–3 min: three 12 m MuJoCo rows driven in real time, after an install of the nodes.
+    ("mujoco_rows", "three MuJoCo rows in real time"),
+    // Seconds once phantom-train is built (minutes the first time): the eight fixture scans.
+    (
+        "perception_train1",
+        "builds phantom_train's phantom-train binary",
+    ),
+    (
+        "perception_validation",
+        "builds phantom_train's phantom-train binary",
     ),
 ];
 
