@@ -25,7 +25,7 @@ const CHECKED: [&str; 8] = [
 ];
 /// Figures with a `check:` command too slow for this test, and why (`phantom figures --check
 /// NAME` runs one by hand).
-const NOT_HERE: [(&str, &str); 5] = [
+const NOT_HERE: [(&str, &str); 6] = [
     // 4 s once phantom_train's dev bench target is built (minutes the first time).
     ("twin", "builds phantom_train's bench target"),
     // 50 s once built: twelve Stage II runs of 2,048 steps in a debug build.
@@ -35,6 +35,8 @@ const NOT_HERE: [(&str, &str); 5] = [
     ),
     // 2–3 min: three 12 m MuJoCo rows driven in real time, after an install of the nodes.
     ("mujoco_rows", "three MuJoCo rows in real time"),
+    // 2 min: three MuJoCo fields of 3 corridors in real time, after an install of the nodes.
+    ("mujoco_field", "three MuJoCo fields in real time"),
     // Seconds once phantom-train is built (minutes the first time): the eight fixture scans.
     (
         "perception_train1",
