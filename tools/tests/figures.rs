@@ -13,7 +13,7 @@ mod venv;
 use std::process::Command;
 
 /// Figures whose `check:` runs here (seconds to a minute each once built).
-const CHECKED: [&str; 8] = [
+const CHECKED: [&str; 9] = [
     "cloud",
     "grid",
     "bag",
@@ -22,6 +22,8 @@ const CHECKED: [&str; 8] = [
     "nmpc",
     "field_bench",
     "cycle",
+    // 17 s: ten 40 s MuJoCo recordings made and identified by the debug `phantom sysid`.
+    "sysid_beyond",
 ];
 /// Figures with a `check:` command too slow for this test, and why (`phantom figures --check
 /// NAME` runs one by hand).
