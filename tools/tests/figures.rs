@@ -27,7 +27,7 @@ const CHECKED: [&str; 9] = [
 ];
 /// Figures with a `check:` command too slow for this test, and why (`phantom figures --check
 /// NAME` runs one by hand).
-const NOT_HERE: [(&str, &str); 6] = [
+const NOT_HERE: [(&str, &str); 7] = [
     // 4 s once phantom_train's dev bench target is built (minutes the first time).
     ("twin", "builds phantom_train's bench target"),
     // 50 s once built: twelve Stage II runs of 2,048 steps in a debug build.
@@ -48,6 +48,9 @@ const NOT_HERE: [(&str, &str); 6] = [
         "perception_validation",
         "builds phantom_train's phantom-train binary",
     ),
+    // 30 s once built: valgrind and qemu-aarch64 over the `cycles` example, built in release
+    // for x86-64 and cross built for aarch64 (minutes the first time).
+    ("robot_cycles", "a release and an aarch64 cross build"),
 ];
 
 fn phantom(args: &[&str]) -> std::process::Output {
