@@ -204,6 +204,11 @@ def main():
     ap.add_argument("--work", type=pathlib.Path, default=pathlib.Path("/tmp/phantom-transfer-bench"))
     ap.add_argument("--json", type=pathlib.Path)
     args = ap.parse_args()
+    # Each run takes a domain in [--domain, --domain + 29]; Fast DDS refuses domains over 232
+    # (its ports overflow), and every run would fail with no message of its own.
+    if not 0 <= args.domain <= 232 - 29:
+        ap.error(f"--domain {args.domain}: runs use domains up to --domain + 29, and ROS 2 "
+                 "domains end at 232; take --domain 0..203")
     if os.environ.get("PHANTOM_FIGURE_BUDGET") == "small":
         args.runs, args.calib_s = 1, min(args.calib_s, 20.0)
     args.prefix = args.prefix.resolve()
