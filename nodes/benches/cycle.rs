@@ -72,8 +72,12 @@ fn over_dds(fixture: &Fixture) {
     let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let python = std::env::var_os("PHANTOM_PYTHON")
         .map_or_else(|| repo.join(".venv/bin/python"), PathBuf::from);
-    let dir = std::env::temp_dir().join(format!("phantom-latency-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    // Removed when the bench ends (the models, params and the peer's reports).
+    let dir_guard = tempfile::Builder::new()
+        .prefix("phantom-latency-")
+        .tempdir()
+        .expect("dir");
+    let dir = dir_guard.path().to_path_buf();
     std::fs::write(dir.join("encoder.onnx"), fixture.encoder_bytes()).expect("encoder");
     std::fs::write(dir.join("decoder.onnx"), fixture.decoder_bytes()).expect("decoder");
     let params = dir.join("params.yaml");
