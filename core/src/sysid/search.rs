@@ -160,22 +160,15 @@ pub fn identify(
         params = p;
         current = e;
     }
-    for (chosen, runners_up) in &ties {
-        if let Some((alt, q, e)) = revisit(&ds, &windows, &params, &current, *chosen, runners_up, s)
-        {
-            // The step's evidence stays (the ranking it was chosen from), with the runner-up's
-            // own screening change and the errors of the swapped chain.
-            for f in found.iter_mut().filter(|f| f.name == chosen.name()) {
-                f.name = alt.name().to_string();
-                if let Some(d) = f.evidence.ranking.get(alt.name()) {
-                    f.evidence.delta_ic = *d;
-                }
-                f.evidence.error_after = e.summary;
-            }
-            params = q;
-            current = e;
-        }
-    }
+    revisit_ties(
+        &ds,
+        &windows,
+        &ties,
+        &mut params,
+        &mut current,
+        &mut found,
+        s,
+    );
     let mut discovery = None;
     // The drift analysis asks whether a time-invariant model's parameters move over the
     // recording; terms that read the clock are discovery's model of such a move and would take
@@ -215,6 +208,36 @@ pub fn identify(
     let mut out = conclude(ds, windows, initial, params, found, s, drift_chain)?;
     out.report.discovery = discovery;
     Ok(out)
+}
+
+/// Each near-tie of the search revisited in turn ([`revisit`]), on the chain as the swaps
+/// before it left it. A swap renames the step's effect in `found`; the step's evidence stays
+/// (the ranking it was chosen from), with the runner-up's own screening change and the errors
+/// of the swapped chain.
+fn revisit_ties(
+    ds: &Dataset,
+    windows: &Windows,
+    ties: &[(&'static dyn Candidate, Vec<&'static dyn Candidate>)],
+    params: &mut TwinParams,
+    current: &mut Evaluation,
+    found: &mut [Effect],
+    s: &SysidSettings,
+) {
+    for (chosen, runners_up) in ties {
+        let Some((alt, q, e)) = revisit(ds, windows, params, current, *chosen, runners_up, s)
+        else {
+            continue;
+        };
+        for f in found.iter_mut().filter(|f| f.name == chosen.name()) {
+            f.name = alt.name().to_string();
+            if let Some(d) = f.evidence.ranking.get(alt.name()) {
+                f.evidence.delta_ic = *d;
+            }
+            f.evidence.error_after = e.summary;
+        }
+        *params = q;
+        *current = e;
+    }
 }
 
 /// The multi-step output error of `p` on the fit data as a criterion: the position error
