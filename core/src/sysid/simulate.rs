@@ -79,33 +79,10 @@ impl Windows {
                 k += 1;
             }
         }
-        let mut k = 0;
-        while k + n_hor < ds.len() {
-            if ds.split[k] == Split::Validation && ds.contiguous(k, k + n_hor) {
-                w.horizon.push(Window {
-                    start: k,
-                    len: n_hor,
-                });
-                k += spacing;
-            } else {
-                k += 1;
-            }
-        }
-        let mut k = 0;
-        while k + n_hor < ds.len() {
-            if ds.split[k] == Split::Fit
-                && ds.contiguous(k, k + n_hor)
-                && (k..=k + n_hor).any(|i| ds.moving[i])
-            {
-                w.fit_horizon.push(Window {
-                    start: k,
-                    len: n_hor,
-                });
-                k += spacing;
-            } else {
-                k += 1;
-            }
-        }
+        w.horizon = horizon_starts(ds, n_hor, spacing, |k| ds.split[k] == Split::Validation);
+        w.fit_horizon = horizon_starts(ds, n_hor, spacing, |k| {
+            ds.split[k] == Split::Fit && (k..=k + n_hor).any(|i| ds.moving[i])
+        });
         w
     }
 }
@@ -209,4 +186,28 @@ pub fn pose_errors(
             (end.x_m - m.x_m).hypot(end.y_m - m.y_m)
         })
         .collect()
+}
+
+/// Windows of `n_hor` contiguous samples whose start `keep` accepts, `spacing` apart after
+/// each one taken (the pose error's starts).
+fn horizon_starts(
+    ds: &Dataset,
+    n_hor: usize,
+    spacing: usize,
+    keep: impl Fn(usize) -> bool,
+) -> Vec<Window> {
+    let mut out = Vec::new();
+    let mut k = 0;
+    while k + n_hor < ds.len() {
+        if keep(k) && ds.contiguous(k, k + n_hor) {
+            out.push(Window {
+                start: k,
+                len: n_hor,
+            });
+            k += spacing;
+        } else {
+            k += 1;
+        }
+    }
+    out
 }
